@@ -1,0 +1,1 @@
+"""Acquisition sources: simulator and file replay."""

@@ -1,0 +1,4 @@
+"""Composition root: the `polewatch` command line and the one-process demo.
+
+The only package that imports both `edge` and `service`.
+"""

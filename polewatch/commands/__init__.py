@@ -1,0 +1,1 @@
+"""One module per `polewatch` sub-command (or group); each defines ``register(app)``."""

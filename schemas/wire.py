@@ -1,0 +1,126 @@
+"""Window frames on the wire (version 1).
+
+A frame is
+
+    offset  size  content
+    0       4     magic b"PWW1"  (PoleWatch Window, format version 1)
+    4       4     header length H, uint32 little-endian
+    8       H     header, UTF-8 JSON of :class:`WindowHeader`
+    8+H     4*C*N samples, float32 little-endian, channel-major (channel 0's N samples first)
+
+Units travel in the header, one per channel. Inside PoleWatch displacement is in metres ("m"),
+shaft angle in radians ("rad"); the edge converts um, mil or volts before it publishes. An
+"angle" channel, when present, is the keyphasor-derived shaft angle interpolated between
+once-per-turn pulses, the input of the ARX harmonic regressors.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from enum import Enum
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+MAGIC = b"PWW1"
+WIRE_VERSION = 1
+MAX_FRAME_BYTES = 16 * 1024 * 1024
+MAX_HEADER_BYTES = 64 * 1024
+
+
+class WireError(ValueError):
+    """A frame that cannot be decoded; the message names the problem."""
+
+
+class TransientState(str, Enum):
+    stopped = "stopped"
+    startup = "startup"
+    steady = "steady"
+    coastdown = "coastdown"
+    unknown = "unknown"
+
+
+class Quality(str, Enum):
+    """Window quality flags: any flag makes the window not-OK for alarms."""
+
+    nan = "nan"
+    flatline = "flatline"
+    clipping = "clipping"
+    no_keyphasor = "no_keyphasor"
+    missing_pulse = "missing_pulse"
+    extra_pulse = "extra_pulse"
+    gap_out_of_range = "gap_out_of_range"
+    replayed = "replayed"  # informational: sent again from the store-and-forward buffer
+
+
+INFORMATIONAL_FLAGS = frozenset({Quality.replayed})
+
+
+class WindowHeader(BaseModel):
+    model_config = ConfigDict(extra="forbid", use_enum_values=False)
+
+    version: int = Field(WIRE_VERSION, description="wire format version")
+    site: str
+    machine: str
+    point: str
+    seq: int = Field(ge=0, description="sequence number per point, +1 per window")
+    t0_ns: int = Field(ge=0, description="time of the first sample, UTC nanoseconds since the epoch")
+    fs: float = Field(gt=0, description="sampling frequency [Hz]")
+    n: int = Field(gt=0, description="samples per channel")
+    channels: list[str] = Field(min_length=1)
+    units: list[str] = Field(min_length=1)
+    speed_rpm: float = Field(ge=0, description="mean shaft speed over the window [rpm]")
+    state: TransientState = TransientState.unknown
+    quality: list[Quality] = Field(default_factory=list)
+    run_id: str | None = Field(None, description="transient (startup/coastdown) this window belongs to")
+
+    @model_validator(mode="after")
+    def _check(self) -> "WindowHeader":
+        if self.version != WIRE_VERSION:
+            raise ValueError(f"unsupported wire version {self.version}, this build reads {WIRE_VERSION}")
+        if len(self.units) != len(self.channels):
+            raise ValueError(f"{len(self.channels)} channels but {len(self.units)} units")
+        if len(set(self.channels)) != len(self.channels):
+            raise ValueError(f"duplicate channel names in {self.channels}")
+        return self
+
+    @property
+    def ok(self) -> bool:
+        return not any(q not in INFORMATIONAL_FLAGS for q in self.quality)
+
+    @property
+    def speed_rad_s(self) -> float:
+        return self.speed_rpm * 2.0 * np.pi / 60.0
+
+
+def encode_window(header: WindowHeader, samples: np.ndarray) -> bytes:
+    """Frame bytes for ``samples`` of shape (channels, n)."""
+    data = np.asarray(samples)
+    if data.ndim != 2 or data.shape != (len(header.channels), header.n):
+        raise WireError(f"samples shape {data.shape} does not match header ({len(header.channels)}, {header.n})")
+    head = header.model_dump_json().encode()
+    return MAGIC + struct.pack("<I", len(head)) + head + data.astype("<f4", copy=False).tobytes()
+
+
+def decode_window(frame: bytes | bytearray | memoryview) -> tuple[WindowHeader, np.ndarray]:
+    """(header, samples float32 (channels, n)); raises :class:`WireError` naming the problem."""
+    buf = bytes(frame)
+    if len(buf) > MAX_FRAME_BYTES:
+        raise WireError(f"frame of {len(buf)} bytes exceeds the limit of {MAX_FRAME_BYTES}")
+    if len(buf) < 8:
+        raise WireError(f"frame of {len(buf)} bytes is shorter than the 8-byte preamble")
+    if buf[:4] != MAGIC:
+        raise WireError(f"bad magic {buf[:4]!r}, expected {MAGIC!r}")
+    (hlen,) = struct.unpack_from("<I", buf, 4)
+    if hlen > MAX_HEADER_BYTES or 8 + hlen > len(buf):
+        raise WireError(f"header length {hlen} does not fit a frame of {len(buf)} bytes")
+    try:
+        header = WindowHeader.model_validate(json.loads(buf[8 : 8 + hlen]))
+    except (ValueError, ValidationError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise WireError(f"bad header: {exc}") from None
+    body = buf[8 + hlen :]
+    expected = 4 * len(header.channels) * header.n
+    if len(body) != expected:
+        raise WireError(f"sample block has {len(body)} bytes, header promises {expected}")
+    samples = np.frombuffer(body, dtype="<f4").reshape(len(header.channels), header.n)
+    return header, samples

@@ -1,0 +1,1 @@
+"""The FastAPI app for SCADA and people."""

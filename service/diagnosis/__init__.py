@@ -1,0 +1,1 @@
+"""Model vs measurement: residuals, calibration, candidate extensions, report."""

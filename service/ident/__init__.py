@@ -1,0 +1,1 @@
+"""Identification core: recursive AR/ARX pole estimation with confidence ellipses."""

@@ -1,0 +1,1 @@
+"""First-principle rotor-bearing model: FE rotor, bearings, malfunctions, transients."""

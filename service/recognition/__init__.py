@@ -1,0 +1,1 @@
+"""Fault recognition from pole features on measured records (seed stage iii)."""

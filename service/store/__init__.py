@@ -1,0 +1,1 @@
+"""The pole store: SQLAlchemy models, repository functions, migrations."""
