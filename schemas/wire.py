@@ -124,3 +124,15 @@ def decode_window(frame: bytes | bytearray | memoryview) -> tuple[WindowHeader, 
         raise WireError(f"sample block has {len(body)} bytes, header promises {expected}")
     samples = np.frombuffer(body, dtype="<f4").reshape(len(header.channels), header.n)
     return header, samples
+
+
+class AckFrame(BaseModel):
+    """Worker -> edge on ``pw/<site>/<machine>/<point>/ack``: these seqs are in the store.
+
+    JSON. Duplicates are acknowledged too, so a replayed window leaves the edge buffer.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    point: str
+    seqs: list[int]
