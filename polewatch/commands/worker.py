@@ -1,0 +1,44 @@
+"""`polewatch worker`: identification worker for a slice of the key space."""
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("worker")
+    def worker(
+        connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to"),
+        listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on (peer mode)"),
+        mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
+        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
+        keys: str = typer.Option("pw/**", help="key expression of the slice to serve, e.g. 'pw/site-a/**'"),
+        order: int = typer.Option(2, help="AR order"),
+        harmonics: int = typer.Option(2, help="ARX harmonics of running speed (0 = plain AR)"),
+        forgetting: float = typer.Option(0.99, help="RLS forgetting factor lambda per sample"),
+    ) -> None:
+        """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
+        from schemas.bus import open_session
+        from service.ident import IdentConfig
+        from service.store.db import init_db, make_engine, session_factory
+        from service.worker import Worker
+
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        engine = make_engine(db)
+        init_db(engine)
+        zs = open_session(mode, listen, connect)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        w = Worker(zs, session_factory(engine), keys_expr=keys,
+                   ident=IdentConfig(order=order, harmonics=harmonics, forgetting=forgetting)).start()
+        typer.echo(f"worker serving {keys} -> {db}", err=True)
+        try:
+            while not stop.wait(5.0):
+                logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
+        finally:
+            w.stop()
+            zs.close()

@@ -1,0 +1,212 @@
+"""The worker: subscribe -> identify -> store -> evaluate alarms -> publish.
+
+One worker serves a slice of the key space (``pw/**`` by default, ``pw/site-a/**`` when sharded).
+Zenoh hands samples over on its own threads; the subscriber callback only queues the payload, and a
+single processing thread does the rest, so a slow database pushes back on the network (BLOCK)
+instead of dropping windows.
+
+Per window:
+1. decode the frame; a malformed one is logged and counted, never fatal;
+2. identify poles per displacement channel, carrying the RLS state from the previous window of the
+   same point when the window follows it in sequence (a replayed or out-of-order window gets a
+   fresh state and leaves the carried one alone);
+3. store window and poles in one transaction, idempotent by (point, seq);
+4. evaluate the alarm rules on new windows;
+5. acknowledge the seq to the edge (also for duplicates, so the edge buffer lets them go), publish
+   the pole frames and the alarm events.
+A window whose transaction fails is not acknowledged: the edge's store-and-forward sends it again.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+
+import numpy as np
+
+from schemas import keys
+from schemas.poles import PoleFrame
+from schemas.wire import AckFrame, WindowHeader, WireError, decode_window
+from service.alarms import evaluate as evaluate_alarms
+from service.ident import IdentConfig, identify_window
+from service.store.repository import save_window
+
+log = logging.getLogger("polewatch.worker")
+
+DISPLACEMENT_UNITS = {"m"}
+ANGLE_CHANNEL = "angle"
+
+
+@dataclass
+class WorkerStats:
+    received: int = 0
+    malformed: int = 0
+    stored: int = 0
+    duplicates: int = 0
+    poles: int = 0
+    alarms: int = 0
+    failed: int = 0  # windows whose transaction failed (left unacknowledged)
+    last_error: str | None = None
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class _PointState:
+    last_seq: int
+    run_id: str | None
+    ident_state: object
+
+
+def window_key_of(keys_expr: str) -> str:
+    """'pw/site-a/**' -> 'pw/site-a/**/win'; a key already ending in /win stays."""
+    expr = keys_expr.rstrip("/")
+    return expr if expr.endswith("/win") else f"{expr}/win"
+
+
+@dataclass
+class Worker:
+    """Run with :meth:`start` / :meth:`stop`; or call :meth:`process` directly with frame bytes."""
+
+    zsession: object  # zenoh.Session
+    session_factory: object  # sqlalchemy sessionmaker
+    keys_expr: str = keys.ALL_WINDOWS
+    ident: IdentConfig = field(default_factory=IdentConfig)
+    queue_size: int = 4096
+    stats: WorkerStats = field(default_factory=WorkerStats)
+
+    def __post_init__(self) -> None:
+        self._queue: queue.Queue[bytes | None] = queue.Queue(self.queue_size)
+        self._points: dict[tuple[str, str, str], _PointState] = {}
+        self._thread: threading.Thread | None = None
+        self._subscriber = None
+        self._publishers: dict[str, object] = {}
+        self._idle = threading.Event()
+        self._idle.set()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> "Worker":
+        self._thread = threading.Thread(target=self._run, name="polewatch-worker", daemon=True)
+        self._thread.start()
+        self._subscriber = self.zsession.declare_subscriber(window_key_of(self.keys_expr), self._on_sample)
+        log.info("worker subscribed to %s", window_key_of(self.keys_expr))
+        return self
+
+    def stop(self, timeout: float = 10.0) -> None:
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
+            self._subscriber = None
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join(timeout)
+            self._thread = None
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """True once every queued frame has been processed."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self._queue.empty() and self._idle.is_set():
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _on_sample(self, sample) -> None:
+        # Zenoh thread: hand over and return; blocking here is the back-pressure we want.
+        self._queue.put(sample.payload.to_bytes())
+
+    def _run(self) -> None:
+        while True:
+            frame = self._queue.get()
+            if frame is None:
+                return
+            self._idle.clear()
+            try:
+                self.process(frame)
+            except Exception as exc:  # the last line of defence: one frame never stops the worker
+                self.stats.failed += 1
+                self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                log.exception("window processing failed")
+            finally:
+                if self._queue.empty():
+                    self._idle.set()
+
+    # -- one window ------------------------------------------------------------------------
+    def process(self, frame: bytes) -> bool | None:
+        """Process one frame; True new, False duplicate, None malformed or failed."""
+        self.stats.received += 1
+        try:
+            header, samples = decode_window(frame)
+        except WireError as exc:
+            self.stats.malformed += 1
+            self.stats.last_error = f"malformed window: {exc}"
+            log.warning("dropped malformed window frame: %s", exc)
+            return None
+        frames = self._identify(header, samples)
+        try:
+            with self.session_factory() as session:
+                new = save_window(session, header, frames)
+                events = evaluate_alarms(session, frames, now=datetime.now(timezone.utc)) if new else []
+                session.commit()
+        except Exception as exc:
+            self.stats.failed += 1
+            self.stats.last_error = f"store failed for {header.point} seq {header.seq}: {exc}"
+            log.error("%s (left unacknowledged for replay)", self.stats.last_error)
+            return None
+        if new:
+            self.stats.stored += 1
+            self.stats.poles += sum(len(f.poles) for f in frames)
+            self.stats.alarms += len(events)
+        else:
+            self.stats.duplicates += 1
+        self._publish(header, frames if new else [], events)
+        return new
+
+    def _identify(self, header: WindowHeader, samples: np.ndarray) -> list[PoleFrame]:
+        channels = [i for i, u in enumerate(header.units) if u in DISPLACEMENT_UNITS]
+        t1_ns = header.t0_ns + int(round(header.n / header.fs * 1e9))
+        base = dict(
+            site=header.site, machine=header.machine, point=header.point, seq=header.seq,
+            t0_ns=header.t0_ns, t1_ns=t1_ns, speed_rpm=header.speed_rpm, state=header.state,
+            quality=header.quality,
+        )
+        if not channels or not header.ok:
+            return [PoleFrame(channel=header.channels[i], order=0, poles=[], **base) for i in channels]
+        angle = None
+        if ANGLE_CHANNEL in header.channels and self.ident.harmonics > 0:
+            angle = samples[header.channels.index(ANGLE_CHANNEL)].astype(np.float64)
+        y = samples[channels].astype(np.float64)
+        point = (header.site, header.machine, header.point)
+        prev = self._points.get(point)
+        in_sequence = prev is not None and header.seq == prev.last_seq + 1
+        if in_sequence and self.ident.reset_on_transient and header.run_id != prev.run_id:
+            in_sequence = False
+        estimates, state = identify_window(
+            y, header.fs, angle=angle, config=self.ident, state=prev.ident_state if in_sequence else None
+        )
+        if prev is None or header.seq > prev.last_seq:
+            self._points[point] = _PointState(header.seq, header.run_id, state)
+        return [
+            PoleFrame(channel=header.channels[i], order=est.order, poles=est.poles if est.ok else [], **base)
+            for i, est in zip(channels, estimates)
+        ]
+
+    def _publisher(self, key: str):
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.zsession.declare_publisher(key)
+        return pub
+
+    def _publish(self, header: WindowHeader, frames: list[PoleFrame], events: list) -> None:
+        try:
+            ack = AckFrame(point=header.point, seqs=[header.seq])
+            self._publisher(keys.ack_key(header.site, header.machine, header.point)).put(ack.model_dump_json())
+            for f in frames:
+                self._publisher(keys.poles_key(f.site, f.machine, f.point)).put(f.model_dump_json())
+            for ev in events:
+                self._publisher(keys.alarms_key(header.site, header.machine)).put(ev.model_dump_json())
+        except Exception as exc:  # publishing is best effort; the store already has the data
+            log.warning("publish after store failed: %s", exc)
