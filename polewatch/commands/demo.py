@@ -1,0 +1,38 @@
+"""`polewatch demo`: the whole pipeline in one process on the embedded default."""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    def demo(
+        duration: float = typer.Option(None, help="stop by itself after this many seconds and print a summary"),
+        speedup: float = typer.Option(5.0, help="simulated seconds per wall-clock second (a 310 s cycle in ~60 s at 5)"),
+        machines: int = typer.Option(3, min=1, max=3, help="simulated machines"),
+        port: int = typer.Option(8000, help="API port on 127.0.0.1"),
+        var: Path = typer.Option(Path("var"), help="folder for the SQLite file"),
+    ) -> None:
+        """Simulated machines -> Zenoh -> RLS worker -> SQLite -> API on http://127.0.0.1:PORT."""
+        from polewatch.demo import DemoConfig, run_demo
+
+        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+        def ready(info: dict) -> None:
+            typer.echo(f"PoleWatch demo running (Ctrl-C to stop{'' if duration is None else f', or after {duration:g} s'})")
+            typer.echo(f"  API        {info['api']}/api/v1/machines   (OpenAPI: {info['api']}/docs)")
+            typer.echo(f"  health     {info['api']}/healthz")
+            typer.echo(f"  token      {info['token']}")
+            typer.echo(f"  try        curl -H 'Authorization: Bearer {info['token']}' {info['api']}/api/v1/machines")
+            typer.echo(f"  zenoh      {info['zenoh']}   store {info['db']}")
+
+        cfg = DemoConfig(duration=duration, speedup=speedup, machines=machines, port=port, var_dir=var)
+        summary = run_demo(cfg, on_ready=ready)
+        typer.echo("summary " + json.dumps(summary.__dict__))
+        if summary.windows_published != summary.windows_stored:
+            typer.echo(f"ERROR: published {summary.windows_published} != stored {summary.windows_stored}", err=True)
+            raise typer.Exit(1)

@@ -1,0 +1,179 @@
+"""The embedded default: the whole pipeline in one process.
+
+Zenoh in peer mode on 127.0.0.1 only (no scouting), a SQLite file under ./var/, simulated machines
+cycling startup 0 -> 7000 rpm in 140 s, hold, coastdown (time compressed by ``speedup``), the
+worker estimating ARX poles per window, and the API on http://127.0.0.1:8000.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("polewatch.demo")
+
+# Three small machines whose first modes differ, so the pole map shows three clusters.
+DEMO_MACHINES = (("fan-1", 44.0), ("pump-2", 42.7), ("mill-3", 38.0))
+
+
+@dataclass
+class DemoConfig:
+    site: str = "demo"
+    machines: int = 3
+    speedup: float = 5.0
+    duration: float | None = None
+    host: str = "127.0.0.1"
+    port: int = 8000
+    var_dir: Path = Path("var")
+    fs: float = 512.0
+    window: int = 512
+    seed: int = 1
+    api: bool = True
+
+
+@dataclass
+class DemoSummary:
+    windows_published: int = 0
+    windows_stored: int = 0
+    poles_stored: int = 0
+    alarms_raised: int = 0
+    malformed: int = 0
+    per_machine: dict = field(default_factory=dict)
+
+
+def _count(session_factory, model) -> int:
+    from sqlalchemy import func, select
+
+    with session_factory() as s:
+        return int(s.scalar(select(func.count()).select_from(model)))
+
+
+def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None) -> DemoSummary:
+    """Run until ``cfg.duration`` seconds have passed or ``stop`` is set; return the summary."""
+    from schemas.bus import free_tcp_port, open_session
+    from service.ident import IdentConfig
+    from service.store import models
+    from service.store.db import init_db, make_engine, session_factory
+    from service.worker import Worker
+
+    stop = stop or threading.Event()
+    cfg.var_dir.mkdir(parents=True, exist_ok=True)
+    db_file = cfg.var_dir / "demo.db"
+    for suffix in ("", "-wal", "-shm"):  # the demo starts from an empty store each run
+        Path(f"{db_file}{suffix}").unlink(missing_ok=True)
+    db_url = f"sqlite:///{db_file}"
+    engine = make_engine(db_url)
+    init_db(engine)
+    sf = session_factory(engine)
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    hub = open_session("peer", listen=[endpoint])
+    worker = Worker(hub, sf, ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
+
+    server = token = None
+    if cfg.api:
+        server, token = _start_api(cfg, db_url, endpoint, sf)
+
+    agents: list[tuple[str, threading.Thread, dict]] = []
+    for i, (name, f_n) in enumerate(DEMO_MACHINES[: cfg.machines]):
+        counters: dict = {}
+        args = (cfg, name, f_n, cfg.seed + i, endpoint, stop, counters)
+        th = threading.Thread(target=_sim_agent, args=args, name=f"edge-{name}", daemon=True)
+        th.start()
+        agents.append((name, th, counters))
+
+    if on_ready:
+        on_ready({"api": f"http://{cfg.host}:{cfg.port}", "token": token, "zenoh": endpoint, "db": db_url})
+    t_end = None if cfg.duration is None else time.monotonic() + cfg.duration
+    try:
+        while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+            stop.wait(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        for _, th, _ in agents:
+            th.join(15)
+        worker.wait_idle(30)
+        summary = DemoSummary(
+            windows_published=sum(c.get("published", 0) for _, _, c in agents),
+            windows_stored=_count(sf, models.Window),
+            poles_stored=_count(sf, models.Pole),
+            alarms_raised=worker.stats.alarms,
+            malformed=worker.stats.malformed,
+            per_machine={name: c.get("published", 0) for name, _, c in agents},
+        )
+        worker.stop()
+        if server is not None:
+            server.should_exit = True
+        hub.close()
+        engine.dispose()
+    return summary
+
+
+def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
+    import uvicorn
+
+    from service.api.app import create_app
+    from service.api.auth import create_token
+    from service.api.settings import Settings
+
+    with sf() as s:
+        token = create_token(s, "admin", "demo")
+        s.commit()
+    app = create_app(Settings(db_url=db_url, zenoh_connect=[endpoint]))
+    server = uvicorn.Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning"))
+    threading.Thread(target=server.run, name="api", daemon=True).start()
+    deadline = time.monotonic() + 10
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if not server.started:
+        raise RuntimeError(f"the API did not start on {cfg.host}:{cfg.port} (port in use?)")
+    return server, token
+
+
+def _sim_agent(cfg: DemoConfig, machine: str, f_n: float, seed: int, endpoint: str, stop: threading.Event, counters: dict) -> None:
+    """Skeleton edge agent: Jeffcott rotor -> windows -> Zenoh (BLOCK), paced by ``speedup``."""
+    import zenoh
+
+    from schemas import keys
+    from schemas.bus import open_session
+    from schemas.wire import TransientState, WindowHeader, encode_window
+    from service.physics.jeffcott import Jeffcott, JeffcottStream
+
+    stream = JeffcottStream(Jeffcott(f_n=f_n), cfg.fs, seed=seed)
+    zs = open_session("peer", connect=[endpoint])
+    try:
+        token = zs.liveliness().declare_token(keys.alive_key(cfg.site, machine))
+        pub = zs.declare_publisher(keys.window_key(cfg.site, machine, "brg-right"),
+                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        t_start = time.time_ns()
+        wall0 = time.monotonic()
+        seq = 0
+        while not stop.is_set():
+            chunk = stream.next(cfg.window)
+            rpm = chunk["speed_rpm"]
+            state = TransientState.startup if rpm[-1] > rpm[0] + 1 else (
+                TransientState.coastdown if rpm[-1] < rpm[0] - 1 else
+                (TransientState.steady if rpm.mean() > 1 else TransientState.stopped))
+            header = WindowHeader(
+                site=cfg.site, machine=machine, point="brg-right", seq=seq,
+                t0_ns=t_start + int(chunk["t"][0] * 1e9), fs=cfg.fs, n=cfg.window,
+                channels=["x", "y", "angle"], units=["m", "m", "rad"],
+                speed_rpm=float(rpm.mean()), state=state,
+            )
+            pub.put(encode_window(header, np.vstack([chunk["x"], chunk["y"], chunk["angle"]])))
+            seq += 1
+            counters["published"] = seq
+            # pace simulated time against the wall clock
+            lag = stream.t / cfg.speedup - (time.monotonic() - wall0)
+            if lag > 0:
+                stop.wait(lag)
+        token.undeclare()
+        pub.undeclare()
+    finally:
+        zs.close()
