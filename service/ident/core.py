@@ -1,0 +1,254 @@
+"""`identify_window`: one window of C channels in, one :class:`ChannelEstimate` per channel out.
+
+The per-window entry point of the worker and of the edge-side identifier. It screens the window
+(non-finite samples, flat line, too short), adds it to the channels' exponentially weighted
+sufficient statistics (:mod:`service.ident.rls`), solves AR(p) or ARX(p, K), chooses the order
+when asked (:mod:`service.ident.order`), turns coefficients into poles with covariance
+(:mod:`service.ident.poles`) and tracks them across windows (:mod:`service.ident.tracking`).
+
+Reported poles: the complex poles with ``Im z > 0`` of a real channel (one per conjugate pair;
+each pair is one vibration mode). Real poles are not modes (no oscillation: a drift, a DC offset,
+coloured noise); they are kept in ``ChannelEstimate.real_poles`` for inspection, never in ``poles``.
+For a complex channel (``x + j y``) every complex pole is reported: ``Im z > 0`` is forward whirl,
+``Im z < 0`` backward whirl (``f_hz`` stays ``|s| / 2 pi >= 0``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.poles import Pole
+from service.ident import poles as pm
+from service.ident import rls
+
+__all__ = ["IdentConfig", "ChannelEstimate", "identify_window", "IdentState"]
+
+
+@dataclass(frozen=True)
+class IdentConfig:
+    order: int | str = 2          # int p, or "auto"
+    harmonics: int = 0            # K for ARX cos/sin(k*angle) regressors, 0 = plain AR
+    forgetting: float = 1.0       # lambda, state decays by lambda**N per N-sample window
+    sigma: float = 3.0            # ellipse size in standard deviations
+    reset_on_transient: bool = False
+    # additions (optional, defaults keep the contract above)
+    intercept: bool = True        # constant regressor: a DC offset (probe gap) must not bias poles
+    max_order: int = 16           # upper order for order="auto"
+    criterion: str = "mdl"        # "aic" | "mdl" | "aicc" for order="auto"
+    track: bool = True            # stable mode ids across windows (Mahalanobis assignment)
+    harmonic_tol: float = 0.02    # relative tolerance of |f - k f_rot| for the harmonic flag
+
+    def __post_init__(self):
+        if isinstance(self.order, str):
+            if self.order != "auto":
+                raise ValueError(f"order must be an int >= 1 or 'auto', got {self.order!r}")
+        elif int(self.order) < 1:
+            raise ValueError(f"order must be >= 1, got {self.order}")
+        if self.harmonics < 0:
+            raise ValueError("harmonics must be >= 0")
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
+        if not self.sigma > 0:
+            raise ValueError("sigma must be > 0")
+        if self.criterion not in ("aic", "mdl", "aicc"):
+            raise ValueError(f"criterion must be aic, mdl or aicc, got {self.criterion!r}")
+
+    @property
+    def lags(self) -> int:
+        return self.max_order if self.order == "auto" else int(self.order)
+
+
+@dataclass
+class ChannelEstimate:
+    ok: bool
+    reason: str | None
+    order: int
+    poles: list[Pole]
+    # additions
+    real_poles: list[complex] = field(default_factory=list)
+    sigma2: float = float("nan")          # residual variance [m^2]
+    speed_rpm: float = float("nan")       # running speed from the angle, nan without angle
+    theta: np.ndarray | None = None       # [phi_1..phi_p, exogenous] coefficients
+
+
+@dataclass
+class IdentState:
+    """Opaque per-channel-set state carried from window to window."""
+
+    config: IdentConfig
+    fs: float
+    channels: int
+    complex_: bool
+    ewls: rls.EwlsState
+    trackers: list
+    windows: int = 0
+
+
+def _new_state(config: IdentConfig, fs: float, C: int, is_complex: bool) -> IdentState:
+    from service.ident.tracking import ModeTracker
+
+    n_exo = int(config.intercept) + 2 * config.harmonics
+    st = rls.new_state(C, config.lags, n_exo, config.forgetting,
+                       dtype=np.complex128 if is_complex else np.float64)
+    return IdentState(config=config, fs=fs, channels=C, complex_=is_complex, ewls=st,
+                      trackers=[ModeTracker() for _ in range(C)])
+
+
+def _screen(y: np.ndarray) -> tuple[np.ndarray, list]:
+    """Per-channel window checks: (good mask, reasons)."""
+    C, N = y.shape
+    finite = np.isfinite(y).all(axis=1)
+    reasons: list = [None] * C
+    with np.errstate(invalid="ignore", over="ignore"):
+        yz = np.where(np.isfinite(y), y, 0)
+        span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
+        scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
+    flat = finite & ~(span > 1e-12 * np.maximum(scale, 1e-300))
+    for c in range(C):
+        if not finite[c]:
+            reasons[c] = "non-finite samples (nan/inf) in window"
+        elif flat[c]:
+            reasons[c] = "flat line: constant signal"
+    return finite & ~flat, reasons
+
+
+def _speed_rpm(angle: np.ndarray | None, fs: float) -> float:
+    if angle is None:
+        return float("nan")
+    a = np.asarray(angle, float)
+    ok = np.isfinite(a)
+    if ok.sum() < 2:
+        return float("nan")
+    idx = np.flatnonzero(ok)
+    ua = np.unwrap(a[idx])
+    return float((ua[-1] - ua[0]) / ((idx[-1] - idx[0]) / fs) / (2 * np.pi) * 60.0)
+
+
+def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
+                    config: IdentConfig = IdentConfig(), state: object | None = None,
+                    transient_start: bool = False,
+                    ) -> tuple[list[ChannelEstimate], object]:
+    """Identify one window of C channels.
+
+    y: (C, N) displacement [m] of C real channels (a complex array is the whirl signal x + j y);
+    angle: (N,) shaft angle [rad] or None (then no harmonic regressors: plain AR);
+    config: the estimator; state: what the previous call for the same channels returned (None on
+    the first window); transient_start: this window begins a new startup/coastdown, and with
+    ``config.reset_on_transient`` the statistics are cleared first.
+
+    Returns one ChannelEstimate per channel and the new opaque state to pass with the next window.
+    A bad channel gives ok=False with a reason; it never raises for the other channels. Raises
+    ValueError only for malformed arguments (y not 2-D, angle of the wrong length, fs <= 0, a state
+    of another channel set).
+    """
+    y = np.asarray(y)
+    if y.ndim == 1:
+        y = y[None, :]
+    if y.ndim != 2:
+        raise ValueError(f"y must be (channels, samples), got shape {y.shape}")
+    if not (np.isfinite(fs) and fs > 0):
+        raise ValueError(f"fs must be a positive number, got {fs}")
+    C, N = y.shape
+    is_complex = np.iscomplexobj(y)
+    y = y.astype(np.complex128 if is_complex else np.float64, copy=False)
+    if angle is not None:
+        angle = np.asarray(angle, float)
+        if angle.shape != (N,):
+            raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
+    cfg = config
+
+    st: IdentState
+    if state is None:
+        st = _new_state(config, fs, C, is_complex)
+    else:
+        if not isinstance(state, IdentState):
+            raise ValueError("state must be the object returned by a previous identify_window call")
+        if state.channels != C or state.complex_ != is_complex or state.config != config or state.fs != fs:
+            raise ValueError("state belongs to another channel set or configuration")
+        st = state
+    if transient_start and cfg.reset_on_transient:
+        rls.reset_channels(st.ewls, np.ones(C, bool))
+        for tr in st.trackers:
+            tr.reset()
+
+    good, reasons = _screen(y)
+    row_ok = None
+    n_exo = st.ewls.n_exo
+    if cfg.harmonics > 0:
+        if angle is None:
+            x = np.zeros((N, n_exo))
+            if cfg.intercept:
+                x[:, 0] = 1.0
+            # harmonic columns are zero in this window; they only stay identifiable through
+            # earlier windows, otherwise solve() reports them singular
+        else:
+            a_ok = np.isfinite(angle)
+            row_ok = a_ok if not a_ok.all() else None
+            x = rls.exogenous(np.where(a_ok, angle, 0.0), N, cfg.harmonics, cfg.intercept)
+    else:
+        x = rls.exogenous(None, N, 0, cfg.intercept)
+    rls.update(st.ewls, y, x, good=good, row_ok=row_ok)
+    st.windows += 1
+    speed = _speed_rpm(angle, fs)
+
+    from service.ident.order import select_order
+
+    if cfg.order == "auto":
+        orders, crit = select_order(st.ewls, cfg.criterion, max_order=cfg.max_order)
+    else:
+        orders = np.full(C, int(cfg.order))
+    out: list[ChannelEstimate] = []
+    for q in np.unique(orders):
+        sel = np.flatnonzero(orders == q)
+        sol = rls.solve(st.ewls, order=int(q))
+        _emit(out, sel, sol, int(q), st, cfg, fs, speed, good, reasons)
+    out_sorted = [None] * C
+    for c, est in out:
+        out_sorted[c] = est
+    return out_sorted, st
+
+
+def _emit(out, sel, sol, q, st, cfg, fs, speed, good, reasons):
+    phi = sol.theta[:, :q]
+    covphi = sol.cov[:, :q, :q]
+    ok = sol.ok.copy()
+    z = pm.ar_roots(np.where(np.isfinite(phi), phi, 0)[sel]) if q else np.zeros((sel.size, 0), complex)
+    cz = pm.root_covariance(z, np.where(np.isfinite(phi), phi, 0)[sel], np.nan_to_num(covphi[sel]))
+    f, zeta = pm.z_to_fzeta(z, fs)
+    cfz = pm.fzeta_covariance(z, cz, fs)
+    f_rot = speed / 60.0 if np.isfinite(speed) else np.nan
+    for i, c in enumerate(sel):
+        reason = reasons[c] if not good[c] else None
+        if not good[c] or not ok[c]:
+            out.append((c, ChannelEstimate(ok=False, reason=reason or sol.reason[c], order=q, poles=[],
+                                           speed_rpm=speed)))
+            continue
+        zc = z[i]
+        if st.complex_:
+            keep = np.flatnonzero(zc.imag != 0)
+        else:
+            keep = np.flatnonzero(zc.imag > 0)
+        real = [complex(v) for v in zc[zc.imag == 0]] if not st.complex_ else []
+        cand = []
+        for j in keep:
+            czj, cfj = cz[i, j], cfz[i, j]
+            fsd = float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan")
+            zsd = float(np.sqrt(cfj[1, 1])) if cfj[1, 1] >= 0 else float("nan")
+            cand.append(dict(f_hz=float(f[i, j]), zeta=float(zeta[i, j]), re=float(zc[j].real),
+                             im=float(zc[j].imag), f_sd=fsd, zeta_sd=zsd, cov_z=czj, cov_fz=cfj))
+        if cfg.track:
+            modes, harmonic = st.trackers[c].assign(cand, f_rot, cfg.harmonic_tol, cfg.sigma)
+        else:
+            modes = list(range(len(cand)))
+            harmonic = [0] * len(cand)
+        plist = [
+            Pole.model_construct(mode=int(m), harmonic=int(h), f_hz=d["f_hz"], zeta=d["zeta"], re=d["re"],
+                                 im=d["im"], f_sd=d["f_sd"], zeta_sd=d["zeta_sd"],
+                                 cov_z=d["cov_z"].tolist(), cov_fz=d["cov_fz"].tolist())
+            for d, m, h in zip(cand, modes, harmonic)
+        ]
+        plist.sort(key=lambda p_: p_.f_hz)
+        out.append((c, ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
+                                       sigma2=float(sol.sigma2[c]), speed_rpm=speed,
+                                       theta=sol.theta[c].copy())))

@@ -1,0 +1,265 @@
+"""Exponentially weighted recursive least squares for AR / ARX, as per-window sufficient statistics.
+
+Model for one channel (``p`` lags, ``E`` exogenous regressors ``x_t``):
+
+    y_t = sum_{k=1..p} phi_k y_{t-k} + sum_e theta_e x_{t,e} + e_t,   e_t white, variance sigma^2
+
+The state holds the weighted Gram matrix of the augmented regressor ``z_t = [y_{t-1..t-p}, x_t, y_t]``
+
+    R_n  = sum_{t<=n} lambda^(n-t)     z_t^* z_t^T      (lambda-weighted)
+    R2_n = sum_{t<=n} lambda^(2(n-t))  z_t^* z_t^T      (lambda^2-weighted, for the sandwich)
+
+A window of N samples updates ``R <- lambda^N R + sum_j lambda^(N-1-j) z_j^* z_j^T`` (and R2 with
+lambda^2): exactly the exponentially weighted least-squares problem over the whole record, with no
+per-sample covariance recursion to drift (textbook RLS loses symmetry/positivity by round-off; this
+form cannot, and it vectorises over channels as batched matrix products).
+
+Solution (``A = R[:n,:n]``, ``b = R[:n,n]``, ``A2 = R2[:n,:n]``, ``w`` the weights):
+
+    theta   = A^-1 b
+    SSR     = R[n,n] - b^H theta                      (weighted residual sum of squares)
+    sigma^2 = SSR / (sum w - tr(A^-1 A2))             (unbiased for fixed regressors)
+    Cov     = sigma^2 A^-1 A2 A^-1                    (sandwich; = sigma^2 A^-1 when lambda = 1)
+
+``sigma^2 A^-1`` alone would overstate the variance by about ``(1+lambda)/(1-lambda)`` vs
+``1/(1-lambda)`` samples of memory, i.e. ~2x (design.md section 2).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["EwlsState", "new_state", "exogenous", "update", "solve", "Solution", "reset_channels"]
+
+
+@dataclass
+class EwlsState:
+    """Sufficient statistics of C channels. Column order of R: lags 1..p, exogenous, y."""
+
+    p: int                 # lags held (the maximum order)
+    n_exo: int             # exogenous regressors
+    lam: float
+    R: np.ndarray          # (C, m, m), m = p + n_exo + 1
+    R2: np.ndarray | None  # (C, m, m), None when lam == 1 (then R2 == R)
+    sw: np.ndarray         # (C,) sum of weights
+    sw2: np.ndarray        # (C,) sum of squared weights
+    rows: np.ndarray       # (C,) int, regression rows accumulated since the last reset
+    tail: np.ndarray       # (C, p) last p samples (lags for the next window)
+    tail_ok: np.ndarray    # (C,) bool: tail continues into the next window
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def channels(self) -> int:
+        return self.R.shape[0]
+
+
+def new_state(channels: int, p: int, n_exo: int, lam: float, dtype=np.float64) -> EwlsState:
+    """An empty state for ``channels`` channels (all statistics zero, no lag history)."""
+    if not (0.0 < lam <= 1.0):
+        raise ValueError(f"forgetting factor must be in (0, 1], got {lam}")
+    if p < 0 or n_exo < 0:
+        raise ValueError("order and exogenous count must be >= 0")
+    m = p + n_exo + 1
+    z = np.zeros((channels, m, m), dtype=dtype)
+    return EwlsState(
+        p=p, n_exo=n_exo, lam=float(lam), R=z, R2=None if lam == 1.0 else z.copy(),
+        sw=np.zeros(channels), sw2=np.zeros(channels), rows=np.zeros(channels, dtype=np.int64),
+        tail=np.zeros((channels, p), dtype=dtype), tail_ok=np.zeros(channels, dtype=bool),
+    )
+
+
+def reset_channels(state: EwlsState, which: np.ndarray) -> None:
+    """Forget everything for the channels selected by the boolean mask ``which`` (in place)."""
+    which = np.asarray(which, bool)
+    state.R[which] = 0
+    if state.R2 is not None:
+        state.R2[which] = 0
+    state.sw[which] = 0
+    state.sw2[which] = 0
+    state.rows[which] = 0
+    state.tail[which] = 0
+    state.tail_ok[which] = False
+
+
+def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool) -> np.ndarray:
+    """Exogenous regressors ``(n, E)``: ``[1]`` if intercept, then ``cos(k angle), sin(k angle)``
+    for k = 1..harmonics. angle [rad] per sample (required when harmonics > 0)."""
+    cols = []
+    if intercept:
+        cols.append(np.ones(n))
+    if harmonics > 0:
+        if angle is None:
+            raise ValueError("harmonic regressors need the shaft angle")
+        a = np.asarray(angle, float)
+        for k in range(1, harmonics + 1):
+            cols.append(np.cos(k * a))
+            cols.append(np.sin(k * a))
+    if not cols:
+        return np.zeros((n, 0))
+    return np.stack(cols, axis=1)
+
+
+def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | None = None,
+           row_ok: np.ndarray | None = None) -> None:
+    """Add one window to the state, in place.
+
+    y: ``(C, N)`` samples (real or complex, as the state), x: ``(N, E)`` exogenous regressors shared
+    by all channels, good: ``(C,)`` channels to update (others are left untouched except that their
+    lag history is broken), row_ok: ``(N,)`` rows to use (e.g. where the shaft angle is known).
+    """
+    C, N = y.shape
+    p, E = state.p, state.n_exo
+    if x.shape != (N, E):
+        raise ValueError(f"exogenous regressors must be ({N}, {E}), got {x.shape}")
+    good = np.ones(C, bool) if good is None else np.asarray(good, bool)
+    lam = state.lam
+    yy = np.where(good[:, None], y, 0).astype(state.R.dtype, copy=False)
+    ext = np.concatenate([state.tail, yy], axis=1)           # (C, p + N)
+    # rows j of the window: w_j = lam^(N-1-j); masked rows (no lag history, unknown angle) get 0
+    w = lam ** np.arange(N - 1, -1, -1, dtype=float) if lam != 1.0 else np.ones(N)
+    if row_ok is not None:
+        w = w * np.asarray(row_ok, bool)
+    # offset o = 0..p of the sliding view is lag p - o; the last (o = p) is y_t itself
+    Y = np.lib.stride_tricks.sliding_window_view(ext, N, axis=1)  # (C, p+1, N) view, no copy
+    head = ~state.tail_ok & good                                  # channels without lag history
+    cw = np.broadcast_to(w, (C, N)).copy()
+    if p > 0 and head.any():
+        cw[head, :p] = 0.0
+    cw[~good] = 0.0
+
+    def gram(weight):
+        sq = np.sqrt(weight) if weight is not None else None
+        Ys = Y * sq[:, None, :]
+        YY = np.conj(Ys) @ np.swapaxes(Ys, 1, 2)                    # (C, p+1, p+1)
+        if E:
+            Xs = x[None, :, :] * sq[:, :, None]                   # (C, N, E)
+            YX = np.conj(Ys) @ Xs                                 # (C, p+1, E)
+            XX = np.swapaxes(Xs, 1, 2) @ Xs                       # (C, E, E)
+        else:
+            YX = np.zeros((C, p + 1, 0), dtype=YY.dtype)
+            XX = np.zeros((C, 0, 0))
+        return YY, YX, XX
+
+    def assemble(YY, YX, XX):
+        # reorder to [lag 1..p, exo, y]
+        m = p + E + 1
+        out = np.empty((C, m, m), dtype=state.R.dtype)
+        lag_idx = np.r_[np.arange(p - 1, -1, -1), p]  # offsets for lag1..lagp, then y
+        L = YY[:, lag_idx][:, :, lag_idx]
+        out[:, :p, :p] = L[:, :p, :p]
+        out[:, :p, m - 1] = L[:, :p, p]
+        out[:, m - 1, :p] = L[:, p, :p]
+        out[:, m - 1, m - 1] = L[:, p, p]
+        if E:
+            YXr = YX[:, lag_idx]
+            out[:, :p, p:p + E] = YXr[:, :p]
+            out[:, m - 1, p:p + E] = YXr[:, p]
+            out[:, p:p + E, :p] = np.conj(np.swapaxes(YXr[:, :p], 1, 2))
+            out[:, p:p + E, m - 1] = np.conj(YXr[:, p])
+            out[:, p:p + E, p:p + E] = XX
+        return out
+
+    dec = np.where(good, lam ** N, 1.0)
+    Rw = assemble(*gram(cw))
+    state.R *= dec[:, None, None]
+    state.R += Rw
+    if state.R2 is not None:
+        state.R2 *= (dec**2)[:, None, None]
+        state.R2 += assemble(*gram(cw * cw))
+    state.sw = state.sw * dec + cw.sum(axis=1)
+    state.sw2 = state.sw2 * dec**2 + (cw * cw).sum(axis=1)
+    state.rows = state.rows + (cw > 0).sum(axis=1)
+    if p > 0:
+        if N >= p:
+            state.tail = np.where(good[:, None], yy[:, N - p:], state.tail)
+        else:
+            state.tail = np.where(good[:, None], ext[:, -p:], state.tail)
+    # a window that was skipped breaks the lag history; a too-short window continues it only
+    # when the tail was already valid
+    state.tail_ok = good & (state.tail_ok | (N >= p))
+
+
+@dataclass
+class Solution:
+    """Least-squares solution for every channel (arrays over C)."""
+
+    theta: np.ndarray    # (C, n)  [phi_1..phi_q, exogenous]
+    cov: np.ndarray      # (C, n, n)
+    sigma2: np.ndarray   # (C,)
+    dof: np.ndarray      # (C,) effective residual degrees of freedom
+    ok: np.ndarray       # (C,) bool
+    reason: list         # (C,) str | None
+
+
+def _select(M: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    return M[:, idx][:, :, idx]
+
+
+def solve(state: EwlsState, order: int | None = None, min_rows: int | None = None,
+          rcond: float = 1e-12) -> Solution:
+    """Solve the weighted normal equations for AR order ``order`` (<= state.p, default state.p).
+
+    Channels whose normal matrix is singular or ill-conditioned (``rcond`` on the diagonally scaled
+    matrix), or that have too few rows (fewer than ``min_rows``, default ``2 n``), come back with
+    ``ok = False`` and a reason; their theta/cov are nan.
+    """
+    q = state.p if order is None else int(order)
+    if not 0 <= q <= state.p:
+        raise ValueError(f"order {q} outside 0..{state.p}")
+    p, E = state.p, state.n_exo
+    m = p + E + 1
+    idx = np.r_[np.arange(q), np.arange(p, p + E)].astype(int)
+    n = idx.size
+    C = state.channels
+    A = _select(state.R, idx)
+    b = state.R[:, idx, m - 1]
+    syy = state.R[:, m - 1, m - 1].real
+    A2 = A if state.R2 is None else _select(state.R2, idx)
+    min_rows = 2 * n + 1 if min_rows is None else min_rows
+    reason: list = [None] * C
+    ok = np.ones(C, bool)
+    short = state.rows < max(min_rows, n + 1)
+    d = np.sqrt(np.abs(np.einsum("cii->ci", A).real))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_d = np.where(d > 0, 1.0 / d, 0.0)
+    As = A * inv_d[:, :, None] * inv_d[:, None, :]
+    if n:
+        ev = np.linalg.eigvalsh(np.where(np.isfinite(As), As, 0))
+        singular = ~(ev[:, 0] > rcond * np.maximum(ev[:, -1], 1e-300)) | (d == 0).any(axis=1)
+    else:
+        singular = np.zeros(C, bool)
+    bad = short | singular | ~np.isfinite(syy)
+    ok &= ~bad
+    eye = np.eye(n)
+    Asafe = np.where(bad[:, None, None], eye, As)
+    # scaled solve: A = D As D -> A^-1 = D^-1 As^-1 D^-1
+    Ainv_s = np.linalg.inv(Asafe) if n else np.zeros((C, 0, 0))
+    Ainv = Ainv_s * inv_d[:, :, None] * inv_d[:, None, :]
+    theta = np.einsum("cij,cj->ci", Ainv, b)
+    ssr = syy - np.einsum("ci,ci->c", np.conj(b), theta).real
+    if state.R2 is None:
+        tr = np.full(C, float(n))
+        sand = Ainv
+    else:
+        sand = Ainv @ A2 @ Ainv
+        tr = np.einsum("cij,cji->c", Ainv, A2).real
+    dof = state.sw - tr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma2 = np.where(dof > 0, np.maximum(ssr, 0.0) / dof, np.nan)
+    cov = sigma2[:, None, None] * sand
+    nodof = ~(dof > 0)
+    for c in np.flatnonzero(~ok | nodof):
+        if short[c]:
+            reason[c] = f"too few samples: {int(state.rows[c])} regression rows, need >= {max(min_rows, n + 1)}"
+        elif singular[c]:
+            reason[c] = "singular regressors (constant or degenerate signal)"
+        elif not np.isfinite(syy[c]):
+            reason[c] = "non-finite statistics"
+        else:
+            reason[c] = "no residual degrees of freedom"
+    ok &= ~nodof
+    theta[~ok] = np.nan
+    cov[~ok] = np.nan
+    sigma2 = np.where(ok, sigma2, np.nan)
+    return Solution(theta=theta, cov=cov, sigma2=sigma2, dof=dof, ok=ok, reason=reason)
