@@ -1,0 +1,92 @@
+# PoleWatch at plant scale: one Zenoh router, PostgreSQL, the API, two workers sharded by key
+# expression, and simulated edge agents. Host ports are published on 127.0.0.1 only.
+# Validated against the compose specification by tests/deploy/test_compose.py (no daemon runs here).
+name: polewatch
+
+x-db-url: &db_url "postgresql+psycopg://polewatch:polewatch@postgres:5432/polewatch"
+
+services:
+  zenoh:
+    image: eclipse/zenoh:1.10.2
+    command: ["--no-multicast-scouting", "--listen", "tcp/0.0.0.0:7447"]
+    ports:
+      - "127.0.0.1:7447:7447"
+    restart: unless-stopped
+
+  postgres:
+    image: postgres:15
+    environment:
+      POSTGRES_USER: polewatch
+      POSTGRES_PASSWORD: polewatch
+      POSTGRES_DB: polewatch
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U polewatch -d polewatch"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+    restart: unless-stopped
+
+  api:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.api
+    command: ["--db", *db_url, "--connect", "tcp/zenoh:7447"]
+    ports:
+      - "127.0.0.1:8000:8000"
+    depends_on:
+      postgres:
+        condition: service_healthy
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+
+  worker-a:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.worker
+    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-a/**"]
+    depends_on:
+      postgres:
+        condition: service_healthy
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+
+  worker-b:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.worker
+    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-b/**"]
+    depends_on:
+      postgres:
+        condition: service_healthy
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+
+  edge-a1:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.edge
+    command: ["--site", "site-a", "--machine", "fan-1", "--connect", "tcp/zenoh:7447"]
+    volumes:
+      - edge-a1-buffer:/var/lib/polewatch
+    depends_on: [zenoh]
+    restart: unless-stopped
+
+  edge-b1:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.edge
+    command: ["--site", "site-b", "--machine", "pump-1", "--connect", "tcp/zenoh:7447"]
+    volumes:
+      - edge-b1-buffer:/var/lib/polewatch
+    depends_on: [zenoh]
+    restart: unless-stopped
+
+volumes:
+  pgdata:
+  edge-a1-buffer:
+  edge-b1-buffer:

@@ -1,0 +1,73 @@
+"""docker-compose.yml and the Dockerfiles, checked without a Docker daemon."""
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_compose_file_follows_the_compose_specification(compose):
+    schema_file = resources.files("check_jsonschema.builtin_schemas.vendor") / "compose-spec.json"
+    schema = json.loads(schema_file.read_text())
+    jsonschema.validate(compose, schema)
+
+
+def test_compose_has_the_plant_topology(compose):
+    services = compose["services"]
+    assert services["zenoh"]["image"].startswith("eclipse/zenoh")
+    assert services["postgres"]["image"].startswith("postgres")
+    workers = {n: s for n, s in services.items() if s.get("build", {}).get("dockerfile") == "docker/Dockerfile.worker"}
+    assert len(workers) >= 2
+    shards = [s["command"][s["command"].index("--keys") + 1] for s in workers.values()]
+    assert len(set(shards)) == len(shards), "workers must serve disjoint slices"
+    assert any(s.get("build", {}).get("dockerfile") == "docker/Dockerfile.edge" for s in services.values())
+
+
+def test_published_ports_are_loopback_only(compose):
+    for name, svc in compose["services"].items():
+        for port in svc.get("ports", []):
+            assert str(port).startswith("127.0.0.1:"), f"{name} publishes {port} beyond loopback"
+
+
+def test_dockerfiles_install_the_project_like_make():
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    packages = {p.rstrip("*") for p in pyproject["tool"]["setuptools"]["packages"]["find"]["include"]}
+    makefile = (ROOT / "Makefile").read_text()
+    assert "pip install -q -e '.[test]'" in makefile
+    for role in ("api", "worker", "edge"):
+        text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
+        copied = set(re.findall(r"^COPY (\w+) \./\1$", text, flags=re.M))
+        assert copied == packages, f"Dockerfile.{role} copies {copied}, pyproject packages {packages}"
+        assert "pip install --no-cache-dir ." in text
+        entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
+        assert entry[0] == "polewatch"
+
+
+def test_compose_commands_are_real_cli_commands(compose):
+    from typer.testing import CliRunner
+
+    from polewatch.cli import app
+
+    runner = CliRunner()
+    for role in ("api", "worker", "edge"):
+        text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
+        entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
+        result = runner.invoke(app, entry[1:2] + ["--help"])
+        assert result.exit_code == 0, f"`polewatch {entry[1]}` missing: {result.output}"
+        for svc in compose["services"].values():
+            if svc.get("build", {}).get("dockerfile") == f"docker/Dockerfile.{role}":
+                for opt in (c for c in svc["command"] if c.startswith("--")):
+                    assert opt in result.output, f"`polewatch {entry[1]}` has no option {opt}"
