@@ -1,0 +1,73 @@
+"""Engines, schema migration and sessions.
+
+    engine = make_engine("sqlite:///var/polewatch.db")   # or "postgresql+psycopg://user@host/db"
+    init_db(engine)                                      # alembic upgrade head
+    Session = session_factory(engine)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+MIGRATIONS = Path(__file__).resolve().parent / "migrations"
+SQLITE_BUSY_TIMEOUT_MS = 30_000
+
+
+def make_engine(url: str, **kwargs) -> Engine:
+    """An engine for ``url``: SQLite (WAL, foreign keys, busy timeout) or PostgreSQL via psycopg 3.
+
+    ``postgresql://`` and ``postgres://`` URLs are mapped to the psycopg 3 driver.
+    """
+    if not isinstance(url, str) or not url:
+        raise ValueError(f"database url must be a non-empty string, got {url!r}")
+    if url.startswith("postgres://"):
+        url = "postgresql+psycopg://" + url[len("postgres://") :]
+    elif url.startswith("postgresql://"):
+        url = "postgresql+psycopg://" + url[len("postgresql://") :]
+    if url.startswith("sqlite"):
+        if url not in ("sqlite://", "sqlite:///:memory:"):
+            path = url.split(":///", 1)[-1].split("?", 1)[0]
+            if path:
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+        kwargs.setdefault("connect_args", {}).setdefault("timeout", SQLITE_BUSY_TIMEOUT_MS / 1000)
+        engine = create_engine(url, **kwargs)
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+            cur.execute("PRAGMA synchronous=NORMAL")  # safe with WAL; a crash loses at most the last commits
+            cur.close()
+
+        return engine
+    if url.startswith("postgresql+psycopg://"):
+        kwargs.setdefault("pool_pre_ping", True)
+        return create_engine(url, **kwargs)
+    raise ValueError(f"unsupported database url {url.split('://')[0]!r}: use sqlite:/// or postgresql+psycopg://")
+
+
+def alembic_config(engine: Engine) -> Config:
+    """An alembic Config pointing at the packaged migrations, no alembic.ini needed."""
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS))
+    cfg.set_main_option("sqlalchemy.url", engine.url.render_as_string(hide_password=False))
+    return cfg
+
+
+def init_db(engine: Engine, revision: str = "head") -> None:
+    """Bring the schema to ``revision`` (alembic upgrade) on ``engine``."""
+    cfg = alembic_config(engine)
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, revision)
+
+
+def session_factory(engine: Engine) -> sessionmaker[Session]:
+    """Sessions that keep attribute values after commit (handy for returning rows from the API)."""
+    return sessionmaker(bind=engine, expire_on_commit=False)

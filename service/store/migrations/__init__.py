@@ -1,0 +1,1 @@
+"""Alembic migrations of the pole store (run through :func:`service.store.db.init_db`)."""

@@ -1,0 +1,302 @@
+"""SQLAlchemy 2 models of the pole store.
+
+Times: high-volume rows (windows, poles, mode tracks, runs) keep UTC nanoseconds since the epoch as
+BIGINT (``*_ns``), exactly what the wire carries, so SQLite and PostgreSQL compare and index them the
+same way and the PostgreSQL pole table can be range-partitioned on an integer. Human-facing rows
+(alarms, audit, reports, tokens) use :class:`UTCDateTime`, timezone-aware UTC in and out.
+
+Units: Hz, damping ratio [-], z-plane coordinates, rpm only in ``speed_rpm`` (labelled).
+
+The schema itself is created by the alembic migrations in ``service/store/migrations``; on
+PostgreSQL the ``poles`` table is partitioned by range of ``t_ns`` there (see the migration), which
+these models do not need to know.
+"""
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
+
+# SQLite only auto-numbers an "INTEGER PRIMARY KEY"; PostgreSQL gets 64-bit ids.
+BigId = BigInteger().with_variant(Integer, "sqlite")
+
+ROLES = ("viewer", "operator", "engineer", "admin")
+
+
+class UTCDateTime(TypeDecorator):
+    """Timezone-aware UTC datetimes on every backend (SQLite stores them naive, in UTC)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError(f"naive datetime {value!r}: PoleWatch stores UTC-aware times only")
+        value = value.astimezone(timezone.utc)
+        return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
+
+    def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON, datetime: UTCDateTime}
+
+
+class Site(Base):
+    __tablename__ = "sites"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    machines: Mapped[list["Machine"]] = relationship(back_populates="site")
+
+
+class Machine(Base):
+    __tablename__ = "machines"
+    __table_args__ = (UniqueConstraint("site_id", "name", name="uq_machines_site_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    site_id: Mapped[int] = mapped_column(ForeignKey("sites.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(64))
+    type: Mapped[str | None] = mapped_column(String(64), default=None)
+    site: Mapped[Site] = relationship(back_populates="machines")
+    points: Mapped[list["Point"]] = relationship(back_populates="machine")
+
+
+class Point(Base):
+    """A measurement point (probe pair) on a machine."""
+
+    __tablename__ = "points"
+    __table_args__ = (UniqueConstraint("machine_id", "name", name="uq_points_machine_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(64))
+    machine: Mapped[Machine] = relationship(back_populates="points")
+
+
+class Run(Base):
+    """A transient (startup, coastdown) named by the edge's ``run_id``."""
+
+    __tablename__ = "runs"
+    __table_args__ = (UniqueConstraint("machine_id", "run_key", name="uq_runs_machine_key"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    run_key: Mapped[str] = mapped_column(String(128))
+    state: Mapped[str] = mapped_column(String(16))
+    t_start_ns: Mapped[int] = mapped_column(BigInteger)
+    t_end_ns: Mapped[int] = mapped_column(BigInteger)
+    rpm_min: Mapped[float] = mapped_column(Float)
+    rpm_max: Mapped[float] = mapped_column(Float)
+
+
+class Window(Base):
+    __tablename__ = "windows"
+    __table_args__ = (
+        UniqueConstraint("point_id", "seq", name="uq_windows_point_seq"),
+        Index("ix_windows_t0", "t0_ns"),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    point_id: Mapped[int] = mapped_column(ForeignKey("points.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(BigInteger)
+    t0_ns: Mapped[int] = mapped_column(BigInteger)
+    t1_ns: Mapped[int] = mapped_column(BigInteger)
+    speed_rpm: Mapped[float] = mapped_column(Float)
+    state: Mapped[str] = mapped_column(String(16))
+    quality: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    ok: Mapped[bool] = mapped_column(Boolean)
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+
+
+class Pole(Base):
+    """One pole of one channel of one window; machine, point, time and speed are copied from the
+    window so history and fleet queries never join. Covariances are symmetric 2x2, kept as their
+    three distinct entries."""
+
+    __tablename__ = "poles"
+    __table_args__ = (
+        Index("ix_poles_machine_point_t", "machine_id", "point_id", "t_ns", postgresql_include=["f_hz", "zeta"]),
+        Index("ix_poles_t", "t_ns", postgresql_using="brin"),
+        Index("ix_poles_mode_zeta_t", "mode", "zeta", "t_ns", postgresql_include=["machine_id", "ok"]),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    window_id: Mapped[int] = mapped_column(BigInteger)  # no FK: keeps bulk loads and partitions cheap
+    machine_id: Mapped[int] = mapped_column(Integer)
+    point_id: Mapped[int] = mapped_column(Integer)
+    t_ns: Mapped[int] = mapped_column(BigInteger)
+    speed_rpm: Mapped[float] = mapped_column(Float)
+    ok: Mapped[bool] = mapped_column(Boolean)
+    channel: Mapped[str] = mapped_column(String(16))
+    mode: Mapped[int] = mapped_column(Integer)
+    f_hz: Mapped[float] = mapped_column(Float)
+    zeta: Mapped[float] = mapped_column(Float)
+    re: Mapped[float] = mapped_column(Float)
+    im: Mapped[float] = mapped_column(Float)
+    f_sd: Mapped[float] = mapped_column(Float)
+    zeta_sd: Mapped[float] = mapped_column(Float)
+    harmonic: Mapped[int] = mapped_column(Integer, default=0)
+    cov_z_rr: Mapped[float] = mapped_column(Float)
+    cov_z_ri: Mapped[float] = mapped_column(Float)
+    cov_z_ii: Mapped[float] = mapped_column(Float)
+    cov_fz_ff: Mapped[float] = mapped_column(Float)
+    cov_fz_fz: Mapped[float] = mapped_column(Float)
+    cov_fz_zz: Mapped[float] = mapped_column(Float)
+
+
+class ModeTrack(Base):
+    """Summary of one tracked mode of one channel: first/last sight and running means."""
+
+    __tablename__ = "mode_tracks"
+    __table_args__ = (UniqueConstraint("point_id", "channel", "mode", name="uq_mode_tracks_point_channel_mode"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    point_id: Mapped[int] = mapped_column(ForeignKey("points.id", ondelete="CASCADE"))
+    channel: Mapped[str] = mapped_column(String(16))
+    mode: Mapped[int] = mapped_column(Integer)
+    label: Mapped[str | None] = mapped_column(String(64), default=None)
+    harmonic: Mapped[int] = mapped_column(Integer, default=0)
+    first_t_ns: Mapped[int] = mapped_column(BigInteger)
+    last_t_ns: Mapped[int] = mapped_column(BigInteger)
+    n: Mapped[int] = mapped_column(Integer)
+    f_sum: Mapped[float] = mapped_column(Float)
+    zeta_sum: Mapped[float] = mapped_column(Float)
+
+
+class AlarmRule(Base):
+    """An alarm rule; ``spec`` is a validated :class:`schemas.alarms.RuleSpec` as JSON.
+    ``machine_id`` NULL means every machine."""
+
+    __tablename__ = "alarm_rules"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int | None] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"), default=None)
+    name: Mapped[str] = mapped_column(String(128))
+    kind: Mapped[str] = mapped_column(String(32))
+    enabled: Mapped[bool] = mapped_column(Boolean, default=True)
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class Alarm(Base):
+    """The live ISA-18.2 state of one rule on one source (point/channel)."""
+
+    __tablename__ = "alarms"
+    __table_args__ = (
+        UniqueConstraint("rule_id", "point_id", "channel", name="uq_alarms_rule_source"),
+        Index("ix_alarms_machine_state", "machine_id", "state"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rule_id: Mapped[int] = mapped_column(ForeignKey("alarm_rules.id", ondelete="CASCADE"))
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    point_id: Mapped[int] = mapped_column(ForeignKey("points.id", ondelete="CASCADE"))
+    channel: Mapped[str] = mapped_column(String(16))
+    state: Mapped[str] = mapped_column(String(24))
+    level: Mapped[str | None] = mapped_column(String(8), default=None)
+    condition: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # debounce + rule memory
+    value: Mapped[float | None] = mapped_column(Float, default=None)
+    class_name: Mapped[str | None] = mapped_column(String(128), default=None)
+    shelved_until: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    active_since: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    acked_by: Mapped[str | None] = mapped_column(String(128), default=None)
+    acked_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class AlarmEvent(Base):
+    """Audit trail: one row per alarm transition. ``id`` is the event cursor (SSE id)."""
+
+    __tablename__ = "alarm_events"
+    __table_args__ = (Index("ix_alarm_events_alarm", "alarm_id"), Index("ix_alarm_events_machine", "machine_id", "id"))
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    alarm_id: Mapped[int] = mapped_column(ForeignKey("alarms.id", ondelete="CASCADE"))
+    rule_id: Mapped[int] = mapped_column(Integer)
+    machine_id: Mapped[int] = mapped_column(Integer)
+    t: Mapped[datetime] = mapped_column(UTCDateTime)
+    event: Mapped[str] = mapped_column(String(24))
+    from_state: Mapped[str] = mapped_column(String(24))
+    to_state: Mapped[str] = mapped_column(String(24))
+    level: Mapped[str | None] = mapped_column(String(8), default=None)
+    value: Mapped[float | None] = mapped_column(Float, default=None)
+    class_name: Mapped[str | None] = mapped_column(String(128), default=None)
+    user: Mapped[str | None] = mapped_column(String(128), default=None)
+    comment: Mapped[str | None] = mapped_column(Text, default=None)
+    message: Mapped[str] = mapped_column(Text, default="")
+
+
+class ReferenceClassRow(Base):
+    """A reference class (healthy or named fault) in the :class:`schemas.classes.ReferenceClass`
+    format. ``machine_id`` NULL: a fleet-wide class."""
+
+    __tablename__ = "reference_classes"
+    __table_args__ = (UniqueConstraint("machine_id", "name", name="uq_reference_classes_machine_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int | None] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"), default=None)
+    name: Mapped[str] = mapped_column(String(128))
+    features: Mapped[list[Any]] = mapped_column(JSON)
+    mean: Mapped[list[Any]] = mapped_column(JSON)
+    cov: Mapped[list[Any]] = mapped_column(JSON)
+    n: Mapped[int] = mapped_column(Integer)
+    source: Mapped[str] = mapped_column(String(256))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class DiagnosisReport(Base):
+    __tablename__ = "diagnosis_reports"
+    __table_args__ = (Index("ix_diagnosis_reports_machine", "machine_id", "created_at"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    kind: Mapped[str] = mapped_column(String(32))
+    cause: Mapped[str | None] = mapped_column(String(128), default=None)
+    summary: Mapped[str] = mapped_column(Text, default="")
+    body: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+class ApiToken(Base):
+    """API tokens, stored hashed (the API owns hashing and checking)."""
+
+    __tablename__ = "api_tokens"
+    __table_args__ = (CheckConstraint("role IN ('viewer','operator','engineer','admin')", name="ck_api_tokens_role"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(128))
+    token_hash: Mapped[str] = mapped_column(String(128), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    last_used_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)

@@ -1,0 +1,364 @@
+"""Repository: plain functions over a Session. None of them commits; the caller does (the worker
+commits after ``save_window`` and ``service.alarms.evaluate`` so a window and its alarms land together).
+
+Times are UTC nanoseconds since the epoch (int) or aware datetimes wherever a time is accepted.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+
+from sqlalchemy import and_, case, func, or_, select
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+from schemas.poles import PoleFrame
+from schemas.wire import INFORMATIONAL_FLAGS, WindowHeader
+from service.store import models as m
+from service.store.partitions import ensure_pole_partitions
+from service.store.records import MachineOut, PolePage, PoleRecord, ZetaBelowRow, ns_to_datetime, to_ns
+
+MAX_PAGE = 10_000
+
+
+def _insert(session: Session, table):  # noqa: ANN001, ANN202
+    """INSERT with ON CONFLICT support for the session's dialect."""
+    name = session.get_bind().dialect.name
+    if name == "postgresql":
+        return postgresql.insert(table)
+    if name == "sqlite":
+        return sqlite.insert(table)
+    raise ValueError(f"unsupported database dialect {name!r}")
+
+
+def _get_or_create(session: Session, model, **key) -> int:  # noqa: ANN001
+    """Id of the row with ``key`` (its unique columns), inserting it if absent; race-safe."""
+    where = [getattr(model, k) == v for k, v in key.items()]
+    found = session.execute(select(model.id).where(*where)).scalar_one_or_none()
+    if found is not None:
+        return found
+    session.execute(_insert(session, model).values(**key).on_conflict_do_nothing())
+    return session.execute(select(model.id).where(*where)).scalar_one()
+
+
+def ensure_point(session: Session, site: str, machine: str, point: str) -> tuple[int, int, int]:
+    """(site_id, machine_id, point_id), created on first sight."""
+    site_id = _get_or_create(session, m.Site, name=site)
+    machine_id = _get_or_create(session, m.Machine, site_id=site_id, name=machine)
+    point_id = _get_or_create(session, m.Point, machine_id=machine_id, name=point)
+    return site_id, machine_id, point_id
+
+
+def _check_frames(header: WindowHeader, frames: Sequence[PoleFrame]) -> None:
+    for fr in frames:
+        if (fr.site, fr.machine, fr.point, fr.seq) != (header.site, header.machine, header.point, header.seq):
+            raise ValueError(
+                f"pole frame {fr.site}/{fr.machine}/{fr.point}#{fr.seq} does not belong to window "
+                f"{header.site}/{header.machine}/{header.point}#{header.seq}")
+    channels = [fr.channel for fr in frames]
+    if len(set(channels)) != len(channels):
+        raise ValueError(f"duplicate channels in the pole frames of one window: {channels}")
+
+
+def _upsert_run(session: Session, header: WindowHeader, machine_id: int, t0: int, t1: int) -> int:
+    ins = _insert(session, m.Run).values(
+        machine_id=machine_id, run_key=header.run_id, state=header.state.value,
+        t_start_ns=t0, t_end_ns=t1, rpm_min=header.speed_rpm, rpm_max=header.speed_rpm)
+    ex = ins.excluded
+    stmt = ins.on_conflict_do_update(
+        index_elements=["machine_id", "run_key"],
+        set_={
+            "t_start_ns": case((ex.t_start_ns < m.Run.t_start_ns, ex.t_start_ns), else_=m.Run.t_start_ns),
+            "t_end_ns": case((ex.t_end_ns > m.Run.t_end_ns, ex.t_end_ns), else_=m.Run.t_end_ns),
+            "rpm_min": case((ex.rpm_min < m.Run.rpm_min, ex.rpm_min), else_=m.Run.rpm_min),
+            "rpm_max": case((ex.rpm_max > m.Run.rpm_max, ex.rpm_max), else_=m.Run.rpm_max),
+            "state": case((ex.t_end_ns >= m.Run.t_end_ns, ex.state), else_=m.Run.state),
+        },
+    ).returning(m.Run.id)
+    return session.execute(stmt).scalar_one()
+
+
+def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFrame]) -> bool:
+    """Store one window and its pole frames (one per channel); True if new.
+
+    Idempotent by (point, seq): a duplicate writes nothing and returns False. Site, machine and
+    point are created on first sight. Concurrent writers are safe: the window row goes in with
+    ON CONFLICT DO NOTHING on the unique (point_id, seq), so exactly one writer wins (a loser waits
+    on the winner's transaction and then sees the conflict).
+    """
+    _check_frames(header, frames)
+    _, machine_id, point_id = ensure_point(session, header.site, header.machine, header.point)
+    t0 = header.t0_ns
+    t1 = t0 + round(header.n / header.fs * 1e9)
+    run_id = _upsert_run(session, header, machine_id, t0, t1) if header.run_id else None
+    ok = header.ok
+    stmt = (
+        _insert(session, m.Window)
+        .values(point_id=point_id, seq=header.seq, t0_ns=t0, t1_ns=t1, speed_rpm=header.speed_rpm,
+                state=header.state.value, quality=[q.value for q in header.quality], ok=ok, run_id=run_id)
+        .on_conflict_do_nothing(index_elements=["point_id", "seq"])
+        .returning(m.Window.id)
+    )
+    window_id = session.execute(stmt).scalar_one_or_none()
+    if window_id is None:
+        return False
+    rows = []
+    for fr in frames:
+        fr_ok = ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
+        for p in fr.poles:
+            rows.append(dict(
+                window_id=window_id, machine_id=machine_id, point_id=point_id, t_ns=t0,
+                speed_rpm=header.speed_rpm, ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz,
+                zeta=p.zeta, re=p.re, im=p.im, f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic,
+                cov_z_rr=p.cov_z[0][0], cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1],
+                cov_fz_ff=p.cov_fz[0][0], cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
+    if rows:
+        ensure_pole_partitions(session, [t0])
+        session.execute(m.Pole.__table__.insert(), rows)
+        _update_tracks(session, machine_id, point_id, t0, rows)
+    return True
+
+
+def _update_tracks(session: Session, machine_id: int, point_id: int, t0: int, rows: list[dict]) -> None:
+    for r in rows:
+        ins = _insert(session, m.ModeTrack).values(
+            machine_id=machine_id, point_id=point_id, channel=r["channel"], mode=r["mode"],
+            harmonic=r["harmonic"], first_t_ns=t0, last_t_ns=t0, n=1, f_sum=r["f_hz"], zeta_sum=r["zeta"])
+        ex = ins.excluded
+        session.execute(ins.on_conflict_do_update(
+            index_elements=["point_id", "channel", "mode"],
+            set_={
+                "first_t_ns": case((ex.first_t_ns < m.ModeTrack.first_t_ns, ex.first_t_ns), else_=m.ModeTrack.first_t_ns),
+                "last_t_ns": case((ex.last_t_ns > m.ModeTrack.last_t_ns, ex.last_t_ns), else_=m.ModeTrack.last_t_ns),
+                "n": m.ModeTrack.n + 1,
+                "f_sum": m.ModeTrack.f_sum + ex.f_sum,
+                "zeta_sum": m.ModeTrack.zeta_sum + ex.zeta_sum,
+                "harmonic": ex.harmonic,
+            }))
+
+
+# ---------------------------------------------------------------------------------------------
+# machines
+
+
+def _machine_out(session: Session, rows) -> list[MachineOut]:  # noqa: ANN001
+    ids = [r.id for r in rows]
+    points: dict[int, list[str]] = {i: [] for i in ids}
+    last: dict[int, int] = {}
+    if ids:
+        for mid, name in session.execute(
+                select(m.Point.machine_id, m.Point.name).where(m.Point.machine_id.in_(ids)).order_by(m.Point.name)):
+            points[mid].append(name)
+        last = dict(session.execute(
+            select(m.ModeTrack.machine_id, func.max(m.ModeTrack.last_t_ns))
+            .where(m.ModeTrack.machine_id.in_(ids)).group_by(m.ModeTrack.machine_id)).all())
+    return [MachineOut(id=r.id, site=r.site, name=r.name, type=r.type, points=points[r.id], last_t_ns=last.get(r.id))
+            for r in rows]
+
+
+def _machine_select():  # noqa: ANN202
+    return select(m.Machine.id, m.Machine.name, m.Machine.type, m.Site.name.label("site")).join(m.Site)
+
+
+def list_machines(session: Session, *, site: str | None = None) -> list[MachineOut]:
+    """All machines (optionally of one site), ordered by site and name."""
+    q = _machine_select().order_by(m.Site.name, m.Machine.name)
+    if site is not None:
+        q = q.where(m.Site.name == site)
+    return _machine_out(session, session.execute(q).all())
+
+
+def get_machine(session: Session, machine_id: int) -> MachineOut | None:
+    rows = session.execute(_machine_select().where(m.Machine.id == machine_id)).all()
+    return _machine_out(session, rows)[0] if rows else None
+
+
+def find_machine(session: Session, site: str, machine: str) -> int | None:
+    """Machine id by (site, machine) names, or None."""
+    return session.execute(
+        select(m.Machine.id).join(m.Site).where(m.Site.name == site, m.Machine.name == machine)).scalar_one_or_none()
+
+
+def set_machine_type(session: Session, machine_id: int, type_: str | None) -> None:
+    machine = session.get(m.Machine, machine_id)
+    if machine is None:
+        raise LookupError(f"no machine with id {machine_id}")
+    machine.type = type_
+
+
+# ---------------------------------------------------------------------------------------------
+# pole queries
+
+
+def encode_cursor(t_ns: int, pole_id: int) -> str:
+    return f"{t_ns}.{pole_id}"
+
+
+def decode_cursor(cursor: str) -> tuple[int, int]:
+    try:
+        t_s, id_s = cursor.split(".")
+        return int(t_s), int(id_s)
+    except (AttributeError, ValueError):
+        raise ValueError(f"bad cursor {cursor!r}: pass back a next_cursor returned by a previous page") from None
+
+
+def _check_limit(limit: int) -> int:
+    if not isinstance(limit, int) or not 1 <= limit <= MAX_PAGE:
+        raise ValueError(f"limit must be an integer in 1..{MAX_PAGE}, got {limit!r}")
+    return limit
+
+
+def _pole_record(r, point_names: dict[int, str]) -> PoleRecord:  # noqa: ANN001
+    return PoleRecord(
+        id=r.id, machine_id=r.machine_id, point_id=r.point_id, point=point_names.get(r.point_id, ""),
+        window_id=r.window_id, t_ns=r.t_ns, t=ns_to_datetime(r.t_ns), speed_rpm=r.speed_rpm, ok=r.ok,
+        channel=r.channel, mode=r.mode, f_hz=r.f_hz, zeta=r.zeta, re=r.re, im=r.im, f_sd=r.f_sd,
+        zeta_sd=r.zeta_sd, harmonic=r.harmonic,
+        cov_z=[[r.cov_z_rr, r.cov_z_ri], [r.cov_z_ri, r.cov_z_ii]],
+        cov_fz=[[r.cov_fz_ff, r.cov_fz_fz], [r.cov_fz_fz, r.cov_fz_zz]])
+
+
+def _page(session: Session, q, limit: int, cursor: str | None) -> PolePage:  # noqa: ANN001
+    limit = _check_limit(limit)
+    if cursor is not None:
+        ct, cid = decode_cursor(cursor)
+        q = q.where(or_(m.Pole.t_ns > ct, and_(m.Pole.t_ns == ct, m.Pole.id > cid)))
+    rows = session.execute(q.order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1)).all()
+    more = len(rows) > limit
+    rows = rows[:limit]
+    pids = {r.point_id for r in rows}
+    names = dict(session.execute(select(m.Point.id, m.Point.name).where(m.Point.id.in_(pids))).all()) if pids else {}
+    items = [_pole_record(r, names) for r in rows]
+    return PolePage(items=items, next_cursor=encode_cursor(rows[-1].t_ns, rows[-1].id) if more else None)
+
+
+def _pole_filters(q, *, t_from, t_to, rpm_min, rpm_max, mode, channel, ok_only):  # noqa: ANN001, ANN202
+    t_from, t_to = to_ns(t_from), to_ns(t_to)
+    if t_from is not None:
+        q = q.where(m.Pole.t_ns >= t_from)
+    if t_to is not None:
+        q = q.where(m.Pole.t_ns < t_to)
+    if rpm_min is not None:
+        q = q.where(m.Pole.speed_rpm >= rpm_min)
+    if rpm_max is not None:
+        q = q.where(m.Pole.speed_rpm <= rpm_max)
+    if mode is not None:
+        q = q.where(m.Pole.mode == mode)
+    if channel is not None:
+        q = q.where(m.Pole.channel == channel)
+    if ok_only:
+        q = q.where(m.Pole.ok.is_(True))
+    return q
+
+
+def pole_history(
+    session: Session, machine_id: int, *, t_from: datetime | int | None = None, t_to: datetime | int | None = None,
+    rpm_min: float | None = None, rpm_max: float | None = None, mode: int | None = None,
+    point_id: int | None = None, channel: str | None = None, ok_only: bool = False,
+    limit: int = 1000, cursor: str | None = None,
+) -> PolePage:
+    """Poles of one machine, oldest first, keyset-paginated over (t_ns, id); ``t_to`` exclusive."""
+    q = select(m.Pole).where(m.Pole.machine_id == machine_id)
+    if point_id is not None:
+        q = q.where(m.Pole.point_id == point_id)
+    q = _pole_filters(q, t_from=t_from, t_to=t_to, rpm_min=rpm_min, rpm_max=rpm_max, mode=mode,
+                      channel=channel, ok_only=ok_only)
+    return _page(session, q.with_only_columns(*m.Pole.__table__.c), limit, cursor)
+
+
+def fleet_poles(
+    session: Session, *, t_from: datetime | int, t_to: datetime | int | None = None, mode: int | None = None,
+    site: str | None = None, ok_only: bool = False, limit: int = 1000, cursor: str | None = None,
+) -> PolePage:
+    """Poles of every machine in [t_from, t_to), oldest first, keyset-paginated."""
+    if t_from is None:
+        raise ValueError("fleet_poles needs t_from: a fleet-wide query must be bounded in time")
+    q = select(*m.Pole.__table__.c)
+    if site is not None:
+        ids = select(m.Machine.id).join(m.Site).where(m.Site.name == site)
+        q = q.where(m.Pole.machine_id.in_(ids))
+    q = _pole_filters(q, t_from=t_from, t_to=t_to, rpm_min=None, rpm_max=None, mode=mode, channel=None,
+                      ok_only=ok_only)
+    return _page(session, q, limit, cursor)
+
+
+def machines_zeta_below(
+    session: Session, *, zeta_max: float = 0.02, mode: int = 1, t_from: datetime | int,
+    t_to: datetime | int | None = None, ok_only: bool = True,
+) -> list[ZetaBelowRow]:
+    """Machines with a pole of ``mode`` whose damping ratio fell below ``zeta_max`` in [t_from, t_to)."""
+    t_from, t_to = to_ns(t_from), to_ns(t_to)
+    q = (select(m.Pole.machine_id, func.min(m.Pole.zeta).label("min_zeta"), func.count().label("n"),
+                func.min(m.Pole.t_ns).label("first"), func.max(m.Pole.t_ns).label("last"))
+         .where(m.Pole.mode == mode, m.Pole.zeta < zeta_max, m.Pole.t_ns >= t_from)
+         .group_by(m.Pole.machine_id))
+    if t_to is not None:
+        q = q.where(m.Pole.t_ns < t_to)
+    if ok_only:
+        q = q.where(m.Pole.ok.is_(True))
+    rows = session.execute(q).all()
+    if not rows:
+        return []
+    names = {r.id: (r.site, r.name) for r in session.execute(
+        _machine_select().where(m.Machine.id.in_([r.machine_id for r in rows]))).all()}
+    out = [ZetaBelowRow(machine_id=r.machine_id, site=names[r.machine_id][0], machine=names[r.machine_id][1],
+                        mode=mode, min_zeta=r.min_zeta, n=r.n, first_t_ns=r.first, last_t_ns=r.last) for r in rows]
+    return sorted(out, key=lambda r: r.min_zeta)
+
+
+def count_windows(
+    session: Session, *, machine_id: int | None = None, point_id: int | None = None,
+    t_from: datetime | int | None = None, t_to: datetime | int | None = None, ok: bool | None = None,
+) -> int:
+    """Number of stored windows matching the filters (``t_to`` exclusive, on window start)."""
+    q = select(func.count()).select_from(m.Window)
+    if machine_id is not None:
+        q = q.join(m.Point, m.Point.id == m.Window.point_id).where(m.Point.machine_id == machine_id)
+    if point_id is not None:
+        q = q.where(m.Window.point_id == point_id)
+    t_from, t_to = to_ns(t_from), to_ns(t_to)
+    if t_from is not None:
+        q = q.where(m.Window.t0_ns >= t_from)
+    if t_to is not None:
+        q = q.where(m.Window.t0_ns < t_to)
+    if ok is not None:
+        q = q.where(m.Window.ok.is_(ok))
+    return session.execute(q).scalar_one()
+
+
+def stored_seqs(session: Session, point_id: int, seqs: Sequence[int]) -> list[int]:
+    """Which of ``seqs`` are stored for ``point_id`` (for acknowledging to the edge)."""
+    if not seqs:
+        return []
+    return sorted(session.execute(
+        select(m.Window.seq).where(m.Window.point_id == point_id, m.Window.seq.in_(list(seqs)))).scalars())
+
+
+def list_points(session: Session, machine_id: int) -> dict[int, str]:
+    """{point_id: name} of one machine."""
+    return dict(session.execute(select(m.Point.id, m.Point.name).where(m.Point.machine_id == machine_id)).all())
+
+
+def mode_tracks(session: Session, machine_id: int) -> list[dict]:
+    """Tracked modes of one machine with first/last sight and mean f [Hz] and zeta [-]."""
+    rows = session.execute(
+        select(m.ModeTrack, m.Point.name).join(m.Point, m.Point.id == m.ModeTrack.point_id)
+        .where(m.ModeTrack.machine_id == machine_id).order_by(m.Point.name, m.ModeTrack.channel, m.ModeTrack.mode)).all()
+    return [dict(point=name, channel=t.channel, mode=t.mode, label=t.label, harmonic=t.harmonic,
+                 first_t_ns=t.first_t_ns, last_t_ns=t.last_t_ns, n=t.n, f_hz_mean=t.f_sum / t.n,
+                 zeta_mean=t.zeta_sum / t.n) for t, name in rows]
+
+
+def save_report(session: Session, machine_id: int, *, kind: str, summary: str, body: dict,
+                cause: str | None = None, run_id: int | None = None) -> int:
+    """Store a diagnosis report; returns its id."""
+    row = m.DiagnosisReport(machine_id=machine_id, kind=kind, summary=summary, body=body, cause=cause, run_id=run_id)
+    session.add(row)
+    session.flush()
+    return row.id
+
+
+def list_reports(session: Session, machine_id: int, *, limit: int = 100) -> list[m.DiagnosisReport]:
+    return list(session.execute(
+        select(m.DiagnosisReport).where(m.DiagnosisReport.machine_id == machine_id)
+        .order_by(m.DiagnosisReport.created_at.desc(), m.DiagnosisReport.id.desc()).limit(_check_limit(limit))).scalars())
