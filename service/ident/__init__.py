@@ -5,6 +5,8 @@ others call directly: :mod:`.rls` (sufficient-statistics EWLS), :mod:`.batch` (B
 covariance, modified covariance), :mod:`.poles` (roots, covariance, f/zeta, ellipses),
 :mod:`.order`, :mod:`.tracking`, :mod:`.angle` (keyphasor -> shaft angle), :mod:`.io` (records).
 """
-from service.ident.core import ChannelEstimate, IdentConfig, IdentState, identify_window
+from service.ident.core import (
+    ChannelEstimate, IdentConfig, IdentState, WindowArrays, identify_arrays, identify_window,
+)
 
-__all__ = ["IdentConfig", "identify_window", "ChannelEstimate", "IdentState"]
+__all__ = ["IdentConfig", "identify_window", "ChannelEstimate", "IdentState", "identify_arrays", "WindowArrays"]

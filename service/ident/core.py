@@ -22,7 +22,7 @@ from schemas.poles import Pole
 from service.ident import poles as pm
 from service.ident import rls
 
-__all__ = ["IdentConfig", "ChannelEstimate", "identify_window", "IdentState"]
+__all__ = ["IdentConfig", "ChannelEstimate", "identify_window", "identify_arrays", "WindowArrays", "IdentState"]
 
 
 @dataclass(frozen=True)
@@ -125,23 +125,35 @@ def _speed_rpm(angle: np.ndarray | None, fs: float) -> float:
     return float((ua[-1] - ua[0]) / ((idx[-1] - idx[0]) / fs) / (2 * np.pi) * 60.0)
 
 
-def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
-                    config: IdentConfig = IdentConfig(), state: object | None = None,
-                    transient_start: bool = False,
-                    ) -> tuple[list[ChannelEstimate], object]:
-    """Identify one window of C channels.
+@dataclass
+class WindowArrays:
+    """Array form of one window's result for C channels (``r`` = roots per channel = order).
 
-    y: (C, N) displacement [m] of C real channels (a complex array is the whirl signal x + j y);
-    angle: (N,) shaft angle [rad] or None (then no harmonic regressors: plain AR);
-    config: the estimator; state: what the previous call for the same channels returned (None on
-    the first window); transient_start: this window begins a new startup/coastdown, and with
-    ``config.reset_on_transient`` the statistics are cleared first.
-
-    Returns one ChannelEstimate per channel and the new opaque state to pass with the next window.
-    A bad channel gives ok=False with a reason; it never raises for the other channels. Raises
-    ValueError only for malformed arguments (y not 2-D, angle of the wrong length, fs <= 0, a state
-    of another channel set).
+    Entries of channels that are not ok are nan. Pole arrays hold all roots of the chosen order,
+    including real ones and the lower conjugate of each pair; ``report`` marks those that are modes.
+    With order="auto" channels may differ in order; arrays are padded with nan to the largest.
     """
+
+    ok: np.ndarray          # (C,) bool
+    reason: list            # (C,) str | None
+    order: np.ndarray       # (C,) int
+    z: np.ndarray           # (C, r) complex
+    cov_z: np.ndarray       # (C, r, 2, 2)
+    f_hz: np.ndarray        # (C, r)
+    zeta: np.ndarray        # (C, r)
+    cov_fz: np.ndarray      # (C, r, 2, 2)
+    report: np.ndarray      # (C, r) bool: physical modes (Im z > 0 for real channels)
+    theta: np.ndarray       # (C, n) [phi_1..phi_p, exogenous]
+    cov_theta: np.ndarray   # (C, n, n)
+    sigma2: np.ndarray      # (C,) residual variance [m^2]
+    speed_rpm: float
+
+
+def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
+                    config: IdentConfig = IdentConfig(), state: object | None = None,
+                    transient_start: bool = False) -> tuple[WindowArrays, "IdentState"]:
+    """:func:`identify_window` without building Pole objects or tracking modes: the vectorised
+    core (statistics update, solve, roots, covariances) for throughput-bound callers."""
     y = np.asarray(y)
     if y.ndim == 1:
         y = y[None, :]
@@ -157,8 +169,6 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         if angle.shape != (N,):
             raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
     cfg = config
-
-    st: IdentState
     if state is None:
         st = _new_state(config, fs, C, is_complex)
     else:
@@ -175,80 +185,115 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     good, reasons = _screen(y)
     row_ok = None
     n_exo = st.ewls.n_exo
-    if cfg.harmonics > 0:
-        if angle is None:
-            x = np.zeros((N, n_exo))
-            if cfg.intercept:
-                x[:, 0] = 1.0
-            # harmonic columns are zero in this window; they only stay identifiable through
-            # earlier windows, otherwise solve() reports them singular
-        else:
-            a_ok = np.isfinite(angle)
-            row_ok = a_ok if not a_ok.all() else None
-            x = rls.exogenous(np.where(a_ok, angle, 0.0), N, cfg.harmonics, cfg.intercept)
+    if cfg.harmonics > 0 and angle is not None:
+        a_ok = np.isfinite(angle)
+        row_ok = a_ok if not a_ok.all() else None
+        x = rls.exogenous(np.where(a_ok, angle, 0.0), N, cfg.harmonics, cfg.intercept)
     else:
-        x = rls.exogenous(None, N, 0, cfg.intercept)
+        # no angle: harmonic columns are zero in this window; they stay identifiable only through
+        # earlier windows of the state, otherwise solve() reports them singular
+        x = np.zeros((N, n_exo))
+        if cfg.intercept:
+            x[:, 0] = 1.0
     rls.update(st.ewls, y, x, good=good, row_ok=row_ok)
     st.windows += 1
     speed = _speed_rpm(angle, fs)
 
-    from service.ident.order import select_order
-
     if cfg.order == "auto":
-        orders, crit = select_order(st.ewls, cfg.criterion, max_order=cfg.max_order)
+        from service.ident.order import select_order
+
+        orders, _ = select_order(st.ewls, cfg.criterion, max_order=cfg.max_order)
     else:
         orders = np.full(C, int(cfg.order))
-    out: list[ChannelEstimate] = []
+    r = int(orders.max()) if C else 0
+    n_par = r + n_exo
+    res = WindowArrays(
+        ok=np.zeros(C, bool), reason=list(reasons), order=orders.astype(int),
+        z=np.full((C, r), np.nan + 0j), cov_z=np.full((C, r, 2, 2), np.nan),
+        f_hz=np.full((C, r), np.nan), zeta=np.full((C, r), np.nan),
+        cov_fz=np.full((C, r, 2, 2), np.nan), report=np.zeros((C, r), bool),
+        theta=np.full((C, n_par), np.nan, dtype=y.dtype), cov_theta=np.full((C, n_par, n_par), np.nan, dtype=y.dtype),
+        sigma2=np.full(C, np.nan), speed_rpm=speed,
+    )
     for q in np.unique(orders):
+        q = int(q)
         sel = np.flatnonzero(orders == q)
-        sol = rls.solve(st.ewls, order=int(q))
-        _emit(out, sel, sol, int(q), st, cfg, fs, speed, good, reasons)
-    out_sorted = [None] * C
-    for c, est in out:
-        out_sorted[c] = est
-    return out_sorted, st
+        sol = rls.solve(st.ewls, order=q)
+        okq = sol.ok[sel] & good[sel]
+        phi = np.where(okq[:, None], sol.theta[sel, :q], 0)
+        cphi = np.where(okq[:, None, None], sol.cov[sel, :q, :q], 0)
+        z = pm.ar_roots(phi)
+        cz = pm.root_covariance(z, phi, cphi)
+        f, zeta = pm.z_to_fzeta(z, fs)
+        cfz = pm.fzeta_covariance(z, cz, fs)
+        nanc = ~okq
+        z[nanc] = np.nan
+        for a in (cz, f, zeta, cfz):
+            a[nanc] = np.nan
+        res.z[sel, :q], res.cov_z[sel, :q], res.f_hz[sel, :q], res.zeta[sel, :q] = z, cz, f, zeta
+        res.cov_fz[sel, :q] = cfz
+        res.report[sel, :q] = ((z.imag != 0) if is_complex else (z.imag > 0)) & okq[:, None]
+        ix = np.r_[np.arange(q), np.arange(r, r + n_exo)].astype(int)
+        res.theta[np.ix_(sel, ix)] = sol.theta[sel]
+        res.cov_theta[np.ix_(sel, ix, ix)] = sol.cov[sel]
+        res.sigma2[sel] = sol.sigma2[sel]
+        res.ok[sel] = okq
+        for c in sel:
+            if good[c] and not sol.ok[c]:
+                res.reason[c] = sol.reason[c]
+    return res, st
 
 
-def _emit(out, sel, sol, q, st, cfg, fs, speed, good, reasons):
-    phi = sol.theta[:, :q]
-    covphi = sol.cov[:, :q, :q]
-    ok = sol.ok.copy()
-    z = pm.ar_roots(np.where(np.isfinite(phi), phi, 0)[sel]) if q else np.zeros((sel.size, 0), complex)
-    cz = pm.root_covariance(z, np.where(np.isfinite(phi), phi, 0)[sel], np.nan_to_num(covphi[sel]))
-    f, zeta = pm.z_to_fzeta(z, fs)
-    cfz = pm.fzeta_covariance(z, cz, fs)
-    f_rot = speed / 60.0 if np.isfinite(speed) else np.nan
-    for i, c in enumerate(sel):
-        reason = reasons[c] if not good[c] else None
-        if not good[c] or not ok[c]:
-            out.append((c, ChannelEstimate(ok=False, reason=reason or sol.reason[c], order=q, poles=[],
-                                           speed_rpm=speed)))
+def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
+                    config: IdentConfig = IdentConfig(), state: object | None = None,
+                    transient_start: bool = False,
+                    ) -> tuple[list[ChannelEstimate], object]:
+    """Identify one window of C channels.
+
+    y: (C, N) displacement [m] of C real channels (a complex array is the whirl signal x + j y);
+    angle: (N,) shaft angle [rad] or None (then no harmonic regressors: plain AR);
+    config: the estimator; state: what the previous call for the same channels returned (None on
+    the first window); transient_start: this window begins a new startup/coastdown, and with
+    ``config.reset_on_transient`` the statistics are cleared first.
+
+    Returns one ChannelEstimate per channel and the new opaque state to pass with the next window.
+    A bad channel gives ok=False with a reason; it never raises for the other channels. Raises
+    ValueError only for malformed arguments (y not 2-D, angle of the wrong length, fs <= 0, a state
+    of another channel set or configuration).
+    """
+    res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
+                              transient_start=transient_start)
+    f_rot = res.speed_rpm / 60.0 if np.isfinite(res.speed_rpm) else np.nan
+    out: list[ChannelEstimate] = []
+    for c in range(st.channels):
+        q = int(res.order[c])
+        if not res.ok[c]:
+            out.append(ChannelEstimate(ok=False, reason=res.reason[c], order=q, poles=[],
+                                       speed_rpm=res.speed_rpm))
             continue
-        zc = z[i]
-        if st.complex_:
-            keep = np.flatnonzero(zc.imag != 0)
-        else:
-            keep = np.flatnonzero(zc.imag > 0)
-        real = [complex(v) for v in zc[zc.imag == 0]] if not st.complex_ else []
+        zc = res.z[c, :q]
+        keep = np.flatnonzero(res.report[c, :q])
+        real = [] if st.complex_ else [complex(v) for v in zc[zc.imag == 0]]
         cand = []
         for j in keep:
-            czj, cfj = cz[i, j], cfz[i, j]
-            fsd = float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan")
-            zsd = float(np.sqrt(cfj[1, 1])) if cfj[1, 1] >= 0 else float("nan")
-            cand.append(dict(f_hz=float(f[i, j]), zeta=float(zeta[i, j]), re=float(zc[j].real),
-                             im=float(zc[j].imag), f_sd=fsd, zeta_sd=zsd, cov_z=czj, cov_fz=cfj))
-        if cfg.track:
-            modes, harmonic = st.trackers[c].assign(cand, f_rot, cfg.harmonic_tol, cfg.sigma)
+            cfj = res.cov_fz[c, j]
+            cand.append(dict(
+                f_hz=float(res.f_hz[c, j]), zeta=float(res.zeta[c, j]), re=float(zc[j].real),
+                im=float(zc[j].imag), f_sd=float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan"),
+                zeta_sd=float(np.sqrt(cfj[1, 1])) if cfj[1, 1] >= 0 else float("nan"),
+                cov_z=res.cov_z[c, j], cov_fz=cfj))
+        if config.track:
+            modes, harmonic = st.trackers[c].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
-            modes = list(range(len(cand)))
-            harmonic = [0] * len(cand)
+            modes, harmonic = list(range(len(cand))), [0] * len(cand)
         plist = [
             Pole.model_construct(mode=int(m), harmonic=int(h), f_hz=d["f_hz"], zeta=d["zeta"], re=d["re"],
                                  im=d["im"], f_sd=d["f_sd"], zeta_sd=d["zeta_sd"],
-                                 cov_z=d["cov_z"].tolist(), cov_fz=d["cov_fz"].tolist())
+                                 cov_z=d["cov_z"].tolist(), cov_fz=d["cov_fz"].tolist(), )
             for d, m, h in zip(cand, modes, harmonic)
         ]
         plist.sort(key=lambda p_: p_.f_hz)
-        out.append((c, ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
-                                       sigma2=float(sol.sigma2[c]), speed_rpm=speed,
-                                       theta=sol.theta[c].copy())))
+        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
+                                   sigma2=float(res.sigma2[c]), speed_rpm=res.speed_rpm,
+                                   theta=res.theta[c].copy()))
+    return out, st

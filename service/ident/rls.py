@@ -101,12 +101,14 @@ def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool)
 
 
 def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | None = None,
-           row_ok: np.ndarray | None = None) -> None:
+           row_ok: np.ndarray | None = None, use_kernel: bool = True) -> None:
     """Add one window to the state, in place.
 
     y: ``(C, N)`` samples (real or complex, as the state), x: ``(N, E)`` exogenous regressors shared
     by all channels, good: ``(C,)`` channels to update (others are left untouched except that their
-    lag history is broken), row_ok: ``(N,)`` rows to use (e.g. where the shaft angle is known).
+    lag history is broken), row_ok: ``(N,)`` rows to use (e.g. where the shaft angle is known),
+    use_kernel: the compiled one-pass loop (real data) instead of batched matrix products (the two
+    agree to round-off; the numpy path is the reference and serves complex data).
     """
     C, N = y.shape
     p, E = state.p, state.n_exo
@@ -123,10 +125,13 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
     # offset o = 0..p of the sliding view is lag p - o; the last (o = p) is y_t itself
     Y = np.lib.stride_tricks.sliding_window_view(ext, N, axis=1)  # (C, p+1, N) view, no copy
     head = ~state.tail_ok & good                                  # channels without lag history
-    cw = np.broadcast_to(w, (C, N)).copy()
-    if p > 0 and head.any():
-        cw[head, :p] = 0.0
-    cw[~good] = 0.0
+
+    def channel_weights():
+        cw = np.broadcast_to(w, (C, N)).copy()
+        if p > 0 and head.any():
+            cw[head, :p] = 0.0
+        cw[~good] = 0.0
+        return cw
 
     def gram(weight):
         sq = np.sqrt(weight) if weight is not None else None
@@ -161,15 +166,24 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
         return out
 
     dec = np.where(good, lam ** N, 1.0)
-    Rw = assemble(*gram(cw))
+    if use_kernel and not np.iscomplexobj(ext):
+        Rw, R2w = _kernel_grams(ext, x, w, head, good, p, state.R2 is not None)
+    else:
+        cw = channel_weights()
+        Rw = assemble(*gram(cw))
+        R2w = assemble(*gram(cw * cw)) if state.R2 is not None else None
     state.R *= dec[:, None, None]
     state.R += Rw
     if state.R2 is not None:
         state.R2 *= (dec**2)[:, None, None]
-        state.R2 += assemble(*gram(cw * cw))
-    state.sw = state.sw * dec + cw.sum(axis=1)
-    state.sw2 = state.sw2 * dec**2 + (cw * cw).sum(axis=1)
-    state.rows = state.rows + (cw > 0).sum(axis=1)
+        state.R2 += R2w
+    hp = min(p, N)
+    w_all, w_head = w.sum(), w[:hp].sum()
+    w2_all, w2_head = (w * w).sum(), (w[:hp] ** 2).sum()
+    n_all, n_head = int((w > 0).sum()), int((w[:hp] > 0).sum())
+    state.sw = state.sw * dec + np.where(good, w_all - head * w_head, 0.0)
+    state.sw2 = state.sw2 * dec**2 + np.where(good, w2_all - head * w2_head, 0.0)
+    state.rows = state.rows + np.where(good, n_all - head * n_head, 0)
     if p > 0:
         if N >= p:
             state.tail = np.where(good[:, None], yy[:, N - p:], state.tail)
@@ -178,6 +192,42 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
     # a window that was skipped breaks the lag history; a too-short window continues it only
     # when the tail was already valid
     state.tail_ok = good & (state.tail_ok | (N >= p))
+
+
+def _kernel_grams(ext, x, w, head, good, p, want2):
+    """R and R2 of the window via the compiled time-major kernel (see :mod:`._kernels`)."""
+    from service.ident._kernels import gram_t
+
+    C, L = ext.shape
+    N = L - p
+    E = x.shape[1]
+    m = p + E + 1
+    start = np.where(head, p, 0).astype(np.int64)
+    start[~good] = N
+    YY, YX, YY2, YX2 = gram_t(np.ascontiguousarray(ext.T), np.ascontiguousarray(x, dtype=float),
+                              np.ascontiguousarray(w, dtype=float), start, p, want2)
+
+    def build(YY, YX, wv):
+        R = np.zeros((C, m, m))
+        iu = np.triu_indices(p + 1)
+        pos = np.r_[np.arange(p), m - 1]  # local lag/y index -> column of R
+        blk = np.moveaxis(YY, -1, 0)  # (C, p+1, p+1), upper triangle filled
+        blk = np.triu(blk) + np.swapaxes(np.triu(blk, 1), 1, 2)
+        R[np.ix_(np.arange(C), pos, pos)] = blk
+        if E:
+            yx = np.moveaxis(YX, -1, 0)  # (C, p+1, E)
+            R[:, pos[:, None], p + np.arange(E)[None, :]] = yx
+            R[:, p + np.arange(E)[:, None], pos[None, :]] = np.swapaxes(yx, 1, 2)
+            xw = x * wv[:, None]
+            XX = x.T @ xw
+            XXh = x[:p].T @ xw[:p] if p else np.zeros((E, E))
+            R[:, p:p + E, p:p + E] = XX[None] - head[:, None, None] * XXh[None]
+        R[~good] = 0.0
+        return R
+
+    R = build(YY, YX, w)
+    R2 = build(YY2, YX2, w * w) if want2 else None
+    return R, R2
 
 
 @dataclass
