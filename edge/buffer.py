@@ -1,0 +1,177 @@
+"""Store-and-forward buffer: every published window is kept on disk until the worker acknowledges it.
+
+One SQLite file (stdlib ``sqlite3``, WAL journal, ``synchronous=NORMAL``: a committed window
+survives a crash of the agent; a power cut may lose the last few). Tables:
+
+    frames(point, seq, t0_ns, nbytes, frame, sends, last_sent)   PRIMARY KEY (point, seq)
+    seqs(point, next_seq)       the next sequence number per point, so a restarted agent
+                                continues its numbering instead of colliding with stored windows
+    gaps(point, first_seq, last_seq, reason, at)   windows given up on: reported, never silent
+
+Bounded by ``max_bytes`` of frame payload and ``max_frames``: when a new window does not fit, the
+*oldest* windows are evicted (the newest data matters most for monitoring), each eviction is logged
+at WARNING, counted in :attr:`Buffer.evicted`, and recorded as a gap.
+
+Thread-safe: Zenoh delivers acks on its own threads, so every call holds one lock.
+"""
+from __future__ import annotations
+
+import logging
+import sqlite3
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+log = logging.getLogger("polewatch.edge.buffer")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS frames (
+    point TEXT NOT NULL, seq INTEGER NOT NULL, t0_ns INTEGER NOT NULL, nbytes INTEGER NOT NULL,
+    frame BLOB NOT NULL, sends INTEGER NOT NULL DEFAULT 0, last_sent REAL NOT NULL DEFAULT 0,
+    PRIMARY KEY (point, seq)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS seqs (point TEXT PRIMARY KEY, next_seq INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS gaps (point TEXT NOT NULL, first_seq INTEGER NOT NULL, last_seq INTEGER NOT NULL,
+    reason TEXT NOT NULL, at REAL NOT NULL);
+"""
+
+
+@dataclass(frozen=True)
+class Pending:
+    point: str
+    seq: int
+    frame: bytes
+    sends: int
+
+
+@dataclass(frozen=True)
+class Gap:
+    point: str
+    first_seq: int
+    last_seq: int
+    reason: str
+
+
+class BufferFull(RuntimeError):
+    pass
+
+
+class Buffer:
+    """``path`` a file, or ":memory:" (then nothing survives a restart: tests only)."""
+
+    def __init__(self, path: str | Path = ":memory:", *, max_bytes: int = 256 * 1024 * 1024, max_frames: int = 1_000_000):
+        if max_bytes <= 0 or max_frames <= 0:
+            raise ValueError(f"buffer bounds must be positive (max_bytes {max_bytes}, max_frames {max_frames})")
+        self.path = str(path)
+        if self.path != ":memory:":
+            Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+        self.max_bytes, self.max_frames = int(max_bytes), int(max_frames)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.executescript(_SCHEMA)
+        self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
+        self.evicted = 0  # windows dropped because the buffer was full (this process)
+        self.acked = 0
+
+    # -- sequence numbers --------------------------------------------------------------------------
+    def next_seq(self, point: str) -> int:
+        """Take the next sequence number of ``point`` (persisted before it is returned)."""
+        with self._lock:
+            row = self._db.execute("SELECT next_seq FROM seqs WHERE point = ?", (point,)).fetchone()
+            seq = row[0] if row else 0
+            self._db.execute("INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq", (point, seq + 1))
+            return seq
+
+    # -- frames ------------------------------------------------------------------------------------
+    def put(self, point: str, seq: int, t0_ns: int, frame: bytes, sent: bool = True) -> list[Gap]:
+        """Keep ``frame`` until acked; evict the oldest if full. Returns the gaps this eviction made."""
+        size = len(frame)
+        if size > self.max_bytes:
+            raise BufferFull(f"a {size}-byte window does not fit a {self.max_bytes}-byte buffer")
+        now = time.time()
+        gaps: list[Gap] = []
+        with self._lock:
+            self._db.execute("BEGIN")
+            try:
+                while self._frames and (self._bytes + size > self.max_bytes or self._frames + 1 > self.max_frames):
+                    gaps.append(self._evict_oldest_locked(now))
+                self._db.execute(
+                    "INSERT OR REPLACE INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (point, seq, t0_ns, size, frame, int(sent), now if sent else 0.0))
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
+                raise
+            self._bytes += size
+            self._frames += 1
+        for g in gaps:
+            log.warning("store-and-forward buffer FULL (%d windows, %d bytes, limits %d / %d): evicted unacknowledged window %s seq %d; it is lost",
+                        self._frames, self._bytes, self.max_frames, self.max_bytes, g.point, g.first_seq)
+        return gaps
+
+    def _evict_oldest_locked(self, now: float) -> Gap:
+        point, seq, nbytes = self._db.execute("SELECT point, seq, nbytes FROM frames ORDER BY t0_ns, seq LIMIT 1").fetchone()
+        self._db.execute("DELETE FROM frames WHERE point = ? AND seq = ?", (point, seq))
+        self._db.execute("INSERT INTO gaps(point, first_seq, last_seq, reason, at) VALUES (?, ?, ?, 'buffer_full', ?)", (point, seq, seq, now))
+        self._bytes -= nbytes
+        self._frames -= 1
+        self.evicted += 1
+        return Gap(point, seq, seq, "buffer_full")
+
+    def ack(self, point: str, seqs: list[int]) -> int:
+        """Forget acknowledged windows; returns how many were still here."""
+        if not seqs:
+            return 0
+        with self._lock:
+            self._db.execute("BEGIN")
+            removed, freed = 0, 0
+            for i in range(0, len(seqs), 500):
+                part = [int(s) for s in seqs[i : i + 500]]
+                marks = ",".join("?" * len(part))
+                got = self._db.execute(f"SELECT COUNT(*), COALESCE(SUM(nbytes), 0) FROM frames WHERE point = ? AND seq IN ({marks})", (point, *part)).fetchone()
+                self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks})", (point, *part))
+                removed += got[0]
+                freed += got[1]
+            self._db.execute("COMMIT")
+            self._frames -= removed
+            self._bytes -= freed
+            self.acked += removed
+            return removed
+
+    def due(self, older_than: float, limit: int) -> list[Pending]:
+        """Unacked windows last sent before ``older_than`` (a time.time()), oldest first."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT point, seq, frame, sends FROM frames WHERE last_sent < ? ORDER BY t0_ns, seq LIMIT ?", (older_than, int(limit))).fetchall()
+        return [Pending(p, s, bytes(f), n) for p, s, f, n in rows]
+
+    def mark_sent(self, items: list[Pending]) -> None:
+        now = time.time()
+        with self._lock:
+            self._db.execute("BEGIN")
+            self._db.executemany("UPDATE frames SET sends = sends + 1, last_sent = ? WHERE point = ? AND seq = ?", [(now, p.point, p.seq) for p in items])
+            self._db.execute("COMMIT")
+
+    def gaps(self) -> list[Gap]:
+        with self._lock:
+            rows = self._db.execute("SELECT point, first_seq, last_seq, reason FROM gaps ORDER BY at, point, first_seq").fetchall()
+        return [Gap(*r) for r in rows]
+
+    def seqs(self, point: str) -> list[int]:
+        with self._lock:
+            return [r[0] for r in self._db.execute("SELECT seq FROM frames WHERE point = ? ORDER BY seq", (point,))]
+
+    @property
+    def frames(self) -> int:
+        return self._frames
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()

@@ -1,0 +1,244 @@
+"""Keyphasor processing: once-per-turn pulses -> shaft speed and shaft angle per sample.
+
+A pulse is a rising crossing of ``high`` after the signal has been at or below ``low`` (hysteresis,
+so noise on a slow edge gives one pulse, not many). Its time is interpolated linearly between the
+two samples that straddle ``high``. Between accepted pulses at sample positions p_k < p_{k+1}:
+
+    angle(i) = 2 pi (i - p_k) / (p_{k+1} - p_k)  mod 2 pi          [rad], 0 at the pulse
+    speed(i) = 60 fs / (p_{k+1} - p_k)                                [rpm]
+
+so a sample gets its angle when the *next* pulse arrives: the output lags the input by up to one
+revolution, never more than ``60 fs / min_rpm`` samples (then the samples are finalised as
+``no_keyphasor`` with speed 0: the shaft turns slower than ``min_rpm`` or the keyphasor is lost).
+
+Each new period is checked against the one predicted from the last two (constant acceleration):
+``r = period / predicted``. ``r < 1 - tol``: an extra pulse (noise, a scratch on the shaft) -> it is
+ignored and the revolution is flagged ``extra_pulse``. ``r`` near an integer m >= 2: m - 1 missing
+pulses -> m equal revolutions are interpolated and flagged ``missing_pulse``. Any other
+``r > 1 + tol`` is kept and flagged ``missing_pulse`` too (irregular).
+
+``polarity=-1`` handles the negative-going notch of a proximity-probe keyphasor.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+NO_KEYPHASOR = 1
+MISSING_PULSE = 2
+EXTRA_PULSE = 4
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class KeyOutput:
+    """Finalised samples, in order, continuing where the previous output stopped."""
+
+    angle: np.ndarray  # [rad] in [0, 2 pi)
+    speed_rpm: np.ndarray  # [rpm]
+    flags: np.ndarray  # uint8 bit mask of NO_KEYPHASOR | MISSING_PULSE | EXTRA_PULSE
+
+    def __len__(self) -> int:
+        return len(self.angle)
+
+
+def _concat(parts: list[KeyOutput]) -> KeyOutput:
+    if not parts:
+        return KeyOutput(np.zeros(0), np.zeros(0), np.zeros(0, np.uint8))
+    return KeyOutput(
+        np.concatenate([p.angle for p in parts]),
+        np.concatenate([p.speed_rpm for p in parts]),
+        np.concatenate([p.flags for p in parts]).astype(np.uint8),
+    )
+
+
+class Keyphasor:
+    """Streaming keyphasor: :meth:`feed` raw key samples, get finalised angle/speed/flags back.
+
+    ``high``/``low`` are thresholds in the signal's unit after multiplying by ``polarity``; if both
+    are None they are set from the first data with any range (40 % / 60 % of min..max) -- fine for
+    a clean 0/1 or TTL train, give them explicitly for a real probe.
+    """
+
+    def __init__(self, fs: float, high: float | None = None, low: float | None = None, *, polarity: int = 1, min_rpm: float = 30.0, tol: float = 0.3):
+        if not (np.isfinite(fs) and fs > 0):
+            raise ValueError(f"sampling frequency must be a positive number of Hz, not {fs!r}")
+        if (high is None) != (low is None):
+            raise ValueError("give both keyphasor thresholds high and low, or neither (automatic)")
+        if high is not None and not low < high:
+            raise ValueError(f"keyphasor threshold low ({low}) must be below high ({high}) for hysteresis")
+        if polarity not in (1, -1):
+            raise ValueError(f"keyphasor polarity must be +1 or -1, not {polarity}")
+        if not min_rpm > 0:
+            raise ValueError(f"min_rpm must be positive, not {min_rpm}")
+        if not 0 < tol < 0.5:
+            raise ValueError(f"tol must be in (0, 0.5), not {tol}")
+        self.fs = float(fs)
+        self.high, self.low = high, low
+        self.polarity = polarity
+        self.min_rpm = float(min_rpm)
+        self.tol = float(tol)
+        self.max_gap = 60.0 * self.fs / self.min_rpm  # [samples] longest revolution accepted
+        self._n = 0  # global index of the next input sample
+        self._done = 0  # global index of the first sample not yet finalised
+        self._prev_value: float | None = None
+        self._armed = True
+        self._anchor: float | None = None  # last accepted pulse [fractional sample index]
+        self._period: float | None = None  # last period [samples]
+        self._prev_period: float | None = None
+        self._span_flags = 0
+        self._rejected = 0
+        self._lo_seen, self._hi_seen = math.inf, -math.inf
+        self.pulses = 0  # accepted pulses (not the ignored extra ones, not the interpolated missing ones)
+        self.extra = 0
+        self.missing = 0
+        self._out: list[KeyOutput] = []
+
+    # -- output segments -------------------------------------------------------------------------
+    def _emit_flat(self, end: int, flags: int) -> None:
+        """Finalise [done, end) with speed 0, angle 0 and ``flags``."""
+        end = min(int(end), self._n)
+        if end > self._done:
+            m = end - self._done
+            self._out.append(KeyOutput(np.zeros(m), np.zeros(m), np.full(m, flags, np.uint8)))
+            self._done = end
+
+    def _emit_rev(self, start: float, period: float, end: int, flags: int) -> None:
+        """Finalise [done, end) as part of a revolution that began at ``start`` and lasts ``period``."""
+        end = min(int(end), self._n)
+        if end > self._done:
+            i = np.arange(self._done, end, dtype=np.float64)
+            angle = np.mod(TWO_PI * (i - start) / period, TWO_PI)
+            speed = np.full(len(i), 60.0 * self.fs / period)
+            self._out.append(KeyOutput(angle, speed, np.full(len(i), flags, np.uint8)))
+            self._done = end
+
+    # -- pulses ----------------------------------------------------------------------------------
+    def _accept(self, p: float) -> None:
+        anchor = self._anchor
+        self.pulses += 1
+        if anchor is None:
+            self._anchor, self._period = p, None
+            return
+        per = p - anchor
+        if per > self.max_gap:  # slower than min_rpm: no usable reference over this stretch
+            self._emit_flat(math.ceil(p), NO_KEYPHASOR)
+            self._anchor, self._period, self._prev_period, self._span_flags = p, None, None, 0
+            return
+        if self._period is None:
+            # first period after a start or a break: the samples just before the first pulse get
+            # their angle by extrapolating this period backwards, older ones cannot
+            self._emit_flat(math.ceil(anchor - per), NO_KEYPHASOR)
+            self._emit_rev(anchor, per, math.ceil(anchor), 0)
+            self._emit_rev(anchor, per, math.ceil(p), self._span_flags)
+            self._prev_period, self._period, self._anchor, self._span_flags = None, per, p, 0
+            return
+        if self._prev_period is None:
+            # one period known: no acceleration estimate yet (a start from rest shortens the
+            # first revolutions by half each), so the second period is taken as it comes
+            r = 1.0
+        else:
+            s1, s2 = 1.0 / self._prev_period, 1.0 / self._period
+            r = per * max(2.0 * s2 - s1, 0.5 * s2)
+        if r < 1.0 - self.tol:
+            self.pulses -= 1
+            self.extra += 1
+            self._span_flags |= EXTRA_PULSE
+            self._rejected += 1
+            if self._rejected >= 3:  # the rhythm itself changed: resynchronise on this pulse
+                self.pulses += 1
+                self._emit_rev(anchor, per, math.ceil(p), self._span_flags)
+                self._anchor, self._period, self._prev_period, self._span_flags = p, None, None, 0
+                self._rejected = 0
+            return
+        self._rejected = 0
+        m = 1
+        flags = self._span_flags
+        if r > 1.0 + self.tol:
+            flags |= MISSING_PULSE
+            m = max(1, int(round(r)))
+            if abs(r - m) >= self.tol:
+                m = 1
+            self.missing += max(m - 1, 1)
+        sub = per / m
+        for k in range(m):
+            start = anchor + k * sub
+            self._emit_rev(start, sub, math.ceil(start + sub), flags)
+        self._prev_period, self._period, self._anchor, self._span_flags = self._period, sub, p, 0
+
+    def _auto_thresholds(self, v: np.ndarray) -> None:
+        finite = v[np.isfinite(v)]
+        if len(finite):
+            self._lo_seen = min(self._lo_seen, float(finite.min()))
+            self._hi_seen = max(self._hi_seen, float(finite.max()))
+        rng = self._hi_seen - self._lo_seen
+        if rng > 0 and np.isfinite(rng):
+            self.low = self._lo_seen + 0.4 * rng
+            self.high = self._lo_seen + 0.6 * rng
+
+    def _edges(self, v: np.ndarray) -> list[float]:
+        """Fractional global positions of accepted rising crossings in ``v`` (hysteresis state kept)."""
+        if self.high is None:
+            self._auto_thresholds(v)
+            if self.high is None:
+                return []
+        state = np.zeros(len(v), np.int8)
+        state[v >= self.high] = 1
+        state[v <= self.low] = -1  # NaN is neither: it holds the state
+        idx = np.flatnonzero(state)
+        out = []
+        armed = self._armed
+        for i in idx[np.flatnonzero(np.diff(np.concatenate(([1 if not armed else -1], state[idx]))))]:
+            if state[i] > 0:
+                if armed:
+                    prev = v[i - 1] if i > 0 else self._prev_value
+                    frac = 1.0
+                    if prev is not None and np.isfinite(prev) and v[i] != prev:
+                        frac = min(max((self.high - prev) / (v[i] - prev), 0.0), 1.0)
+                    out.append(self._n + i - 1 + frac)
+                armed = False
+            else:
+                armed = True
+        self._armed = armed
+        return out
+
+    # -- public ----------------------------------------------------------------------------------
+    def feed(self, key: np.ndarray) -> KeyOutput:
+        """Process the next raw key samples; return the samples finalised by them (maybe none)."""
+        v = self.polarity * np.asarray(key, dtype=np.float64)
+        pulses = self._edges(v)
+        self._prev_value = float(v[-1]) if len(v) else self._prev_value
+        self._n += len(v)
+        for p in pulses:
+            self._accept(p)
+        limit = self._n - self.max_gap
+        if self._anchor is None:
+            self._emit_flat(math.floor(limit), NO_KEYPHASOR)
+        elif self._anchor < limit:  # no pulse for longer than one slowest revolution
+            self._emit_flat(math.floor(limit), NO_KEYPHASOR)
+            self._anchor, self._period, self._prev_period, self._span_flags = None, None, None, 0
+        elif self._period is None:
+            self._emit_flat(math.floor(self._anchor - self.max_gap), NO_KEYPHASOR)
+        out, self._out = _concat(self._out), []
+        return out
+
+    def flush(self) -> KeyOutput:
+        """End of stream: finalise what is pending, extrapolating the last revolution if there is one."""
+        if self._anchor is not None and self._period is not None and self._n - self._anchor <= self.max_gap:
+            self._emit_rev(self._anchor, self._period, self._n, self._span_flags)
+        self._emit_flat(self._n, NO_KEYPHASOR)
+        out, self._out = _concat(self._out), []
+        return out
+
+    @property
+    def pending(self) -> int:
+        """Samples fed but not finalised yet."""
+        return self._n - self._done
+
+
+def process(key: np.ndarray, fs: float, **kw) -> KeyOutput:
+    """Whole-array convenience: feed everything, flush, return angle/speed/flags for every sample."""
+    kp = Keyphasor(fs, **kw)
+    return _concat([kp.feed(key), kp.flush()])
