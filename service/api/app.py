@@ -1,0 +1,127 @@
+"""The FastAPI application factory: ``create_app(Settings()) -> FastAPI``.
+
+Everything under ``/api/v1`` needs a bearer token (:mod:`service.api.auth`); ``/healthz`` does not.
+``/`` is left to the web dashboard: ``service/api/dashboard/`` (or ``Settings.dashboard_dir``) is served
+there when it exists.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+from contextlib import asynccontextmanager
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.responses import PlainTextResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy import text
+
+from schemas.api import Health
+from service.api.auth import Viewer
+from service.api.db import Database
+from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_error_handlers
+from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
+from service.api.presence import Notifier, Presence
+from service.api.routers import agents, machines, poles, tokens
+from service.api.settings import Settings
+
+log = logging.getLogger("polewatch.api")
+
+DEFAULT_DASHBOARD = Path(__file__).resolve().parent / "dashboard"
+
+TAGS = [
+    {"name": "machines", "description": "Machines, measurement points and the compact per-machine state for SCADA polling "
+     "(ETag / If-None-Match -> 304, `since` cursor)."},
+    {"name": "poles", "description": "Pole (eigenvalue) history of one machine: f [Hz] and damping ratio zeta [-] per "
+     "tracked mode, time and speed ranges, downsampling, keyset pagination."},
+    {"name": "fleet", "description": "Fleet-wide pole queries across sites and machine types, per-machine aggregates, "
+     "CSV and Parquet export."},
+    {"name": "alarms", "description": "ISA-18.2 alarms: list, active, acknowledge (idempotent), shelve; the event log."},
+    {"name": "rules", "description": "Alarm rule CRUD (engineer role)."},
+    {"name": "classes", "description": "Reference classes (healthy / fault Gaussians) used by distance rules (engineer role)."},
+    {"name": "stream", "description": "Live alarm events: Server-Sent Events with Last-Event-ID resume, and WebSocket. "
+     "Both read the database event log, so a resumed stream misses nothing and repeats nothing."},
+    {"name": "agents", "description": "Edge agents present on the Zenoh bus (liveliness tokens)."},
+    {"name": "tokens", "description": "Bearer tokens and roles: viewer < operator < engineer < admin (admin role)."},
+    {"name": "ops", "description": "Health and Prometheus metrics."},
+]
+
+
+def _version() -> str:
+    try:
+        return version("polewatch")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    metrics = Metrics()
+    notifier = Notifier()
+    presence = Presence(notifier) if settings.presence else None
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        notifier.bind(asyncio.get_running_loop())
+        if presence is not None:
+            await asyncio.to_thread(presence.start, settings.zenoh_mode, settings.zenoh_listen, settings.zenoh_connect)
+        try:
+            yield
+        finally:
+            app.state.closing.set()
+            if presence is not None:
+                await asyncio.to_thread(presence.stop)
+            app.state.db.dispose()
+
+    app = FastAPI(
+        title=settings.title,
+        version=_version(),
+        description="Condition monitoring of rotating machinery by AR/ARX pole estimation. SI units (Hz, damping "
+        "ratio), speed in rpm where a name says `_rpm`, UTC ISO-8601 times. Authenticate with "
+        "`Authorization: Bearer <token>` (create one with `polewatch token create --role viewer`).",
+        openapi_tags=TAGS,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.db = Database(settings.db_url, settings.db_retry_s)
+    app.state.presence = presence
+    app.state.notifier = notifier
+    app.state.metrics = metrics
+    app.state.closing = asyncio.Event()
+
+    install_error_handlers(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
+
+    metrics.gauge("polewatch_agents_present", "Edge agents with a live liveliness token.",
+                  lambda: presence.count_present() if presence is not None else 0)
+
+    @app.get("/healthz", response_model=Health, tags=["ops"], summary="Liveness and dependencies (no token)")
+    def healthz() -> Health:
+        db_state, db_err = "ok", None
+        try:
+            with app.state.db.session() as s:
+                s.execute(text("SELECT 1"))
+        except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
+            db_state, db_err = "unavailable", str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        if presence is None:
+            z_state, z_err = "off", None
+        else:
+            z_state, z_err = ("ok", None) if presence.running else ("error", presence.error)
+        degraded = db_state != "ok" or z_state == "error"
+        return Health(status="degraded" if degraded else "ok", database=db_state, database_error=db_err,
+                      zenoh=z_state, zenoh_error=z_err, version=app.version)
+
+    @app.get("/metrics", response_class=PlainTextResponse, tags=["ops"], summary="Prometheus metrics (viewer token)",
+             responses={200: {"content": {"text/plain": {}}}})
+    def prometheus(_: Viewer) -> PlainTextResponse:
+        return PlainTextResponse(metrics.render(), media_type="text/plain; version=0.0.4")
+
+    for r in (machines, poles, agents, tokens):
+        app.include_router(r.router)
+
+    dashboard = settings.dashboard_dir or DEFAULT_DASHBOARD
+    if dashboard.is_dir():
+        app.mount("/", StaticFiles(directory=dashboard, html=True), name="dashboard")
+    return app

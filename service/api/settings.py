@@ -1,0 +1,22 @@
+"""Configuration of one API process (pydantic, so the demo and `polewatch serve` build it the same way)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import BaseModel, Field
+
+
+class Settings(BaseModel):
+    db_url: str = Field("sqlite:///var/polewatch.db", description="SQLAlchemy URL of the store")
+    zenoh_mode: str = Field("peer", description="Zenoh session mode: peer, client or router")
+    zenoh_connect: list[str] = Field(default_factory=list, description="Zenoh endpoints to connect to")
+    zenoh_listen: list[str] = Field(default_factory=list, description="Zenoh endpoints to listen on")
+    presence: bool = Field(True, description="hold a Zenoh session: agent presence and live alarm wake-ups")
+    max_body_bytes: int = Field(1_048_576, gt=0, description="request bodies above this are refused with 413")
+    stream_poll_s: float = Field(1.0, gt=0, description="SSE/WebSocket read the event log at least this often [s]")
+    stream_ping_s: float = Field(15.0, gt=0, description="SSE keep-alive comment interval [s]")
+    db_retry_s: float = Field(2.0, ge=0, description="after a failed schema check, wait this long before trying again [s]")
+    dashboard_dir: Path | None = Field(
+        None, description="static files served at / (default: service/api/dashboard/ when it exists)"
+    )
+    title: str = "PoleWatch API"
