@@ -121,7 +121,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for r in (machines, poles, agents, tokens):
         app.include_router(r.router)
 
-    dashboard = settings.dashboard_dir or DEFAULT_DASHBOARD
-    if dashboard.is_dir():
-        app.mount("/", StaticFiles(directory=dashboard, html=True), name="dashboard")
+    # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
+    if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():
+        from service.api.dashboard import mount as mount_dashboard
+
+        mount_dashboard(app, settings)
+    # --- end dashboard hook
+    else:
+        dashboard = settings.dashboard_dir or DEFAULT_DASHBOARD
+        if dashboard.is_dir():
+            app.mount("/", StaticFiles(directory=dashboard, html=True), name="dashboard")
     return app
