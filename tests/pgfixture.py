@@ -1,0 +1,123 @@
+"""PostgreSQL for tests: a server URL, and a fresh uniquely named database per test.
+
+Where the server comes from, in order:
+1. ``POLEWATCH_TEST_PG_URL`` (CI: ``.ci/run`` exports it). Then it must work: an unreachable server
+   fails the tests instead of skipping them.
+2. A throwaway server started from the installed binaries (``pg_ctl``/``initdb`` on PATH or under
+   /usr/lib/postgresql) via pytest-postgresql's executor, in a temporary directory, for the session.
+   PostgreSQL refuses to run as root, so as root this step is skipped.
+3. Otherwise the PostgreSQL tests are skipped with a message saying how to run them.
+
+Use from a conftest:
+
+    from pgfixture import pg_server_url, fresh_pg_database   # noqa: F401  (fixtures)
+
+(``tests/`` is on sys.path for any test package with an ``__init__.py``, as pytest inserts the
+parent of the package root.)
+
+``fresh_pg_database`` yields a ``postgresql+psycopg://`` URL of an empty database that is dropped
+after the test (WITH (FORCE)), so parallel runs never collide.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import socket
+import tempfile
+import uuid
+from collections.abc import Iterator
+
+import pytest
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+ENV = "POLEWATCH_TEST_PG_URL"
+
+
+def _find_pg_ctl() -> str | None:
+    found = shutil.which("pg_ctl")
+    if found:
+        return found
+    cands = sorted(glob.glob("/usr/lib/postgresql/*/bin/pg_ctl"))
+    return cands[-1] if cands else None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _admin(url: str):  # noqa: ANN202
+    return create_engine(url, isolation_level="AUTOCOMMIT", pool_pre_ping=True)
+
+
+@pytest.fixture(scope="session")
+def pg_server_url() -> Iterator[str]:
+    """URL of a reachable PostgreSQL server (any existing database on it, used for admin work)."""
+    url = os.environ.get(ENV)
+    if url:
+        eng = _admin(url)
+        try:
+            with eng.connect() as c:
+                c.execute(text("SELECT 1"))
+        except Exception as exc:  # noqa: BLE001
+            pytest.fail(f"{ENV}={url} is set but PostgreSQL is not reachable: {exc}")
+        finally:
+            eng.dispose()
+        yield url
+        return
+    pg_ctl = _find_pg_ctl()
+    if pg_ctl is None or os.geteuid() == 0:
+        why = "no pg_ctl found" if pg_ctl is None else "running as root, PostgreSQL refuses to start"
+        pytest.skip(f"PostgreSQL tests skipped: set {ENV}=postgresql+psycopg://user@host:port/db "
+                    f"(or run as a normal user with PostgreSQL installed); {why}")
+    from pytest_postgresql.executors.proc import PostgreSQLExecutor
+
+    tmp = tempfile.mkdtemp(prefix="polewatch-pg-")
+    port = _free_port()
+    ex = PostgreSQLExecutor(executable=pg_ctl, host="127.0.0.1", port=port, datadir=os.path.join(tmp, "data"),
+                            unixsocketdir=tmp, logfile=os.path.join(tmp, "pg.log"), startparams="-w",
+                            dbname="postgres", user="postgres")
+    try:
+        ex.start()
+    except Exception as exc:  # noqa: BLE001
+        shutil.rmtree(tmp, ignore_errors=True)
+        pytest.skip(f"PostgreSQL tests skipped: could not start a throwaway server with {pg_ctl}: {exc}")
+    try:
+        yield f"postgresql+psycopg://postgres@127.0.0.1:{port}/postgres"
+    finally:
+        ex.stop()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def create_database(server_url: str, prefix: str = "pw_test") -> str:
+    """Create an empty, uniquely named database on the server; its URL."""
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    eng = _admin(server_url)
+    try:
+        with eng.connect() as c:
+            c.execute(text(f'CREATE DATABASE "{name}"'))
+    finally:
+        eng.dispose()
+    return make_url(server_url).set(database=name).render_as_string(hide_password=False)
+
+
+def drop_database(server_url: str, db_url: str) -> None:
+    name = make_url(db_url).database
+    eng = _admin(server_url)
+    try:
+        with eng.connect() as c:
+            c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    finally:
+        eng.dispose()
+
+
+@pytest.fixture
+def fresh_pg_database(pg_server_url: str) -> Iterator[str]:
+    url = create_database(pg_server_url)
+    try:
+        yield url
+    finally:
+        drop_database(pg_server_url, url)
