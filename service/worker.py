@@ -77,6 +77,7 @@ class Worker:
     keys_expr: str = keys.ALL_WINDOWS
     ident: IdentConfig = field(default_factory=IdentConfig)
     queue_size: int = 4096
+    batch_size: int = 64
     stats: WorkerStats = field(default_factory=WorkerStats)
 
     def __post_init__(self) -> None:
@@ -120,50 +121,96 @@ class Worker:
 
     def _run(self) -> None:
         while True:
-            frame = self._queue.get()
-            if frame is None:
+            batch = [self._queue.get()]
+            # drain what has queued up meanwhile: one transaction for many windows
+            while len(batch) < self.batch_size and batch[-1] is not None:
+                try:
+                    batch.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            stop = batch[-1] is None
+            frames = [f for f in batch if f is not None]
+            if frames:
+                self._idle.clear()
+                try:
+                    self.process_batch(frames)
+                except Exception as exc:  # the last line of defence: a batch never stops the worker
+                    self.stats.failed += len(frames)
+                    self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                    log.exception("window batch processing failed")
+                finally:
+                    if self._queue.empty():
+                        self._idle.set()
+            if stop:
                 return
-            self._idle.clear()
-            try:
-                self.process(frame)
-            except Exception as exc:  # the last line of defence: one frame never stops the worker
-                self.stats.failed += 1
-                self.stats.last_error = f"{type(exc).__name__}: {exc}"
-                log.exception("window processing failed")
-            finally:
-                if self._queue.empty():
-                    self._idle.set()
 
     # -- one window ------------------------------------------------------------------------
     def process(self, frame: bytes) -> bool | None:
         """Process one frame; True new, False duplicate, None malformed or failed."""
-        self.stats.received += 1
+        return self.process_batch([frame])[0]
+
+    def process_batch(self, frames: list[bytes]) -> list[bool | None]:
+        """Process frames in one transaction; per frame True new, False duplicate, None dropped.
+
+        If the transaction fails, each frame is tried in a transaction of its own, so one window
+        the store refuses cannot hold back the others.
+        """
+        decoded: list[tuple[WindowHeader, list[PoleFrame]] | None] = []
+        for frame in frames:
+            self.stats.received += 1
+            try:
+                header, samples = decode_window(frame)
+            except WireError as exc:
+                self.stats.malformed += 1
+                self.stats.last_error = f"malformed window: {exc}"
+                log.warning("dropped malformed window frame: %s", exc)
+                decoded.append(None)
+                continue
+            decoded.append((header, self._identify(header, samples)))
+        items = [d for d in decoded if d is not None]
         try:
-            header, samples = decode_window(frame)
-        except WireError as exc:
-            self.stats.malformed += 1
-            self.stats.last_error = f"malformed window: {exc}"
-            log.warning("dropped malformed window frame: %s", exc)
-            return None
-        frames = self._identify(header, samples)
-        try:
-            with self.session_factory() as session:
-                new = save_window(session, header, frames)
-                events = evaluate_alarms(session, frames, now=datetime.now(timezone.utc)) if new else []
-                session.commit()
+            results = self._store(items)
         except Exception as exc:
-            self.stats.failed += 1
-            self.stats.last_error = f"store failed for {header.point} seq {header.seq}: {exc}"
-            log.error("%s (left unacknowledged for replay)", self.stats.last_error)
-            return None
-        if new:
-            self.stats.stored += 1
-            self.stats.poles += sum(len(f.poles) for f in frames)
-            self.stats.alarms += len(events)
-        else:
-            self.stats.duplicates += 1
-        self._publish(header, frames if new else [], events)
-        return new
+            if len(items) == 1:
+                header = items[0][0]
+                self.stats.failed += 1
+                self.stats.last_error = f"store failed for {header.point} seq {header.seq}: {exc}"
+                log.error("%s (left unacknowledged for replay)", self.stats.last_error)
+                results = [None]
+            else:
+                results = []
+                for item in items:
+                    try:
+                        results.extend(self._store([item]))
+                    except Exception as exc1:
+                        self.stats.failed += 1
+                        self.stats.last_error = f"store failed for {item[0].point} seq {item[0].seq}: {exc1}"
+                        log.error("%s (left unacknowledged for replay)", self.stats.last_error)
+                        results.append(None)
+        for (header, pole_frames), (new, events) in zip(items, (r or (None, []) for r in results)):
+            if new is None:
+                continue
+            if new:
+                self.stats.stored += 1
+                self.stats.poles += sum(len(f.poles) for f in pole_frames)
+                self.stats.alarms += len(events)
+            else:
+                self.stats.duplicates += 1
+            self._publish(header, pole_frames if new else [], events)
+        it = iter(r[0] if r else None for r in results)
+        return [None if d is None else next(it) for d in decoded]
+
+    def _store(self, items: list[tuple[WindowHeader, list[PoleFrame]]]) -> list[tuple[bool, list]]:
+        """Store and evaluate alarms for ``items`` in one transaction; (new, events) per item."""
+        out = []
+        with self.session_factory() as session:
+            now = datetime.now(timezone.utc)
+            for header, pole_frames in items:
+                new = save_window(session, header, pole_frames)
+                events = evaluate_alarms(session, pole_frames, now=now) if new else []
+                out.append((new, events))
+            session.commit()
+        return out
 
     def _identify(self, header: WindowHeader, samples: np.ndarray) -> list[PoleFrame]:
         channels = [i for i, u in enumerate(header.units) if u in DISPLACEMENT_UNITS]
