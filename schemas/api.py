@@ -13,6 +13,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.alarms import AlarmEventOut, AlarmOut
+from schemas.classes import ReferenceClass
 
 
 class _Out(BaseModel):
@@ -197,12 +198,21 @@ class AgentList(_Out):
 # -- alarms (item models live in schemas.alarms, shared with the alarm engine) ---------------
 class AlarmList(_Out):
     items: list[AlarmOut]
-    next_cursor: int | None = Field(description="pass as `after_id` for the next page; null = last page")
+
+
+class AlarmActionResult(_Out):
+    alarm: AlarmOut = Field(description="the alarm after the action")
+    events: list[AlarmEventOut] = Field(description="transitions the action caused; empty when it changed nothing")
 
 
 class AlarmEventList(_Out):
     items: list[AlarmEventOut]
     next_cursor: int | None = Field(description="pass as `after_id` to continue; null when nothing more now")
+
+
+class ClassesPut(_In):
+    machine_id: int | None = Field(None, ge=1, le=2_147_483_647, description="null: fleet-wide classes")
+    classes: list[ReferenceClass] = Field(min_length=1, max_length=1000)
 
 
 # -- tokens ---------------------------------------------------------------------------------
@@ -224,7 +234,6 @@ class TokenOut(_Out):
     role: Role
     created_at: datetime
     revoked_at: datetime | None
-    last_used_at: datetime | None
 
 
 class TokenCreated(TokenOut):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from contextlib import asynccontextmanager
+from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -18,12 +19,13 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
 
 from schemas.api import Health
+from service.alarms import store as alarm_store
 from service.api.auth import Viewer
 from service.api.db import Database
 from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_error_handlers
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
-from service.api.routers import agents, machines, poles, tokens
+from service.api.routers import agents, alarms, classes, machines, poles, rules, stream, tokens
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -55,6 +57,40 @@ def _version() -> str:
         return "0+unknown"
 
 
+def stop_streams(app: FastAPI) -> None:
+    """End every open SSE/WebSocket stream (thread-safe). Call before stopping a uvicorn server that runs
+    outside the main thread, where uvicorn cannot tell streams that it is shutting down."""
+    loop = getattr(app.state, "loop", None)
+    if loop is not None and not loop.is_closed():
+        loop.call_soon_threadsafe(app.state.closing.set)
+
+
+def _expire_shelves_once(app: FastAPI) -> list:
+    with app.state.db.session() as s:
+        events = alarm_store.expire_shelves(s, now=datetime.now(timezone.utc))
+        s.commit()
+    return events
+
+
+async def _expire_shelves_forever(app: FastAPI) -> None:
+    """Timed shelving ends by itself: unshelve what is due every ``shelve_check_s`` seconds."""
+    period = app.state.settings.shelve_check_s
+    while True:
+        await asyncio.sleep(period)
+        try:
+            events = await asyncio.to_thread(_expire_shelves_once, app)
+        except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
+            log.warning("shelving expiry skipped, database unavailable: %s", exc)
+            continue
+        except Exception:  # never let the loop die: shelved alarms would stay shelved
+            log.exception("shelving expiry failed")
+            continue
+        if events:
+            app.state.notifier.notify()
+            if app.state.presence is not None:
+                app.state.presence.publish_alarm_events(events)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     metrics = Metrics()
@@ -63,13 +99,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        notifier.bind(asyncio.get_running_loop())
+        app.state.loop = asyncio.get_running_loop()
+        notifier.bind(app.state.loop)
         if presence is not None:
             await asyncio.to_thread(presence.start, settings.zenoh_mode, settings.zenoh_listen, settings.zenoh_connect)
+        expiry = asyncio.create_task(_expire_shelves_forever(app))
         try:
             yield
         finally:
             app.state.closing.set()
+            expiry.cancel()
             if presence is not None:
                 await asyncio.to_thread(presence.stop)
             app.state.db.dispose()
@@ -118,7 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def prometheus(_: Viewer) -> PlainTextResponse:
         return PlainTextResponse(metrics.render(), media_type="text/plain; version=0.0.4")
 
-    for r in (machines, poles, agents, tokens):
+    for r in (machines, poles, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router)
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)

@@ -11,12 +11,13 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import Depends, HTTPException
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
-from service.api.db import get_session
+from service.api.db import get_database, get_session
 from service.store.models import ApiToken
 
 ROLES = ("viewer", "operator", "engineer", "admin")
@@ -78,22 +79,32 @@ _bearer = HTTPBearer(auto_error=False, description="`Authorization: Bearer pw_..
 _UNAUTHORIZED = {"WWW-Authenticate": "Bearer"}
 
 
-def authenticate(
-    request: Request,
-    session: Annotated[Session, Depends(get_session)],
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> Principal:
-    plaintext = credentials.credentials if credentials is not None else None
-    if plaintext is None:
-        # Browsers cannot set headers on WebSocket/EventSource: allow ?access_token= there only.
-        if request.url.path.startswith("/api/v1/stream/"):
-            plaintext = request.query_params.get("access_token")
+def _principal(session: Session, plaintext: str | None) -> Principal:
     if not plaintext:
         raise HTTPException(401, "missing bearer token", headers=_UNAUTHORIZED)
     row = lookup_token(session, plaintext)
     if row is None:
         raise HTTPException(401, "unknown or revoked token", headers=_UNAUTHORIZED)
     return Principal(token_id=row.id, name=row.name, role=row.role)
+
+
+def authenticate(
+    session: Annotated[Session, Depends(get_session)],
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> Principal:
+    return _principal(session, credentials.credentials if credentials is not None else None)
+
+
+def authenticate_stream(conn: HTTPConnection, role: str = "viewer") -> Principal:
+    """For SSE and WebSocket: the Authorization header, or ``?access_token=`` (browsers cannot set headers
+    on EventSource/WebSocket). Uses its own short session so a long stream holds no transaction open."""
+    scheme, _, value = conn.headers.get("authorization", "").partition(" ")
+    plaintext = value.strip() if scheme.lower() == "bearer" else conn.query_params.get("access_token")
+    with get_database(conn).session() as session:
+        principal = _principal(session, plaintext)
+    if not principal.can(role):
+        raise HTTPException(403, f"role {principal.role!r} may not do this; needs {role!r} or above")
+    return principal
 
 
 def require(role: str):

@@ -53,9 +53,14 @@ class Notifier:
         if loop is not None and not loop.is_closed():
             loop.call_soon_threadsafe(self._fire)
 
-    async def wait(self, timeout: float) -> None:
-        """Return on the next notify() or after ``timeout`` seconds, whichever comes first."""
-        event = self._event
+    def snapshot(self) -> asyncio.Event | None:
+        """Take before reading the event log, then :meth:`wait` on it: a notify() that lands between
+        the read and the wait still wakes the waiter."""
+        return self._event
+
+    async def wait(self, timeout: float, event: asyncio.Event | None = None) -> None:
+        """Return on the next notify() (after ``event`` was taken) or after ``timeout`` seconds."""
+        event = event or self._event
         if event is None:
             await asyncio.sleep(timeout)
             return
@@ -110,6 +115,18 @@ class Presence:
 
     def _on_alarm(self, sample: zenoh.Sample) -> None:
         self.notifier.notify()
+
+    def publish_alarm_events(self, events) -> None:
+        """Put alarm events (``schemas.alarms.AlarmEventOut``) on ``pw/<site>/<machine>/alarms``; best effort:
+        the event log in the database is the record, Zenoh only wakes listeners sooner."""
+        session = self.session
+        if session is None:
+            return
+        for ev in events:
+            try:
+                session.put(keys.alarms_key(ev.site, ev.machine), ev.model_dump_json())
+            except Exception as exc:
+                log.warning("publishing alarm event %s failed: %s", ev.id, exc)
 
     def agents(self) -> list[AgentSeen]:
         with self._lock:

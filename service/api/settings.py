@@ -16,7 +16,8 @@ class Settings(BaseModel):
     stream_poll_s: float = Field(1.0, gt=0, description="SSE/WebSocket read the event log at least this often [s]")
     stream_ping_s: float = Field(15.0, gt=0, description="SSE keep-alive comment interval [s]")
     db_retry_s: float = Field(2.0, ge=0, description="after a failed schema check, wait this long before trying again [s]")
+    shelve_check_s: float = Field(5.0, gt=0, description="timed shelving is ended within this long of its end [s]")
     dashboard_dir: Path | None = Field(
-        None, description="static files served at / (default: service/api/dashboard/ when it exists)"
+        None, description="static files served at / (default: the built app of service/api/dashboard/)"
     )
     title: str = "PoleWatch API"

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from datetime import datetime, timezone
 
 import pytest
 from fastapi.testclient import TestClient
 
 from schemas.poles import Pole, PoleFrame
 from schemas.wire import Quality, TransientState, WindowHeader
+from service.alarms import evaluate
 from service.api.app import create_app
 from service.api.auth import create_token
 from service.api.settings import Settings
@@ -33,7 +35,7 @@ def make_pole(mode: int, f_hz: float, zeta: float, fs: float = FS) -> Pole:
 
 def store_window(session, site: str, machine: str, point: str, seq: int, *, speed_rpm: float = 3000.0,
                  poles: dict[str, list[tuple[int, float, float]]] | None = None, quality=(), t0_ns: int | None = None,
-                 state: TransientState = TransientState.steady) -> bool:
+                 state: TransientState = TransientState.steady, evaluate_alarms: bool = False):
     t0 = T0 + seq * DT if t0_ns is None else t0_ns
     header = WindowHeader(site=site, machine=machine, point=point, seq=seq, t0_ns=t0, fs=FS, n=N,
                           channels=["x", "y"], units=["m", "m"], speed_rpm=speed_rpm, state=state,
@@ -45,8 +47,19 @@ def store_window(session, site: str, machine: str, point: str, seq: int, *, spee
         for ch, ps in (poles or {}).items()
     ]
     new = save_window(session, header, frames)
+    events = evaluate(session, frames, now=datetime.now(timezone.utc)) if new and evaluate_alarms else []
     session.commit()
-    return new
+    return events if evaluate_alarms else new
+
+
+def feed(sessions, seq: int, zeta: float, *, machine: str = "pump1", f_hz: float = 30.0) -> list:
+    """One window of plant/<machine>/de with one x pole, through save_window and the alarm engine
+    (what the worker does); returns the alarm events it caused."""
+    with sessions() as s:
+        return store_window(s, "plant", machine, "de", seq, poles={"x": [(1, f_hz, zeta)]}, evaluate_alarms=True)
+
+
+DAMPING_RULE = {"name": "zeta floor", "spec": {"kind": "damping_floor", "mode": 1, "alert": 0.03, "danger": 0.01}}
 
 
 @dataclass
@@ -64,6 +77,9 @@ class Api:
 
     def post(self, path: str, role: str = "viewer", **kw):
         return self.client.post(path, headers={**self.h(role), **kw.pop("headers", {})}, **kw)
+
+    def call(self, method: str, path: str, role: str = "viewer", **kw):
+        return self.client.request(method, path, headers={**self.h(role), **kw.pop("headers", {})}, **kw)
 
 
 def _tokens(sessions) -> dict[str, str]:
