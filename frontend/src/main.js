@@ -141,7 +141,7 @@ async function renderFleet() {
       el("td", {}, statusBadge(s.status)),
       el("td", { class: "num" }, s.active_alarms),
       el("td", { class: "num" }, s.unacknowledged_alarms),
-      el("td", {}, s.worst_alarm ? `${s.worst_alarm.rule} (${s.worst_alarm.level ?? s.worst_alarm.state})` : ""),
+      el("td", {}, s.worst_alarm ? `${s.worst_alarm.rule_name ?? s.worst_alarm.rule} (${s.worst_alarm.level ?? s.worst_alarm.state})` : ""),
       el("td", {}, s.modes.filter((md) => !md.harmonic).slice(0, 3)
         .map((md) => `${md.channel}:${fmtNum(md.f_hz, 2)} Hz ζ ${fmtNum(md.zeta, 3)}`).join("  ")),
       el("td", {}, s.present === null ? "–" : s.present ? "online" : "offline"),
@@ -167,7 +167,7 @@ function renderAlarms(table, items) {
       el("td", {}, fmtTime(a.active_since || a.updated_at)),
       el("td", {}, el("a", { href: `#/machine/${a.machine_id}` }, `${a.site}/${a.machine}`)),
       el("td", {}, `${a.point} ${a.channel}`),
-      el("td", {}, a.rule),
+      el("td", { class: "rule" }, a.rule_name ?? a.rule ?? `rule ${a.rule_id}`),
       el("td", {}, a.level ? statusBadge(a.level) : ""),
       el("td", { class: "state" }, a.state),
       el("td", { class: "num" }, fmtNum(a.value, 3)),
@@ -319,8 +319,10 @@ function drawLive(live) {
       : `live waterfall and orbit unavailable: ${live.reason}`;
     Plotly.purge("waterfall");
     Plotly.purge("orbit");
+    $("#live-plots").hidden = true;
     return;
   }
+  $("#live-plots").hidden = false;
   note.textContent = `point ${pt.point}: last ${pt.rows.length} windows, spectrum of x + j y (negative f: backward whirl)`;
   // One row per speed (newest wins), sorted by speed: spectrum vs speed.
   const rows = new Map();
