@@ -85,32 +85,58 @@ class Buffer:
             return seq
 
     # -- frames ------------------------------------------------------------------------------------
+    def append(self, point: str, t0_ns: int, build) -> tuple[int, bytes, list[Gap]]:
+        """Take the next seq of ``point``, ``frame = build(seq)``, keep it: one transaction, so a
+        crash can neither reuse a seq nor skip one. Returns (seq, frame, gaps from eviction)."""
+        with self._lock:
+            row = self._db.execute("SELECT next_seq FROM seqs WHERE point = ?", (point,)).fetchone()
+            seq = row[0] if row else 0
+            frame = build(seq)
+            gaps = self._put_locked(point, seq, t0_ns, frame, True, next_seq=seq + 1)
+        self._warn(gaps)
+        return seq, frame, gaps
+
     def put(self, point: str, seq: int, t0_ns: int, frame: bytes, sent: bool = True) -> list[Gap]:
         """Keep ``frame`` until acked; evict the oldest if full. Returns the gaps this eviction made."""
+        with self._lock:
+            gaps = self._put_locked(point, seq, t0_ns, frame, sent)
+        self._warn(gaps)
+        return gaps
+
+    def _put_locked(self, point: str, seq: int, t0_ns: int, frame: bytes, sent: bool, next_seq: int | None = None) -> list[Gap]:
         size = len(frame)
         if size > self.max_bytes:
             raise BufferFull(f"a {size}-byte window does not fit a {self.max_bytes}-byte buffer")
         now = time.time()
         gaps: list[Gap] = []
-        with self._lock:
-            self._db.execute("BEGIN")
-            try:
-                while self._frames and (self._bytes + size > self.max_bytes or self._frames + 1 > self.max_frames):
-                    gaps.append(self._evict_oldest_locked(now))
-                self._db.execute(
-                    "INSERT OR REPLACE INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                    (point, seq, t0_ns, size, frame, int(sent), now if sent else 0.0))
-                self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
-                raise
-            self._bytes += size
-            self._frames += 1
+        self._db.execute("BEGIN")
+        try:
+            old = self._db.execute("SELECT nbytes FROM frames WHERE point = ? AND seq = ?", (point, seq)).fetchone()
+            if old:  # the same window again: replace, do not count it twice
+                self._db.execute("DELETE FROM frames WHERE point = ? AND seq = ?", (point, seq))
+                self._bytes -= old[0]
+                self._frames -= 1
+            while self._frames and (self._bytes + size > self.max_bytes or self._frames + 1 > self.max_frames):
+                gaps.append(self._evict_oldest_locked(now))
+            self._db.execute(
+                "INSERT OR REPLACE INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (point, seq, t0_ns, size, frame, int(sent), now if sent else 0.0))
+            if next_seq is not None:
+                self._db.execute("INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq", (point, next_seq))
+            self._db.execute("COMMIT")
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
+            self.evicted -= len(gaps)
+            raise
+        self._bytes += size
+        self._frames += 1
+        return gaps
+
+    def _warn(self, gaps: list[Gap]) -> None:
         for g in gaps:
             log.warning("store-and-forward buffer FULL (%d windows, %d bytes, limits %d / %d): evicted unacknowledged window %s seq %d; it is lost",
                         self._frames, self._bytes, self.max_frames, self.max_bytes, g.point, g.first_seq)
-        return gaps
 
     def _evict_oldest_locked(self, now: float) -> Gap:
         point, seq, nbytes = self._db.execute("SELECT point, seq, nbytes FROM frames ORDER BY t0_ns, seq LIMIT 1").fetchone()

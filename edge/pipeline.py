@@ -39,9 +39,13 @@ class Draft:
     run_id: str | None
     keep: bool
 
+    def wire_fields(self) -> dict:
+        """WindowHeader fields but site, machine, point and seq."""
+        return dict(t0_ns=self.t0_ns, fs=self.fs, n=self.samples.shape[1], channels=CHANNELS, units=UNITS,
+                    speed_rpm=self.speed_rpm, state=self.state, quality=self.quality, run_id=self.run_id)
+
     def header_fields(self, site: str, machine: str, point: str, seq: int) -> dict:
-        return dict(site=site, machine=machine, point=point, seq=seq, t0_ns=self.t0_ns, fs=self.fs, n=self.samples.shape[1],
-                    channels=CHANNELS, units=UNITS, speed_rpm=self.speed_rpm, state=self.state, quality=self.quality, run_id=self.run_id)
+        return dict(site=site, machine=machine, point=point, seq=seq, **self.wire_fields())
 
 
 def _iso(ns: int) -> str:

@@ -1,0 +1,174 @@
+"""Lossless window publishing: BLOCK congestion control, seq numbers, store-and-forward replay.
+
+Every window is first appended to the on-disk :class:`edge.buffer.Buffer` (which gives it its seq),
+then put on ``pw/<site>/<machine>/<point>/win`` with ``CongestionControl.BLOCK`` and reliable
+reliability, so a slow subscriber pushes back instead of dropping. The worker answers each stored
+(or duplicate) seq on ``.../ack``; acknowledged windows leave the buffer.
+
+Replay (:meth:`Publisher.tick`, called by the agent's loop): a window not acknowledged
+``ack_timeout`` seconds after it was last sent is sent again, marked ``Quality.replayed``:
+
+  * link healthy (an ack arrived within ``ack_timeout``): up to ``replay_batch`` windows per tick;
+  * outage (no ack for longer): one probe window every ``probe_every`` seconds, so a dead worker
+    or router is not flooded; the first ack after the outage makes the link healthy again and the
+    backlog follows in batches, oldest first.
+
+The worker drops duplicates by (point, seq), so sending a window twice is harmless; losing one is
+not: windows evicted from a full buffer are logged, counted and announced on ``.../gap``.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from edge.buffer import Buffer, Gap, Pending
+from schemas import keys
+from schemas.wire import AckFrame, GapFrame, Quality, WindowHeader, decode_window, encode_window
+
+log = logging.getLogger("polewatch.edge.publisher")
+
+
+@dataclass
+class PublisherStats:
+    published: int = 0  # windows put live
+    replayed: int = 0  # windows put again from the buffer
+    acked: int = 0  # windows acknowledged (and forgotten)
+    acks_received: int = 0
+    bad_acks: int = 0
+    evicted: int = 0  # windows lost because the buffer was full
+    gaps: list[tuple[str, int, int, str]] = field(default_factory=list)
+    last_ack: float | None = None  # time.time() of the last ack
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["gaps"] = len(self.gaps)
+        return d
+
+
+def mark_replayed(frame: bytes) -> bytes:
+    """The same window with ``Quality.replayed`` added to its header."""
+    header, samples = decode_window(frame)
+    if Quality.replayed in header.quality:
+        return frame
+    return encode_window(header.model_copy(update={"quality": [*header.quality, Quality.replayed]}), samples)
+
+
+class Publisher:
+    def __init__(self, session: zenoh.Session, site: str, machine: str, buffer: Buffer, *, ack_timeout: float = 3.0,
+                 replay_batch: int = 64, probe_every: float = 1.0, latency_samples: int = 100_000):
+        self.session = session
+        self.site = keys.check_name("site", site)
+        self.machine = keys.check_name("machine", machine)
+        self.buffer = buffer
+        self.ack_timeout = float(ack_timeout)
+        self.replay_batch = int(replay_batch)
+        self.probe_every = float(probe_every)
+        self.stats = PublisherStats()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._gap_pubs: dict[str, zenoh.Publisher] = {}
+        self._sent_at: dict[tuple[str, int], float] = {}  # live sends awaiting their first ack
+        self.latencies: deque[float] = deque(maxlen=latency_samples)  # put -> ack [s]
+        self._lock = threading.Lock()
+        self._last_probe = 0.0
+        self._ack_sub = session.declare_subscriber(f"{keys.ROOT}/{self.site}/{self.machine}/*/ack", self._on_ack)
+
+    # -- acks (Zenoh thread) ---------------------------------------------------------------------
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        try:
+            ack = AckFrame.model_validate_json(sample.payload.to_bytes())
+        except ValueError as exc:
+            self.stats.bad_acks += 1
+            log.warning("ignored malformed ack on %s: %s", sample.key_expr, exc)
+            return
+        removed = self.buffer.ack(ack.point, ack.seqs)
+        with self._lock:
+            for s in ack.seqs:
+                t = self._sent_at.pop((ack.point, s), None)
+                if t is not None:
+                    self.latencies.append(now - t)
+            self.stats.acked += removed
+            self.stats.acks_received += 1
+            self.stats.last_ack = time.time()
+
+    # -- sending ---------------------------------------------------------------------------------
+    def _pub(self, point: str) -> zenoh.Publisher:
+        pub = self._pubs.get(point)
+        if pub is None:
+            pub = self._pubs[point] = self.session.declare_publisher(
+                keys.window_key(self.site, self.machine, keys.check_name("point", point)),
+                congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+        return pub
+
+    def publish(self, point: str, fields: dict, samples: np.ndarray) -> int:
+        """Buffer and send one window; ``fields`` are the WindowHeader fields but seq. Returns the seq."""
+        pub = self._pub(point)
+
+        def build(seq: int) -> bytes:
+            return encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq), samples)
+
+        seq, frame, gaps = self.buffer.append(point, int(fields["t0_ns"]), build)
+        with self._lock:
+            self._sent_at[(point, seq)] = time.monotonic()
+            if len(self._sent_at) > 200_000:  # acks that never came (outage): keep the map bounded
+                for k in list(self._sent_at)[:100_000]:
+                    del self._sent_at[k]
+        pub.put(frame)
+        self.stats.published += 1
+        if gaps:
+            self._report(gaps)
+        return seq
+
+    def _report(self, gaps: list[Gap]) -> None:
+        self.stats.evicted = self.buffer.evicted
+        for g in gaps:
+            self.stats.gaps.append((g.point, g.first_seq, g.last_seq, g.reason))
+            pub = self._gap_pubs.get(g.point)
+            if pub is None:
+                pub = self._gap_pubs[g.point] = self.session.declare_publisher(keys.gap_key(self.site, self.machine, g.point))
+            pub.put(GapFrame(point=g.point, first_seq=g.first_seq, last_seq=g.last_seq, reason=g.reason,
+                             evicted_total=self.buffer.evicted).model_dump_json())
+        log.error("GAP: %d window(s) evicted from the full store-and-forward buffer (total %d); seqs %s",
+                  len(gaps), self.buffer.evicted, [(g.point, g.first_seq) for g in gaps][:10])
+
+    @property
+    def healthy(self) -> bool:
+        last = self.stats.last_ack
+        return last is not None and time.time() - last < self.ack_timeout
+
+    def tick(self) -> int:
+        """Replay what is due (see the module docstring); returns how many windows were sent."""
+        now = time.time()
+        if self.healthy:
+            limit = self.replay_batch
+        elif now - self._last_probe >= self.probe_every:
+            limit = 1
+        else:
+            return 0
+        due: list[Pending] = self.buffer.due(now - self.ack_timeout, limit)
+        if not due:
+            return 0
+        if limit == 1:
+            self._last_probe = now
+        for item in due:
+            self._pub(item.point).put(mark_replayed(item.frame))
+        self.buffer.mark_sent(due)
+        self.stats.replayed += len(due)
+        return len(due)
+
+    @property
+    def unacked(self) -> int:
+        return self.buffer.frames
+
+    def close(self) -> None:
+        for p in [*self._pubs.values(), *self._gap_pubs.values()]:
+            p.undeclare()
+        self._pubs.clear()
+        self._gap_pubs.clear()
+        self._ack_sub.undeclare()

@@ -1,0 +1,106 @@
+"""Agent over real Zenoh sessions on loopback, against a stand-in acking subscriber."""
+import logging
+import threading
+
+import numpy as np
+import zenoh
+
+from edge.agent import Agent, AgentConfig
+from edge.buffer import Buffer
+from edge.sources.base import ArraySource
+from schemas import keys
+from schemas.wire import GapFrame, Quality, TransientState
+from tests.edge.conftest import Acker, startup_arrays, wait_until
+
+
+def agent_for(session, data, buffer=None, **kw):
+    cfg = AgentConfig(site="s1", machine="m1", point="p1", rate=0, ack_timeout=0.5, probe_every=0.2, drain_timeout=15, **kw)
+    return Agent(ArraySource(1024.0, data["x"], data["y"], data["key"], chunk=512), session, cfg, buffer or Buffer())
+
+
+def test_every_window_arrives_once_with_its_channels(zenoh_pair):
+    a, b = zenoh_pair
+    acker = Acker(b)
+    data = startup_arrays()
+    agent = agent_for(a, data)
+    try:
+        wait_until(lambda: False, 0.3)  # let the subscription propagate
+        res = agent.run()
+    finally:
+        agent.close()
+        acker.close()
+    assert res.unacked == 0 and res.published == res.kept == len(data["x"]) // 512
+    assert sorted(s for _, s in acker.stored) == list(range(res.published))
+    h, samples = acker.stored[("p1", 30)]
+    assert h.channels == ["x", "y", "angle"] and h.units == ["m", "m", "rad"]
+    assert h.state == TransientState.startup and h.ok and h.speed_rpm > 1000
+    np.testing.assert_allclose(samples[0], data["x"][30 * 512 : 31 * 512], rtol=1e-6)  # float32 on the wire
+
+
+def test_outage_is_bridged_by_store_and_forward(zenoh_pair):
+    a, b = zenoh_pair
+    acker = Acker(b)
+    data = startup_arrays()
+    agent = agent_for(a, data)
+    agent.config.rate = 10.0  # 2 s of wall time
+    orig = agent.publisher.publish
+    def publish(point, fields, samples):  # outage from window 10 to 25: the worker is away
+        seq = orig(point, fields, samples)
+        acker.enabled = not (10 <= seq < 25)
+        return seq
+    agent.publisher.publish = publish
+    try:
+        wait_until(lambda: False, 0.3)
+        res = agent.run()
+    finally:
+        agent.close()
+        acker.close()
+    assert res.unacked == 0 and res.evicted == 0
+    assert sorted(s for _, s in acker.stored) == list(range(res.published))
+    replayed = [s for (_, s), (h, _) in acker.stored.items() if Quality.replayed in h.quality]
+    assert set(range(10, 24)) <= set(replayed)
+    assert all(h.ok for h, _ in acker.stored.values() if h.seq > 3)  # replayed is informational
+
+
+def test_full_buffer_keeps_the_newest_and_reports_the_gap(zenoh_pair, caplog):
+    a, b = zenoh_pair
+    gaps = []
+    sub = b.declare_subscriber(keys.ALL_GAPS, lambda s: gaps.append(GapFrame.model_validate_json(s.payload.to_bytes())))
+    data = startup_arrays(10.0)
+    agent = agent_for(a, data, buffer=Buffer(max_frames=5))
+    agent.config.drain_timeout = 0.2
+    try:
+        wait_until(lambda: False, 0.3)
+        with caplog.at_level(logging.WARNING):
+            res = agent.run()
+        assert wait_until(lambda: len(gaps) == res.published - 5, 5.0)
+    finally:
+        sub.undeclare()
+        agent.close()
+    assert agent.buffer.seqs("p1") == list(range(res.published - 5, res.published))
+    assert res.evicted == res.published - 5
+    assert [g.first_seq for g in gaps] == list(range(res.published - 5))
+    assert any("FULL" in r.message for r in caplog.records) and any("GAP" in r.message for r in caplog.records)
+
+
+def test_presence_token_follows_the_agent(zenoh_pair):
+    a, b = zenoh_pair
+    alive = set()
+    def on(sample):
+        k = keys.parse_alive_key(str(sample.key_expr))
+        (alive.add if sample.kind == zenoh.SampleKind.PUT else alive.discard)(k)
+    sub = b.liveliness().declare_subscriber(keys.ALL_ALIVE, on)
+    data = startup_arrays(8.0)
+    agent = agent_for(a, data)
+    agent.config.rate = 4.0
+    agent.config.drain_timeout = 0.0
+    t = threading.Thread(target=agent.run)
+    try:
+        t.start()
+        assert wait_until(lambda: ("s1", "m1") in alive, 2.0)
+        t.join(10)
+        assert wait_until(lambda: ("s1", "m1") not in alive, 2.0)
+    finally:
+        t.join(10)
+        sub.undeclare()
+        agent.close()
