@@ -3,6 +3,7 @@
     pw/<site>/<machine>/<point>/win     window frames (edge -> worker), BLOCK congestion control
     pw/<site>/<machine>/<point>/poles   pole frames (worker or edge-side identifier -> anyone)
     pw/<site>/<machine>/<point>/ack     store confirmations (worker -> edge store-and-forward)
+    pw/<site>/<machine>/<point>/gap     seqs the edge gave up on (buffer full), JSON GapFrame
     pw/<site>/<machine>/alarms          alarm events (service -> SCADA, dashboard)
     pw/<site>/<machine>/@alive          liveliness token of an edge agent
 """
@@ -33,6 +34,10 @@ def ack_key(site: str, machine: str, point: str) -> str:
     return f"{ROOT}/{site}/{machine}/{point}/ack"
 
 
+def gap_key(site: str, machine: str, point: str) -> str:
+    return f"{ROOT}/{site}/{machine}/{point}/gap"
+
+
 def alarms_key(site: str, machine: str) -> str:
     return f"{ROOT}/{site}/{machine}/alarms"
 
@@ -45,6 +50,7 @@ ALL_WINDOWS = f"{ROOT}/**/win"
 ALL_POLES = f"{ROOT}/**/poles"
 ALL_ALARMS = f"{ROOT}/**/alarms"
 ALL_ALIVE = f"{ROOT}/**/@alive"
+ALL_GAPS = f"{ROOT}/**/gap"
 
 
 def parse_alive_key(key: str) -> tuple[str, str]:

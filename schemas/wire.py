@@ -136,3 +136,19 @@ class AckFrame(BaseModel):
 
     point: str
     seqs: list[int]
+
+
+class GapFrame(BaseModel):
+    """Edge -> anyone on ``pw/<site>/<machine>/<point>/gap``: these seqs will never arrive.
+
+    JSON. Sent when the store-and-forward buffer evicted unacknowledged windows (``buffer_full``),
+    so a hole in the stored sequence is explained, never silent. Added for the edge (issue #5).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    point: str
+    first_seq: int
+    last_seq: int
+    reason: str
+    evicted_total: int = Field(0, description="windows this agent has evicted since it started")
