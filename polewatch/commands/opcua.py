@@ -1,0 +1,33 @@
+"""`polewatch opcua`: OPC UA gateway (machine state, latest poles, alarms as A&C events)."""
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("opcua")
+    def opcua(
+        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
+        endpoint: str = typer.Option("opc.tcp://127.0.0.1:4840/polewatch/", help="OPC UA endpoint to serve"),
+        poll: float = typer.Option(0.5, help="store polling period [s]"),
+    ) -> None:
+        """Serve machine state, poles and alarms to OPC UA clients."""
+        from service.opcua.gateway import Gateway
+        from service.store.db import make_engine, session_factory
+
+        logging.basicConfig(level=logging.WARNING)
+        gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll)
+
+        async def main() -> None:
+            stop = asyncio.Event()
+            loop = asyncio.get_running_loop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, stop.set)
+            typer.echo(f"OPC UA gateway on {endpoint}", err=True)
+            await gw.run(stop)
+
+        asyncio.run(main())

@@ -1,0 +1,1 @@
+"""OPC UA gateway for plants whose SCADA speaks OPC UA (asyncua)."""

@@ -1,0 +1,94 @@
+"""OPC UA gateway against a real asyncua client on loopback."""
+from __future__ import annotations
+
+import asyncio
+from datetime import datetime, timezone
+
+import pytest
+from asyncua import Client, ua
+
+from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
+from schemas.bus import free_tcp_port
+from schemas.poles import Pole, PoleFrame
+from schemas.wire import TransientState, WindowHeader
+from service.alarms import create_rule, evaluate
+from service.opcua.gateway import Gateway
+from service.store.db import init_db, make_engine, session_factory
+from service.store.repository import find_machine, save_window
+
+T0 = 1_800_000_000_000_000_000
+
+
+def _store_window(sf, seq: int, zeta: float) -> None:
+    header = WindowHeader(site="s1", machine="pump", point="p1", seq=seq, t0_ns=T0 + seq * 10**9, fs=512.0, n=512,
+                          channels=["x"], units=["m"], speed_rpm=3000.0, state=TransientState.steady)
+    pole = Pole(mode=0, f_hz=44.0, zeta=zeta, re=0.8, im=0.5, f_sd=0.1, zeta_sd=0.001, harmonic=0,
+                cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[[0.01, 0], [0, 1e-6]])
+    frame = PoleFrame(site="s1", machine="pump", point="p1", channel="x", seq=seq, t0_ns=header.t0_ns,
+                      t1_ns=header.t0_ns + 10**9, speed_rpm=3000.0, order=2, poles=[pole])
+    with sf() as s:
+        assert save_window(s, header, [frame])
+        evaluate(s, [frame], now=datetime.now(timezone.utc))
+        s.commit()
+
+
+class _Events:
+    def __init__(self) -> None:
+        self.items: list = []
+
+    def event_notification(self, event) -> None:
+        self.items.append(event)
+
+
+@pytest.mark.timeout(60)
+def test_client_reads_state_and_receives_an_alarm_event(tmp_path):
+    engine = make_engine(f"sqlite:///{tmp_path / 'pw.db'}")
+    init_db(engine)
+    sf = session_factory(engine)
+    _store_window(sf, 0, zeta=0.05)
+    with sf() as s:
+        mid = find_machine(s, "s1", "pump")
+        create_rule(s, AlarmRuleIn(name="damping floor", machine_id=mid,
+                                   spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
+        s.commit()
+    endpoint = f"opc.tcp://127.0.0.1:{free_tcp_port()}/polewatch/"
+    gw = Gateway(sf, endpoint=endpoint, poll_s=0.1)
+
+    async def scenario() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(gw.run(stop))
+        try:
+            await asyncio.wait_for(gw.ready.wait(), 20)
+            await asyncio.sleep(0.5)
+            async with Client(endpoint) as client:
+                idx = await client.get_namespace_index("urn:polewatch")
+                machine = await client.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:s1.pump"])
+                status = await (await machine.get_child(f"{idx}:Status")).read_value()
+                assert status == "ok"
+                f = await (await machine.get_child([f"{idx}:Modes", f"{idx}:p1.x.mode0", f"{idx}:F_Hz"])).read_value()
+                assert f == pytest.approx(44.0)
+                handler = _Events()
+                sub = await client.create_subscription(50, handler)
+                await sub.subscribe_events(machine, ua.ObjectIds.AlarmConditionType)
+                await asyncio.sleep(0.3)
+                _store_window(sf, 1, zeta=0.005)  # below the damping floor: the rule fires
+                for _ in range(100):
+                    if handler.items:
+                        break
+                    await asyncio.sleep(0.05)
+                assert handler.items, "no alarm event reached the OPC UA client"
+                ev = handler.items[0]
+                assert ev.Severity == 500
+                assert "damping floor" in str(ev.ConditionName)
+                for _ in range(40):
+                    if await (await machine.get_child(f"{idx}:Status")).read_value() == "alert":
+                        break
+                    await asyncio.sleep(0.05)
+                assert await (await machine.get_child(f"{idx}:Status")).read_value() == "alert"
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, 20)
+
+    asyncio.run(scenario())
+    assert gw.events_fired >= 1
+    engine.dispose()
