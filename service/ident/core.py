@@ -84,6 +84,10 @@ class IdentState:
     trackers: list
     windows: int = 0
 
+    def matches(self, config: IdentConfig, fs: float, channels: int, is_complex: bool) -> bool:
+        return (self.config == config and self.fs == fs and self.channels == channels
+                and self.complex_ == is_complex)
+
 
 def _new_state(config: IdentConfig, fs: float, C: int, is_complex: bool) -> IdentState:
     from service.ident.tracking import ModeTracker
@@ -114,13 +118,13 @@ def _screen(y: np.ndarray) -> tuple[np.ndarray, list]:
 
 
 def _speed_rpm(angle: np.ndarray | None, fs: float) -> float:
+    """Mean speed [rpm] over the window; the angle may be cumulative or wrapped to 2 pi."""
     if angle is None:
         return float("nan")
     a = np.asarray(angle, float)
-    ok = np.isfinite(a)
-    if ok.sum() < 2:
+    idx = np.flatnonzero(np.isfinite(a))
+    if idx.size < 2:
         return float("nan")
-    idx = np.flatnonzero(ok)
     ua = np.unwrap(a[idx])
     return float((ua[-1] - ua[0]) / ((idx[-1] - idx[0]) / fs) / (2 * np.pi) * 60.0)
 
@@ -151,7 +155,8 @@ class WindowArrays:
 
 def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
                     config: IdentConfig = IdentConfig(), state: object | None = None,
-                    transient_start: bool = False) -> tuple[WindowArrays, "IdentState"]:
+                    transient_start: bool = False, contiguous: bool = True
+                    ) -> tuple[WindowArrays, "IdentState"]:
     """:func:`identify_window` without building Pole objects or tracking modes: the vectorised
     core (statistics update, solve, roots, covariances) for throughput-bound callers."""
     y = np.asarray(y)
@@ -169,19 +174,21 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         if angle.shape != (N,):
             raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
     cfg = config
-    if state is None:
+    if state is not None and not isinstance(state, IdentState):
+        raise ValueError("state must be the object returned by a previous identify_window call")
+    if state is None or not state.matches(config, fs, C, is_complex):
+        # a state of another channel set / configuration cannot continue: start afresh (a worker
+        # whose point changed its channel list must not fail on it)
         st = _new_state(config, fs, C, is_complex)
     else:
-        if not isinstance(state, IdentState):
-            raise ValueError("state must be the object returned by a previous identify_window call")
-        if state.channels != C or state.complex_ != is_complex or state.config != config or state.fs != fs:
-            raise ValueError("state belongs to another channel set or configuration")
         st = state
     if transient_start and cfg.reset_on_transient:
         rls.reset_channels(st.ewls, np.ones(C, bool))
         for tr in st.trackers:
             tr.reset()
 
+    if not contiguous:
+        st.ewls.tail_ok[:] = False
     good, reasons = _screen(y)
     row_ok = None
     n_exo = st.ewls.n_exo
@@ -246,7 +253,7 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
 
 def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
                     config: IdentConfig = IdentConfig(), state: object | None = None,
-                    transient_start: bool = False,
+                    transient_start: bool = False, contiguous: bool = True,
                     ) -> tuple[list[ChannelEstimate], object]:
     """Identify one window of C channels.
 
@@ -254,15 +261,20 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     angle: (N,) shaft angle [rad] or None (then no harmonic regressors: plain AR);
     config: the estimator; state: what the previous call for the same channels returned (None on
     the first window); transient_start: this window begins a new startup/coastdown, and with
-    ``config.reset_on_transient`` the statistics are cleared first.
+    ``config.reset_on_transient`` the statistics are cleared first; contiguous: False when samples
+    were skipped since the previous window (the lag history is then not carried over).
+
+    With forgetting = 1 a carried state keeps everything since the first window (a cumulative
+    estimate); pass ``state=None`` for independent windows, or use forgetting < 1 to track.
 
     Returns one ChannelEstimate per channel and the new opaque state to pass with the next window.
     A bad channel gives ok=False with a reason; it never raises for the other channels. Raises
     ValueError only for malformed arguments (y not 2-D, angle of the wrong length, fs <= 0, a state
-    of another channel set or configuration).
+    object that no identify_window call made). A state of another channel count, fs or configuration
+    is not continued: the window starts a fresh state.
     """
     res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
-                              transient_start=transient_start)
+                              transient_start=transient_start, contiguous=contiguous)
     f_rot = res.speed_rpm / 60.0 if np.isfinite(res.speed_rpm) else np.nan
     out: list[ChannelEstimate] = []
     for c in range(st.channels):
@@ -277,6 +289,8 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         cand = []
         for j in keep:
             cfj = res.cov_fz[c, j]
+            if not (np.isfinite(cfj).all() and np.isfinite(res.cov_z[c, j]).all()):
+                continue  # a repeated root has no first-order covariance
             cand.append(dict(
                 f_hz=float(res.f_hz[c, j]), zeta=float(res.zeta[c, j]), re=float(zc[j].real),
                 im=float(zc[j].imag), f_sd=float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan"),
