@@ -9,6 +9,7 @@ Anything that simulates a run fits it: a stateful stream's bound method
 """
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterator, Mapping
 
 import numpy as np
@@ -32,17 +33,33 @@ def run_chunks(x: np.ndarray, y: np.ndarray, key: np.ndarray) -> ChunkFn:
     return fn
 
 
-def default_chunk_fn(fs: float, seed: int | None = None, **model) -> ChunkFn:
+def default_chunk_fn(fs: float, seed: int | None = None, run_seconds: float = 140.0, **model) -> ChunkFn:
     """The model the ``sim`` source runs: the FE rotor when ``service.physics`` has it, else Jeffcott.
 
-    ``model`` keywords go to the model (for the Jeffcott stop-gap: ``f_n``, ``zeta``, ...; and
-    ``speed``, a function t [s] -> Omega [rad/s]).
+    FE rotor: ``simulate_run`` runs of ``run_seconds`` each, startup then coastdown, repeated (the
+    rotor state restarts at each run; ``model`` keywords such as ``rig``, ``rpm_max``, ``faults``,
+    ``noise`` go to ``simulate_run``). Jeffcott stop-gap: ``model`` keywords go to ``Jeffcott``
+    (``f_n``, ``zeta``, ...) and ``speed``, a function t [s] -> Omega [rad/s].
     """
     from service import physics
 
     if hasattr(physics, "simulate_run"):
-        t, x, y, key, _speed = physics.simulate_run(fs=fs, seed=seed, **model)
-        return run_chunks(np.asarray(x), np.asarray(y), np.asarray(key))
+        profiles = itertools.cycle(["startup", "coastdown"])
+        run_seed = itertools.count(0 if seed is None else seed)
+        current: list[ChunkFn] = []
+
+        def fn(n: int):
+            while True:
+                if current:
+                    out = current[0](n)
+                    if out is not None:
+                        return out
+                    current.clear()
+                t, x, y, key, _speed = physics.simulate_run(profile=next(profiles), duration=run_seconds, fs=fs,
+                                                            seed=next(run_seed) if seed is not None else None, **model)
+                current.append(run_chunks(np.asarray(x), np.asarray(y), np.asarray(key)))
+
+        return fn
     from service.physics.jeffcott import Jeffcott, JeffcottStream
 
     speed = model.pop("speed", None)
@@ -54,13 +71,14 @@ def default_chunk_fn(fs: float, seed: int | None = None, **model) -> ChunkFn:
 class SimSource:
     """``duration`` seconds (None: forever) of a simulated run at ``fs`` [Hz], ``chunk`` samples a time."""
 
-    def __init__(self, fs: float = 512.0, duration: float | None = None, chunk: int = 512, fn: ChunkFn | None = None, seed: int | None = None, **model):
+    def __init__(self, fs: float = 512.0, duration: float | None = None, chunk: int = 512, fn: ChunkFn | None = None, seed: int | None = None,
+                 run_seconds: float = 140.0, **model):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"sampling frequency must be a positive number of Hz, not {fs!r}")
         self.fs = float(fs)
         self.duration = duration
         self.chunk = int(chunk)
-        self._fn = fn if fn is not None else default_chunk_fn(self.fs, seed=seed, **model)
+        self._fn = fn if fn is not None else default_chunk_fn(self.fs, seed=seed, run_seconds=run_seconds, **model)
 
     def chunks(self) -> Iterator[Chunk]:
         total = None if self.duration is None else int(round(self.duration * self.fs))
