@@ -25,7 +25,7 @@ from service.api.db import Database
 from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_error_handlers
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
-from service.api.routers import agents, alarms, classes, machines, poles, rules, stream, tokens
+from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -157,7 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def prometheus(_: Viewer) -> PlainTextResponse:
         return PlainTextResponse(metrics.render(), media_type="text/plain; version=0.0.4")
 
-    for r in (machines, poles, alarms, rules, classes, stream, agents, tokens):
+    for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router)
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
