@@ -1,0 +1,107 @@
+"""Node-RED 4.1.x as a real SCADA client: polls the REST state and receives alarms over the WebSocket."""
+from __future__ import annotations
+
+import json
+import subprocess
+import threading
+import time
+from datetime import datetime, timezone
+
+import pytest
+import uvicorn
+
+from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
+from schemas.bus import free_tcp_port
+from schemas.poles import Pole, PoleFrame
+from schemas.wire import TransientState, WindowHeader
+from service.alarms import create_rule, evaluate
+from service.api.app import create_app
+from service.api.auth import create_token
+from service.api.settings import Settings
+from service.store.db import init_db, make_engine, session_factory
+from service.store.repository import find_machine, save_window
+from tests.scada.nodered import node_red_bin, scada_flow
+
+T0 = 1_800_000_000_000_000_000
+
+
+def _store(sf, seq: int, zeta: float) -> None:
+    header = WindowHeader(site="s1", machine="fan", point="p1", seq=seq, t0_ns=T0 + seq * 10**9, fs=512.0, n=512,
+                          channels=["x"], units=["m"], speed_rpm=3000.0, state=TransientState.steady)
+    pole = Pole(mode=0, f_hz=44.0, zeta=zeta, re=0.8, im=0.5, f_sd=0.1, zeta_sd=0.001, harmonic=0,
+                cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[[0.01, 0], [0, 1e-6]])
+    frame = PoleFrame(site="s1", machine="fan", point="p1", channel="x", seq=seq, t0_ns=header.t0_ns,
+                      t1_ns=header.t0_ns + 10**9, speed_rpm=3000.0, order=2, poles=[pole])
+    with sf() as s:
+        save_window(s, header, [frame])
+        evaluate(s, [frame], now=datetime.now(timezone.utc))
+        s.commit()
+
+
+def _lines(path):
+    if not path.exists():
+        return []
+    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+
+
+def _wait(pred, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.timeout(900)
+def test_node_red_polls_state_and_receives_alarms(tmp_path):
+    launcher = node_red_bin()
+    if isinstance(launcher, str):
+        pytest.skip(launcher)
+    db_url = f"sqlite:///{tmp_path / 'pw.db'}"
+    engine = make_engine(db_url)
+    init_db(engine)
+    sf = session_factory(engine)
+    _store(sf, 0, zeta=0.05)
+    with sf() as s:
+        create_rule(s, AlarmRuleIn(name="damping floor", machine_id=find_machine(s, "s1", "fan"),
+                                   spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
+        token = create_token(s, "viewer", "node-red")
+        s.commit()
+
+    port = free_tcp_port()
+    server = uvicorn.Server(uvicorn.Config(create_app(Settings(db_url=db_url, presence=False, stream_poll_s=0.2)),
+                                           host="127.0.0.1", port=port, log_level="warning"))
+    threading.Thread(target=server.run, daemon=True).start()
+    assert _wait(lambda: server.started, 20)
+
+    out = tmp_path / "scada.jsonl"
+    flows = tmp_path / "flows.json"
+    flows.write_text(json.dumps(scada_flow(f"http://127.0.0.1:{port}", token, out)))
+    nr_port = free_tcp_port()
+    settings = tmp_path / "settings.js"
+    settings.write_text(f"module.exports = {{ uiHost: '127.0.0.1', uiPort: {nr_port}, flowFile: '{flows}', "
+                        f"userDir: '{tmp_path / 'nr'}', httpAdminRoot: false, logging: {{console: {{level: 'warn'}}}} }};\n")
+    proc = subprocess.Popen([str(launcher), "--settings", str(settings)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _wait(lambda: any(l["kind"] == "state" for l in _lines(out)), 90), "Node-RED never polled the state"
+        state = next(l for l in _lines(out) if l["kind"] == "state")
+        assert state["status"] == 200
+        assert state["body"]["items"][0]["machine"] == "fan"
+        assert state["body"]["items"][0]["status"] == "ok"
+        time.sleep(2.0)  # let the WebSocket client connect before the alarm
+        _store(sf, 1, zeta=0.005)
+        assert _wait(lambda: any(l["kind"] == "alarm" for l in _lines(out)), 30), "no alarm reached Node-RED"
+        events = [l["body"]["event"] for l in _lines(out) if l["kind"] == "alarm" and l["body"]["type"] == "alarm"]
+        assert any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events), events
+        assert _wait(lambda: any(l["kind"] == "state" and l["body"]["items"][0]["status"] == "alert"
+                                 for l in _lines(out)), 10)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        server.should_exit = True
+        engine.dispose()
