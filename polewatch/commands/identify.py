@@ -99,20 +99,20 @@ def identify_record(cols: dict, *, x: str = "x", y: str = "y", key: str = "key",
         if recursive and state is not None and s0 <= prev_end:
             a, contiguous = prev_end, True      # only the samples the state has not seen
         else:
-            a, contiguous = s0, state is None or not recursive
+            a, contiguous = s0, not recursive
         seg = slice(a, s1)
         ang = kp.angle[seg] if kp is not None else None
         qflags = window_flags(kp, s0, s1) if kp is not None else []
         if K and ang is not None and not np.isfinite(ang).any():
             ang = None
-        est, st_new = identify_window(data[:, seg], fs, angle=ang, config=cfg,
-                                      state=state if recursive else None, contiguous=contiguous)
+        est, st_new = identify_window(data[:, seg], fs, angle=ang, config=cfg, state=state,
+                                      contiguous=contiguous, restart=not recursive)
         state = st_new
         results = list(zip(chan, est))
         if data_c is not None:
             est_c, state_c_new = identify_window(data_c[:, seg], fs, angle=ang, config=cfg,
-                                                 state=state_c if recursive else None,
-                                                 contiguous=contiguous)
+                                                 state=state_c, contiguous=contiguous,
+                                                 restart=not recursive)
             state_c = state_c_new
             results.append(("xy", est_c[0]))
         prev_end = s1

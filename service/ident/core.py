@@ -155,7 +155,7 @@ class WindowArrays:
 
 def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
                     config: IdentConfig = IdentConfig(), state: object | None = None,
-                    transient_start: bool = False, contiguous: bool = True
+                    transient_start: bool = False, contiguous: bool = True, restart: bool = False
                     ) -> tuple[WindowArrays, "IdentState"]:
     """:func:`identify_window` without building Pole objects or tracking modes: the vectorised
     core (statistics update, solve, roots, covariances) for throughput-bound callers."""
@@ -187,6 +187,8 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         for tr in st.trackers:
             tr.reset()
 
+    if restart:
+        rls.reset_channels(st.ewls, np.ones(C, bool))
     if not contiguous:
         st.ewls.tail_ok[:] = False
     good, reasons = _screen(y)
@@ -253,7 +255,7 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
 
 def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
                     config: IdentConfig = IdentConfig(), state: object | None = None,
-                    transient_start: bool = False, contiguous: bool = True,
+                    transient_start: bool = False, contiguous: bool = True, restart: bool = False,
                     ) -> tuple[list[ChannelEstimate], object]:
     """Identify one window of C channels.
 
@@ -262,7 +264,8 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     config: the estimator; state: what the previous call for the same channels returned (None on
     the first window); transient_start: this window begins a new startup/coastdown, and with
     ``config.reset_on_transient`` the statistics are cleared first; contiguous: False when samples
-    were skipped since the previous window (the lag history is then not carried over).
+    were skipped since the previous window (the lag history is then not carried over); restart:
+    discard the accumulated statistics but keep the mode tracks (independent windows, stable ids).
 
     With forgetting = 1 a carried state keeps everything since the first window (a cumulative
     estimate); pass ``state=None`` for independent windows, or use forgetting < 1 to track.
@@ -274,7 +277,7 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     is not continued: the window starts a fresh state.
     """
     res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
-                              transient_start=transient_start, contiguous=contiguous)
+                              transient_start=transient_start, contiguous=contiguous, restart=restart)
     f_rot = res.speed_rpm / 60.0 if np.isfinite(res.speed_rpm) else np.nan
     out: list[ChannelEstimate] = []
     for c in range(st.channels):
