@@ -4,8 +4,9 @@ All functions return the force ON THE ROTOR (Fx, Fy) [N] at a journal displaced 
 (vx, vy) [m/s] and spin Omega [rad/s] (> 0 from x towards y). Element kinds and their parameter vectors:
 
 SHORT (Ocvirk, full 2-pi film; seed eq. 10), p = (mu [Pa s], R [m], L [m], c [m]):
-    Fx = -mu pi R L^3 [ (Omega y + 2 vx) / (2 (c^2 - r^2)^(3/2)) + 3 x (x vx + y vy) / (2 (c^2 - r^2)^(5/2)) ]
-    Fy = -mu pi R L^3 [ (2 vy - Omega x) / (2 (c^2 - r^2)^(3/2)) + 3 y (x vx + y vy) / (2 (c^2 - r^2)^(5/2)) ]
+    Fx = -mu pi R L^3 [ (Omega y + 2 vx) / (2 (c^2 - r^2)^(3/2)) + 3 x (x vx + y vy) / (c^2 - r^2)^(5/2) ]
+    Fy = -mu pi R L^3 [ (2 vy - Omega x) / (2 (c^2 - r^2)^(3/2)) + 3 y (x vx + y vy) / (c^2 - r^2)^(5/2) ]
+    (the seed prints a factor 2 under the squeeze term; the Reynolds quadrature in tests/physics has none)
 LONG (Sommerfeld, full 2-pi film solution of seed eq. 11-12; eq. 13-14 give the polar form),
 p = (mu, R, L, c); eps = r / c, radial unit e, tangential unit t (90 deg ahead), alpha' the whirl rate:
     F_r = -12 pi mu R^3 L / c^2 * eps' / (1 - eps^2)^(3/2)
@@ -50,7 +51,7 @@ def _short(p, x, y, vx, vy, om):
     q = c * c - r2
     a = mu * math.pi * R * L**3
     d3 = 2.0 * q**1.5
-    d5 = 2.0 * q**2.5
+    d5 = q**2.5  # seed eq. 10 prints 2 (c^2 - r^2)^(5/2); quadrature of the Reynolds solution gives no 2
     rv = x * vx + y * vy
     fx = -a * ((om * y + 2.0 * vx) / d3 + 3.0 * x * rv / d5)
     fy = -a * ((2.0 * vy - om * x) / d3 + 3.0 * y * rv / d5)

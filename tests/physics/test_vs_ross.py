@@ -1,0 +1,26 @@
+"""Natural frequencies against ROSS (peer FE code: 6 DOF/node Timoshenko) on the same seed-a rotor."""
+import numpy as np
+import pytest
+
+from ross_peer import import_ross, ross_rotor
+from service.physics import campbell
+
+ross = import_ross()
+pytestmark = pytest.mark.skipif(ross is None, reason="ROSS not importable: pip install ross-rotordynamics 'plotly<7'")
+
+
+def _first_two_forward(freqs, forward, speed_rpm):
+    if speed_rpm == 0:  # forward and backward coincide at rest: one of each pair
+        return np.asarray(freqs)[[0, 2]]
+    return np.asarray(freqs)[np.asarray(forward)][:2]
+
+
+@pytest.mark.parametrize("rpm", [0.0, 3000.0])
+def test_first_two_forward_frequencies_within_2_percent_of_ross(rpm):
+    rot = ross_rotor("seed-a")
+    m = rot.run_modal(rpm * 2 * np.pi / 60, num_modes=16)
+    ref = _first_two_forward(m.wd / (2 * np.pi), np.array([w == "Forward" for w in m.whirl_direction()]), rpm)
+    c = campbell("seed-a", [rpm], n_modes=8)
+    ours = _first_two_forward(c.freq_hz[0], c.forward[0], rpm)
+    np.testing.assert_allclose(ours, ref, rtol=0.02)
+    assert ref[0] > 30 and ref[1] > 150  # the comparison is between real modes, not a degenerate case
