@@ -71,3 +71,32 @@ class ZetaBelowRow(BaseModel):
     n: int = Field(description="poles below the floor")
     first_t_ns: int
     last_t_ns: int
+
+
+class TrendRow(BaseModel):
+    """Poles of one (point, channel, mode) aggregated over one time bucket."""
+
+    point_id: int
+    channel: str
+    mode: int
+    t_ns: int = Field(description="bucket start [UTC ns]")
+    n: int
+    f_hz_mean: float
+    f_hz_min: float
+    f_hz_max: float
+    zeta_mean: float
+    zeta_min: float
+
+
+class FleetRow(BaseModel):
+    """One machine and mode over a fleet time window."""
+
+    machine_id: int
+    site: str
+    machine: str
+    mode: int
+    n: int
+    f_hz_mean: float
+    zeta_mean: float
+    zeta_min: float
+    last_t_ns: int

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, case, func, or_, select
+from sqlalchemy import and_, case, func, literal_column, or_, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -16,7 +16,16 @@ from schemas.poles import PoleFrame
 from schemas.wire import INFORMATIONAL_FLAGS, WindowHeader
 from service.store import models as m
 from service.store.partitions import ensure_pole_partitions
-from service.store.records import MachineOut, PolePage, PoleRecord, ZetaBelowRow, ns_to_datetime, to_ns
+from service.store.records import (
+    FleetRow,
+    MachineOut,
+    PolePage,
+    PoleRecord,
+    TrendRow,
+    ZetaBelowRow,
+    ns_to_datetime,
+    to_ns,
+)
 
 MAX_PAGE = 10_000
 
@@ -304,6 +313,62 @@ def machines_zeta_below(
     out = [ZetaBelowRow(machine_id=r.machine_id, site=names[r.machine_id][0], machine=names[r.machine_id][1],
                         mode=mode, min_zeta=r.min_zeta, n=r.n, first_t_ns=r.first, last_t_ns=r.last) for r in rows]
     return sorted(out, key=lambda r: r.min_zeta)
+
+
+def pole_trend(
+    session: Session, machine_id: int, *, t_from: datetime | int, t_to: datetime | int, bucket_s: float = 3600.0,
+    mode: int | None = None, ok_only: bool = True,
+) -> list[TrendRow]:
+    """Poles of one machine in [t_from, t_to) aggregated into buckets of ``bucket_s`` seconds
+    (bucket k starts at t_from + k bucket_s): count, mean/min/max f [Hz], mean/min zeta. A week of
+    history in a few hundred rows per mode, served by the (machine, point, t) INCLUDE (f, zeta) index."""
+    t_from, t_to = to_ns(t_from), to_ns(t_to)
+    if t_from is None or t_to is None or t_to <= t_from:
+        raise ValueError(f"pole_trend needs t_from < t_to, got {t_from}, {t_to}")
+    width = int(round(bucket_s * 1e9))
+    if width <= 0 or (t_to - t_from) // width > 100_000:
+        raise ValueError(f"bucket_s={bucket_s} gives too many buckets (at most 100000)")
+    P = m.Pole
+    # Integer division of BIGINTs on both backends; the integers are inlined so SELECT and GROUP BY
+    # carry the same expression (PostgreSQL cannot match two separate bound parameters).
+    bucket = (P.t_ns - literal_column(str(int(t_from)))).self_group().op("/")(literal_column(str(width)))
+    q = (select(P.point_id, P.channel, P.mode, bucket.label("b"), func.count().label("n"),
+                func.avg(P.f_hz), func.min(P.f_hz), func.max(P.f_hz), func.avg(P.zeta), func.min(P.zeta))
+         .where(P.machine_id == machine_id, P.t_ns >= t_from, P.t_ns < t_to)
+         .group_by(P.point_id, P.channel, P.mode, bucket).order_by(P.point_id, P.channel, P.mode, bucket))
+    if mode is not None:
+        q = q.where(P.mode == mode)
+    if ok_only:
+        q = q.where(P.ok.is_(True))
+    return [TrendRow(point_id=r[0], channel=r[1], mode=r[2], t_ns=t_from + int(r[3]) * width, n=r[4], f_hz_mean=r[5],
+                     f_hz_min=r[6], f_hz_max=r[7], zeta_mean=r[8], zeta_min=r[9]) for r in session.execute(q)]
+
+
+def fleet_summary(
+    session: Session, *, t_from: datetime | int, t_to: datetime | int | None = None, mode: int | None = None,
+    ok_only: bool = True,
+) -> list[FleetRow]:
+    """Every machine with poles in [t_from, t_to): per mode count, mean f, mean and min zeta."""
+    t_from, t_to = to_ns(t_from), to_ns(t_to)
+    if t_from is None:
+        raise ValueError("fleet_summary needs t_from: a fleet-wide query must be bounded in time")
+    P = m.Pole
+    q = (select(P.machine_id, P.mode, func.count(), func.avg(P.f_hz), func.avg(P.zeta), func.min(P.zeta),
+                func.max(P.t_ns)).where(P.t_ns >= t_from).group_by(P.machine_id, P.mode))
+    if t_to is not None:
+        q = q.where(P.t_ns < t_to)
+    if mode is not None:
+        q = q.where(P.mode == mode)
+    if ok_only:
+        q = q.where(P.ok.is_(True))
+    rows = session.execute(q).all()
+    if not rows:
+        return []
+    names = {r.id: (r.site, r.name) for r in session.execute(
+        _machine_select().where(m.Machine.id.in_({r[0] for r in rows}))).all()}
+    out = [FleetRow(machine_id=r[0], site=names[r[0]][0], machine=names[r[0]][1], mode=r[1], n=r[2], f_hz_mean=r[3],
+                    zeta_mean=r[4], zeta_min=r[5], last_t_ns=r[6]) for r in rows]
+    return sorted(out, key=lambda x: (x.site, x.machine, x.mode))
 
 
 def count_windows(

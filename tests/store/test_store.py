@@ -284,3 +284,36 @@ def test_to_ns_and_back():
     assert ns_to_datetime(to_ns(t)) == t
     with pytest.raises(ValueError, match="naive"):
         to_ns(datetime(2027, 1, 1))
+
+
+def test_trend_and_fleet_summary_match_brute_force(Session):
+    truth = _fill(Session, random.Random(4), n_windows=90)
+    t_from, t_to, width = T0 + 300 * DT, T0 + 3300 * DT, 600 * DT
+    with Session() as s:
+        mid = repo.find_machine(s, "s1", "m2")
+        names = repo.list_points(s, mid)
+        got = {(names[r.point_id], r.mode, r.t_ns): (r.n, r.f_hz_mean, r.f_hz_min, r.f_hz_max, r.zeta_mean, r.zeta_min)
+               for r in repo.pole_trend(s, mid, t_from=t_from, t_to=t_to, bucket_s=600)}
+        groups: dict[tuple, list[tuple[float, float]]] = {}
+        for mach, pt, t, _, mode, f, z in truth:
+            if mach == "m2" and t_from <= t < t_to:
+                groups.setdefault((pt, mode, t_from + (t - t_from) // width * width), []).append((f, z))
+        expect = {k: (len(v), sum(f for f, _ in v) / len(v), min(f for f, _ in v), max(f for f, _ in v),
+                      sum(z for _, z in v) / len(v), min(z for _, z in v)) for k, v in groups.items()}
+        assert got.keys() == expect.keys() and len(got) > 5
+        for k in got:
+            assert got[k] == pytest.approx(expect[k], rel=1e-12)
+        with pytest.raises(ValueError, match="t_from < t_to"):
+            repo.pole_trend(s, mid, t_from=t_to, t_to=t_from)
+
+        rows = repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=1)
+        agg: dict[str, list[tuple[int, float, float]]] = {}
+        for mach, _, t, _, mode, f, z in truth:
+            if mode == 1 and t_from <= t < t_to:
+                agg.setdefault(mach, []).append((t, f, z))
+        assert {r.machine: (r.n, r.last_t_ns, r.zeta_min) for r in rows} == {
+            k: (len(v), max(t for t, _, _ in v), min(z for _, _, z in v)) for k, v in agg.items()}
+        for r in rows:
+            v = agg[r.machine]
+            assert r.f_hz_mean == pytest.approx(sum(f for _, f, _ in v) / len(v))
+            assert r.zeta_mean == pytest.approx(sum(z for _, _, z in v) / len(v))
