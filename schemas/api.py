@@ -245,4 +245,6 @@ class TokenList(_Out):
 
 
 class Problem(BaseModel):
+    """Error body: ``detail`` is a message, or FastAPI's list of validation errors (422)."""
+
     detail: Any

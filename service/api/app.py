@@ -18,7 +18,7 @@ from fastapi.responses import PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
 
-from schemas.api import Health
+from schemas.api import Health, Problem
 from service.alarms import store as alarm_store
 from service.api.auth import Viewer
 from service.api.db import Database
@@ -48,6 +48,15 @@ TAGS = [
     {"name": "tokens", "description": "Bearer tokens and roles: viewer < operator < engineer < admin (admin role)."},
     {"name": "ops", "description": "Health and Prometheus metrics."},
 ]
+
+
+COMMON_RESPONSES = {
+    400: {"description": "a value the store cannot hold (e.g. an id beyond its integer range)", "model": Problem},
+    401: {"description": "missing, unknown or revoked bearer token", "model": Problem},
+    403: {"description": "the token's role is too small for this operation", "model": Problem},
+    413: {"description": "request body larger than the limit", "model": Problem},
+    503: {"description": "database unavailable; retry (see Retry-After)", "model": Problem},
+}
 
 
 def _version() -> str:
@@ -136,7 +145,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     metrics.gauge("polewatch_agents_present", "Edge agents with a live liveliness token.",
                   lambda: presence.count_present() if presence is not None else 0)
 
-    @app.get("/healthz", response_model=Health, tags=["ops"], summary="Liveness and dependencies (no token)")
+    @app.get("/healthz", response_model=Health, tags=["ops"], summary="Liveness and dependencies (no token)",
+             description="Always 200 while the process serves; `status` says whether the database and Zenoh are usable.")
     def healthz() -> Health:
         db_state, db_err = "ok", None
         try:
@@ -153,12 +163,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                       zenoh=z_state, zenoh_error=z_err, version=app.version)
 
     @app.get("/metrics", response_class=PlainTextResponse, tags=["ops"], summary="Prometheus metrics (viewer token)",
-             responses={200: {"content": {"text/plain": {}}}})
+             responses={200: {"content": {"text/plain": {}}}, **COMMON_RESPONSES})
     def prometheus(_: Viewer) -> PlainTextResponse:
         return PlainTextResponse(metrics.render(), media_type="text/plain; version=0.0.4")
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
-        app.include_router(r.router)
+        app.include_router(r.router, responses=COMMON_RESPONSES)
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():

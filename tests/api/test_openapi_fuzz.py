@@ -1,0 +1,68 @@
+"""schemathesis against our own OpenAPI document: no 5xx, responses match their schemas, status codes
+and content types are the documented ones. Runs in-process (ASGI) on a filled SQLite store."""
+from __future__ import annotations
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis", reason="pip install schemathesis (4.x) to fuzz the API")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from schemathesis.checks import (  # noqa: E402
+    content_type_conformance,
+    not_a_server_error,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+from service.api.app import create_app  # noqa: E402
+from service.api.settings import Settings  # noqa: E402
+from tests.api.conftest import DAMPING_RULE, _tokens, feed  # noqa: E402
+
+CHECKS = [not_a_server_error, response_schema_conformance, status_code_conformance, content_type_conformance]
+EXAMPLES = 20  # per operation; ~30 operations
+_state: dict = {}
+
+
+@pytest.fixture(scope="module")
+def fuzz_app(tmp_path_factory):
+    from service.alarms import store as alarm_store
+    from schemas.alarms import AlarmRuleIn
+    from service.store.db import init_db, make_engine, session_factory
+
+    url = f"sqlite:///{tmp_path_factory.mktemp('fuzz') / 'pw.db'}"
+    engine = make_engine(url)
+    init_db(engine)
+    sessions = session_factory(engine)
+    _state["tokens"] = _tokens(sessions)
+    feed(sessions, 0, 0.05)
+    with sessions() as s:
+        alarm_store.create_rule(s, AlarmRuleIn.model_validate(DAMPING_RULE))
+        s.commit()
+    for seq in range(1, 5):
+        feed(sessions, seq, 0.02 if seq % 2 else 0.05)
+    engine.dispose()
+    return create_app(Settings(db_url=url, presence=False))
+
+
+def test_openapi_contract(fuzz_app):
+    schema = schemathesis.openapi.from_asgi("/openapi.json", fuzz_app)
+    # An endless event stream cannot be fuzzed by request/response; test_stream.py covers it.
+    schema = schema.exclude(path="/api/v1/stream/alarms")
+    # The dashboard's own data routes are fuzzed by their owner, not here.
+    schema = schema.exclude(tag="dashboard")
+    # admin can reach every operation, so the fuzzing gets past auth into the handlers
+    headers = {"Authorization": f"Bearer {_state['tokens']['admin']}"}
+    operations = [result.ok() for result in schema.get_all_operations()]
+    assert len(operations) >= 25
+    failures = []
+    for op in operations:
+
+        @given(case=op.as_strategy())
+        @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+        def check(case):
+            case.call_and_validate(headers=headers, checks=CHECKS)
+
+        try:
+            check()
+        except Exception as exc:
+            failures.append(f"{op.method.upper()} {op.path}: {exc}")
+    assert not failures, "\n\n".join(failures)
