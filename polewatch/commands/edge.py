@@ -83,6 +83,8 @@ def register(app: typer.Typer) -> None:
         wav_full_scale: float = typer.Option(1.0, help="value of WAV full scale in --unit"),
         duration: float = typer.Option(None, help="sim: seconds to simulate (default: forever)"),
         seed: int = typer.Option(None, help="sim: random seed"),
+        run_seconds: float = typer.Option(140.0, help="sim: length of each startup / coastdown run [s]"),
+        rpm_max: float = typer.Option(7000.0, help="sim: top speed of a run [rpm]"),
         rate: float = typer.Option(1.0, help="pace: 1 real time, 10 ten times faster, 0 as fast as possible"),
         window: int = typer.Option(512, help="samples per window"),
         hop: int = typer.Option(None, help="samples between window starts (default: the window size)"),
@@ -121,7 +123,7 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
         try:
             if source == "sim":
-                src = SimSource(fs or 512.0, duration=duration, chunk=min(window, 512), seed=seed)
+                src = SimSource(fs or 512.0, duration=duration, chunk=min(window, 512), seed=seed, run_seconds=run_seconds, rpm_max=rpm_max)
             elif source == "replay":
                 if file is None:
                     raise typer.BadParameter("--source replay needs --file")
