@@ -1,0 +1,151 @@
+"""Candidate extensions of the calibrated model, each fitted on the fit bands, scored on the others.
+
+Catalog (parameters of :class:`service.diagnosis.reduced.Reduced`, searched on a grid scaled to
+the record: A is the measured peak 1X amplitude [m], W_max the top running speed [rad/s]):
+
+support_anisotropy  a, started from the pole split a0 = (fx^2 - fy^2) / (fx^2 + fy^2)
+looseness           s in {0.15, 0.3, 0.5}, gap g / A in {-0.2, 0.2, 0.5}
+preload             p in {0.03, 0.07, 0.15}, hardening length l_nl / A in {4, 8}
+rub                 delta / A in {0.3, 0.55, 0.8}, kappa in {1, 4}
+oil_whirl           W_th / W_max in {0.55, 0.65, 0.75, 0.85, 0.95, 1.1}, orbit limit r_lim = 4 A
+misalignment        complex 2X force a2: linear least squares on the 2X features (unit-force run)
+
+For each grid point the stiffness scale and the unbalance are re-fitted on the fit bands (the
+candidate may shift the frequencies), then the fit-band error picks the parameters. The held-out
+error of the winner is compared with the calibrated nominal model's on the held-out bands:
+    gain = 1 - E_after / E_before.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.diagnosis.calibrate import Calibration, refit
+from service.diagnosis.features import Features
+from service.diagnosis.model import Run, apply_linear, fit_linear
+from service.diagnosis.score import error, residuals
+
+__all__ = ["CAUSES", "Candidate", "fit_candidates"]
+
+CAUSES = ("support_anisotropy", "looseness", "preload", "rub", "oil_whirl", "misalignment")
+
+
+@dataclass
+class Candidate:
+    cause: str
+    parameters: dict
+    fit_error: float
+    heldout_error_before: float
+    heldout_error_after: float
+    features: Features | None = field(default=None, repr=False)
+
+    @property
+    def gain(self) -> float:
+        b, a = self.heldout_error_before, self.heldout_error_after
+        return float(1 - a / b) if b > 0 and np.isfinite(a) else 0.0
+
+    def to_dict(self) -> dict:
+        return {"cause": self.cause, "parameters": self.parameters,
+                "heldout_error_before": self.heldout_error_before,
+                "heldout_error_after": self.heldout_error_after,
+                "gain": self.gain, "score": self.score, "fit_error": self.fit_error}
+
+    score: float = 0.0
+
+
+def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray) -> list[dict]:
+    A = float(np.nanmax(np.abs(meas.H[:, 0, :]))) if np.isfinite(meas.H[:, 0, :]).any() else 1e-4
+    Ay = float(np.nanmax(np.abs(meas.H[1, 0, :]))) if np.isfinite(meas.H[1, 0, :]).any() else A
+    wmax = float(np.max(meas.omega))
+    if cause == "support_anisotropy":
+        fx, fy = np.nanmedian(meas.f[0, fit]), np.nanmedian(meas.f[1, fit])
+        a0 = float((fx**2 - fy**2) / (fx**2 + fy**2)) if np.isfinite(fx) and np.isfinite(fy) else 0.0
+        if abs(a0) < 0.005:
+            a0 = 0.01
+        return [{"aniso": a0 * s} for s in (0.5, 0.8, 1.0, 1.25, 1.6)]
+    if cause == "looseness":
+        return [{"loose_s": s, "loose_gap": g * Ay} for s in (0.15, 0.3, 0.5) for g in (-0.2, 0.2, 0.5)]
+    if cause == "preload":
+        return [{"preload_p": p, "l_nl": ln * A} for p in (0.03, 0.07, 0.15) for ln in (4.0, 8.0)]
+    if cause == "rub":
+        return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.3, 0.55, 0.8) for k in (1.0, 4.0)]
+    if cause == "oil_whirl":
+        return [{"whirl_onset": r * wmax, "whirl_rlim": 4 * A} for r in (0.55, 0.65, 0.75, 0.85, 0.95, 1.1)]
+    raise ValueError(f"unknown cause {cause!r}")
+
+
+def _public(cause: str, p: dict, cal: Calibration) -> dict:
+    """Parameters in the units the report states."""
+    if cause == "support_anisotropy":
+        a = p["aniso"]
+        return {"stiffness_ratio_kx_ky": (1 + a) / (1 - a), "a": a}
+    if cause == "looseness":
+        return {"stiffness_loss": p["loose_s"], "gap_um": p["loose_gap"] * 1e6}
+    if cause == "preload":
+        pp = p["preload_p"]
+        return {"vertical_stiffening": pp, "static_offset_um": p["l_nl"] * np.sqrt(pp / 3) * 1e6}
+    if cause == "rub":
+        return {"clearance_um": p["rub_delta"] * 1e6, "contact_stiffness_ratio": p["rub_kappa"]}
+    if cause == "oil_whirl":
+        return {"onset_rpm": p["whirl_onset"] * 60 / (2 * np.pi)}
+    if cause == "misalignment":
+        m = complex(p["mis"])
+        return {"force_2x_per_kg": abs(m), "phase_deg": float(np.degrees(np.angle(m)))}
+    return dict(p)
+
+
+def _score_point(run, meas, cal, params, fit, held, stiffness=True):
+    m = cal.model.with_(**params)
+    m, lin, feat = refit(run, meas, m, fit, stiffness=stiffness, iterations=1)
+    res = residuals(meas, feat)
+    return m, feat, error(res, fit), error(res, held)
+
+
+def _misalignment(run: Run, meas: Features, cal: Calibration, fit, held):
+    base = run.features(cal.model)
+    unit = run.features(cal.model.with_(mis=1.0 + 0j))
+    lin = fit_linear(meas, base, fit)
+    dH = unit.H[:, 1] - base.H[:, 1]            # response to a unit 2X force (linear model)
+    rows, rhs = [], []
+    w = 1.0 / np.sqrt(meas.H_sd[:, 1] ** 2 + (0.05 * np.abs(meas.H[:, 1])) ** 2 + (0.2e-6) ** 2)
+    for d in range(2):
+        ok = fit & np.isfinite(meas.H[d, 1]) & np.isfinite(dH[d])
+        for b in np.flatnonzero(ok):
+            r = np.zeros(3, complex)
+            r[0] = dH[d, b]
+            r[1 + d] = 1.0
+            rows.append(w[d, b] * r)
+            rhs.append(w[d, b] * (meas.H[d, 1, b] - base.H[d, 1, b]))
+    if not rows:
+        return None
+    sol, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+    params = {"mis": complex(sol[0])}
+    return params
+
+
+def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, held: np.ndarray,
+                   causes=CAUSES) -> list[Candidate]:
+    """Fit every candidate on ``fit`` bands and score it on ``held`` bands (see module docstring)."""
+    before = error(residuals(meas, cal.features), held)
+    out = []
+    for cause in causes:
+        if cause == "misalignment":
+            p = _misalignment(run, meas, cal, fit, held)
+            grid = [] if p is None else [p]
+            stiff = False
+        else:
+            grid = _grids(cause, cal, meas, fit)
+            stiff = cause != "oil_whirl"
+        best = None
+        for params in grid:
+            m, feat, e_fit, e_held = _score_point(run, meas, cal, params, fit, held, stiffness=stiff)
+            if best is None or e_fit < best[2]:
+                best = (params, feat, e_fit, e_held)
+        if best is None:
+            continue
+        params, feat, e_fit, e_held = best
+        c = Candidate(cause, _public(cause, params, cal), e_fit, before, e_held, feat)
+        c.score = c.gain
+        out.append(c)
+    return out

@@ -1,0 +1,120 @@
+"""Residuals between measured and model features, the error they add up to, the held-out split.
+
+Each feature family j gives normalised residuals r = (measured - model) / s per band and direction,
+with s combining both estimates' standard deviations and a model-error floor:
+
+    H_k (k = 1..3):  r = |H_meas - H_mod| / sqrt(sd_meas^2 + sd_mod^2 + (0.05 |H_meas|)^2 + h0^2)
+    f:               r = (f_meas - f_mod) / sqrt(f_sd_meas^2 + f_sd_mod^2 + 0.25^2)       [Hz]
+    zeta:            r = (zeta_meas - zeta_mod) / sqrt(zeta_sd_meas^2 + zeta_sd_mod^2 + 0.003^2)
+    noise:           r = ln(rms_meas / rms_mod) / 0.15                                    (residual rms)
+
+The error of a band set is the mean over families of the mean robust loss
+rho(r) = c^2 ln(1 + r^2 / c^2), c = 3 (Cauchy: a wild band cannot dominate). For a perfect model
+with calibrated standard deviations the error is about 0.8; a model that misses an effect by
+many standard deviations scores tens.
+
+Held-out scoring: the bands are split by alternation (even bands fit, odd bands score), so both
+halves span the whole speed range.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from service.diagnosis.features import Features
+
+__all__ = ["FAMILIES", "residuals", "error", "split", "summarise"]
+
+FAMILIES = ("H1", "H2", "H3", "f", "zeta", "noise")
+C_LOSS = 3.0
+H_REL = 0.05
+H_ABS = 0.2e-6  # [m]: below this an order amplitude is not resolved on a proximity probe
+F_FLOOR = 0.25  # [Hz]
+Z_FLOOR = 0.003
+LN_RMS_SD = 0.15
+
+
+def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
+    """Normalised residuals per family, each (2, B) (nan where either side has no estimate)."""
+    out = {}
+    for k in range(meas.H.shape[1]):
+        dh = np.abs(meas.H[:, k] - mod.H[:, k])
+        s = np.sqrt(meas.H_sd[:, k] ** 2 + mod.H_sd[:, k] ** 2 + (H_REL * np.abs(meas.H[:, k])) ** 2 + H_ABS**2)
+        out[f"H{k + 1}"] = dh / s
+    fs_ = np.sqrt(np.nan_to_num(meas.f_sd) ** 2 + np.nan_to_num(mod.f_sd) ** 2 + F_FLOOR**2)
+    out["f"] = (meas.f - mod.f) / fs_
+    zs = np.sqrt(np.nan_to_num(meas.zeta_sd) ** 2 + np.nan_to_num(mod.zeta_sd) ** 2 + Z_FLOOR**2)
+    out["zeta"] = (meas.zeta - mod.zeta) / zs
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["noise"] = np.log(meas.rms / mod.rms) / LN_RMS_SD
+    return out
+
+
+def _rho(r: np.ndarray) -> np.ndarray:
+    return C_LOSS**2 * np.log1p((r / C_LOSS) ** 2)
+
+
+def error(res: dict[str, np.ndarray], bands: np.ndarray | None = None, families=FAMILIES) -> float:
+    """Mean over families of the mean robust loss over the selected bands (bool or index array)."""
+    vals = []
+    for name in families:
+        r = res.get(name)
+        if r is None:
+            continue
+        r = r if bands is None else r[:, bands]
+        r = r[np.isfinite(r)]
+        if r.size:
+            vals.append(float(np.mean(_rho(r))))
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def split(n_bands: int) -> tuple[np.ndarray, np.ndarray]:
+    """(fit, held-out) boolean masks: alternate bands."""
+    idx = np.arange(n_bands)
+    return idx % 2 == 0, idx % 2 == 1
+
+
+def summarise(res: dict[str, np.ndarray], meas: Features, mod: Features, bands: np.ndarray | None = None) -> dict:
+    """Where and by how much the model is wrong: per family the error, the worst band and numbers."""
+    sel = np.ones(meas.omega.size, bool) if bands is None else bands
+    out = {"error": error(res, sel), "families": {}}
+    rpm = meas.omega * 60 / (2 * np.pi)
+    for name in FAMILIES:
+        r = res[name]
+        rr = np.where(sel[None, :], r, np.nan)
+        if not np.isfinite(rr).any():
+            continue
+        d, b = np.unravel_index(np.nanargmax(np.abs(rr)), rr.shape)
+        fam = {"error": error(res, sel, (name,)), "worst_direction": "xy"[d], "worst_speed_rpm": float(rpm[b]),
+               "worst_sigma": float(rr[d, b])}
+        if name == "f":
+            dm = meas.f - mod.f
+            fam["mean_offset_hz"] = {"x": _nanmean(dm[0, sel]), "y": _nanmean(dm[1, sel])}
+            fam["measured_median_hz"] = {"x": _nanmedian(meas.f[0, sel]), "y": _nanmedian(meas.f[1, sel])}
+            fam["model_median_hz"] = {"x": _nanmedian(mod.f[0, sel]), "y": _nanmedian(mod.f[1, sel])}
+        elif name == "zeta":
+            fam["measured_median"] = {"x": _nanmedian(meas.zeta[0, sel]), "y": _nanmedian(meas.zeta[1, sel])}
+            fam["model_median"] = {"x": _nanmedian(mod.zeta[0, sel]), "y": _nanmedian(mod.zeta[1, sel])}
+        elif name.startswith("H"):
+            k = int(name[1]) - 1
+            fam["measured_max_um"] = {c: _nanmax(np.abs(meas.H[i, k, sel])) * 1e6 for i, c in enumerate("xy")}
+            fam["model_max_um"] = {c: _nanmax(np.abs(mod.H[i, k, sel])) * 1e6 for i, c in enumerate("xy")}
+        elif name == "noise":
+            fam["measured_median_um"] = {c: _nanmedian(meas.rms[i, sel]) * 1e6 for i, c in enumerate("xy")}
+            fam["model_median_um"] = {c: _nanmedian(mod.rms[i, sel]) * 1e6 for i, c in enumerate("xy")}
+        out["families"][name] = fam
+    return out
+
+
+def _nanmean(a):
+    a = np.asarray(a, float)
+    return float(np.nanmean(a)) if np.isfinite(a).any() else float("nan")
+
+
+def _nanmedian(a):
+    a = np.asarray(a, float)
+    return float(np.nanmedian(a)) if np.isfinite(a).any() else float("nan")
+
+
+def _nanmax(a):
+    a = np.asarray(a, float)
+    return float(np.nanmax(a)) if np.isfinite(a).any() else float("nan")
