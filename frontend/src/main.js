@@ -284,18 +284,22 @@ function drawPoleMaps(pm) {
 function drawTrajectories(pm) {
   const byRun = new Map();
   for (const p of pm.poles) {
-    const key = p.run_id ?? `${p.state}`;
+    const key = `${p.run_id ?? p.state}|${p.channel}`;
     if (!byRun.has(key)) byRun.set(key, []);
     byRun.get(key).push(p);
   }
+  const runColour = new Map();
   const runInfo = new Map(pm.runs.map((r) => [r.id, r]));
   const sp = [], tm = [];
   let i = 0;
   for (const [key, ps] of byRun) {
-    const r = runInfo.get(key);
-    const name = r ? `run ${r.id} ${r.state}` : `no run (${key})`;
-    const colour = RUN_COLOURS[i++ % RUN_COLOURS.length];
-    const common = { mode: "markers", name, legendgroup: String(key), marker: { color: colour, size: 4 } };
+    const run = ps[0].run_id ?? ps[0].state, ch = ps[0].channel;
+    const r = runInfo.get(run);
+    const name = `${r ? `run ${r.id} ${r.state}` : `no run (${run})`} ${ch}`;
+    if (!runColour.has(run)) runColour.set(run, RUN_COLOURS[i++ % RUN_COLOURS.length]);
+    const colour = runColour.get(run);
+    const symbol = ch === "y" ? "triangle-up" : ch === "xy" ? "square" : "circle";
+    const common = { mode: "markers", name, legendgroup: key, marker: { color: colour, size: 5, symbol } };
     const sd3 = (v) => v.map((s) => 3 * s);
     sp.push({ ...common, x: ps.map((p) => p.speed_rpm), y: ps.map((p) => p.f_hz), error_y: { array: sd3(ps.map((p) => p.f_sd)), thickness: 0.6, width: 0 } });
     sp.push({ ...common, showlegend: false, x: ps.map((p) => p.speed_rpm), y: ps.map((p) => p.zeta), yaxis: "y2", error_y: { array: sd3(ps.map((p) => p.zeta_sd)), thickness: 0.6, width: 0 } });
@@ -330,7 +334,9 @@ function drawLive(live) {
   const keys = [...rows.keys()].sort((a, b) => a - b);
   const top = Math.max(...keys, 1);
   const lines = [1, 2].flatMap((k) => [1, -1].map((sg) => ({ x: [0, (sg * k * top) / 60], y: [0, top], mode: "lines", name: `${k}X`, showlegend: sg > 0, line: { color: "#fff", dash: "dash", width: 1 } })));
-  Plotly.react("waterfall", [{ type: "heatmap", x: pt.freqs_hz, y: keys, z: keys.map((k) => rows.get(k).psd_db), colorscale: "Viridis", colorbar: { title: { text: "dB re 1 m²/Hz" } } }, ...lines], {
+  const z = keys.map((k) => rows.get(k).psd_db);
+  const zmax = Math.max(...z.map((row) => Math.max(...row)));
+  Plotly.react("waterfall", [{ type: "heatmap", x: pt.freqs_hz, y: keys, z, zmin: zmax - 80, zmax, colorscale: "Viridis", colorbar: { title: { text: "dB re 1 m²/Hz" } } }, ...lines], {
     title: { text: "waterfall: spectrum vs speed" }, margin: { t: 40 }, xaxis: { title: { text: "frequency [Hz]" }, range: [pt.freqs_hz[0], pt.freqs_hz[pt.freqs_hz.length - 1]] },
     yaxis: { title: { text: "running speed [rpm]" }, range: [keys[0], keys[keys.length - 1]] }, showlegend: false,
   }, PLOT_CFG);

@@ -11,6 +11,8 @@ import numpy as np
 
 from service.plots.common import GROUP_COLOURS, new_figure
 
+MEASURED_COLOURS = ("k", "0.5", "#8c564b", "#e377c2")  # apart from the model curves' palette
+
 
 def plot_campbell(*, model_rpm: np.ndarray | None = None, model_f_hz: np.ndarray | None = None,
                   model_labels: Sequence[str] | None = None, measured: Mapping[str, Sequence[Mapping]] | None = None,
@@ -36,13 +38,15 @@ def plot_campbell(*, model_rpm: np.ndarray | None = None, model_f_hz: np.ndarray
         fh = np.array([p["f_hz"] for p in poles], float)
         sd = np.array([p.get("f_sd", np.nan) for p in poles], float)
         ax.errorbar(s, fh, yerr=sigma * np.nan_to_num(sd), fmt="o", ms=3, lw=0.6, capsize=0,
-                    color=GROUP_COLOURS[(i + 3) % len(GROUP_COLOURS)], label=f"{label} ({sigma:g} sd)")
+                    color=MEASURED_COLOURS[i % len(MEASURED_COLOURS)], label=f"{label} (+-{sigma:g} sd)")
         top_rpm = max(top_rpm, float(s.max()))
     top_rpm = rpm_max or top_rpm or 1.0
     rr = np.array([0.0, top_rpm])
+    f_top = f_max or max(k * top_rpm / 60.0 for k in harmonics)
     for k in harmonics:
         ax.plot(rr, k * rr / 60.0, "k--", lw=0.8)
-        ax.annotate(f"{k}X", (rr[1], k * rr[1] / 60.0), fontsize=8, ha="right", va="bottom")
+        at = min(top_rpm, f_top * 60.0 / k)  # where the k X line leaves the plot
+        ax.annotate(f"{k}X", (at, k * at / 60.0), fontsize=9, ha="right", va="top", xytext=(-4, -2), textcoords="offset points")
     ax.set_xlim(0, top_rpm)
     ax.set_ylim(0, f_max) if f_max else ax.set_ylim(bottom=0)
     ax.set_xlabel("running speed [rpm]")

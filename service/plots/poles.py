@@ -148,15 +148,17 @@ def draw_z_plane(ax, groups: Iterable[PoleGroup], sigma: float = 3.0, zoom: bool
         pts.append(xy)
     ax.set_xlabel("Re z")
     ax.set_ylabel("Im z")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")  # limits are set below; the box takes the aspect
     ax.axhline(0, color="0.6", lw=0.5)
     ax.axvline(0, color="0.6", lw=0.5)
     allp = np.concatenate(pts) if pts else np.zeros((0, 2))
     if zoom and len(allp):
         lo, hi = allp.min(0), allp.max(0)
-        pad = 0.15 * max(hi[0] - lo[0], hi[1] - lo[1], 0.02)
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        # a square window around the data, so the equal-aspect panel keeps its full size
+        half = 0.575 * max(hi[0] - lo[0], hi[1] - lo[1], 0.02)
+        cx, cy = (lo + hi) / 2
+        ax.set_xlim(cx - half, cx + half)
+        ax.set_ylim(cy - half, cy + half)
     else:
         ax.set_xlim(-1.1, 1.1)
         ax.set_ylim(-1.1, 1.1)
@@ -181,8 +183,8 @@ def draw_fz_plane(ax, groups: Iterable[PoleGroup], sigma: float = 3.0, classes: 
         if means and len(fz):
             m = fz.mean(0)
             ax.plot(m[0], m[1], "X", ms=10, mec="k", mew=0.8, color=g.colour)
-            ax.annotate(f"{m[0]:.1f} Hz, {m[1]:.3f}", (m[0], m[1]), xytext=(6, 6), textcoords="offset points",
-                        fontsize=8, color=g.colour)
+            ax.annotate(f"mean {m[0]:.1f} Hz, {m[1]:.3f}", (m[0], m[1]), xytext=(8, 8), textcoords="offset points",
+                        fontsize=8, color=g.colour, bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": g.colour, "alpha": 0.85})
     ax.set_xlabel("natural frequency f [Hz]")
     ax.set_ylabel("damping ratio zeta [-]")
     ax.grid(True, lw=0.3)

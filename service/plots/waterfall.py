@@ -77,10 +77,13 @@ def plot_waterfall(wf: Waterfall, *, against: str = "speed", harmonics: tuple[in
     fig.colorbar(mesh, ax=ax, label=f"PSD [dB re 1 {unit}^2/Hz]")
     if against == "speed":
         rpm = np.linspace(max(y.min(), 1e-9), y.max(), 50)
+        f_edge = fmax if fmax is not None else wf.freqs_hz.max()
         for k in harmonics:
             for sgn in ((1, -1) if wf.freqs_hz.min() < 0 else (1,)):
                 ax.plot(sgn * k * rpm / 60.0, rpm, "w--", lw=0.8)
-            ax.annotate(f"{k}X", (k * rpm[-1] / 60.0, rpm[-1]), color="w", fontsize=8, va="top")
+            at = min(rpm[-1], f_edge * 60.0 / k)  # where the k X line leaves the plot
+            ax.annotate(f"{k}X", (k * at / 60.0, at), color="w", fontsize=9, ha="right", va="top",
+                        xytext=(-4, -2), textcoords="offset points")
         ax.set_ylabel("running speed [rpm]")
     else:
         ax.set_ylabel("time [s]")

@@ -60,7 +60,8 @@ def server(store, tokens):
 
     port = free_tcp_port()
     app = create_app(Settings(db_url=store["url"], presence=False, stream_poll_s=0.2, stream_ping_s=5.0))
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on",
+                                           timeout_graceful_shutdown=2))
     th = threading.Thread(target=srv.run, name="api-under-test", daemon=True)
     th.start()
     deadline = time.monotonic() + 15
@@ -68,8 +69,11 @@ def server(store, tokens):
         time.sleep(0.05)
     assert srv.started, "the API did not start"
     yield f"http://127.0.0.1:{port}"
+    from service.api.app import stop_streams
+
+    stop_streams(app)  # open SSE responses would hold the shutdown
     srv.should_exit = True
-    th.join(10)
+    th.join(15)
 
 
 @pytest.fixture(scope="module")
