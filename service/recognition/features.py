@@ -28,7 +28,7 @@ classify new data.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import signal
@@ -59,7 +59,6 @@ class FeatureSpec:
     decimate: int = 1
     channel: str = "de"
     hop: int | None = None
-    extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
         if self.unit not in ("hz", "x"):
@@ -106,7 +105,8 @@ class FeatureSpec:
         kv = dict(p.split("=", 1) for p in parts[1:] if "=" in p)
         try:
             return cls(dataset=kv["ds"], channel=kv["ch"], order=int(kv["p"]), window=int(kv["n"]),
-                       decimate=int(kv["dec"]), hop=int(kv["hop"]), unit=kv["unit"],
+                       decimate=int(kv["dec"]), hop=int(kv["hop"]) if int(kv["hop"]) != int(kv["n"]) else None,
+                       unit=kv["unit"],
                        centres=tuple(float(e) for e in kv["centres"].split(",")))
         except KeyError as exc:
             raise ValueError(f"class source {source!r} lacks {exc}") from None
