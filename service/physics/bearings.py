@@ -16,7 +16,8 @@ to the mass matrix by the model builder, the rest is here with D = d + Psi2, Psi
     -F = [[D, 2 lam Omega m_f], [-2 lam Omega m_f, D]] v
          + [[k0 - lam^2 Omega^2 m_f + Psi1, lam Omega D], [-lam Omega D, k0 - lam^2 Omega^2 m_f + Psi1]] u
 LOOSE (support with a gap; per axis), p = (kx, ky [N/m], k_ratio [-], gap [m], axes 1=x 2=y 3=both):
-    F_x = -kx (k_ratio x + (1 - k_ratio) dz(x)),  dz(u) = sign(u) max(|u| - gap, 0); an axis not loose: -kx x
+    F_x = -kx (k_ratio x + (1 - k_ratio) dz(x)); dz(u) = u (u < 0), 0 (0 <= u <= gap), u - gap (u > gap):
+    the carrier is seated on one side and can lift off by ``gap`` against a soft retention; axes not loose: -kx x
 RUB (rotor-stator contact), p = (k_c [N/m], mu [-], clearance [m], angle [rad], annular 0/1):
     one-sided (rub screw along n = (cos angle, sin angle)): delta = u.n - clearance;
     annular: delta = r - clearance, n = u / r. If delta > 0: F = -k_c delta (n + mu sign(Omega) t),
@@ -106,10 +107,11 @@ def _heuristic(p, x, y, vx, vy, om):
 
 @nb.njit(cache=True)
 def _dz(u, gap):
+    # one-sided lift-off: seated (full stiffness) for u < 0, free within 0..gap, on the stop beyond
     if u > gap:
         return u - gap
-    if u < -gap:
-        return u + gap
+    if u < 0.0:
+        return u
     return 0.0
 
 

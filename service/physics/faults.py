@@ -9,8 +9,8 @@ unbalance           mass [kg] = 2e-3, radius [m] = 0.035, phase [rad] = 0, node 
 support_anisotropy  ratio [-] = 1.06 (kxx / kyy), node = 0 (0: every linear support)
                     kxx <- k sqrt(ratio), kyy <- k / sqrt(ratio): the geometric mean is kept.
 looseness           gap [m] = 20e-6, k_ratio [-] = 0.3, node = 15, axes = 3 (1 x, 2 y, 3 both)
-                    the linear support stiffness k at ``node`` becomes piecewise: k_ratio k inside +-gap,
-                    k beyond it (bearings.LOOSE); the support damping is kept.
+                    the linear support stiffness k at ``node`` becomes piecewise (bearings.LOOSE): k while
+                    seated (u < 0), k_ratio k while lifted off by 0..gap, k again on the stop; damping kept.
 preload             force [N] = 10, direction = "y" (or "x", or an angle [rad]), node = 10,
                     k [N/m] = force / 2 mm (the preload frame's springs)
                     static force plus the frame stiffness in its direction.

@@ -22,6 +22,7 @@ class Campbell:
     zeta: np.ndarray  # (n_speeds, n_modes) damping ratios (negative: unstable)
     forward: np.ndarray  # (n_speeds, n_modes) bool, forward whirl
     real: np.ndarray  # (n_speeds, n_modes) Re(s) [1/s]
+    x_share: np.ndarray | None = None  # (n_speeds, n_modes) fraction of the translational motion along x
 
     def to_dict(self) -> dict:
         return {
@@ -30,6 +31,7 @@ class Campbell:
             "zeta": self.zeta.tolist(),
             "whirl": [["forward" if f else "backward" for f in row] for row in self.forward],
             "real_per_s": self.real.tolist(),
+            "x_share": None if self.x_share is None else self.x_share.tolist(),
             "units": {"speed_rpm": "rpm", "freq_hz": "Hz", "zeta": "-", "real_per_s": "1/s"},
         }
 
@@ -68,6 +70,13 @@ def whirl_forward(V: np.ndarray) -> np.ndarray:
     return fwd > bwd
 
 
+def x_share(V: np.ndarray) -> np.ndarray:
+    """Fraction sum|X|^2 / sum(|X|^2 + |Y|^2) of each mode (1: horizontal, 0: vertical, 0.5: circular)."""
+    ex = np.sum(np.abs(V[X::DOF_PER_NODE]) ** 2, axis=0)
+    ey = np.sum(np.abs(V[Y::DOF_PER_NODE]) ** 2, axis=0)
+    return ex / (ex + ey)
+
+
 def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds: int = 29, n_modes: int = 8, faults=()) -> Campbell:
     """Damped natural frequencies, damping ratios and whirl of the lowest ``n_modes`` modes vs speed.
 
@@ -79,6 +88,7 @@ def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds
     Z = np.full_like(F, np.nan)
     R = np.full_like(F, np.nan)
     W = np.zeros(F.shape, bool)
+    XS = np.full_like(F, np.nan)
     for i, rpm in enumerate(sp):
         om = rpm * 2 * np.pi / 60
         M, C, K = linearised_matrices(model, om)
@@ -88,7 +98,8 @@ def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds
         Z[i, :m] = -s.real / np.abs(s)
         R[i, :m] = s.real
         W[i, :m] = whirl_forward(V)
-    return Campbell(sp, F, Z, W, R)
+        XS[i, :m] = x_share(V)
+    return Campbell(sp, F, Z, W, R, XS)
 
 
 def unbalance_response(rig="seed-a", speeds_rpm=None, *, node: int | None = None, faults=(), rpm_max: float = 7000.0, n_speeds: int = 141):

@@ -1,0 +1,78 @@
+"""Each malfunction produces its documented signature (spectra of steady runs, Campbell shifts)."""
+import numpy as np
+import pytest
+
+from service.physics import campbell, parse_fault, simulate_run
+
+U = "unbalance:mass=2e-3"  # the seed's added 2 g at 35 mm: orbits large enough to reach gaps
+
+
+def orders(x, rpm, fs=512.0, orders=(0.5, 1, 2, 3)):
+    x = x[-8192:] - x[-8192:].mean()
+    w = np.hanning(len(x))
+    X = np.abs(np.fft.rfft(x * w)) * 2 / w.sum()
+    f = np.fft.rfftfreq(len(x), 1 / fs)
+    return {o: X[np.abs(f - o * rpm / 60) < 0.5].max() for o in orders}
+
+
+def steady(rpm, faults, seconds=20.0):
+    return simulate_run("seed-a", "steady", rpm_max=rpm, duration=seconds, force_noise=0.0, faults=faults)
+
+
+def first_pair(faults):
+    c = campbell("seed-a", [0.0], n_modes=2, faults=faults)
+    f, xs = c.freq_hz[0], c.x_share[0]
+    return f[np.argmax(xs)], f[np.argmin(xs)]  # (horizontal, vertical) first mode [Hz]
+
+
+def test_anisotropy_splits_horizontal_and_vertical():
+    fh0, fv0 = first_pair([])
+    fh, fv = first_pair(["support_anisotropy:ratio=1.2"])
+    assert abs(fh0 - fv0) < 1e-6
+    assert fh > fh0 > fv and fh - fv > 0.2
+
+
+def test_preload_raises_frequency_in_its_direction_only():
+    fh0, fv0 = first_pair([])
+    fh, fv = first_pair(["preload:force=10,direction=y"])
+    assert fv - fv0 > 0.5 and abs(fh - fh0) < 0.01
+
+
+def test_looseness_lowers_frequency_and_adds_harmonics():
+    fh0, _ = first_pair([])
+    fh, _ = first_pair(["looseness"])
+    assert fh < fh0 - 0.1
+    base = orders(steady(2000, [U]).x, 2000)
+    loose = orders(steady(2000, [U, "looseness"]).x, 2000)
+    assert base[2] < 1e-6 * base[1]
+    assert loose[2] > 0.02 * loose[1] and loose[3] > 0.02 * loose[1]
+
+
+def test_misalignment_adds_2x():
+    base = orders(steady(2000, [U]).x, 2000)
+    mis = orders(steady(2000, [U, "misalignment:force=5"]).x, 2000)
+    assert base[2] < 1e-6 * base[1] and mis[2] > 0.02 * mis[1]
+
+
+def test_rub_adds_harmonics_and_stiffens():
+    rub = "rub:clearance=20e-6,k_contact=1e6,mu=0.1"
+    base = orders(steady(4300, [U]).x, 4300)
+    r = orders(steady(4300, [U, rub]).x, 4300)
+    assert base[2] < 1e-6 * base[1] and r[2] > 0.05 * r[1] and r[3] > 0.05 * r[1]
+    # stiffening: a disk pressed onto the rub screw (static 10 N towards it) has a higher vertical
+    # frequency than the same disk free of contact (linearised about the static equilibrium)
+    push = "preload:force=10,direction=y,node=6,k=0"
+    _, fv_free = first_pair([push])
+    _, fv_touch = first_pair([push, "rub:clearance=10e-6,k_contact=1e6,mu=0"])
+    assert fv_touch > fv_free + 1.0
+
+
+def test_fault_parsing_names_units_and_errors():
+    f = parse_fault("preload:force=10,direction=y")
+    assert f.get("force") == 10 and f.get("direction") == "y" and f.get("k") == pytest.approx(5e3)
+    with pytest.raises(ValueError, match="unknown fault"):
+        parse_fault("wobble:x=1")
+    with pytest.raises(ValueError, match="unknown parameter"):
+        parse_fault("rub:gap=1")
+    with pytest.raises(ValueError, match="not a number"):
+        parse_fault("rub:clearance=abc")
