@@ -67,6 +67,7 @@ class ChannelEstimate:
     poles: list[Pole]
     # additions
     real_poles: list[complex] = field(default_factory=list)
+    stable: list[bool] | None = None      # order="auto": per pole, found again at orders q+1, q+2
     sigma2: float = float("nan")          # residual variance [m^2]
     speed_rpm: float = float("nan")       # running speed from the angle, nan without angle
     theta: np.ndarray | None = None       # [phi_1..phi_p, exogenous] coefficients
@@ -151,6 +152,7 @@ class WindowArrays:
     cov_theta: np.ndarray   # (C, n, n)
     sigma2: np.ndarray      # (C,) residual variance [m^2]
     speed_rpm: float
+    stable: np.ndarray | None = None   # (C, r) bool, order="auto" only: pole also at orders q+1, q+2
 
 
 def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
@@ -247,10 +249,35 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         res.cov_theta[np.ix_(sel, ix, ix)] = sol.cov[sel]
         res.sigma2[sel] = sol.sigma2[sel]
         res.ok[sel] = okq
+        if cfg.order == "auto":
+            if res.stable is None:
+                res.stable = np.zeros((C, r), bool)
+            res.stable[sel, :q] = _stability(st.ewls, sel, q, z, fs)
         for c in sel:
             if good[c] and not sol.ok[c]:
                 res.reason[c] = sol.reason[c]
     return res, st
+
+
+def _stability(ew, sel, q, z, fs, need=2):
+    """Stabilisation check for the chosen order q: which of its roots reappear at orders q+1 and
+    q+2 of the same statistics (1 % in f, 5 % in zeta; :func:`service.ident.order.stable_poles`).
+    A physical pole survives over-ordering; a noise pole moves. Orders above the state's maximum
+    are not available: then only those that are (none: all False)."""
+    from service.ident.order import stable_poles
+
+    higher = []
+    for qq in range(q + 1, min(q + need, ew.p) + 1):
+        sol = rls.solve(ew, order=qq)
+        phi = np.where(np.isfinite(sol.theta[sel, :qq]), sol.theta[sel, :qq], 0)
+        higher.append(pm.ar_roots(phi))
+    out = np.zeros(z.shape, bool)
+    if not higher:
+        return out
+    for i in range(len(sel)):
+        seq = [h[i] for h in reversed(higher)] + [z[i]]
+        out[i] = stable_poles(seq, fs, need=len(higher))[-1]
+    return out
 
 
 def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
@@ -290,6 +317,7 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         keep = np.flatnonzero(res.report[c, :q])
         real = [] if st.complex_ else [complex(v) for v in zc[zc.imag == 0]]
         cand = []
+        stab = []
         for j in keep:
             cfj = res.cov_fz[c, j]
             if not (np.isfinite(cfj).all() and np.isfinite(res.cov_z[c, j]).all()):
@@ -299,6 +327,7 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
                 im=float(zc[j].imag), f_sd=float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan"),
                 zeta_sd=float(np.sqrt(cfj[1, 1])) if cfj[1, 1] >= 0 else float("nan"),
                 cov_z=res.cov_z[c, j], cov_fz=cfj))
+            stab.append(bool(res.stable[c, j]) if res.stable is not None else None)
         if config.track:
             modes, harmonic = st.trackers[c].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
@@ -309,8 +338,10 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
                                  cov_z=d["cov_z"].tolist(), cov_fz=d["cov_fz"].tolist(), )
             for d, m, h in zip(cand, modes, harmonic)
         ]
-        plist.sort(key=lambda p_: p_.f_hz)
-        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
+        order_ = np.argsort([p_.f_hz for p_ in plist], kind="stable")
+        plist = [plist[i] for i in order_]
+        stab = [stab[i] for i in order_] if res.stable is not None else None
+        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real, stable=stab,
                                    sigma2=float(res.sigma2[c]), speed_rpm=res.speed_rpm,
                                    theta=res.theta[c].copy()))
     return out, st

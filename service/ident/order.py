@@ -61,8 +61,9 @@ def select_order(state: rls.EwlsState, kind: str = "mdl", max_order: int | None 
 def stable_poles(roots_by_order: list[np.ndarray], fs: float, df_rel: float = 0.01,
                  dzeta_rel: float = 0.05, need: int = 1) -> list[np.ndarray]:
     """Stabilisation check (as in a stabilisation diagram): a pole of order q is stable when each of
-    the ``need`` next-lower orders has a pole within ``df_rel`` relative frequency and ``dzeta_rel``
-    relative damping. roots_by_order: z-plane roots of consecutive orders (1-D arrays, lowest order
+    the ``need`` preceding entries of the list has a pole within ``df_rel`` relative frequency and
+    ``dzeta_rel`` relative damping, the tolerances growing with the distance in the list (k times
+    for the k-th preceding entry, as the steps between consecutive orders add up). roots_by_order: z-plane roots of consecutive orders (1-D arrays, lowest order
     first). Returns a boolean array per order (the first ``need`` orders are all False)."""
     fz = [pm.z_to_fzeta(np.asarray(r), fs) for r in roots_by_order]
     out = []
@@ -75,8 +76,8 @@ def stable_poles(roots_by_order: list[np.ndarray], fs: float, df_rel: float = 0.
                 if len(fb) == 0:
                     st[:] = False
                     continue
-                okf = np.abs(f[:, None] - fb[None, :]) <= df_rel * np.abs(f[:, None])
-                okz = np.abs(z[:, None] - zb[None, :]) <= dzeta_rel * np.abs(z[:, None])
+                okf = np.abs(f[:, None] - fb[None, :]) <= back * df_rel * np.abs(f[:, None])
+                okz = np.abs(z[:, None] - zb[None, :]) <= back * dzeta_rel * np.abs(z[:, None])
                 st &= (okf & okz).any(axis=1)
         out.append(st)
     return out
