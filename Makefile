@@ -20,6 +20,7 @@ demo: venv
 	$(BIN)/polewatch demo $(DEMO_ARGS)
 
 test: venv
+	@scripts/ensure-chromium.sh
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 test-slow: venv
