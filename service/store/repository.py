@@ -51,7 +51,13 @@ def _get_or_create(session: Session, model, **key) -> int:  # noqa: ANN001
 
 
 def ensure_point(session: Session, site: str, machine: str, point: str) -> tuple[int, int, int]:
-    """(site_id, machine_id, point_id), created on first sight."""
+    """(site_id, machine_id, point_id), created on first sight (one query when they exist)."""
+    found = session.execute(
+        select(m.Site.id, m.Machine.id, m.Point.id)
+        .join(m.Machine, m.Machine.site_id == m.Site.id).join(m.Point, m.Point.machine_id == m.Machine.id)
+        .where(m.Site.name == site, m.Machine.name == machine, m.Point.name == point)).first()
+    if found is not None:
+        return tuple(found)
     site_id = _get_or_create(session, m.Site, name=site)
     machine_id = _get_or_create(session, m.Machine, site_id=site_id, name=machine)
     point_id = _get_or_create(session, m.Point, machine_id=machine_id, name=point)
@@ -69,10 +75,14 @@ def _check_frames(header: WindowHeader, frames: Sequence[PoleFrame]) -> None:
         raise ValueError(f"duplicate channels in the pole frames of one window: {channels}")
 
 
-def _upsert_run(session: Session, header: WindowHeader, machine_id: int, t0: int, t1: int) -> int:
-    ins = _insert(session, m.Run).values(
-        machine_id=machine_id, run_key=header.run_id, state=header.state.value,
-        t_start_ns=t0, t_end_ns=t1, rpm_min=header.speed_rpm, rpm_max=header.speed_rpm)
+def _t1(header: WindowHeader) -> int:
+    return header.t0_ns + round(header.n / header.fs * 1e9)
+
+
+def _upsert_run(session: Session, machine_id: int, run_key: str, state: str, t0: int, t1: int,
+                rpm_min: float, rpm_max: float) -> int:
+    ins = _insert(session, m.Run).values(machine_id=machine_id, run_key=run_key, state=state, t_start_ns=t0,
+                                         t_end_ns=t1, rpm_min=rpm_min, rpm_max=rpm_max)
     ex = ins.excluded
     stmt = ins.on_conflict_do_update(
         index_elements=["machine_id", "run_key"],
@@ -95,55 +105,95 @@ def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFra
     ON CONFLICT DO NOTHING on the unique (point_id, seq), so exactly one writer wins (a loser waits
     on the winner's transaction and then sees the conflict).
     """
-    _check_frames(header, frames)
-    _, machine_id, point_id = ensure_point(session, header.site, header.machine, header.point)
-    t0 = header.t0_ns
-    t1 = t0 + round(header.n / header.fs * 1e9)
-    run_id = _upsert_run(session, header, machine_id, t0, t1) if header.run_id else None
-    ok = header.ok
-    stmt = (
-        _insert(session, m.Window)
-        .values(point_id=point_id, seq=header.seq, t0_ns=t0, t1_ns=t1, speed_rpm=header.speed_rpm,
-                state=header.state.value, quality=[q.value for q in header.quality], ok=ok, run_id=run_id)
-        .on_conflict_do_nothing(index_elements=["point_id", "seq"])
-        .returning(m.Window.id)
-    )
-    window_id = session.execute(stmt).scalar_one_or_none()
-    if window_id is None:
-        return False
-    rows = []
-    for fr in frames:
-        fr_ok = ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
-        for p in fr.poles:
-            rows.append(dict(
-                window_id=window_id, machine_id=machine_id, point_id=point_id, t_ns=t0,
-                speed_rpm=header.speed_rpm, ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz,
-                zeta=p.zeta, re=p.re, im=p.im, f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic,
-                cov_z_rr=p.cov_z[0][0], cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1],
-                cov_fz_ff=p.cov_fz[0][0], cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
+    return save_windows(session, [(header, frames)])[0]
+
+
+def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[PoleFrame]]]) -> list[bool]:
+    """Store many windows in a few statements (a backlog, a replay burst); one bool per item, as
+    :func:`save_window`. A (point, seq) repeated inside ``items`` is stored once, the first time."""
+    for header, frames in items:
+        _check_frames(header, frames)
+    ids: dict[tuple[str, str, str], tuple[int, int, int]] = {}
+    for header, _ in items:
+        key = (header.site, header.machine, header.point)
+        if key not in ids:
+            ids[key] = ensure_point(session, *key)
+    runs: dict[tuple[int, str], list] = {}
+    for header, _ in items:
+        if header.run_id:
+            mid = ids[(header.site, header.machine, header.point)][1]
+            t0, t1, rpm = header.t0_ns, _t1(header), header.speed_rpm
+            r = runs.setdefault((mid, header.run_id), [header.state.value, t0, t1, rpm, rpm, t1])
+            if t1 >= r[5]:
+                r[0], r[5] = header.state.value, t1
+            r[1], r[2], r[3], r[4] = min(r[1], t0), max(r[2], t1), min(r[3], rpm), max(r[4], rpm)
+    run_ids = {k: _upsert_run(session, k[0], k[1], r[0], r[1], r[2], r[3], r[4]) for k, r in runs.items()}
+
+    first: dict[tuple[int, int], int] = {}  # (point_id, seq) -> index of its first item
+    values = []
+    for i, (header, _) in enumerate(items):
+        _, mid, pid = ids[(header.site, header.machine, header.point)]
+        if (pid, header.seq) in first:
+            continue
+        first[(pid, header.seq)] = i
+        values.append(dict(point_id=pid, seq=header.seq, t0_ns=header.t0_ns, t1_ns=_t1(header),
+                           speed_rpm=header.speed_rpm, state=header.state.value,
+                           quality=[q.value for q in header.quality], ok=header.ok,
+                           run_id=run_ids.get((mid, header.run_id)) if header.run_id else None))
+    stmt = (_insert(session, m.Window).values(values).on_conflict_do_nothing(index_elements=["point_id", "seq"])
+            .returning(m.Window.id, m.Window.point_id, m.Window.seq))
+    new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt)}
+    result = [False] * len(items)
+    rows: list[dict] = []
+    for (pid, seq), wid in new.items():
+        i = first[(pid, seq)]
+        result[i] = True
+        header, frames = items[i]
+        mid = ids[(header.site, header.machine, header.point)][1]
+        for fr in frames:
+            fr_ok = header.ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
+            for p in fr.poles:
+                rows.append(dict(
+                    window_id=wid, machine_id=mid, point_id=pid, t_ns=header.t0_ns, speed_rpm=header.speed_rpm,
+                    ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, re=p.re, im=p.im,
+                    f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic, cov_z_rr=p.cov_z[0][0],
+                    cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1], cov_fz_ff=p.cov_fz[0][0],
+                    cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
     if rows:
-        ensure_pole_partitions(session, [t0])
+        ensure_pole_partitions(session, {r["t_ns"] for r in rows})
         session.execute(m.Pole.__table__.insert(), rows)
-        _update_tracks(session, machine_id, point_id, t0, rows)
-    return True
+        _update_tracks(session, rows)
+    return result
 
 
-def _update_tracks(session: Session, machine_id: int, point_id: int, t0: int, rows: list[dict]) -> None:
+def _update_tracks(session: Session, rows: list[dict]) -> None:
+    """One multi-row upsert of the mode-track summaries touched by ``rows``."""
+    agg: dict[tuple[int, str, int], dict] = {}
     for r in rows:
-        ins = _insert(session, m.ModeTrack).values(
-            machine_id=machine_id, point_id=point_id, channel=r["channel"], mode=r["mode"],
-            harmonic=r["harmonic"], first_t_ns=t0, last_t_ns=t0, n=1, f_sum=r["f_hz"], zeta_sum=r["zeta"])
-        ex = ins.excluded
-        session.execute(ins.on_conflict_do_update(
-            index_elements=["point_id", "channel", "mode"],
-            set_={
-                "first_t_ns": case((ex.first_t_ns < m.ModeTrack.first_t_ns, ex.first_t_ns), else_=m.ModeTrack.first_t_ns),
-                "last_t_ns": case((ex.last_t_ns > m.ModeTrack.last_t_ns, ex.last_t_ns), else_=m.ModeTrack.last_t_ns),
-                "n": m.ModeTrack.n + 1,
-                "f_sum": m.ModeTrack.f_sum + ex.f_sum,
-                "zeta_sum": m.ModeTrack.zeta_sum + ex.zeta_sum,
-                "harmonic": ex.harmonic,
-            }))
+        key = (r["point_id"], r["channel"], r["mode"])
+        a = agg.get(key)
+        if a is None:
+            agg[key] = dict(machine_id=r["machine_id"], point_id=key[0], channel=key[1], mode=key[2],
+                            harmonic=r["harmonic"], first_t_ns=r["t_ns"], last_t_ns=r["t_ns"], n=1, f_sum=r["f_hz"],
+                            zeta_sum=r["zeta"])
+        else:
+            a["first_t_ns"], a["last_t_ns"] = min(a["first_t_ns"], r["t_ns"]), max(a["last_t_ns"], r["t_ns"])
+            a["n"] += 1
+            a["f_sum"] += r["f_hz"]
+            a["zeta_sum"] += r["zeta"]
+            a["harmonic"] = r["harmonic"]
+    ins = _insert(session, m.ModeTrack).values(sorted(agg.values(), key=lambda a: (a["point_id"], a["channel"], a["mode"])))
+    ex = ins.excluded
+    session.execute(ins.on_conflict_do_update(
+        index_elements=["point_id", "channel", "mode"],
+        set_={
+            "first_t_ns": case((ex.first_t_ns < m.ModeTrack.first_t_ns, ex.first_t_ns), else_=m.ModeTrack.first_t_ns),
+            "last_t_ns": case((ex.last_t_ns > m.ModeTrack.last_t_ns, ex.last_t_ns), else_=m.ModeTrack.last_t_ns),
+            "n": m.ModeTrack.n + ex.n,
+            "f_sum": m.ModeTrack.f_sum + ex.f_sum,
+            "zeta_sum": m.ModeTrack.zeta_sum + ex.zeta_sum,
+            "harmonic": ex.harmonic,
+        }))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,7 +268,8 @@ def _check_limit(limit: int) -> int:
 
 
 def _pole_record(r, point_names: dict[int, str]) -> PoleRecord:  # noqa: ANN001
-    return PoleRecord(
+    # model_construct: the values come from our own typed columns, validation would only cost time
+    return PoleRecord.model_construct(
         id=r.id, machine_id=r.machine_id, point_id=r.point_id, point=point_names.get(r.point_id, ""),
         window_id=r.window_id, t_ns=r.t_ns, t=ns_to_datetime(r.t_ns), speed_rpm=r.speed_rpm, ok=r.ok,
         channel=r.channel, mode=r.mode, f_hz=r.f_hz, zeta=r.zeta, re=r.re, im=r.im, f_sd=r.f_sd,

@@ -317,3 +317,19 @@ def test_trend_and_fleet_summary_match_brute_force(Session):
             v = agg[r.machine]
             assert r.f_hz_mean == pytest.approx(sum(f for _, f, _ in v) / len(v))
             assert r.zeta_mean == pytest.approx(sum(z for _, _, z in v) / len(v))
+
+
+def test_save_windows_batch_matches_one_by_one(Session):
+    items = [window(seq, point=f"p{seq % 2}", run_id="r") for seq in range(6)]
+    with Session() as s:
+        assert repo.save_window(s, *items[2]) is True
+        s.commit()
+        got = repo.save_windows(s, items + [items[4]])  # one already stored, one repeated in the batch
+        s.commit()
+        assert got == [True, True, False, True, True, True, False]
+        assert s.scalar(select(func.count()).select_from(m.Window)) == 6
+        assert s.scalar(select(func.count()).select_from(m.Pole)) == 12
+        assert sorted((t.point_id, t.mode, t.n) for t in s.scalars(select(m.ModeTrack))) == [
+            (1, 1, 3), (1, 2, 3), (2, 1, 3), (2, 2, 3)]
+        run = s.scalars(select(m.Run)).one()
+        assert (run.t_start_ns, run.t_end_ns) == (T0, T0 + 6 * DT)
