@@ -39,6 +39,7 @@ from service.ident.core import IdentConfig, identify_window
 from service.recognition.data import Record, windows
 
 SOURCE_TAG = "polewatch-recognition/1"
+METHODS = ("ls", "burg", "yule_walker", "covariance", "modified_covariance")
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,10 @@ class FeatureSpec:
     order: AR order p; window: samples per window (after decimation); decimate: integer factor
     applied before identification (1 = none); channel: record channel (CWRU 'de'/'fe');
     centres: reference frequencies, in Hz when ``unit == 'hz'``, in multiples of the shaft frequency
-    when ``unit == 'x'``; hop: window step (default = window, no overlap).
+    when ``unit == 'x'``; hop: window step (default = window, no overlap); method: AR estimator, ``"ls"``
+    (least squares with intercept through ``identify_window``) or one of the batch estimators of
+    :mod:`service.ident.batch` (``"burg"``, ``"yule_walker"``, ``"covariance"``,
+    ``"modified_covariance"``).
     """
 
     dataset: str
@@ -59,6 +63,7 @@ class FeatureSpec:
     decimate: int = 1
     channel: str = "de"
     hop: int | None = None
+    method: str = "ls"
 
     def __post_init__(self):
         if self.unit not in ("hz", "x"):
@@ -71,6 +76,8 @@ class FeatureSpec:
             raise ValueError(f"need order >= 2 and window > 4 * order, got order {self.order}, window {self.window}")
         if self.decimate < 1:
             raise ValueError("decimate must be >= 1")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
 
     @property
     def n_slots(self) -> int:
@@ -89,7 +96,7 @@ class FeatureSpec:
         """Compact text for ``ReferenceClass.source`` (<= 256 characters)."""
         centres = ",".join(f"{e:.6g}" for e in self.centres)
         s = (f"{SOURCE_TAG} ds={self.dataset} ch={self.channel} p={self.order} n={self.window} "
-             f"dec={self.decimate} hop={self.hop or self.window} unit={self.unit} centres={centres}")
+             f"dec={self.decimate} hop={self.hop or self.window} m={self.method} unit={self.unit} centres={centres}")
         if note:
             s += f" note={note.replace(' ', '_')}"
         if len(s) > 256:
@@ -106,7 +113,7 @@ class FeatureSpec:
         try:
             return cls(dataset=kv["ds"], channel=kv["ch"], order=int(kv["p"]), window=int(kv["n"]),
                        decimate=int(kv["dec"]), hop=int(kv["hop"]) if int(kv["hop"]) != int(kv["n"]) else None,
-                       unit=kv["unit"],
+                       unit=kv["unit"], method=kv.get("m", "ls"),
                        centres=tuple(float(e) for e in kv["centres"].split(",")))
         except KeyError as exc:
             raise ValueError(f"class source {source!r} lacks {exc}") from None
@@ -127,11 +134,40 @@ def record_windows(rec: Record, spec: FeatureSpec, max_windows: int | None = Non
     return windows(x, spec.window, spec.hop, max_windows), fs
 
 
-def identify(win: np.ndarray, fs: float, order: int) -> list:
-    """AR(order) of every window (rows of ``win``) in one batched call of ``identify_window``."""
-    cfg = IdentConfig(order=int(order), track=False, intercept=True)
-    est, _ = identify_window(np.atleast_2d(win), fs, config=cfg)
-    return est
+@dataclass
+class WindowPoles:
+    ok: bool
+    poles: list[Pole]
+
+
+def identify(win: np.ndarray, fs: float, order: int, method: str = "ls") -> list[WindowPoles]:
+    """AR(order) poles (Im z > 0, with covariance) of every window (rows of ``win``), batched.
+
+    ``"ls"``: one call of :func:`service.ident.core.identify_window` (the worker's estimator);
+    otherwise :func:`service.ident.batch.ar_fit` and the pole math of :mod:`service.ident.poles`.
+    """
+    win = np.atleast_2d(win)
+    if method == "ls":
+        cfg = IdentConfig(order=int(order), track=False, intercept=True)
+        est, _ = identify_window(win, fs, config=cfg)
+        return [WindowPoles(e.ok, e.poles) for e in est]
+    from service.ident import batch
+    from service.ident import poles as pm
+
+    fit = batch.ar_fit(win, int(order), method=method)
+    z = pm.ar_roots(fit.phi)
+    cz = pm.root_covariance(z, fit.phi, fit.cov)
+    f, zeta = pm.z_to_fzeta(z, fs)
+    cfz = pm.fzeta_covariance(z, cz, fs)
+    out = []
+    for i in range(win.shape[0]):
+        keep = np.flatnonzero(z[i].imag > 0)
+        poles = [Pole.model_construct(mode=int(j), harmonic=0, f_hz=float(f[i, j]), zeta=float(zeta[i, j]),
+                                      re=float(z[i, j].real), im=float(z[i, j].imag),
+                                      f_sd=float(np.sqrt(abs(cfz[i, j, 0, 0]))), zeta_sd=float(np.sqrt(abs(cfz[i, j, 1, 1]))),
+                                      cov_z=cz[i, j].tolist(), cov_fz=cfz[i, j].tolist()) for j in keep]
+        out.append(WindowPoles(bool(np.all(np.isfinite(fit.phi[i]))), poles))
+    return out
 
 
 def slot_poles(poles: list[Pole], centres_hz: np.ndarray) -> dict[int, Pole] | None:
@@ -172,7 +208,7 @@ class WindowFeatures:
 def record_features(rec: Record, spec: FeatureSpec, max_windows: int | None = None) -> WindowFeatures:
     """Pole features of every (good) window of ``rec``; windows the identifier rejects are dropped."""
     win, fs = record_windows(rec, spec, max_windows)
-    est = identify(win, fs, spec.order)
+    est = identify(win, fs, spec.order, spec.method)
     centres = spec.centres_hz(rec.shaft_hz)
     xs, cs, ps = [], [], []
     for e in est:
@@ -192,7 +228,7 @@ def record_features(rec: Record, spec: FeatureSpec, max_windows: int | None = No
 def pole_frequencies(rec: Record, spec: FeatureSpec, max_windows: int | None = None) -> np.ndarray:
     """Natural frequencies [Hz] of all complex poles of all windows of ``rec`` (for learning centres)."""
     win, fs = record_windows(rec, spec, max_windows)
-    return np.array([p.f_hz for e in identify(win, fs, spec.order) if e.ok for p in e.poles])
+    return np.array([p.f_hz for e in identify(win, fs, spec.order, spec.method) if e.ok for p in e.poles])
 
 
 def learn_centres(freqs: np.ndarray, n: int, seed: int = 0) -> tuple[float, ...]:

@@ -71,3 +71,17 @@ def test_learn_centres_finds_clusters():
     f = np.concatenate([rng.normal(500, 10, 200), rng.normal(2000, 30, 200), rng.normal(4000, 20, 100)])
     c = learn_centres(f, 3)
     assert c == pytest.approx((500, 2000, 4000), abs=10)
+
+
+# Yule-Walker is left out on purpose: its windowed autocovariance biases light damping upward.
+@pytest.mark.parametrize("method", ["burg", "modified_covariance", "covariance"])
+def test_batch_estimators_give_the_same_poles(method):
+    fs, modes = 1000.0, [(60.0, 0.02), (210.0, 0.03)]
+    rec = Record("synthetic", "a", two_modes(40_000, fs, modes, seed=2), fs, shaft_hz=10.0)
+    ls = record_features(rec, FeatureSpec("t", order=4, window=4000, centres=(50.0, 250.0)))
+    other = record_features(rec, FeatureSpec("t", order=4, window=4000, centres=(50.0, 250.0), method=method))
+    sd = np.sqrt(np.diagonal(ls.cov, axis1=1, axis2=2)).mean(0)
+    assert np.all(np.abs(other.x.mean(0) - ls.x.mean(0)) < sd)  # within one pole standard deviation
+    assert np.diagonal(other.cov, axis1=1, axis2=2).mean(0) == pytest.approx(np.diagonal(ls.cov, axis1=1, axis2=2).mean(0), rel=0.5)
+    spec = FeatureSpec("t", order=4, window=4000, centres=(50.0,), method=method)
+    assert FeatureSpec.from_source(spec.to_source()) == spec
