@@ -45,6 +45,7 @@ def poles_cmd(
     sigma: float = typer.Option(3.0, help="ellipse size in standard deviations (3: 98.89 % in 2-D)"),
     group_by: str = typer.Option("channel", help="with one input: group by channel, mode or none"),
     harmonics: bool = typer.Option(False, help="also draw poles locked to k x running speed"),
+    classes: Path | None = typer.Option(None, help="classes.json (reference classes with f_hz and zeta features) to draw at 3 sigma"),
     title: str | None = typer.Option(None),
 ) -> None:
     """Pole map: z-plane with the unit circle and the (f, zeta) plane, each pole's own ellipse."""
@@ -60,7 +61,16 @@ def poles_cmd(
         else:
             groups = [PoleGroup(label[i] if label else input[i].stem, flatten_poles(d, include_harmonics=harmonics))
                       for i, d in enumerate(docs)]
-        fig = plot_pole_map(groups, sigma=sigma, title=title)
+        regions = []
+        if classes is not None:
+            from service.alarms.classes import load_classes
+            from service.plots.poles import ClassRegion
+
+            if not classes.is_file():
+                _fail(f"classes file {classes} does not exist")
+            regions = [ClassRegion.from_reference_class(c.model_dump(), colour=col)
+                       for c, col in zip(load_classes(classes), ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f") * 20)]
+        fig = plot_pole_map(groups, sigma=sigma, classes=regions, title=title)
     except (PoleFileError, ValueError) as exc:
         _fail(str(exc))
     typer.echo(str(save(fig, out)))

@@ -89,13 +89,24 @@ def _pole_map_by_channel(docs: dict[str, dict], title: str):
         groups = [PoleGroup(label, flatten_poles(doc, channel=ch), GROUP_COLOURS[i])
                   for i, (label, doc) in enumerate(docs.items())]
         draw_z_plane(axes[2 * row], groups, 3.0)
-        draw_fz_plane(axes[2 * row + 1], groups, 3.0)
+        draw_fz_plane(axes[2 * row + 1], groups, 3.0, classes=[class_region(g) for g in groups if len(g.poles) >= 6])
         axes[2 * row].set_title(f"{name} probe: z-plane, 3-sigma ellipses")
         axes[2 * row + 1].set_title(f"{name} probe: (f, zeta), 3-sigma ellipses")
         axes[2 * row].legend(fontsize=7)
         axes[2 * row + 1].legend(fontsize=7)
     fig.suptitle(title)
     return fig
+
+
+def class_region(group) -> "ClassRegion":  # noqa: F821
+    """The condition's class (seed Fig. 3): one Gaussian over (f, zeta) fitted to its poles by the
+    alarm engine's :func:`service.alarms.classes.learn_classes`, drawn at 3 sigma."""
+    from service.alarms.classes import learn_classes
+    from service.plots.poles import ClassRegion
+
+    x = np.array([[p["f_hz"], p["zeta"]] for p in group.poles])
+    (rc,) = learn_classes(x, ["f_hz", "zeta"], names=[f"{group.label} class"])
+    return ClassRegion.from_reference_class(rc.model_dump(), colour=group.colour)
 
 
 def fig_setup(conditions, title: str, out: Path) -> Path:

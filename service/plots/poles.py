@@ -110,11 +110,15 @@ class ClassRegion:
     @classmethod
     def from_reference_class(cls, rc: Mapping, **kw) -> "ClassRegion":
         """From a reference class dict with ``features`` names, ``mean`` and ``cov``: the (f, zeta)
-        block is taken by the feature names ``f_hz`` and ``zeta`` (first two features otherwise)."""
+        block of features ``f_hz`` and ``zeta`` (or ``f_hz@k`` and ``zeta@k`` of one mode k)."""
         feats = list(rc.get("features") or [])
         mean = np.asarray(rc["mean"], float)
         cov = np.asarray(rc["cov"], float)
-        idx = [feats.index("f_hz"), feats.index("zeta")] if {"f_hz", "zeta"} <= set(feats) else [0, 1]
+        pairs = [(i, feats.index("zeta" + f[4:])) for i, f in enumerate(feats)
+                 if f.startswith("f_hz") and "zeta" + f[4:] in feats]
+        if not pairs:
+            raise ValueError(f"class {rc.get('name')!r} has no (f_hz, zeta) feature pair: {feats}")
+        idx = list(pairs[0])
         return cls(name=str(rc.get("name", "class")), mean=mean[idx].tolist(), cov=cov[np.ix_(idx, idx)].tolist(), **kw)
 
 

@@ -66,4 +66,26 @@ def seed_fleet(session) -> dict:
         written["fan-2"]["r1"] += [("x", p), ("y", p)]
     session.commit()
     written["next_seq"] = seq
+    written["class"], written["region"] = seed_regions(session)
     return written
+
+
+CLASS_COV = [[0.09, 0.0012], [0.0012, 4e-5]]
+REGION = {"shape": "ellipse", "center": [31.0, 0.02], "axes": [1.5, 0.01], "angle_rad": 0.004}
+
+
+def seed_regions(session):
+    """A healthy reference class for pump-1 (store) and a fault region rule ('enter', far from the
+    seeded poles so it never fires), both through the alarm engine's own functions."""
+    from schemas.alarms import AlarmRuleIn
+    from schemas.classes import ReferenceClass
+    from service.alarms import create_rule, save_classes
+    from service.store.repository import find_machine
+
+    mid = find_machine(session, SITE, "pump-1")
+    rc = ReferenceClass(name="healthy", features=["f_hz", "zeta"], mean=[44.2, 0.055], cov=CLASS_COV, n=12, source="test")
+    save_classes(session, [rc], machine_id=mid)
+    create_rule(session, AlarmRuleIn(name="rub region", machine_id=mid,
+                                     spec={"kind": "region", "plane": "fz", "sense": "enter", "region": REGION}))
+    session.commit()
+    return rc, REGION

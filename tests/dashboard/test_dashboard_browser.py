@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dashboard.conftest import shot
-from dashboard.seed import make_pole, save
+from dashboard.seed import REGION, make_pole, save
 from schemas.wire import TransientState
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
@@ -97,6 +97,18 @@ def test_pole_map_draws_seeded_points_and_3_sigma_ellipses(page_for, server, tok
             # every boundary point sits at Mahalanobis distance 3 of that pole's own covariance
             d2 = _mahalanobis2(seg, coords(p), getattr(p, cov_key))
             np.testing.assert_allclose(d2, 9.0, rtol=1e-6)
+    if plane == "fz":
+        # the machine's reference class at 3 sigma of its own covariance, and the rule's region
+        rc = store["written"]["class"]
+        (cls,) = [t for t in traces if t["kind"] == "class"]
+        pts = np.c_[cls["x"], cls["y"]]
+        np.testing.assert_allclose(_mahalanobis2(pts, rc.mean, rc.cov), 9.0, rtol=1e-6)
+        (reg,) = [t for t in traces if t["kind"] == "region"]
+        c, (a, b), th = REGION["center"], REGION["axes"], REGION["angle_rad"]
+        d = np.c_[reg["x"], reg["y"]] - c
+        u = d[:, 0] * np.cos(th) + d[:, 1] * np.sin(th)
+        v = -d[:, 0] * np.sin(th) + d[:, 1] * np.cos(th)
+        np.testing.assert_allclose((u / a) ** 2 + (v / b) ** 2, 1.0, rtol=1e-9)
     # and Plotly rendered them into the SVG
     assert page.locator(f"#{div} .scatterlayer .trace").count() >= len(traces) - 1
     assert not page.errors, page.errors
@@ -125,8 +137,9 @@ def _raise_alarm(server, tokens, store) -> int:
                           t1_ns=w.t1_ns, speed_rpm=5000.0, state=TransientState.startup, order=2, poles=[low])
         events = evaluate(s, [frame], now=datetime.now(timezone.utc))
         s.commit()
-    assert events, "the damping-floor rule did not fire"
-    return events[-1].alarm_id
+    mine = [e for e in events if e.rule_id == r.json()["id"]]
+    assert mine, f"the damping-floor rule did not fire: {events}"
+    return mine[-1].alarm_id
 
 
 def test_alarm_appears_on_open_page_without_reload(page_for, server, tokens, store):

@@ -160,3 +160,29 @@ def test_cli_plot_campbell_and_waterfall(tmp_path):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(app, ["plot", "waterfall", "-i", str(tmp_path / "run.npz"), "-o", str(tmp_path / "w.png"), "--x", "nope"])
     assert r.exit_code == 2 and "no column 'nope'" in r.output
+
+
+def test_class_regions_are_drawn_at_3_sigma_of_the_class_covariance(tmp_path):
+    from polewatch.cli import app
+    from schemas.classes import ReferenceClass
+    from service.alarms.classes import dump_classes
+    from service.plots.poles import ClassRegion
+
+    cov = [[1e-4, 0.0, 0.0], [0.0, 0.09, 0.0012], [0.0, 0.0012, 4e-5]]
+    rc = ReferenceClass(name="healthy", features=["zeta@2", "f_hz", "zeta"], mean=[0.1, 44.0, 0.05], cov=cov, n=30)
+    region = ClassRegion.from_reference_class(rc.model_dump(), colour="#2ca02c")
+    # the (f, zeta) block is picked by feature name: rows/columns 1 and 2
+    assert region.mean == [44.0, 0.05]
+    np.testing.assert_allclose(region.cov, [[0.09, 0.0012], [0.0012, 4e-5]])
+    fig = plot_pole_map([PoleGroup("x", [_pole(44.0, 0.05, np.diag([0.01, 1e-6]))], "#1f77b4")], classes=[region])
+    (pts,) = _ellipse_lines(fig.axes[1], "#2ca02c")
+    np.testing.assert_allclose(_d2(pts, region.mean, np.asarray(region.cov)), 9.0, rtol=1e-9)
+    with pytest.raises(ValueError, match="no \\(f_hz, zeta\\) feature pair"):
+        ClassRegion.from_reference_class({"name": "z", "features": ["re", "im"], "mean": [0, 0], "cov": np.eye(2).tolist()})
+
+    dump_classes([rc], tmp_path / "classes.json")
+    (tmp_path / "p.json").write_text(json.dumps(_doc(np.random.default_rng(5))))
+    r = CliRunner().invoke(app, ["plot", "poles", "-i", str(tmp_path / "p.json"), "--classes", str(tmp_path / "classes.json"),
+                                 "-o", str(tmp_path / "c.svg")])
+    assert r.exit_code == 0, r.output
+    assert "healthy" in (tmp_path / "c.svg").read_text()
