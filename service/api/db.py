@@ -66,4 +66,8 @@ def get_session(conn: HTTPConnection) -> Iterator[Session]:
     try:
         yield session
     finally:
-        session.close()
+        try:
+            session.close()
+        except DB_UNAVAILABLE:
+            # The connection died under us; the 503 is already on its way. The pool drops it.
+            session.invalidate()

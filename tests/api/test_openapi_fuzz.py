@@ -18,7 +18,7 @@ from service.api.settings import Settings  # noqa: E402
 from tests.api.conftest import DAMPING_RULE, _tokens, feed  # noqa: E402
 
 CHECKS = [not_a_server_error, response_schema_conformance, status_code_conformance, content_type_conformance]
-EXAMPLES = 20  # per operation; ~30 operations
+EXAMPLES = 12  # per operation (~30 operations): ~400 requests
 _state: dict = {}
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from schemas.wire import Quality
 from tests.api.conftest import DT, T0, store_window
@@ -103,7 +104,10 @@ def test_downsampled_pages_hold_whole_buckets(api):
         cursor = body["next_cursor"]
         if cursor is None:
             break
-    assert paged == full
+    key = [(r["t_ns"], r["mode"], r["n"]) for r in full]
+    assert [(r["t_ns"], r["mode"], r["n"]) for r in paged] == key
+    # PostgreSQL may sum a bucket in another order in another query: equal to the last bits
+    assert [r["f_hz"] for r in paged] == pytest.approx([r["f_hz"] for r in full], rel=1e-12)
 
 
 def test_bad_ranges_are_400(api):
