@@ -4,8 +4,8 @@
     .venv/bin/python bench/store.py --rows 1000000  # scaled down
 
 Prints one JSON line:
-  ingest: pole rows/s through ``save_window`` (the worker's path: one transaction per window, and
-          batched 50 windows per transaction) into SQLite and PostgreSQL; rows/s of a binary COPY
+  ingest: pole rows/s through ``save_window`` (the worker's path: one transaction per window) and
+          ``save_windows`` (50 windows per call and transaction) into SQLite and PostgreSQL; rows/s of a binary COPY
           bulk load into the indexed, partitioned PostgreSQL pole table; and, as a peer measured in
           the same run, a plain psycopg ``executemany`` INSERT of the same rows.
   queries (PostgreSQL, over ``--rows`` pole rows of ``--machines`` machines x 2 points x 2 modes
@@ -102,18 +102,22 @@ def make_windows(n: int, machine: str, rng: np.random.Generator) -> list[tuple[W
 
 
 def ingest_rate(url: str, windows, batch: int) -> float:
-    """Pole rows/s through save_window, ``batch`` windows per transaction, on a fresh schema."""
+    """Pole rows/s on a fresh schema: ``save_window`` + commit per window (batch 1, the worker's
+    steady state), or ``save_windows`` of ``batch`` windows per transaction (a backlog)."""
     eng = make_engine(url)
     init_db(eng)
     session = session_factory(eng)
     rows = sum(len(fr.poles) for _, frames in windows for fr in frames)
     t = time.perf_counter()
     with session() as s:
-        for i, (h, frames) in enumerate(windows):
-            repo.save_window(s, h, frames)
-            if (i + 1) % batch == 0:
+        if batch == 1:
+            for h, frames in windows:
+                repo.save_window(s, h, frames)
                 s.commit()
-        s.commit()
+        else:
+            for i in range(0, len(windows), batch):
+                repo.save_windows(s, windows[i : i + batch])
+                s.commit()
     dt = time.perf_counter() - t
     eng.dispose()
     return rows / dt
@@ -269,16 +273,18 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     server = admin_url(args.pg_url)
-    result: dict = {"rows": args.rows, "machines": args.machines}
+    # The machine is shared: the load average says how much of it this run had.
+    result: dict = {"rows": args.rows, "machines": args.machines, "loadavg_start": round(os.getloadavg()[0], 1),
+                    "cpus": os.cpu_count()}
     windows = make_windows(args.ingest_windows, "m1", rng)
     urls = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for batch in (1, 50):
-                result[f"sqlite_save_window_rows_s_batch{batch}"] = round(
-                    ingest_rate(f"sqlite:///{tmp}/bench{batch}.db", windows, batch))
+                name = "save_window_rows_s" if batch == 1 else f"save_windows_rows_s_batch{batch}"
+                result[f"sqlite_{name}"] = round(ingest_rate(f"sqlite:///{tmp}/bench{batch}.db", windows, batch))
                 urls.append(create_db(server))
-                result[f"pg_save_window_rows_s_batch{batch}"] = round(ingest_rate(urls[-1], windows, batch))
+                result[f"pg_{name}"] = round(ingest_rate(urls[-1], windows, batch))
         urls.append(create_db(server))
         loaded, dt = bulk_load(urls[-1], args.rows, args.machines, rng, low_machines=max(1, args.machines // 20))
         result["pg_copy_rows_s"] = round(loaded / dt)
@@ -296,6 +302,7 @@ def main(argv: list[str] | None = None) -> None:
         if not args.keep:
             for u in urls:
                 drop_db(server, u)
+    result["loadavg_end"] = round(os.getloadavg()[0], 1)
     print(json.dumps(result))
 
 

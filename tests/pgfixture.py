@@ -10,13 +10,14 @@ Where the server comes from, in order:
 
 Use from a conftest:
 
-    from pgfixture import pg_server_url, fresh_pg_database   # noqa: F401  (fixtures)
+    from pgfixture import fresh_pg_database, migrated_pg_database, pg_migrated_template, pg_server_url  # noqa: F401
 
 (``tests/`` is on sys.path for any test package with an ``__init__.py``, as pytest inserts the
 parent of the package root.)
 
 ``fresh_pg_database`` yields a ``postgresql+psycopg://`` URL of an empty database that is dropped
-after the test (WITH (FORCE)), so parallel runs never collide.
+after the test (WITH (FORCE)), so parallel runs never collide; ``migrated_pg_database`` the same,
+already at alembic head (copied from a per-session template, faster than migrating each time).
 """
 from __future__ import annotations
 
@@ -92,13 +93,13 @@ def pg_server_url() -> Iterator[str]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def create_database(server_url: str, prefix: str = "pw_test") -> str:
-    """Create an empty, uniquely named database on the server; its URL."""
+def create_database(server_url: str, prefix: str = "pw_test", template: str | None = None) -> str:
+    """Create a uniquely named database on the server (empty, or a copy of ``template``); its URL."""
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
     eng = _admin(server_url)
     try:
         with eng.connect() as c:
-            c.execute(text(f'CREATE DATABASE "{name}"'))
+            c.execute(text(f'CREATE DATABASE "{name}"' + (f' TEMPLATE "{template}"' if template else "")))
     finally:
         eng.dispose()
     return make_url(server_url).set(database=name).render_as_string(hide_password=False)
@@ -117,6 +118,31 @@ def drop_database(server_url: str, db_url: str) -> None:
 @pytest.fixture
 def fresh_pg_database(pg_server_url: str) -> Iterator[str]:
     url = create_database(pg_server_url)
+    try:
+        yield url
+    finally:
+        drop_database(pg_server_url, url)
+
+
+@pytest.fixture(scope="session")
+def pg_migrated_template(pg_server_url: str) -> Iterator[str]:
+    """A database with the PoleWatch schema at alembic head, made once per session, to copy from."""
+    from service.store.db import init_db, make_engine
+
+    url = create_database(pg_server_url, prefix="pw_tmpl")
+    try:
+        eng = make_engine(url)
+        init_db(eng)
+        eng.dispose()  # CREATE DATABASE ... TEMPLATE needs the template without connections
+        yield url
+    finally:
+        drop_database(pg_server_url, url)
+
+
+@pytest.fixture
+def migrated_pg_database(pg_server_url: str, pg_migrated_template: str) -> Iterator[str]:
+    """A fresh database already at alembic head (a copy of the session's template), dropped after."""
+    url = create_database(pg_server_url, template=make_url(pg_migrated_template).database)
     try:
         yield url
     finally:
