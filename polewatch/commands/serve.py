@@ -25,4 +25,5 @@ def register(app: typer.Typer) -> None:
 
         settings = Settings(db_url=db, zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen,
                             presence=not no_zenoh, max_body_bytes=max_body)
-        uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
+        # Open SSE streams would hold a shutdown forever; give them a few seconds.
+        uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5)

@@ -7,7 +7,7 @@ from datetime import datetime, timezone
 from sqlalchemy import and_, case, func, select, tuple_
 from sqlalchemy.orm import Session, selectinload
 
-from service.store.models import Alarm, AlarmRule, Machine, Point, Pole, Site, Window
+from service.store.models import Alarm, AlarmRule, Machine, ModeTrack, Point, Pole, Site, Window
 
 NS = 1_000_000_000
 
@@ -49,58 +49,49 @@ def machine_by_name(session: Session, site: str, name: str) -> Machine | None:
 
 
 def latest_windows(session: Session, machine_ids: list[int]) -> dict[int, list[tuple[Window, str]]]:
-    """Per machine id, the latest stored window (highest t0) of each point, with the point name."""
+    """Per machine id, the latest stored window (highest seq) of each point, with the point name.
+
+    max(seq) per point is one index probe on the unique (point_id, seq) index, so the cost grows with
+    the number of points, not with the history."""
     if not machine_ids:
         return {}
-    last = (
-        select(Window.point_id, func.max(Window.t0_ns).label("t0"))
-        .join(Point, Point.id == Window.point_id)
-        .where(Point.machine_id.in_(machine_ids))
-        .group_by(Window.point_id)
-        .subquery()
+    last_seq = (
+        select(func.max(Window.seq)).where(Window.point_id == Point.id).correlate(Point).scalar_subquery()
     )
     rows = session.execute(
         select(Window, Point.name, Point.machine_id)
-        .join(last, and_(Window.point_id == last.c.point_id, Window.t0_ns == last.c.t0))
         .join(Point, Point.id == Window.point_id)
-        .order_by(Point.name, Window.id)
+        .where(Point.machine_id.in_(machine_ids), Window.seq == last_seq)
+        .order_by(Point.name)
     )
     out: dict[int, list[tuple[Window, str]]] = {}
-    seen: set[int] = set()
     for w, pname, mid in rows:
-        if w.point_id in seen:  # two windows with the same t0 (a replay): keep the first stored
-            continue
-        seen.add(w.point_id)
         out.setdefault(mid, []).append((w, pname))
     return out
 
 
-def latest_modes(session: Session, machine_id: int) -> list[tuple[Pole, str]]:
-    """Latest pole of every (point, channel, mode) of a machine, with the point name."""
-    last = (
-        select(Pole.point_id, Pole.channel, Pole.mode, func.max(Pole.t_ns).label("t"))
-        .where(Pole.machine_id == machine_id)
-        .group_by(Pole.point_id, Pole.channel, Pole.mode)
-        .subquery()
-    )
+def latest_modes(session: Session, machine_ids: list[int]) -> dict[int, list[tuple[Pole, str]]]:
+    """Per machine id, the latest pole of every (point, channel, mode), with the point name.
+
+    The mode tracks keep each mode's last time, so this is one probe per mode on the
+    (machine, point, t) index instead of a scan of the history."""
+    if not machine_ids:
+        return {}
     rows = session.execute(
         select(Pole, Point.name)
-        .join(
-            last,
-            and_(Pole.point_id == last.c.point_id, Pole.channel == last.c.channel, Pole.mode == last.c.mode,
-                 Pole.t_ns == last.c.t),
-        )
+        .join(ModeTrack, and_(ModeTrack.point_id == Pole.point_id, ModeTrack.channel == Pole.channel,
+                              ModeTrack.mode == Pole.mode, ModeTrack.last_t_ns == Pole.t_ns))
         .join(Point, Point.id == Pole.point_id)
-        .where(Pole.machine_id == machine_id)
+        .where(Pole.machine_id.in_(machine_ids), ModeTrack.machine_id.in_(machine_ids))
         .order_by(Point.name, Pole.channel, Pole.mode, Pole.id.desc())
     )
-    out: list[tuple[Pole, str]] = []
+    out: dict[int, list[tuple[Pole, str]]] = {}
     seen: set[tuple[int, str, int]] = set()
     for p, pname in rows:
         k = (p.point_id, p.channel, p.mode)
-        if k not in seen:
+        if k not in seen:  # a replayed window can repeat a time: keep the newest row
             seen.add(k)
-            out.append((p, pname))
+            out.setdefault(p.machine_id, []).append((p, pname))
     return out
 
 

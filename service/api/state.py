@@ -28,6 +28,7 @@ def _worst(alarms: list[tuple[Alarm, str, str]]) -> tuple[Alarm, str, str] | Non
 def machine_states(session: Session, machines: list[Machine], presence: Presence | None) -> list[MachineState]:
     ids = [m.id for m in machines]
     windows = queries.latest_windows(session, ids)
+    latest = queries.latest_modes(session, ids)
     alarms = queries.machine_alarms(session, ids)
     out = []
     for m in machines:
@@ -41,7 +42,7 @@ def machine_states(session: Session, machines: list[Machine], presence: Presence
         modes = [
             ModeState(point=pname, channel=p.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, f_sd=p.f_sd,
                       zeta_sd=p.zeta_sd, harmonic=p.harmonic, t=queries.ns_to_dt(p.t_ns))
-            for p, pname in queries.latest_modes(session, m.id)
+            for p, pname in latest.get(m.id, [])
         ]
         worst = _worst(mine)
         quality = sorted({q for p in points for q in p.quality})

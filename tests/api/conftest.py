@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import Quality, TransientState, WindowHeader
+from schemas.wire import TransientState, WindowHeader
 from service.alarms import evaluate
 from service.api.app import create_app
 from service.api.auth import create_token

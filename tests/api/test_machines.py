@@ -4,7 +4,7 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 
 from schemas.wire import Quality
-from tests.api.conftest import T0, store_window
+from tests.api.conftest import store_window
 
 
 def _fill(sessions):
