@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 
-.PHONY: demo test test-slow venv bench clean
+.PHONY: demo test test-slow venv bench clean cluster
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -25,6 +25,9 @@ test: venv
 
 test-slow: venv
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+cluster: venv
+	$(BIN)/polewatch cluster $(CLUSTER_ARGS)
 
 clean:
 	rm -rf var .pytest_cache

@@ -38,6 +38,7 @@ log = logging.getLogger("polewatch.worker")
 
 DISPLACEMENT_UNITS = {"m"}
 ANGLE_CHANNEL = "angle"
+RECENT_SEQS = 4096  # per point: resends of these are acknowledged without touching the store
 
 
 @dataclass
@@ -83,6 +84,7 @@ class Worker:
     def __post_init__(self) -> None:
         self._queue: queue.Queue[bytes | None] = queue.Queue(self.queue_size)
         self._points: dict[tuple[str, str, str], _PointState] = {}
+        self._recent: dict[tuple[str, str, str], dict[int, None]] = {}  # stored seqs, per point
         self._thread: threading.Thread | None = None
         self._subscriber = None
         self._publishers: dict[str, object] = {}
@@ -91,11 +93,19 @@ class Worker:
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> "Worker":
+        self._warm_up()
         self._thread = threading.Thread(target=self._run, name="polewatch-worker", daemon=True)
         self._thread.start()
         self._subscriber = self.zsession.declare_subscriber(window_key_of(self.keys_expr), self._on_sample)
         log.info("worker subscribed to %s", window_key_of(self.keys_expr))
         return self
+
+    def _warm_up(self) -> None:
+        """Compile the identification kernels before the first window waits on them."""
+        rng = np.random.default_rng(0)
+        n = 64
+        angle = np.mod(np.linspace(0, 8 * np.pi, n), 2 * np.pi) if self.ident.harmonics > 0 else None
+        identify_window(rng.standard_normal((2, n)), 512.0, angle=angle, config=self.ident)
 
     def stop(self, timeout: float = 10.0) -> None:
         if self._subscriber is not None:
@@ -155,7 +165,7 @@ class Worker:
         If the transaction fails, each frame is tried in a transaction of its own, so one window
         the store refuses cannot hold back the others.
         """
-        decoded: list[tuple[WindowHeader, list[PoleFrame]] | None] = []
+        decoded: list[tuple[WindowHeader, list[PoleFrame]] | bool | None] = []  # None malformed, False resend
         for frame in frames:
             self.stats.received += 1
             try:
@@ -166,8 +176,14 @@ class Worker:
                 log.warning("dropped malformed window frame: %s", exc)
                 decoded.append(None)
                 continue
+            if self._seen_recently(header):
+                # a resend of a window this process stored: acknowledge again, skip the work
+                self.stats.duplicates += 1
+                self._publish(header, [], [])
+                decoded.append(False)
+                continue
             decoded.append((header, self._identify(header, samples)))
-        items = [d for d in decoded if d is not None]
+        items = [d for d in decoded if isinstance(d, tuple)]
         try:
             results = self._store(items)
         except Exception as exc:
@@ -190,6 +206,7 @@ class Worker:
         for (header, pole_frames), (new, events) in zip(items, (r or (None, []) for r in results)):
             if new is None:
                 continue
+            self._remember(header)
             if new:
                 self.stats.stored += 1
                 self.stats.poles += sum(len(f.poles) for f in pole_frames)
@@ -198,7 +215,7 @@ class Worker:
                 self.stats.duplicates += 1
             self._publish(header, pole_frames if new else [], events)
         it = iter(r[0] if r else None for r in results)
-        return [None if d is None else next(it) for d in decoded]
+        return [next(it) if isinstance(d, tuple) else d for d in decoded]
 
     def _store(self, items: list[tuple[WindowHeader, list[PoleFrame]]]) -> list[tuple[bool, list]]:
         """Store and evaluate alarms for ``items`` in one transaction; (new, events) per item."""
@@ -211,6 +228,15 @@ class Worker:
                 out.append((new, events))
             session.commit()
         return out
+
+    def _seen_recently(self, header: WindowHeader) -> bool:
+        return header.seq in self._recent.get((header.site, header.machine, header.point), ())
+
+    def _remember(self, header: WindowHeader) -> None:
+        seqs = self._recent.setdefault((header.site, header.machine, header.point), {})
+        seqs[header.seq] = None
+        if len(seqs) > RECENT_SEQS:
+            del seqs[next(iter(seqs))]  # dicts keep insertion order: drop the oldest
 
     def _identify(self, header: WindowHeader, samples: np.ndarray) -> list[PoleFrame]:
         channels = [i for i, u in enumerate(header.units) if u in DISPLACEMENT_UNITS]

@@ -108,3 +108,31 @@ def test_malformed_window_is_counted_and_the_worker_keeps_running(bus, store):
             assert s.scalar(select(func.count()).select_from(models.Window)) == 3
     finally:
         worker.stop()
+
+
+def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(store):
+    class _Bus:  # the worker only declares publishers here; collect what it acknowledges
+        def __init__(self):
+            self.acks = []
+
+        def declare_publisher(self, key):
+            bus = self
+
+            class _P:
+                def put(self, payload):
+                    if key.endswith("/ack"):
+                        bus.acks.extend(__import__("json").loads(payload)["seqs"])
+
+            return _P()
+
+    bus = _Bus()
+    worker = Worker(bus, store, ident=IdentConfig(order=2))
+    frames = list(_windows(44.0, rpm=1500.0, count=5))
+    assert worker.process_batch(frames) == [True] * 5
+    assert worker.process_batch(frames[:2]) == [False, False]  # resent while this worker remembers them
+    fresh = Worker(bus, store, ident=IdentConfig(order=2))  # a restarted worker: the store decides
+    assert fresh.process_batch(frames[2:4]) == [False, False]
+    assert worker.process(b"junk") is None
+    with store() as s:
+        assert s.scalars(select(models.Window.seq).order_by(models.Window.seq)).all() == [0, 1, 2, 3, 4]
+    assert sorted(bus.acks) == [0, 0, 1, 1, 2, 2, 3, 3, 4]
