@@ -62,14 +62,14 @@ def evaluate(session: Session, frames: Sequence[PoleFrame], *, now: datetime) ->
         obs = Observation.from_frame(frame)
         classes = None
         for rule in rules:
-            spec = RuleSpec.model_validate(rule.spec)
-            if not applies_to(spec, obs):
-                continue
-            if spec.kind is RuleKind.distance and classes is None:
-                classes = {c.name: c for c in st.list_classes(session, machine_id=machine_id)}
             try:
+                spec = RuleSpec.model_validate(rule.spec)
+                if not applies_to(spec, obs):
+                    continue
+                if spec.kind is RuleKind.distance and classes is None:
+                    classes = {c.name: c for c in st.list_classes(session, machine_id=machine_id)}
                 events += _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes or {}, now)
-            except (LookupError, ValueError) as exc:
+            except (LookupError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
                 _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
                              frame.point, frame.channel, exc)
     return events

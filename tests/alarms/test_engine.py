@@ -208,3 +208,14 @@ def test_missing_class_skips_the_rule_without_stopping_others(Session):  # noqa:
         rig.rule("dist", kind="distance", mode=1, class_name="nope", alert=3.0)
         rig.rule("floor", **FLOOR)
         assert rig.feed(0.015) == [("activate", "unack")]
+
+
+def test_a_corrupt_stored_rule_is_skipped(Session):  # noqa: N803
+    from service.store import models as m
+
+    with Session() as s:
+        rig = Rig(s)
+        rig.rule("floor", **FLOOR)
+        s.add(m.AlarmRule(machine_id=rig.machine_id, name="broken", kind="region", spec={"kind": "region"}))
+        s.commit()
+        assert rig.feed(0.015) == [("activate", "unack")]
