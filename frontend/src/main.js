@@ -21,10 +21,10 @@ const ACKABLE = new Set(["unack", "rtn_unack", "latched"]);
 const ACTIVE = new Set(["unack", "ack", "rtn_unack", "latched"]);
 const CHANNEL_COLOURS = { x: "#1f77b4", y: "#d62728", xy: "#2ca02c" };
 const RUN_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
-const ELLIPSE_LIMIT = 300; // newest poles that get an ellipse drawn (all get a point)
+const ELLIPSE_LIMIT = 60; // newest poles that get an ellipse drawn (all get a point)
 const PLOT_CFG = { displaylogo: false, responsive: true };
 
-const state = { me: null, view: null, machineId: null, stream: null, lastEventId: null, refreshTimer: null };
+const state = { me: null, view: null, machineId: null, stream: null, lastEventId: null, refreshTimer: null, liveTimer: null };
 
 const fmtTime = (t) => (t ? new Date(t).toISOString().replace("T", " ").slice(0, 19) + "Z" : "–");
 const fmtNum = (v, d = 3) => (v === null || v === undefined || !Number.isFinite(v) ? "–" : Number(v).toFixed(d));
@@ -102,12 +102,15 @@ async function route() {
   }
   const m = location.hash.match(/^#\/machine\/(\d+)/);
   clearInterval(state.refreshTimer);
+  clearInterval(state.liveTimer);
   if (m) {
     state.view = "machine";
     state.machineId = Number(m[1]);
     $("#fleet-view").hidden = true;
     $("#machine-view").hidden = false;
     await renderMachine(true);
+    // waterfall and orbit follow the window frames (about one per second per point)
+    state.liveTimer = setInterval(() => api(`/dashboard/machines/${state.machineId}/live`).then(drawLive).catch(() => {}), 2000);
   } else {
     state.view = "fleet";
     $("#machine-view").hidden = true;
@@ -212,12 +215,47 @@ async function renderMachine(withPlots) {
   setStatus(`${pm.poles.length} poles, ${pm.runs.length} runs, ${pm.classes.length} reference classes`);
 }
 
-// Poles of the earliest run form the reference cloud; the rest are coloured by channel.
+// Transients: the store's runs when the edge names them (run_id), else contiguous stretches of
+// one transient state (a new one when the state changes or after a gap of more than 2 min).
+const GAP_NS = 120e9;
+function assignTransients(pm) {
+  if (pm.segments) return pm.segments;
+  const runInfo = new Map(pm.runs.map((r) => [r.id, r]));
+  const segs = new Map(), counts = {};
+  let nSeg = 0;
+  let prev = null, cur = null;
+  for (const p of pm.poles) {
+    let key, label, st = p.state;
+    if (p.run_id !== null && p.run_id !== undefined) {
+      const r = runInfo.get(p.run_id);
+      key = `run:${p.run_id}`;
+      st = r ? r.state : p.state;
+      label = `run ${p.run_id} ${st}`;
+    } else {
+      if (!cur || prev.state !== p.state || p.t_ns - prev.t_ns > GAP_NS) {
+        counts[p.state] = (counts[p.state] || 0) + 1;
+        cur = { key: `seg:${++nSeg}`, label: `${p.state} ${counts[p.state]}` };
+      }
+      key = cur.key;
+      label = cur.label;
+    }
+    if (!segs.has(key)) segs.set(key, { key, label, state: st, n: 0 });
+    segs.get(key).n++;
+    p._seg = key;
+    prev = p;
+  }
+  pm.segments = [...segs.values()];
+  return pm.segments;
+}
+
+// Poles of the first startup/coastdown form the reference cloud once a later one exists; the
+// rest are coloured by channel.
 function splitReference(pm) {
-  const firstRun = pm.runs.length > 1 ? pm.runs[0].id : null;
+  const transients = assignTransients(pm).filter((s) => s.state === "startup" || s.state === "coastdown");
+  const refKey = transients.length > 1 ? transients[0].key : null;
   const ref = [], cur = [];
-  for (const p of pm.poles) (firstRun !== null && p.run_id === firstRun ? ref : cur).push(p);
-  return { ref, cur };
+  for (const p of pm.poles) (refKey !== null && p._seg === refKey ? ref : cur).push(p);
+  return { ref, cur, refLabel: refKey ? transients[0].label : null };
 }
 
 function poleMapTraces(pm, plane) {
@@ -243,9 +281,9 @@ function poleMapTraces(pm, plane) {
       : { x: [...r.vertices.map((v) => v[0]), r.vertices[0][0]], y: [...r.vertices.map((v) => v[1]), r.vertices[0][1]] };
     traces.push({ ...e, mode: "lines", name: `rule ${r.name} (${r.sense})`, meta: { kind: "region" }, line: { dash: "dot", color: "#555" } });
   }
-  const { ref, cur } = splitReference(pm);
+  const { ref, cur, refLabel } = splitReference(pm);
   if (ref.length) {
-    traces.push({ x: ref.map((p) => mean(p)[0]), y: ref.map((p) => mean(p)[1]), mode: "markers", name: `reference cloud (first run, n=${ref.length})`,
+    traces.push({ x: ref.map((p) => mean(p)[0]), y: ref.map((p) => mean(p)[1]), mode: "markers", name: `reference cloud (${refLabel}, n=${ref.length})`,
       meta: { kind: "reference" }, marker: { color: "#aaa", size: 4 } });
   }
   const channels = [...new Set(cur.map((p) => p.channel))].sort();
@@ -282,22 +320,22 @@ function drawPoleMaps(pm) {
 }
 
 function drawTrajectories(pm) {
+  const segs = assignTransients(pm);
+  const label = new Map(segs.map((g) => [g.key, g.label]));
   const byRun = new Map();
   for (const p of pm.poles) {
-    const key = `${p.run_id ?? p.state}|${p.channel}`;
+    const key = `${p._seg}|${p.channel}`;
     if (!byRun.has(key)) byRun.set(key, []);
     byRun.get(key).push(p);
   }
   const runColour = new Map();
-  const runInfo = new Map(pm.runs.map((r) => [r.id, r]));
   const sp = [], tm = [];
   let i = 0;
   for (const [key, ps] of byRun) {
-    const run = ps[0].run_id ?? ps[0].state, ch = ps[0].channel;
-    const r = runInfo.get(run);
-    const name = `${r ? `run ${r.id} ${r.state}` : `no run (${run})`} ${ch}`;
-    if (!runColour.has(run)) runColour.set(run, RUN_COLOURS[i++ % RUN_COLOURS.length]);
-    const colour = runColour.get(run);
+    const seg = ps[0]._seg, ch = ps[0].channel;
+    const name = `${label.get(seg)} ${ch}`;
+    if (!runColour.has(seg)) runColour.set(seg, RUN_COLOURS[i++ % RUN_COLOURS.length]);
+    const colour = runColour.get(seg);
     const symbol = ch === "y" ? "triangle-up" : ch === "xy" ? "square" : "circle";
     const common = { mode: "markers", name, legendgroup: key, marker: { color: colour, size: 5, symbol } };
     const sd3 = (v) => v.map((s) => 3 * s);
