@@ -93,19 +93,22 @@ class Agent:
         self._token = None
         self._next_tick = 0.0
 
-    # -- per window --------------------------------------------------------------------------
-    def _handle(self, d: Draft) -> None:
-        if not d.keep:
+    # -- per chunk ---------------------------------------------------------------------------
+    def _handle(self, drafts: list[Draft]) -> None:
+        """Publish the kept windows of one chunk (one buffer transaction), then identify them."""
+        kept = [d for d in drafts if d.keep]
+        if not kept:
             return
         c = self.config
         if c.poles_only:  # no window frames: the pole frames still get gapless, persistent seqs
-            seq = self.buffer.next_seq(c.point)
+            seqs = [self.buffer.next_seq(c.point) for _ in kept]
         else:
-            seq = self.publisher.publish(c.point, d.wire_fields(), d.samples)
-        self.first_seq = seq if self.first_seq is None else self.first_seq
-        self.last_seq = seq
+            seqs = self.publisher.publish_many(c.point, [(d.wire_fields(), d.samples) for d in kept])
+        self.first_seq = seqs[0] if self.first_seq is None else self.first_seq
+        self.last_seq = seqs[-1]
         if self.identifier is not None:
-            self._identify(d, seq)
+            for d, seq in zip(kept, seqs):
+                self._identify(d, seq)
 
     def _identify(self, d: Draft, seq: int) -> None:
         c = self.config
@@ -136,14 +139,12 @@ class Agent:
         self._token = declare_presence(self.session, c.site, c.machine)
         try:
             for chunk in paced(self.source.chunks(), self.source.fs, c.rate):
-                for d in self.frontend.feed(chunk):
-                    self._handle(d)
+                self._handle(self.frontend.feed(chunk))
                 self._maybe_tick()
                 if stop.is_set():
                     break
             else:
-                for d in self.frontend.flush():
-                    self._handle(d)
+                self._handle(self.frontend.flush())
             self.drain(c.drain_timeout, stop)
         finally:
             self._token.undeclare()

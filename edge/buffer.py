@@ -36,6 +36,9 @@ CREATE TABLE IF NOT EXISTS gaps (point TEXT NOT NULL, first_seq INTEGER NOT NULL
 """
 
 
+_UPSERT_SEQ = "INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq"
+
+
 @dataclass(frozen=True)
 class Pending:
     point: str
@@ -72,6 +75,8 @@ class Buffer:
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
         self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
+        self._next: dict[str, int] = {}  # cache of seqs.next_seq
+        self._closed = False
         self.evicted = 0  # windows dropped because the buffer was full (this process)
         self.acked = 0
 
@@ -79,50 +84,69 @@ class Buffer:
     def next_seq(self, point: str) -> int:
         """Take the next sequence number of ``point`` (persisted before it is returned)."""
         with self._lock:
-            row = self._db.execute("SELECT next_seq FROM seqs WHERE point = ?", (point,)).fetchone()
-            seq = row[0] if row else 0
-            self._db.execute("INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq", (point, seq + 1))
+            seq = self._next_seq_locked(point)
+            self._db.execute(_UPSERT_SEQ, (point, seq + 1))
+            self._next[point] = seq + 1
             return seq
+
+    def _next_seq_locked(self, point: str) -> int:
+        if point not in self._next:
+            row = self._db.execute("SELECT next_seq FROM seqs WHERE point = ?", (point,)).fetchone()
+            self._next[point] = row[0] if row else 0
+        return self._next[point]
 
     # -- frames ------------------------------------------------------------------------------------
     def append(self, point: str, t0_ns: int, build) -> tuple[int, bytes, list[Gap]]:
         """Take the next seq of ``point``, ``frame = build(seq)``, keep it: one transaction, so a
         crash can neither reuse a seq nor skip one. Returns (seq, frame, gaps from eviction)."""
+        (seq, frame), gaps = self.append_many(point, [(t0_ns, build)])
+        return seq[0], frame[0], gaps
+
+    def append_many(self, point: str, items: list[tuple[int, object]]) -> tuple[tuple[list[int], list[bytes]], list[Gap]]:
+        """:meth:`append` for several windows ``(t0_ns, build)`` in one transaction (group commit:
+        SQLite spends most of its time per commit, not per row)."""
+        seqs, frames, gaps = [], [], []
         with self._lock:
-            row = self._db.execute("SELECT next_seq FROM seqs WHERE point = ?", (point,)).fetchone()
-            seq = row[0] if row else 0
-            frame = build(seq)
-            gaps = self._put_locked(point, seq, t0_ns, frame, True, next_seq=seq + 1)
+            first = self._next_seq_locked(point)
+            rows = []
+            for k, (t0_ns, build) in enumerate(items):
+                frame = build(first + k)
+                seqs.append(first + k)
+                frames.append(frame)
+                rows.append((point, first + k, int(t0_ns), frame))
+            gaps = self._insert_locked(rows, next_seq=(point, first + len(items)))
+            self._next[point] = first + len(items)
         self._warn(gaps)
-        return seq, frame, gaps
+        return (seqs, frames), gaps
 
     def put(self, point: str, seq: int, t0_ns: int, frame: bytes, sent: bool = True) -> list[Gap]:
-        """Keep ``frame`` until acked; evict the oldest if full. Returns the gaps this eviction made."""
+        """Keep ``frame`` (replacing a window of the same seq); evict the oldest if full."""
         with self._lock:
-            gaps = self._put_locked(point, seq, t0_ns, frame, sent)
-        self._warn(gaps)
-        return gaps
-
-    def _put_locked(self, point: str, seq: int, t0_ns: int, frame: bytes, sent: bool, next_seq: int | None = None) -> list[Gap]:
-        size = len(frame)
-        if size > self.max_bytes:
-            raise BufferFull(f"a {size}-byte window does not fit a {self.max_bytes}-byte buffer")
-        now = time.time()
-        gaps: list[Gap] = []
-        self._db.execute("BEGIN")
-        try:
             old = self._db.execute("SELECT nbytes FROM frames WHERE point = ? AND seq = ?", (point, seq)).fetchone()
             if old:  # the same window again: replace, do not count it twice
                 self._db.execute("DELETE FROM frames WHERE point = ? AND seq = ?", (point, seq))
                 self._bytes -= old[0]
                 self._frames -= 1
-            while self._frames and (self._bytes + size > self.max_bytes or self._frames + 1 > self.max_frames):
+            gaps = self._insert_locked([(point, seq, int(t0_ns), frame)], sent=sent)
+        self._warn(gaps)
+        return gaps
+
+    def _insert_locked(self, rows: list[tuple[str, int, int, bytes]], sent: bool = True, next_seq: tuple[str, int] | None = None) -> list[Gap]:
+        size = sum(len(r[3]) for r in rows)
+        biggest = max((len(r[3]) for r in rows), default=0)
+        if biggest > self.max_bytes or len(rows) > self.max_frames:
+            raise BufferFull(f"{len(rows)} window(s) of up to {biggest} bytes do not fit a buffer of {self.max_frames} windows / {self.max_bytes} bytes")
+        now = time.time()
+        gaps: list[Gap] = []
+        self._db.execute("BEGIN")
+        try:
+            while self._frames and (self._bytes + size > self.max_bytes or self._frames + len(rows) > self.max_frames):
                 gaps.append(self._evict_oldest_locked(now))
-            self._db.execute(
-                "INSERT OR REPLACE INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (point, seq, t0_ns, size, frame, int(sent), now if sent else 0.0))
+            self._db.executemany(
+                "INSERT INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(p, q, t, len(f), f, int(sent), now if sent else 0.0) for p, q, t, f in rows])
             if next_seq is not None:
-                self._db.execute("INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq", (point, next_seq))
+                self._db.execute(_UPSERT_SEQ, next_seq)
             self._db.execute("COMMIT")
         except BaseException:
             self._db.execute("ROLLBACK")
@@ -130,7 +154,7 @@ class Buffer:
             self.evicted -= len(gaps)
             raise
         self._bytes += size
-        self._frames += 1
+        self._frames += len(rows)
         return gaps
 
     def _warn(self, gaps: list[Gap]) -> None:
@@ -148,19 +172,20 @@ class Buffer:
         return Gap(point, seq, seq, "buffer_full")
 
     def ack(self, point: str, seqs: list[int]) -> int:
-        """Forget acknowledged windows; returns how many were still here."""
+        """Forget acknowledged windows; returns how many were still here (0 once closed)."""
         if not seqs:
             return 0
         with self._lock:
-            self._db.execute("BEGIN")
+            if self._closed:  # an ack that raced the shutdown: the window is re-sent next start
+                return 0
             removed, freed = 0, 0
+            self._db.execute("BEGIN")
             for i in range(0, len(seqs), 500):
                 part = [int(s) for s in seqs[i : i + 500]]
                 marks = ",".join("?" * len(part))
-                got = self._db.execute(f"SELECT COUNT(*), COALESCE(SUM(nbytes), 0) FROM frames WHERE point = ? AND seq IN ({marks})", (point, *part)).fetchone()
-                self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks})", (point, *part))
-                removed += got[0]
-                freed += got[1]
+                for (nbytes,) in self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks}) RETURNING nbytes", (point, *part)).fetchall():
+                    removed += 1
+                    freed += nbytes
             self._db.execute("COMMIT")
             self._frames -= removed
             self._bytes -= freed
@@ -200,4 +225,6 @@ class Buffer:
 
     def close(self) -> None:
         with self._lock:
-            self._db.close()
+            if not self._closed:
+                self._closed = True
+                self._db.close()

@@ -74,12 +74,13 @@ class TransientCapture:
         self._last_kept: tuple[float, float] | None = None  # (t, speed)
 
     def _slope(self) -> float:
-        if len(self._hist) < 2:
+        n = len(self._hist)
+        if n < 2:
             return 0.0
-        t, v = np.array(self._hist).T
-        t = t - t.mean()
-        den = float(t @ t)
-        return float(t @ (v - v.mean()) / den) if den > 0 else 0.0
+        tm = sum(t for t, _ in self._hist) / n
+        vm = sum(v for _, v in self._hist) / n
+        den = sum((t - tm) ** 2 for t, _ in self._hist)
+        return sum((t - tm) * (v - vm) for t, v in self._hist) / den if den > 0 else 0.0
 
     def _next_state(self, t: float, speed: float, a: float) -> TransientState:
         c = self.config

@@ -94,26 +94,42 @@ class Keyphasor:
         self.pulses = 0  # accepted pulses (not the ignored extra ones, not the interpolated missing ones)
         self.extra = 0
         self.missing = 0
-        self._out: list[KeyOutput] = []
+        self._segs: list[tuple[int, float, float, int]] = []
+        self._out_done = 0  # global index where the next output starts
 
     # -- output segments -------------------------------------------------------------------------
+    # Finalised stretches are recorded as (end, start, period, flags) and turned into arrays once
+    # per feed: a numpy call per revolution would cost more than the rest of the edge pipeline.
     def _emit_flat(self, end: int, flags: int) -> None:
         """Finalise [done, end) with speed 0, angle 0 and ``flags``."""
         end = min(int(end), self._n)
         if end > self._done:
-            m = end - self._done
-            self._out.append(KeyOutput(np.zeros(m), np.zeros(m), np.full(m, flags, np.uint8)))
+            self._segs.append((end, 0.0, 0.0, flags))
             self._done = end
 
     def _emit_rev(self, start: float, period: float, end: int, flags: int) -> None:
         """Finalise [done, end) as part of a revolution that began at ``start`` and lasts ``period``."""
         end = min(int(end), self._n)
         if end > self._done:
-            i = np.arange(self._done, end, dtype=np.float64)
-            angle = np.mod(TWO_PI * (i - start) / period, TWO_PI)
-            speed = np.full(len(i), 60.0 * self.fs / period)
-            self._out.append(KeyOutput(angle, speed, np.full(len(i), flags, np.uint8)))
+            self._segs.append((end, start, period, flags))
             self._done = end
+
+    def _collect(self) -> KeyOutput:
+        segs, self._segs = self._segs, []
+        begin = self._out_done
+        if not segs:
+            return KeyOutput(np.zeros(0), np.zeros(0), np.zeros(0, np.uint8))
+        ends, starts, periods, flags = (np.array(c) for c in zip(*segs))
+        lengths = np.diff(np.concatenate(([begin], ends))).astype(np.int64)
+        self._out_done = int(ends[-1])
+        i = np.arange(begin, self._out_done, dtype=np.float64)
+        start = np.repeat(starts, lengths)
+        period = np.repeat(periods, lengths)
+        rev = period > 0
+        safe = np.where(rev, period, 1.0)
+        angle = np.where(rev, np.mod(TWO_PI * (i - start) / safe, TWO_PI), 0.0)
+        speed = np.where(rev, 60.0 * self.fs / safe, 0.0)
+        return KeyOutput(angle, speed, np.repeat(flags.astype(np.uint8), lengths))
 
     # -- pulses ----------------------------------------------------------------------------------
     def _accept(self, p: float) -> None:
@@ -179,7 +195,7 @@ class Keyphasor:
             self.high = self._lo_seen + 0.6 * rng
 
     def _edges(self, v: np.ndarray) -> list[float]:
-        """Fractional global positions of accepted rising crossings in ``v`` (hysteresis state kept)."""
+        """Fractional global positions of rising crossings in ``v`` (hysteresis state kept)."""
         if self.high is None:
             self._auto_thresholds(v)
             if self.high is None:
@@ -188,21 +204,20 @@ class Keyphasor:
         state[v >= self.high] = 1
         state[v <= self.low] = -1  # NaN is neither: it holds the state
         idx = np.flatnonzero(state)
-        out = []
-        armed = self._armed
-        for i in idx[np.flatnonzero(np.diff(np.concatenate(([1 if not armed else -1], state[idx]))))]:
-            if state[i] > 0:
-                if armed:
-                    prev = v[i - 1] if i > 0 else self._prev_value
-                    frac = 1.0
-                    if prev is not None and np.isfinite(prev) and v[i] != prev:
-                        frac = min(max((self.high - prev) / (v[i] - prev), 0.0), 1.0)
-                    out.append(self._n + i - 1 + frac)
-                armed = False
-            else:
-                armed = True
-        self._armed = armed
-        return out
+        if len(idx) == 0:
+            return []
+        vals = state[idx]
+        prev = np.concatenate(([-1 if self._armed else 1], vals[:-1]))
+        rising = idx[(vals == 1) & (prev == -1)]
+        self._armed = bool(vals[-1] == -1)
+        if len(rising) == 0:
+            return []
+        before = np.where(rising > 0, v[np.maximum(rising - 1, 0)], np.nan if self._prev_value is None else self._prev_value)
+        now = v[rising]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = (self.high - before) / (now - before)
+        frac = np.where(np.isfinite(frac), np.clip(frac, 0.0, 1.0), 1.0)
+        return (self._n + rising - 1 + frac).tolist()
 
     # -- public ----------------------------------------------------------------------------------
     def feed(self, key: np.ndarray) -> KeyOutput:
@@ -221,16 +236,14 @@ class Keyphasor:
             self._anchor, self._period, self._prev_period, self._span_flags = None, None, None, 0
         elif self._period is None:
             self._emit_flat(math.floor(self._anchor - self.max_gap), NO_KEYPHASOR)
-        out, self._out = _concat(self._out), []
-        return out
+        return self._collect()
 
     def flush(self) -> KeyOutput:
         """End of stream: finalise what is pending, extrapolating the last revolution if there is one."""
         if self._anchor is not None and self._period is not None and self._n - self._anchor <= self.max_gap:
             self._emit_rev(self._anchor, self._period, self._n, self._span_flags)
         self._emit_flat(self._n, NO_KEYPHASOR)
-        out, self._out = _concat(self._out), []
-        return out
+        return self._collect()
 
     @property
     def pending(self) -> int:

@@ -76,10 +76,14 @@ class Publisher:
         self.latencies: deque[float] = deque(maxlen=latency_samples)  # put -> ack [s]
         self._lock = threading.Lock()
         self._last_probe = 0.0
+        self._acks: dict[str, list[int]] = {}
+        self._pending_acks = 0
         self._ack_sub = session.declare_subscriber(f"{keys.ROOT}/{self.site}/{self.machine}/*/ack", self._on_ack)
 
     # -- acks (Zenoh thread) ---------------------------------------------------------------------
     def _on_ack(self, sample: zenoh.Sample) -> None:
+        # Zenoh thread: note the ack and return; the buffer forgets acked windows in batches in
+        # flush_acks() (one SQLite transaction per batch instead of one per window)
         now = time.monotonic()
         try:
             ack = AckFrame.model_validate_json(sample.payload.to_bytes())
@@ -87,15 +91,23 @@ class Publisher:
             self.stats.bad_acks += 1
             log.warning("ignored malformed ack on %s: %s", sample.key_expr, exc)
             return
-        removed = self.buffer.ack(ack.point, ack.seqs)
         with self._lock:
             for s in ack.seqs:
                 t = self._sent_at.pop((ack.point, s), None)
                 if t is not None:
                     self.latencies.append(now - t)
-            self.stats.acked += removed
+            self._acks.setdefault(ack.point, []).extend(ack.seqs)
+            self._pending_acks += len(ack.seqs)
             self.stats.acks_received += 1
             self.stats.last_ack = time.time()
+
+    def flush_acks(self) -> int:
+        """Forget the windows acknowledged since the last call; returns how many left the buffer."""
+        with self._lock:
+            acks, self._acks, self._pending_acks = self._acks, {}, 0
+        removed = sum(self.buffer.ack(point, seqs) for point, seqs in acks.items())
+        self.stats.acked += removed
+        return removed
 
     # -- sending ---------------------------------------------------------------------------------
     def _pub(self, point: str) -> zenoh.Publisher:
@@ -108,22 +120,35 @@ class Publisher:
 
     def publish(self, point: str, fields: dict, samples: np.ndarray) -> int:
         """Buffer and send one window; ``fields`` are the WindowHeader fields but seq. Returns the seq."""
+        return self.publish_many(point, [(fields, samples)])[0]
+
+    def publish_many(self, point: str, windows: list[tuple[dict, np.ndarray]]) -> list[int]:
+        """Buffer several windows in one transaction, then send them in order; returns their seqs.
+
+        A window is on disk before it is on the wire, so a crash never loses a sent-but-unstored one.
+        """
+        if not windows:
+            return []
         pub = self._pub(point)
 
-        def build(seq: int) -> bytes:
-            return encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq), samples)
+        def builder(fields: dict, samples: np.ndarray):
+            return lambda seq: encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq), samples)
 
-        seq, frame, gaps = self.buffer.append(point, int(fields["t0_ns"]), build)
+        (seqs, frames), gaps = self.buffer.append_many(point, [(int(f["t0_ns"]), builder(f, x)) for f, x in windows])
+        for seq, frame in zip(seqs, frames):
+            with self._lock:
+                self._sent_at[(point, seq)] = time.monotonic()
+            pub.put(frame)
+        self.stats.published += len(seqs)
         with self._lock:
-            self._sent_at[(point, seq)] = time.monotonic()
             if len(self._sent_at) > 200_000:  # acks that never came (outage): keep the map bounded
                 for k in list(self._sent_at)[:100_000]:
                     del self._sent_at[k]
-        pub.put(frame)
-        self.stats.published += 1
         if gaps:
             self._report(gaps)
-        return seq
+        if self._pending_acks >= 256:  # tick() flushes too; this bounds the backlog between ticks
+            self.flush_acks()
+        return seqs
 
     def _report(self, gaps: list[Gap]) -> None:
         self.stats.evicted = self.buffer.evicted
@@ -144,6 +169,7 @@ class Publisher:
 
     def tick(self) -> int:
         """Replay what is due (see the module docstring); returns how many windows were sent."""
+        self.flush_acks()
         now = time.time()
         if self.healthy:
             limit = self.replay_batch
@@ -167,8 +193,9 @@ class Publisher:
         return self.buffer.frames
 
     def close(self) -> None:
+        self._ack_sub.undeclare()
+        self.flush_acks()
         for p in [*self._pubs.values(), *self._gap_pubs.values()]:
             p.undeclare()
         self._pubs.clear()
         self._gap_pubs.clear()
-        self._ack_sub.undeclare()

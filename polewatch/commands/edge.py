@@ -52,6 +52,12 @@ def _range(text: str | None, scale: float, what: str) -> tuple[float, float] | N
     return lo, hi
 
 
+def _chunk(window: int, rate: float) -> int:
+    """Samples per source chunk: small when paced (latency), 16 windows as fast as possible
+    (the buffer commits the windows of one chunk together)."""
+    return 16 * window if rate <= 0 else max(window // 2, 64)
+
+
 def open_session_retry(mode: str, listen: list[str], connect: list[str], timeout: float):
     """Open the Zenoh session, retrying while the router is not up yet, for at most ``timeout`` s."""
     from schemas.bus import open_session
@@ -123,12 +129,12 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
         try:
             if source == "sim":
-                src = SimSource(fs or 512.0, duration=duration, chunk=min(window, 512), seed=seed, run_seconds=run_seconds, rpm_max=rpm_max)
+                src = SimSource(fs or 512.0, duration=duration, chunk=_chunk(window, rate), seed=seed, run_seconds=run_seconds, rpm_max=rpm_max)
             elif source == "replay":
                 if file is None:
                     raise typer.BadParameter("--source replay needs --file")
                 cmap = ChannelMap.parse(map, unit=unit, sensitivity_v_per_mm=sensitivity)
-                src = ReplaySource(file, cmap, fmt=format, fs=fs, group=group, wav_full_scale=wav_full_scale, chunk=min(window, 1024))
+                src = ReplaySource(file, cmap, fmt=format, fs=fs, group=group, wav_full_scale=wav_full_scale, chunk=_chunk(window, rate))
             else:
                 raise typer.BadParameter(f"--source must be sim or replay, not {source!r}")
             kp = {"min_rpm": min_rpm, "polarity": key_polarity}

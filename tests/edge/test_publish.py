@@ -43,12 +43,15 @@ def test_outage_is_bridged_by_store_and_forward(zenoh_pair):
     data = startup_arrays()
     agent = agent_for(a, data)
     agent.config.rate = 10.0  # 2 s of wall time
-    orig = agent.publisher.publish
-    def publish(point, fields, samples):  # outage from window 10 to 25: the worker is away
-        seq = orig(point, fields, samples)
-        acker.enabled = not (10 <= seq < 25)
-        return seq
-    agent.publisher.publish = publish
+    orig = agent.publisher.publish_many
+    def publish_many(point, windows):  # outage from window 10 to 25: the worker is away
+        seqs = []
+        for w in windows:
+            n = agent.publisher.stats.published  # = the seq this window gets (fresh buffer)
+            acker.enabled = not (10 <= n < 25)
+            seqs += orig(point, [w])
+        return seqs
+    agent.publisher.publish_many = publish_many
     try:
         wait_until(lambda: False, 0.3)
         res = agent.run()
@@ -58,7 +61,7 @@ def test_outage_is_bridged_by_store_and_forward(zenoh_pair):
     assert res.unacked == 0 and res.evicted == 0
     assert sorted(s for _, s in acker.stored) == list(range(res.published))
     replayed = [s for (_, s), (h, _) in acker.stored.items() if Quality.replayed in h.quality]
-    assert set(range(10, 24)) <= set(replayed)
+    assert set(range(10, 25)) <= set(replayed)
     assert all(h.ok for h, _ in acker.stored.values() if h.seq > 3)  # replayed is informational
 
 
