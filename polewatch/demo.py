@@ -125,7 +125,9 @@ def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
     with sf() as s:
         token = create_token(s, "admin", "demo")
         s.commit()
-    app = create_app(Settings(db_url=db_url, zenoh_connect=[endpoint]))
+    # client mode: a peer hub does not broker between peers, so a peer API would see neither the
+    # agents' liveliness tokens nor their window frames (dashboard live panel); a client is routed.
+    app = create_app(Settings(db_url=db_url, zenoh_mode="client", zenoh_connect=[endpoint]))
     server = uvicorn.Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning"))
     threading.Thread(target=server.run, name="api", daemon=True).start()
     deadline = time.monotonic() + 10
