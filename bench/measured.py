@@ -13,6 +13,7 @@ Prints one JSON line:
         confusion matrices (rows true, columns predicted, class order in ``classes``);
   wuhan: pooled accuracy of {poles, stats_knn} over all folds and repeats, min/max over folds,
          confusion matrices;
+  cwru_cross_size: stress test, train on one fault size (both loads) and test on the other;
   sweep: pole accuracy against AR order (CWRU min over the two folds, WuHan pooled) and against
          the AR estimator at the default order -- how much the result depends on these choices;
   seconds: wall time of the run.
@@ -160,6 +161,9 @@ def main() -> None:
     cwru_res, cwru_folds = run_cwru(cwru, mw)
     wuhan_res, _ = run_wuhan(wuhan, 1 if a.quick else a.repeats)
     res = {"bench": "measured", "cwru": cwru_res, "wuhan": wuhan_res}
+    size_folds = ev.evaluate_cwru_cross_size(cwru, max_windows=mw)
+    res["cwru_cross_size"] = {f.name: {m: round(f.accuracy(m), 4) for m in f.pred}
+                              | {"poles_record": round(f.record_accuracy(), 4)} for f in size_folds}
     if not (a.quick or a.no_sweep):
         res["sweep"] = sweep(cwru, wuhan, 30)
     if not a.no_figures:

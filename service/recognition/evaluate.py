@@ -122,6 +122,23 @@ def evaluate_cwru(records: Sequence[Record], max_windows: int | None = None, ord
     return folds
 
 
+def evaluate_cwru_cross_size(records: Sequence[Record], max_windows: int | None = None,
+                             order: int | None = None) -> list[FoldResult]:
+    """Stress test, not an acceptance criterion: train on one fault size (both loads), test on
+    the other (7 -> 21 mil and 21 -> 7 mil); the normal record is split in halves as above.
+    Shows how far the classes carry to a fault size they have not seen."""
+    sizes = sorted({r.meta.get("fault_size_mil") for r in records if r.label != "normal"})
+    if len(sizes) != 2:
+        raise ValueError(f"cross-size evaluation needs exactly two fault sizes, found {sizes}")
+    normal = {h: [r for r in cwru_split(records, h) if r.label == "normal"] for h in (0, 1)}
+    folds = []
+    for (a, b), (ha, hb) in zip(((sizes[0], sizes[1]), (sizes[1], sizes[0])), ((0, 1), (1, 0))):
+        tr = [r for r in records if r.label != "normal" and r.meta.get("fault_size_mil") == a] + normal[ha]
+        te = [r for r in records if r.label != "normal" and r.meta.get("fault_size_mil") == b] + normal[hb]
+        folds.append(run_fold(f"cwru size {a} -> {b} mil", tr, te, "cwru", CWRU_CLASSES, max_windows, order))
+    return folds
+
+
 def evaluate_wuhan(records: Sequence[Record], k: int = 5, repeats: int = 1, seed: int = 0,
                    order: int | None = None) -> list[FoldResult]:
     """Stratified k-fold by record, ``repeats`` shuffles; each fold a :class:`FoldResult`."""
