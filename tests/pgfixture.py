@@ -10,14 +10,16 @@ Where the server comes from, in order:
 
 Use from a conftest:
 
-    from pgfixture import fresh_pg_database, migrated_pg_database, pg_migrated_template, pg_server_url  # noqa: F401
+    from pgfixture import fresh_pg_schema, pg_server_url  # noqa: F401  (and fresh_pg_database, migrated_pg_database)
 
 (``tests/`` is on sys.path for any test package with an ``__init__.py``, as pytest inserts the
 parent of the package root.)
 
 ``fresh_pg_database`` yields a ``postgresql+psycopg://`` URL of an empty database that is dropped
 after the test (WITH (FORCE)), so parallel runs never collide; ``migrated_pg_database`` the same,
-already at alembic head (copied from a per-session template, faster than migrating each time).
+already at alembic head (copied from a per-session template, faster than migrating each time);
+``fresh_pg_schema`` a URL of a fresh schema (search_path) instead of a database: the lightest on a
+shared server, and what the store tests use.
 """
 from __future__ import annotations
 
@@ -147,3 +149,21 @@ def migrated_pg_database(pg_server_url: str, pg_migrated_template: str) -> Itera
         yield url
     finally:
         drop_database(pg_server_url, url)
+
+
+@pytest.fixture
+def fresh_pg_schema(pg_server_url: str) -> Iterator[str]:
+    """A URL whose connections live in a fresh, uniquely named schema (``search_path``), dropped
+    after the test. Lighter than a database per test on a shared server: DROP DATABASE forces a
+    checkpoint, DROP SCHEMA does not."""
+    name = f"pw_test_{uuid.uuid4().hex[:12]}"
+    eng = _admin(pg_server_url)
+    try:
+        with eng.connect() as c:
+            c.execute(text(f'CREATE SCHEMA "{name}"'))
+        url = make_url(pg_server_url).update_query_dict({"options": f"-csearch_path={name}"})
+        yield url.render_as_string(hide_password=False)
+    finally:
+        with eng.connect() as c:
+            c.execute(text(f'DROP SCHEMA IF EXISTS "{name}" CASCADE'))
+        eng.dispose()

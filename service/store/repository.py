@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, case, func, literal_column, or_, select
+from sqlalchemy import and_, bindparam, case, func, literal_column, or_, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -40,6 +40,21 @@ def _insert(session: Session, table):  # noqa: ANN001, ANN202
     raise ValueError(f"unsupported database dialect {name!r}")
 
 
+_STATEMENTS: dict[tuple[str, str], object] = {}
+
+
+def _cached(session: Session, name: str, build):  # noqa: ANN001, ANN202
+    """A statement built once per dialect (statements are immutable; building the ON CONFLICT
+    ``excluded`` proxies costs more than running them)."""
+    key = (name, session.get_bind().dialect.name)
+    stmt = _STATEMENTS.get(key)
+    if stmt is None:
+        # Core tables, not ORM entities: the ORM bulk path adds nothing here but time.
+        tables = {"window": m.Window.__table__, "run": m.Run.__table__, "track": m.ModeTrack.__table__}
+        stmt = _STATEMENTS[key] = build(_insert(session, tables[name]))
+    return stmt
+
+
 def _get_or_create(session: Session, model, **key) -> int:  # noqa: ANN001
     """Id of the row with ``key`` (its unique columns), inserting it if absent; race-safe."""
     where = [getattr(model, k) == v for k, v in key.items()]
@@ -50,12 +65,17 @@ def _get_or_create(session: Session, model, **key) -> int:  # noqa: ANN001
     return session.execute(select(model.id).where(*where)).scalar_one()
 
 
+_POINT_IDS = (
+    select(m.Site.__table__.c.id, m.Machine.__table__.c.id, m.Point.__table__.c.id)
+    .join(m.Machine.__table__, m.Machine.__table__.c.site_id == m.Site.__table__.c.id)
+    .join(m.Point.__table__, m.Point.__table__.c.machine_id == m.Machine.__table__.c.id)
+    .where(m.Site.__table__.c.name == bindparam("site"), m.Machine.__table__.c.name == bindparam("machine"),
+           m.Point.__table__.c.name == bindparam("point")))
+
+
 def ensure_point(session: Session, site: str, machine: str, point: str) -> tuple[int, int, int]:
     """(site_id, machine_id, point_id), created on first sight (one query when they exist)."""
-    found = session.execute(
-        select(m.Site.id, m.Machine.id, m.Point.id)
-        .join(m.Machine, m.Machine.site_id == m.Site.id).join(m.Point, m.Point.machine_id == m.Machine.id)
-        .where(m.Site.name == site, m.Machine.name == machine, m.Point.name == point)).first()
+    found = session.execute(_POINT_IDS, {"site": site, "machine": machine, "point": point}).first()
     if found is not None:
         return tuple(found)
     site_id = _get_or_create(session, m.Site, name=site)
@@ -79,12 +99,9 @@ def _t1(header: WindowHeader) -> int:
     return header.t0_ns + round(header.n / header.fs * 1e9)
 
 
-def _upsert_run(session: Session, machine_id: int, run_key: str, state: str, t0: int, t1: int,
-                rpm_min: float, rpm_max: float) -> int:
-    ins = _insert(session, m.Run).values(machine_id=machine_id, run_key=run_key, state=state, t_start_ns=t0,
-                                         t_end_ns=t1, rpm_min=rpm_min, rpm_max=rpm_max)
+def _run_upsert(ins):  # noqa: ANN001, ANN202
     ex = ins.excluded
-    stmt = ins.on_conflict_do_update(
+    return ins.on_conflict_do_update(
         index_elements=["machine_id", "run_key"],
         set_={
             "t_start_ns": case((ex.t_start_ns < m.Run.t_start_ns, ex.t_start_ns), else_=m.Run.t_start_ns),
@@ -94,7 +111,13 @@ def _upsert_run(session: Session, machine_id: int, run_key: str, state: str, t0:
             "state": case((ex.t_end_ns >= m.Run.t_end_ns, ex.state), else_=m.Run.state),
         },
     ).returning(m.Run.id)
-    return session.execute(stmt).scalar_one()
+
+
+def _upsert_run(session: Session, machine_id: int, run_key: str, state: str, t0: int, t1: int,
+                rpm_min: float, rpm_max: float) -> int:
+    return session.execute(_cached(session, "run", _run_upsert), dict(
+        machine_id=machine_id, run_key=run_key, state=state, t_start_ns=t0, t_end_ns=t1, rpm_min=rpm_min,
+        rpm_max=rpm_max)).scalar_one()
 
 
 def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFrame]) -> bool:
@@ -140,9 +163,11 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
                            speed_rpm=header.speed_rpm, state=header.state.value,
                            quality=[q.value for q in header.quality], ok=header.ok,
                            run_id=run_ids.get((mid, header.run_id)) if header.run_id else None))
-    stmt = (_insert(session, m.Window).values(values).on_conflict_do_nothing(index_elements=["point_id", "seq"])
-            .returning(m.Window.id, m.Window.point_id, m.Window.seq))
-    new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt)}
+    # executemany of one cached statement (SQLAlchemy "insertmanyvalues" batches it into few
+    # round trips); RETURNING yields only the rows ON CONFLICT let in.
+    stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
+                   .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
+    new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
     result = [False] * len(items)
     rows: list[dict] = []
     for (pid, seq), wid in new.items():
@@ -182,9 +207,13 @@ def _update_tracks(session: Session, rows: list[dict]) -> None:
             a["f_sum"] += r["f_hz"]
             a["zeta_sum"] += r["zeta"]
             a["harmonic"] = r["harmonic"]
-    ins = _insert(session, m.ModeTrack).values(sorted(agg.values(), key=lambda a: (a["point_id"], a["channel"], a["mode"])))
+    rows_ = sorted(agg.values(), key=lambda a: (a["point_id"], a["channel"], a["mode"]))  # sorted: no lock-order deadlocks
+    session.execute(_cached(session, "track", _track_upsert), rows_)
+
+
+def _track_upsert(ins):  # noqa: ANN001, ANN202
     ex = ins.excluded
-    session.execute(ins.on_conflict_do_update(
+    return ins.on_conflict_do_update(
         index_elements=["point_id", "channel", "mode"],
         set_={
             "first_t_ns": case((ex.first_t_ns < m.ModeTrack.first_t_ns, ex.first_t_ns), else_=m.ModeTrack.first_t_ns),
@@ -193,7 +222,7 @@ def _update_tracks(session: Session, rows: list[dict]) -> None:
             "f_sum": m.ModeTrack.f_sum + ex.f_sum,
             "zeta_sum": m.ModeTrack.zeta_sum + ex.zeta_sum,
             "harmonic": ex.harmonic,
-        }))
+        })
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import math
 from collections.abc import Iterator
 
 import pytest
-from pgfixture import fresh_pg_database, migrated_pg_database, pg_migrated_template, pg_server_url  # noqa: F401
+from pgfixture import fresh_pg_database, fresh_pg_schema, pg_server_url  # noqa: F401  (fixtures)
 from sqlalchemy import Engine
 
 from schemas.poles import Pole, PoleFrame
@@ -22,7 +22,7 @@ def db_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:  # noqa: 
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'store.db'}"
     else:
-        yield request.getfixturevalue("migrated_pg_database")
+        yield request.getfixturevalue("fresh_pg_schema")
 
 
 @pytest.fixture

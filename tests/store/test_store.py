@@ -234,7 +234,7 @@ def test_postgres_poles_are_partitioned_by_week(fresh_pg_database):
         repo.save_window(s, *window(0, t0_ns=week + 5))
         repo.save_window(s, *window(1, t0_ns=week + WEEK_NS + 5))
         s.commit()
-        kind = s.execute(text("SELECT relkind FROM pg_class WHERE relname = 'poles'")).scalar_one()
+        kind = s.execute(text("SELECT relkind FROM pg_class WHERE oid = 'poles'::regclass")).scalar_one()
         parts = s.execute(text("SELECT DISTINCT tableoid::regclass::text FROM poles ORDER BY 1")).scalars().all()
     eng.dispose()
     assert kind == "p"
