@@ -100,15 +100,18 @@ def _new_state(config: IdentConfig, fs: float, C: int, is_complex: bool) -> Iden
                       trackers=[ModeTracker() for _ in range(C)])
 
 
-def _screen(y: np.ndarray) -> tuple[np.ndarray, list]:
-    """Per-channel window checks: (good mask, reasons)."""
+def _screen(y: np.ndarray, finite=None, span=None, scale=None) -> tuple[np.ndarray, list]:
+    """Per-channel window checks: (good mask, reasons). Not good: any non-finite sample, or a flat
+    line (no sample departs from the first by more than 1e-12 of the largest magnitude).
+    finite/span/scale may come precomputed from the fused kernel."""
     C, N = y.shape
-    finite = np.isfinite(y).all(axis=1)
     reasons: list = [None] * C
-    with np.errstate(invalid="ignore", over="ignore"):
-        yz = np.where(np.isfinite(y), y, 0)
-        span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
-        scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
+    if finite is None:
+        finite = np.isfinite(y).all(axis=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            yz = np.where(np.isfinite(y), y, 0)
+            span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
+            scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
     flat = finite & ~(span > 1e-12 * np.maximum(scale, 1e-300))
     for c in range(C):
         if not finite[c]:
@@ -193,7 +196,13 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         rls.reset_channels(st.ewls, np.ones(C, bool))
     if not contiguous:
         st.ewls.tail_ok[:] = False
-    good, reasons = _screen(y)
+    reasons: list = [None] * C
+
+    def screen(fin, span, scale):
+        g, r = _screen(y, fin, span, scale)
+        reasons[:] = r
+        return g
+
     row_ok = None
     n_exo = st.ewls.n_exo
     if cfg.harmonics > 0 and angle is not None:
@@ -206,7 +215,7 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         x = np.zeros((N, n_exo))
         if cfg.intercept:
             x[:, 0] = 1.0
-    rls.update(st.ewls, y, x, good=good, row_ok=row_ok)
+    good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
     st.windows += 1
     speed = _speed_rpm(angle, fs)
 

@@ -101,14 +101,19 @@ def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool)
 
 
 def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | None = None,
-           row_ok: np.ndarray | None = None, use_kernel: bool = True) -> None:
+           row_ok: np.ndarray | None = None, use_kernel: bool = True,
+           screen=None) -> np.ndarray:
     """Add one window to the state, in place.
 
     y: ``(C, N)`` samples (real or complex, as the state), x: ``(N, E)`` exogenous regressors shared
     by all channels, good: ``(C,)`` channels to update (others are left untouched except that their
     lag history is broken), row_ok: ``(N,)`` rows to use (e.g. where the shaft angle is known),
     use_kernel: the compiled one-pass loop (real data) instead of batched matrix products (the two
-    agree to round-off; the numpy path is the reference and serves complex data).
+    agree to round-off; the numpy path is the reference and serves complex data), screen:
+    optional ``screen(finite, span, scale) -> good`` applied to per-channel window statistics (all
+    samples finite, largest excursion from the first sample, largest magnitude) that the kernel
+    path computes in the same pass; channels it rejects are not updated.
+    Returns the mask of channels that were updated.
     """
     C, N = y.shape
     p, E = state.p, state.n_exo
@@ -116,14 +121,34 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
         raise ValueError(f"exogenous regressors must be ({N}, {E}), got {x.shape}")
     good = np.ones(C, bool) if good is None else np.asarray(good, bool)
     lam = state.lam
-    yy = np.where(good[:, None], y, 0).astype(state.R.dtype, copy=False)
-    ext = np.concatenate([state.tail, yy], axis=1)           # (C, p + N)
+    fast = use_kernel and not np.iscomplexobj(y) and not np.iscomplexobj(state.R)
     # rows j of the window: w_j = lam^(N-1-j); masked rows (no lag history, unknown angle) get 0
     w = lam ** np.arange(N - 1, -1, -1, dtype=float) if lam != 1.0 else np.ones(N)
     if row_ok is not None:
         w = w * np.asarray(row_ok, bool)
-    # offset o = 0..p of the sliding view is lag p - o; the last (o = p) is y_t itself
-    Y = np.lib.stride_tricks.sliding_window_view(ext, N, axis=1)  # (C, p+1, N) view, no copy
+    want2 = state.R2 is not None
+    if fast:
+        from service.ident._kernels import assemble as k_assemble, fused_gram
+
+        start = np.where(state.tail_ok, 0, p).astype(np.int64)
+        xc = np.ascontiguousarray(x, dtype=float)
+        YY, YX, YY2, YX2, fin, span, scale = fused_gram(
+            y if y.dtype == np.float64 else y.astype(np.float64), np.ascontiguousarray(state.tail),
+            xc, w, start, want2)
+        if screen is not None:
+            good = good & screen(fin, span, scale)
+        else:
+            good = good & fin
+    else:
+        if screen is not None:
+            fin = np.isfinite(y).all(axis=1)
+            with np.errstate(invalid="ignore", over="ignore"):
+                yz = np.where(np.isfinite(y), y, 0)
+                span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
+                scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
+            good = good & screen(fin, span, scale)
+        yy = np.where(good[:, None], y, 0).astype(state.R.dtype, copy=False)
+        ext = np.concatenate([state.tail, yy], axis=1)           # (C, p + N)
     head = ~state.tail_ok & good                                  # channels without lag history
 
     def channel_weights():
@@ -134,6 +159,8 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
         return cw
 
     def gram(weight):
+        # offset o = 0..p of the sliding view is lag p - o; the last (o = p) is y_t itself
+        Y = np.lib.stride_tricks.sliding_window_view(ext, N, axis=1)  # (C, p+1, N) view, no copy
         sq = np.sqrt(weight) if weight is not None else None
         Ys = Y * sq[:, None, :]
         YY = np.conj(Ys) @ np.swapaxes(Ys, 1, 2)                    # (C, p+1, p+1)
@@ -166,8 +193,11 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
         return out
 
     dec = np.where(good, lam ** N, 1.0)
-    if use_kernel and not np.iscomplexobj(ext):
-        Rw, R2w = _kernel_grams(ext, x, w, head, good, p, state.R2 is not None)
+    if fast:
+        start = np.where(head, p, 0).astype(np.int64)
+        start[~good] = N
+        Rw = k_assemble(YY, YX, xc, w, start, good, p)
+        R2w = k_assemble(YY2, YX2, xc, w * w, start, good, p) if want2 else None
     else:
         cw = channel_weights()
         Rw = assemble(*gram(cw))
@@ -186,48 +216,14 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
     state.rows = state.rows + np.where(good, n_all - head * n_head, 0)
     if p > 0:
         if N >= p:
-            state.tail = np.where(good[:, None], yy[:, N - p:], state.tail)
+            last = y[:, N - p:]
         else:
-            state.tail = np.where(good[:, None], ext[:, -p:], state.tail)
+            last = np.concatenate([state.tail, y], axis=1)[:, -p:]
+        state.tail = np.where(good[:, None], last, state.tail)
     # a window that was skipped breaks the lag history; a too-short window continues it only
     # when the tail was already valid
     state.tail_ok = good & (state.tail_ok | (N >= p))
-
-
-def _kernel_grams(ext, x, w, head, good, p, want2):
-    """R and R2 of the window via the compiled time-major kernel (see :mod:`._kernels`)."""
-    from service.ident._kernels import gram_t
-
-    C, L = ext.shape
-    N = L - p
-    E = x.shape[1]
-    m = p + E + 1
-    start = np.where(head, p, 0).astype(np.int64)
-    start[~good] = N
-    YY, YX, YY2, YX2 = gram_t(np.ascontiguousarray(ext.T), np.ascontiguousarray(x, dtype=float),
-                              np.ascontiguousarray(w, dtype=float), start, p, want2)
-
-    def build(YY, YX, wv):
-        R = np.zeros((C, m, m))
-        iu = np.triu_indices(p + 1)
-        pos = np.r_[np.arange(p), m - 1]  # local lag/y index -> column of R
-        blk = np.moveaxis(YY, -1, 0)  # (C, p+1, p+1), upper triangle filled
-        blk = np.triu(blk) + np.swapaxes(np.triu(blk, 1), 1, 2)
-        R[np.ix_(np.arange(C), pos, pos)] = blk
-        if E:
-            yx = np.moveaxis(YX, -1, 0)  # (C, p+1, E)
-            R[:, pos[:, None], p + np.arange(E)[None, :]] = yx
-            R[:, p + np.arange(E)[:, None], pos[None, :]] = np.swapaxes(yx, 1, 2)
-            xw = x * wv[:, None]
-            XX = x.T @ xw
-            XXh = x[:p].T @ xw[:p] if p else np.zeros((E, E))
-            R[:, p:p + E, p:p + E] = XX[None] - head[:, None, None] * XXh[None]
-        R[~good] = 0.0
-        return R
-
-    R = build(YY, YX, w)
-    R2 = build(YY2, YX2, w * w) if want2 else None
-    return R, R2
+    return good
 
 
 @dataclass
@@ -240,6 +236,21 @@ class Solution:
     dof: np.ndarray      # (C,) effective residual degrees of freedom
     ok: np.ndarray       # (C,) bool
     reason: list         # (C,) str | None
+
+
+def _inv_batched(A: np.ndarray) -> np.ndarray:
+    """Batched inverse; an exactly singular matrix (LinAlgError for the whole batch) gets nan
+    without affecting the others."""
+    try:
+        return np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        out = np.empty_like(A)
+        for i in range(A.shape[0]):
+            try:
+                out[i] = np.linalg.inv(A[i])
+            except np.linalg.LinAlgError:
+                out[i] = np.nan
+        return out
 
 
 def _select(M: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -274,17 +285,22 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_d = np.where(d > 0, 1.0 / d, 0.0)
     As = A * inv_d[:, :, None] * inv_d[:, None, :]
+    eye = np.eye(n)
+    pre_bad = short | ~np.isfinite(syy) | (d == 0).any(axis=1) | ~np.isfinite(As).all(axis=(1, 2))
+    Asafe = np.where(pre_bad[:, None, None], eye, As)
+    # scaled solve: A = D As D -> A^-1 = D^-1 As^-1 D^-1
+    Ainv_s = _inv_batched(Asafe) if n else np.zeros((C, 0, 0))
     if n:
-        ev = np.linalg.eigvalsh(np.where(np.isfinite(As), As, 0))
-        singular = ~(ev[:, 0] > rcond * np.maximum(ev[:, -1], 1e-300)) | (d == 0).any(axis=1)
+        # reciprocal condition number (1-norm) of the scaled matrix: As has a unit diagonal, so
+        # this is a scale-free test of (near-)collinear regressors
+        n1 = np.abs(Asafe).sum(axis=1).max(axis=1) * np.abs(Ainv_s).sum(axis=1).max(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            singular = ~(1.0 / n1 > rcond) | (d == 0).any(axis=1)
     else:
         singular = np.zeros(C, bool)
-    bad = short | singular | ~np.isfinite(syy)
+    bad = pre_bad | singular
     ok &= ~bad
-    eye = np.eye(n)
-    Asafe = np.where(bad[:, None, None], eye, As)
-    # scaled solve: A = D As D -> A^-1 = D^-1 As^-1 D^-1
-    Ainv_s = np.linalg.inv(Asafe) if n else np.zeros((C, 0, 0))
+    Ainv_s[bad] = eye
     Ainv = Ainv_s * inv_d[:, :, None] * inv_d[:, None, :]
     theta = np.einsum("cij,cj->ci", Ainv, b)
     ssr = syy - np.einsum("ci,ci->c", np.conj(b), theta).real
