@@ -126,7 +126,11 @@ async function refreshCurrent(withPlots = false) {
     if (state.view === "fleet") await renderFleet();
     else if (state.view === "machine") await renderMachine(withPlots);
   } catch (e) {
-    setStatus(String(e), "error");
+    if (e instanceof ApiError && e.status === 401) {
+      auth.clear();
+      state.me = null;
+      showLogin("the token is no longer accepted: log in again");
+    } else setStatus(String(e), "error");
   }
 }
 

@@ -12,6 +12,7 @@ paper's numbers; where the model differs from the seed's measurement the figure 
     setup_b_preload.png     Setup B, reference vs 10 N vertical preload (seed Fig. 9)
     startup_waterfall.png   spectrum of x + j y vs speed during a Setup B startup (seed Fig. 5)
     campbell.png            model Campbell diagram with the identified poles of a startup
+    figures.json            mean and median f and zeta per condition and probe of the pole maps
 """
 from __future__ import annotations
 
@@ -109,8 +110,29 @@ def class_region(group) -> "ClassRegion":  # noqa: F821
     return ClassRegion.from_reference_class(rc.model_dump(), colour=group.colour)
 
 
+def summarise(doc: dict) -> dict:
+    """Per channel: count, mean and median of f [Hz] and zeta [-] of the non-harmonic poles."""
+    from service.plots.poles import flatten_poles
+
+    out = {}
+    for ch in ("x", "y"):
+        ps = flatten_poles(doc, channel=ch)
+        f = np.array([p["f_hz"] for p in ps])
+        z = np.array([p["zeta"] for p in ps])
+        out[ch] = {"n": len(ps), "f_mean_hz": round(float(f.mean()), 3) if len(f) else None,
+                   "f_median_hz": round(float(np.median(f)), 3) if len(f) else None,
+                   "zeta_mean": round(float(z.mean()), 4) if len(z) else None,
+                   "zeta_median": round(float(np.median(z)), 4) if len(z) else None}
+    return out
+
+
+SUMMARY: dict = {}  # filled by the figures that identify poles; written to figures.json
+
+
 def fig_setup(conditions, title: str, out: Path) -> Path:
     docs = {c.label: identify_record(simulate(c)) for c in conditions}
+    SUMMARY[out.stem] = {c.label: {"rig": c.rig, "faults": list(c.faults), "seed": c.seed, **summarise(docs[c.label])}
+                         for c in conditions}
     return save(_pole_map_by_channel(docs, title), out)
 
 
@@ -169,7 +191,15 @@ def make_figures(out_dir: str | Path = DEFAULT_OUT, only: list[str] | None = Non
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
     out_dir = Path(out_dir)
-    return [FIGURES[n](out_dir / f"{n}.png") for n in names]
+    paths = [FIGURES[n](out_dir / f"{n}.png") for n in names]
+    if SUMMARY:
+        import json
+
+        summary_path = out_dir / "figures.json"
+        old = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+        old.update(SUMMARY)
+        summary_path.write_text(json.dumps(old, indent=1) + "\n")
+    return paths
 
 
 def main(argv: list[str] | None = None) -> int:

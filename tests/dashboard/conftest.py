@@ -92,7 +92,7 @@ def browser():
 @pytest.fixture
 def page_for(browser, server, tokens):
     """page_for(role) -> a logged-in page on the fleet view; closed after the test."""
-    pages = []
+    pages, opened = [], []
 
     def _open(role: str):
         ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
@@ -100,16 +100,31 @@ def page_for(browser, server, tokens):
         errors: list[str] = []
         page.on("pageerror", lambda exc: errors.append(str(exc)))
         page.errors = errors
+        external: list[str] = []
+
+        def _only_loopback(route):
+            # the plant has no internet: any request that leaves the API's host is a defect
+            if route.request.url.startswith(server):
+                route.continue_()
+            else:
+                external.append(route.request.url)
+                route.abort()
+
+        ctx.route("**/*", _only_loopback)
+        page.external = external
         page.goto(server + "/")
         page.fill("#token", tokens[role])
         page.click("#login")
         page.wait_for_selector("#fleet tbody tr.machine-row", timeout=10_000)
         pages.append(ctx)
+        opened.append(page)
         return page
 
     yield _open
     for ctx in pages:
         ctx.close()
+    for p in opened:
+        assert not p.external, f"the dashboard tried to reach other hosts: {p.external}"
 
 
 def shot(page, name: str) -> Path:

@@ -28,6 +28,20 @@ def test_committed_figure_is_a_nontrivial_image(name):
     _check_image(DEFAULT_OUT / f"{name}.png")
 
 
+def test_committed_summary_lists_every_condition():
+    import json
+
+    from service.plots.figures import SETUP_A, SETUP_B
+
+    summary = json.loads((DEFAULT_OUT / "figures.json").read_text())
+    for name, setup in (("setup_a_looseness", SETUP_A), ("setup_b_preload", SETUP_B)):
+        for cond in setup:
+            row = summary[name][cond.label]
+            assert row["rig"] == cond.rig
+            assert row["x"]["n"] > 10 and row["y"]["n"] > 10
+            assert 1.0 < row["x"]["f_median_hz"] < 256.0 and 0 < row["x"]["zeta_median"] < 1
+
+
 def test_unknown_figure_name_is_refused(tmp_path):
     with pytest.raises(ValueError, match="unknown figure"):
         make_figures(tmp_path, ["fig99"])

@@ -84,7 +84,11 @@ class LiveWindows:
         expr = f"{keys.ROOT}/{site}/{machine}/*/win"
         sub = zsession.declare_subscriber(expr, self._on_window)
         with self._lock:
-            self._subs[(site, machine)] = [sub, now]
+            raced = (site, machine) in self._subs  # two first requests at once: keep one subscriber
+            if not raced:
+                self._subs[(site, machine)] = [sub, now]
+        if raced:
+            sub.undeclare()
 
     def close(self) -> None:
         with self._lock:
