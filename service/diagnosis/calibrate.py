@@ -62,18 +62,22 @@ def _median_ratio(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def refit(run: Run, meas: Features, model: Reduced, mask: np.ndarray, *, stiffness: bool = True,
-          iterations: int = 2) -> tuple[Reduced, Linear, Features]:
-    """Re-adjust f0 (when ``stiffness``) and the unbalance of ``model`` on ``mask``; linear terms fitted."""
+          iterations: int = 2, tol_f: float = 0.002, tol_alpha: float = 0.03) -> tuple[Reduced, Linear, Features]:
+    """Re-adjust f0 (when ``stiffness``) and the unbalance of ``model`` on ``mask``; linear terms fitted.
+
+    A re-simulation happens only when f0 moves by more than ``tol_f`` or alpha by more than
+    ``tol_alpha`` (relative); otherwise alpha stays a linear factor on the model's features.
+    """
     feat = run.features(model)
     for _ in range(iterations):
         changed = False
         if stiffness:
             r = _median_ratio(meas.f[:, mask].ravel(), feat.f[:, mask].ravel())
-            if abs(r - 1) > 0.002:
+            if abs(r - 1) > tol_f:
                 model = model.with_(f0=model.f0 * r)
                 changed = True
         lin = fit_linear(meas, feat, mask)
-        if abs(lin.alpha - 1) > 0.03:
+        if abs(lin.alpha - 1) > tol_alpha:
             model = model.with_(ecc=model.ecc * lin.alpha)
             changed = True
         if not changed:
@@ -94,19 +98,22 @@ def calibrate(run: Run, meas: Features, nominal: Reduced, mask: np.ndarray) -> C
     fams = ("H1", "f", "zeta", "noise")
     best = None
     z0 = model.zeta
-    for scale in (0.5, 0.7, 1.0, 1.4, 2.0):
+    for scale in (0.6, 1.0, 1.6):
         m = model.with_(zeta=z0 * scale)
         m, lin, feat = refit(run, meas, m, mask, iterations=1)
         e = error(residuals(meas, feat), mask, fams)
         if best is None or e < best[0]:
             best = (e, m, lin, feat)
     e0, model, lin, feat = best
-    for scale in (0.85, 1.18):
+    for scale in (0.8, 1.25):
         m = model.with_(zeta=model.zeta * scale)
         m2, lin2, feat2 = refit(run, meas, m, mask, iterations=1)
         e = error(residuals(meas, feat2), mask, fams)
         if e < e0:
             e0, model, lin, feat = e, m2, lin2, feat2
+    r = _median_ratio(meas.rms[:, mask].ravel(), feat.rms[:, mask].ravel())
+    if abs(r - 1) > 0.05:  # the damping changed the noise-driven response: rescale the force noise
+        model = model.with_(force_noise=model.force_noise * r)
     model, lin, feat = refit(run, meas, model, mask)
     return Calibration(model=model, linear=lin, features=feat, nominal=nominal,
                        stiffness_scale=(model.f0 / nominal.f0) ** 2, damping_scale=model.zeta / nominal.zeta,

@@ -1,13 +1,14 @@
 """Candidate extensions of the calibrated model, each fitted on the fit bands, scored on the others.
 
 Catalog (parameters of :class:`service.diagnosis.reduced.Reduced`, searched on a grid scaled to
-the record: A is the measured peak 1X amplitude [m], W_max the top running speed [rad/s]):
+the record: A is the measured orbit scale [m] (:func:`orbit_scale`), W_max the top running speed [rad/s]):
 
-support_anisotropy  a, started from the pole split a0 = (fx^2 - fy^2) / (fx^2 + fy^2)
-looseness           s in {0.15, 0.3, 0.5}, gap g / A in {-0.2, 0.2, 0.5}
-preload             p in {0.03, 0.07, 0.15}, hardening length l_nl / A in {4, 8}
-rub                 delta / A in {0.3, 0.55, 0.8}, kappa in {1, 4}
-oil_whirl           W_th / W_max in {0.55, 0.65, 0.75, 0.85, 0.95, 1.1}, orbit limit r_lim = 4 A
+support_anisotropy  a in {0.7, 1, 1.35} a0, a0 = (fx^2 - fy^2) / (fx^2 + fy^2) from the pole split
+looseness           s in {0.2, 0.4}, gap g / A in {-0.1, 0.2, 0.5}
+preload             p in {0.04, 0.12}, hardening length l_nl / A in {4, 8}
+rub                 delta / A in {0.35, 0.6}, kappa in {1.5, 4}
+oil_whirl           W_th / W_max in {0.6, 0.7, 0.8, 0.9, 1.05}; orbit limit r_lim from the
+                    residual orbit at top speed r_top = r_lim sqrt(W_max / W_th - 1)
 misalignment        complex 2X force a2: linear least squares on the 2X features (unit-force run)
 
 For each grid point the stiffness scale and the unbalance are re-fitted on the fit bands (the
@@ -54,24 +55,37 @@ class Candidate:
     score: float = 0.0
 
 
-def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray) -> list[dict]:
-    A = float(np.nanmax(np.abs(meas.H[:, 0, :]))) if np.isfinite(meas.H[:, 0, :]).any() else 1e-4
-    Ay = float(np.nanmax(np.abs(meas.H[1, 0, :]))) if np.isfinite(meas.H[1, 0, :]).any() else A
+def orbit_scale(x: np.ndarray, y: np.ndarray) -> float:
+    """A [m]: 99th percentile of |x - median x| and |y - median y| (how far the journal moves)."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    return float(np.percentile(np.abs(np.concatenate([x - np.median(x), y - np.median(y)])), 99))
+
+
+def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray, A: float) -> list[dict]:
+    Ay = A
     wmax = float(np.max(meas.omega))
     if cause == "support_anisotropy":
         fx, fy = np.nanmedian(meas.f[0, fit]), np.nanmedian(meas.f[1, fit])
         a0 = float((fx**2 - fy**2) / (fx**2 + fy**2)) if np.isfinite(fx) and np.isfinite(fy) else 0.0
         if abs(a0) < 0.005:
             a0 = 0.01
-        return [{"aniso": a0 * s} for s in (0.5, 0.8, 1.0, 1.25, 1.6)]
+        return [{"aniso": a0 * s} for s in (0.7, 1.0, 1.35)]
     if cause == "looseness":
-        return [{"loose_s": s, "loose_gap": g * Ay} for s in (0.15, 0.3, 0.5) for g in (-0.2, 0.2, 0.5)]
+        return [{"loose_s": s, "loose_gap": g * Ay} for s in (0.2, 0.4) for g in (-0.1, 0.2, 0.5)]
     if cause == "preload":
-        return [{"preload_p": p, "l_nl": ln * A} for p in (0.03, 0.07, 0.15) for ln in (4.0, 8.0)]
+        return [{"preload_p": p, "l_nl": ln * A} for p in (0.04, 0.12) for ln in (4.0, 8.0)]
     if cause == "rub":
-        return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.3, 0.55, 0.8) for k in (1.0, 4.0)]
+        return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.35, 0.6) for k in (1.5, 4.0)]
     if cause == "oil_whirl":
-        return [{"whirl_onset": r * wmax, "whirl_rlim": 4 * A} for r in (0.55, 0.65, 0.75, 0.85, 0.95, 1.1)]
+        # the limit cycle r = r_lim sqrt(W / W_th - 1): r_lim from the residual orbit at top speed
+        top = meas.omega >= np.percentile(meas.omega, 90)
+        r_top = float(np.sqrt(2) * np.nanmedian(meas.rms[:, top]))
+        out = []
+        for r in (0.6, 0.7, 0.8, 0.9, 1.05):
+            rl = r_top / np.sqrt(1 / r - 1) if r < 0.98 else 4 * A
+            out.append({"whirl_onset": r * wmax, "whirl_rlim": float(np.clip(rl, 0.5 * A, 20 * A))})
+        return out
     raise ValueError(f"unknown cause {cause!r}")
 
 
@@ -97,7 +111,7 @@ def _public(cause: str, p: dict, cal: Calibration) -> dict:
 
 def _score_point(run, meas, cal, params, fit, held, stiffness=True):
     m = cal.model.with_(**params)
-    m, lin, feat = refit(run, meas, m, fit, stiffness=stiffness, iterations=1)
+    m, lin, feat = refit(run, meas, m, fit, stiffness=stiffness, iterations=1, tol_f=0.01, tol_alpha=0.15)
     res = residuals(meas, feat)
     return m, feat, error(res, fit), error(res, held)
 
@@ -125,7 +139,7 @@ def _misalignment(run: Run, meas: Features, cal: Calibration, fit, held):
 
 
 def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, held: np.ndarray,
-                   causes=CAUSES) -> list[Candidate]:
+                   causes=CAUSES, A: float | None = None) -> list[Candidate]:
     """Fit every candidate on ``fit`` bands and score it on ``held`` bands (see module docstring)."""
     before = error(residuals(meas, cal.features), held)
     out = []
@@ -135,7 +149,7 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
             grid = [] if p is None else [p]
             stiff = False
         else:
-            grid = _grids(cause, cal, meas, fit)
+            grid = _grids(cause, cal, meas, fit, A if A else 1e-5)
             stiff = cause != "oil_whirl"
         best = None
         for params in grid:

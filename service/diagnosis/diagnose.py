@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.diagnosis.calibrate import Calibration, calibrate, refit
-from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates
+from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbit_scale
 from service.diagnosis.features import Features, angle_from_key, extract, make_bands
 from service.diagnosis.model import Run, nominal_reduced
 from service.diagnosis.score import error, residuals, split, summarise
@@ -144,7 +144,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     cal_dict["heldout_error"] = error(residuals(meas, cal.features), held)
     cal_dict["nominal_heldout_error"] = error(residuals(meas, nom_feat), held)
     cal_dict["reference"] = reference is not None
-    cands = fit_candidates(run, meas, cal, fit, held, causes)
+    cands = fit_candidates(run, meas, cal, fit, held, causes, A=orbit_scale(x, y))
     best = max(cands, key=lambda c: c.gain) if cands else None
     significant = best is not None and best.gain >= GAIN_MIN and \
         (best.heldout_error_before - best.heldout_error_after) >= DELTA_MIN

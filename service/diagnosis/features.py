@@ -10,8 +10,9 @@ contiguous stretch of ``band_s`` seconds) and per direction d (x = horizontal, y
   residual PSD [m^2/Hz] near k f_rot and T the band length [s] (a sinusoid of known frequency in
   coloured noise).
 * the dominant free-vibration pole of an ARX(p, K) model (the seed's Table 2: phase marker as
-  input) from :func:`service.ident.identify_window`: frequency [Hz] and damping ratio with their
-  standard deviations; poles locked to k x running speed are excluded.
+  input; harmonic part by the order fit above, AR part by :mod:`service.ident.batch`): frequency
+  [Hz] and damping ratio with their standard deviations; poles locked to k x running speed are
+  excluded.
 * subsynchronous content: the share of the residual power r(t) that lies in [0.38, 0.56] x
   running speed, relative to [0.15, 0.95] x running speed (oil whirl sits at ~0.42-0.49 X).
 
@@ -23,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.ident import IdentConfig, identify_window
 
 __all__ = ["Bands", "Features", "angle_from_key", "make_bands", "extract"]
 
@@ -120,33 +120,19 @@ class Features:
         return self.omega / (2 * np.pi)
 
 
-def _harmonic_fit(s: np.ndarray, phi: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients H_k (k = 1..K) and the residual of s = c0 + sum Re(H_k e^{j k phi})."""
-    cols = [np.ones_like(phi)]
-    for k in range(1, K + 1):
-        cols += [np.cos(k * phi), np.sin(k * phi)]
-    A = np.stack(cols, axis=1)
-    coef, *_ = np.linalg.lstsq(A, s, rcond=None)
-    H = coef[1::2] - 1j * coef[2::2]
-    return H, s - A @ coef
-
-
-def _psd(r: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided periodogram [m^2/Hz] with a Hann window (scaled for density)."""
-    w = np.hanning(r.size)
-    R = np.fft.rfft((r - r.mean()) * w)
-    S = 2.0 * np.abs(R) ** 2 / (fs * np.sum(w**2))
-    return np.fft.rfftfreq(r.size, 1.0 / fs), S
-
-
 def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omega: np.ndarray,
             bands: Bands | None = None, *, K: int = 3, order: int = 4, band_s: float = 2.0,
             spectra_every: int = 0) -> Features:
     """Features of a run with known shaft angle [rad] and speed [rad/s] per sample.
 
     ``bands`` fixes the band layout (pass the measured run's bands when extracting the simulated
-    run so the two line up); ``order`` the ARX order; ``spectra_every`` keeps the residual
-    amplitude spectrum of every n-th band for the report (0: none).
+    run so the two line up); ``order`` the AR order of the free-vibration model; ``spectra_every``
+    keeps the amplitude spectrum of every n-th band for the report (0: none).
+
+    Poles: ARX(p, K) in two stages, exact for the harmonic part: the least-squares order fit
+    removes c0 + sum_k Re(H_k e^{j k phi}), then :func:`service.ident.batch.ar_fit` (covariance
+    method) fits AR(p) to the residual of all bands at once, and :mod:`service.ident.poles` gives
+    the roots, f, zeta and their covariance.
     """
     t = np.asarray(t, float)
     fs = 1.0 / float(np.median(np.diff(t)))
@@ -154,69 +140,74 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
     if bands is None:
         bands = make_bands(t, omega, band_s)
     B = len(bands)
-    H = np.zeros((2, K, B), complex)
-    H_sd = np.zeros((2, K, B))
-    f = np.full((2, B), np.nan)
-    f_sd = np.full((2, B), np.nan)
-    zeta = np.full((2, B), np.nan)
-    zeta_sd = np.full((2, B), np.nan)
-    sub = np.zeros((2, B))
-    rms = np.zeros((2, B))
-    floor = np.zeros((2, B))
+    if B == 0:
+        raise ValueError("no speed band with a known running speed")
+    n = int(bands.stop[0] - bands.start[0])
+    idx = bands.start[:, None] + np.arange(n)[None, :]          # (B, n)
+    phi = angle[idx]                                             # (B, n)
+    cols = [np.ones_like(phi)]
+    for k in range(1, K + 1):
+        cols += [np.cos(k * phi), np.sin(k * phi)]
+    A = np.stack(cols, axis=-1)                                  # (B, n, 1 + 2K)
+    seg = sig[:, idx]                                            # (2, B, n)
+    G = np.einsum("bti,btj->bij", A, A)
+    rhs = np.einsum("bti,dbt->dbi", A, seg)
+    coef = np.linalg.solve(G[None], rhs[..., None])[..., 0]     # (2, B, 1 + 2K)
+    resid = seg - np.einsum("bti,dbi->dbt", A, coef)
+    H = np.moveaxis(coef[..., 1::2] - 1j * coef[..., 2::2], -1, 1).copy()   # (2, K, B)
+    T = n / fs
+    fr = bands.omega / (2 * np.pi)
+    w = np.hanning(n)
+    R = np.fft.rfft((resid - resid.mean(-1, keepdims=True)) * w, axis=-1)
+    S = 2.0 * np.abs(R) ** 2 / (fs * np.sum(w**2))             # (2, B, F) one-sided PSD [m^2/Hz]
+    fq = np.fft.rfftfreq(n, 1.0 / fs)
+    df = fq[1]
+    H_sd = np.full((2, K, B), np.nan)
+    for k in range(1, K + 1):
+        near = np.abs(fq[None, :] - k * fr[:, None]) <= max(3.0, 4 * df)   # (B, F)
+        cnt = near.sum(-1)
+        val = np.where(cnt > 0, (S * near[None]).sum(-1) / np.maximum(cnt, 1), np.nan)
+        H_sd[:, k - 1] = np.sqrt(val / T)
+        alias = (k * fr > 0.45 * fs) | (cnt == 0)
+        H[:, k - 1, alias] = np.nan
+        H_sd[:, k - 1, alias] = np.nan
+    sb = (fq[None, :] >= SUB_BAND[0] * fr[:, None]) & (fq[None, :] <= SUB_BAND[1] * fr[:, None])
+    rb = (fq[None, :] >= SUB_REF[0] * fr[:, None]) & (fq[None, :] <= SUB_REF[1] * fr[:, None])
+    tot = (S * rb[None]).sum(-1)
+    sub = np.where(tot > 0, (S * sb[None]).sum(-1) / np.where(tot > 0, tot, 1), 0.0)
+    rms = resid.std(-1)
+    floor = np.median(S[..., fq >= 0.7 * fs / 2], axis=-1)
     spectra = {}
-    cfg = IdentConfig(order=order, harmonics=K, track=False)
-    for b in range(B):
-        sl = slice(bands.start[b], bands.stop[b])
-        phi = angle[sl]
-        T = (bands.stop[b] - bands.start[b]) / fs
-        fr = bands.omega[b] / (2 * np.pi)
-        resid = np.empty((2, phi.size))
-        for d in range(2):
-            Hd, r = _harmonic_fit(sig[d, sl], phi, K)
-            H[d, :, b] = Hd
-            resid[d] = r
-            fq, S = _psd(r, fs)
-            df = fq[1]
-            for k in range(1, K + 1):
-                near = np.abs(fq - k * fr) <= max(3.0, 4 * df)
-                if k * fr > 0.45 * fs or not near.any():  # aliased order: not observable
-                    H[d, k - 1, b] = np.nan
-                    H_sd[d, k - 1, b] = np.nan
-                else:
-                    H_sd[d, k - 1, b] = np.sqrt(np.mean(S[near]) / T)
-            sb = (fq >= SUB_BAND[0] * fr) & (fq <= SUB_BAND[1] * fr)
-            rb = (fq >= SUB_REF[0] * fr) & (fq <= SUB_REF[1] * fr)
-            tot = S[rb].sum()
-            sub[d, b] = S[sb].sum() / tot if tot > 0 else 0.0
-            rms[d, b] = float(np.std(r))
-            floor[d, b] = float(np.median(S[fq >= 0.7 * fs / 2]))
-        if spectra_every and b % spectra_every == 0:
-            fq, Sx = _psd(resid[0] + _recompose(H[0, :, b], phi), fs)
-            _, Sy = _psd(resid[1] + _recompose(H[1, :, b], phi), fs)
-            spectra[b] = (fq, np.sqrt(Sx), np.sqrt(Sy))
-        est, _ = identify_window(sig[:, sl], fs, angle=np.mod(phi, 2 * np.pi), config=cfg)
-        for d in range(2):
-            p = _dominant_pole(est[d], fr, fs)
-            if p is not None:
-                f[d, b], f_sd[d, b], zeta[d, b], zeta_sd[d, b] = p.f_hz, p.f_sd, p.zeta, p.zeta_sd
+    if spectra_every:
+        full = np.fft.rfft((seg - seg.mean(-1, keepdims=True)) * w, axis=-1)
+        amp = np.sqrt(2.0 * np.abs(full) ** 2 / (fs * np.sum(w**2)))
+        for b in range(0, B, spectra_every):
+            spectra[b] = (fq, amp[0, b], amp[1, b])
+    f, f_sd, zeta, zeta_sd = _poles(resid, fs, fr, order)
     return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, spectra)
 
 
-def _recompose(Hk: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    return sum(np.real(np.nan_to_num(h) * np.exp(1j * (k + 1) * phi)) for k, h in enumerate(Hk))
+def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
+    """Dominant pole per (direction, band): the least damped oscillatory root that is no harmonic."""
+    from service.ident import batch, poles as pm
 
-
-def _dominant_pole(est, f_rot: float, fs: float):
-    """The least damped oscillatory pole that is not a running-speed harmonic, or None."""
-    if not est.ok:
-        return None
-    best = None
-    for p in est.poles:
-        if not (2.0 <= p.f_hz <= 0.45 * fs) or not (0.0 < p.zeta < 0.5):
-            continue
-        k = round(p.f_hz / f_rot) if f_rot > 0 else 0
-        if k >= 1 and abs(p.f_hz - k * f_rot) < 0.02 * p.f_hz:
-            continue
-        if best is None or p.zeta < best.zeta:
-            best = p
-    return best
+    fit = batch.ar_fit(resid, order, method="covariance", demean=True)
+    z = pm.ar_roots(fit.phi)                                     # (2, B, p)
+    cz = pm.root_covariance(z, fit.phi, fit.cov)
+    cfz = pm.fzeta_covariance(z, cz, fs)
+    fz, zz = pm.z_to_fzeta(z, fs)
+    ok = (z.imag > 0) & (fz >= 2.0) & (fz <= 0.45 * fs) & (zz > 0) & (zz < 0.5)
+    kk = np.round(fz / fr[None, :, None])
+    harm = (kk >= 1) & (np.abs(fz - kk * fr[None, :, None]) < 0.02 * fz)
+    ok &= ~harm
+    score = np.where(ok, zz, np.inf)
+    j = np.argmin(score, axis=-1)                                # (2, B)
+    take = lambda a: np.take_along_axis(a, j[..., None], -1)[..., 0]  # noqa: E731
+    good = np.isfinite(take(score))
+    f = np.where(good, take(fz), np.nan)
+    zeta = np.where(good, take(zz), np.nan)
+    vf = np.take_along_axis(cfz[..., 0, 0], j[..., None], -1)[..., 0]
+    vz = np.take_along_axis(cfz[..., 1, 1], j[..., None], -1)[..., 0]
+    f_sd = np.where(good, np.sqrt(np.abs(vf)), np.nan)
+    zeta_sd = np.where(good, np.sqrt(np.abs(vz)), np.nan)
+    return f, f_sd, zeta, zeta_sd

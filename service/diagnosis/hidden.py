@@ -8,8 +8,9 @@ not the nominal linear ramp (top speed, duration, curvature, slow speed wobble) 
 mark at a random shaft angle. ``measure(case)`` simulates it and returns ONLY ``t, x, y, key``;
 the truth stays in the :class:`Case`.
 
-Magnitudes are drawn relative to A, the nominal peak 1X amplitude |e| / (2 zeta), so a case is
-always large enough to show (a looseness gap far beyond the orbit is no fault at all).
+Magnitudes are drawn relative to A, the orbit scale of the fault-free run (99th percentile of
+|x|, |y|: unbalance response and noise-driven motion together), so a case is always large enough
+to show (a looseness gap or rub clearance far beyond the orbit is no fault at all).
 """
 from __future__ import annotations
 
@@ -56,41 +57,54 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
     ecc = nom.ecc * rng.uniform(0.6, 1.6) * np.exp(1j * rng.uniform(0, 2 * np.pi))
     zeta = nom.zeta * rng.uniform(0.7, 1.4)
     f0 = nom.f0 * np.sqrt(rng.uniform(0.9, 1.1))
-    A = abs(ecc) / (2 * zeta)
     m = nom.with_(f0=f0, zeta=zeta, ecc=ecc, force_noise=nom.force_noise * rng.uniform(0.7, 1.4),
-                  sensor_noise=A * rng.uniform(0.002, 0.01))
+                  sensor_noise=0.0)
+    rpm_max = 7000.0 * rng.uniform(0.95, 1.05)
+    dur = duration * rng.uniform(0.93, 1.07)
+    curv, wob = float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0, 0.01))
+    A = orbit_scale(m, fs, dur, rpm_max, curv, wob, seed)
+    m = m.with_(sensor_noise=A * rng.uniform(0.002, 0.01))
     ph = lambda: np.exp(1j * rng.uniform(0, 2 * np.pi))  # noqa: E731
     m = m.with_(runout1=(A * rng.uniform(0.01, 0.08) * ph(), A * rng.uniform(0.01, 0.08) * ph()),
                 runout2=(A * rng.uniform(0.005, 0.03) * ph(), A * rng.uniform(0.005, 0.03) * ph()))
-    rpm_max = 7000.0 * rng.uniform(0.95, 1.05)
-    dur = duration * rng.uniform(0.93, 1.07)
-    mag: dict = {}
+    mag: dict = {"A_um": A * 1e6}
     if cause == "support_anisotropy":
         a = rng.uniform(0.025, 0.1) * rng.choice([-1, 1])
         m = m.with_(aniso=a)
-        mag = {"a": a, "ratio": (1 + a) / (1 - a)}
+        mag.update(a=a, ratio=(1 + a) / (1 - a))
     elif cause == "looseness":
         s, g = rng.uniform(0.2, 0.5), rng.uniform(-0.2, 0.4) * A
         m = m.with_(loose_s=s, loose_gap=g)
-        mag = {"s": s, "gap_over_A": g / A}
+        mag.update(s=s, gap_over_A=g / A)
     elif cause == "preload":
         p, ln = rng.uniform(0.03, 0.2), A * rng.uniform(4, 10)
         m = m.with_(preload_p=p, l_nl=ln)
-        mag = {"p": p, "l_over_A": ln / A}
+        mag.update(p=p, l_over_A=ln / A)
     elif cause == "rub":
         d, k, mu = rng.uniform(0.3, 0.7) * A, rng.uniform(1, 5), rng.uniform(0.1, 0.3)
         m = m.with_(rub_delta=d, rub_kappa=k, rub_mu=mu)
-        mag = {"delta_over_A": d / A, "kappa": k, "mu": mu}
+        mag.update(delta_over_A=d / A, kappa=k, mu=mu)
     elif cause == "oil_whirl":
         r = rng.uniform(0.6, 0.9)
         m = m.with_(whirl_onset=r * rpm_max * 2 * np.pi / 60, whirl_rlim=A * rng.uniform(2, 6))
-        mag = {"onset_over_top_speed": r}
+        mag.update(onset_over_top_speed=r)
     elif cause == "misalignment":
         a2 = A * m.w0**2 * rng.uniform(0.005, 0.03) * ph()
         m = m.with_(mis=a2)
-        mag = {"static_2x_over_A": abs(a2) / m.w0**2 / A}
+        mag.update(static_2x_over_A=abs(a2) / m.w0**2 / A)
     return Case(seed=seed, cause=cause, model=m, magnitude=mag, fs=fs, duration=dur, rpm_max=rpm_max,
-                curvature=float(rng.uniform(-0.08, 0.08)), wobble=float(rng.uniform(0, 0.01)))
+                curvature=curv, wobble=wob)
+
+
+def orbit_scale(model: Reduced, fs, duration, rpm_max, curvature, wobble, seed) -> float:
+    """A [m]: the 99th percentile of |x|, |y| of the fault-free run (see ``candidates.orbit_scale``)."""
+    from service.diagnosis.candidates import orbit_scale as _scale
+
+    t = np.arange(int(round(duration * fs))) / fs
+    omega = speed_profile(t, rpm_max, duration, curvature, wobble)
+    phi = np.concatenate(([0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1])) / fs))
+    x, y = simulate(model, phi, omega, fs, seed=seed + 1)
+    return _scale(x, y)
 
 
 def measure(case: Case) -> dict[str, np.ndarray]:

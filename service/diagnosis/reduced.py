@@ -162,7 +162,7 @@ def _param_vector(m: Reduced) -> np.ndarray:
 
 
 def simulate(model: Reduced, phi: np.ndarray, omega: np.ndarray, fs: float, seed: int | None = 0,
-             substeps: int = 6) -> tuple[np.ndarray, np.ndarray]:
+             substeps: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Probe displacements x, y [m] for a shaft angle phi [rad] and speed omega [rad/s] per sample.
 
     ``seed`` fixes the force and sensor noise; the diagnosis uses one seed for every model it

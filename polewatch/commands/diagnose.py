@@ -1,0 +1,74 @@
+"""`polewatch diagnose`: what the rig's model gets wrong on a measured run, the cause and the gain."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+
+def _record(path: Path) -> dict:
+    from service.ident.io import read_record
+
+    cols = read_record(path)
+    missing = [c for c in ("t", "x", "y", "key") if c not in cols]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {missing} (need t [s], x, y [m], key)")
+    return {c: cols[c] for c in ("t", "x", "y", "key")}
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("diagnose")
+    def diagnose(
+        measured: Path = typer.Option(None, "--measured", help="measured run: CSV/NPZ/Parquet with t [s], x, y [m], key"),
+        measured_poles: Path = typer.Option(None, "--measured-poles", help="measured poles CSV (condition, direction, f_hz), e.g. seed_poles.csv"),
+        rig: str = typer.Option("seed-a", "--rig", help="shipped rig name (seed-a, seed-b) or a rig TOML path"),
+        reference: Path = typer.Option(None, "--reference", help="healthy run of the same machine (record mode)"),
+        condition: str = typer.Option("reference", "--condition", help="poles mode: the condition to diagnose"),
+        reference_condition: str = typer.Option(None, "--reference-condition", help="poles mode: healthy condition to calibrate on (e.g. reference)"),
+        f_sd: float = typer.Option(0.1, "--f-sd", help="poles mode: standard deviation of a measured frequency [Hz]"),
+        json_out: Path = typer.Option(..., "--json", help="write the result JSON here"),
+        report: Path = typer.Option(None, "--report", help="write a report (.md or .html, PNG plots beside it)"),
+    ) -> None:
+        """Features of the measurement vs the nominal simulation, baseline calibration, catalog candidates
+        fitted on alternate speed bands and scored on the others; names the cause only when the held-out
+        gain is significant (else `none`)."""
+        from service.diagnosis.report import write_report
+
+        if (measured is None) == (measured_poles is None):
+            typer.echo("error: give exactly one of --measured or --measured-poles", err=True)
+            raise typer.Exit(2)
+        diag = None
+        try:
+            if measured_poles is not None:
+                from service.diagnosis.poles_mode import diagnose_poles
+
+                result = diagnose_poles(measured_poles, rig, condition=condition, reference=reference_condition, f_sd=f_sd)
+            else:
+                from service.diagnosis.diagnose import diagnose_record
+
+                rec = _record(measured)
+                ref = _record(reference) if reference is not None else None
+                diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref)
+                result = diag.to_dict()
+        except ValueError as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2)
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(result, indent=1, default=_jsonable))
+        if report is not None:
+            write_report(json.loads(json_out.read_text()), report, diag)
+        typer.echo(f"cause {result['cause']}  gain {result['gain']:.2f}")
+        typer.echo(result["explanation"])
+
+
+def _jsonable(v):
+    import numpy as np
+
+    if isinstance(v, complex):
+        return {"re": v.real, "im": v.imag}
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")

@@ -1,0 +1,77 @@
+"""Feature definitions against known answers: order tracking, keyphasor angle, free-mode poles."""
+import numpy as np
+
+from service.diagnosis.features import angle_from_key, extract, make_bands
+from service.diagnosis.hidden import speed_profile
+from service.diagnosis.reduced import Reduced, simulate
+from service.diagnosis.score import error, residuals, split
+
+FS = 512.0
+
+
+def _ramp(duration=40.0, rpm=6000.0):
+    t = np.arange(int(duration * FS)) / FS
+    om = speed_profile(t, rpm, duration)
+    phi = np.concatenate(([0.0], np.cumsum(0.5 * (om[1:] + om[:-1])) / FS))
+    return t, om, phi
+
+
+def test_order_tracking_recovers_known_1x_2x():
+    t, om, phi = _ramp()
+    rng = np.random.default_rng(3)
+    h1, h2 = 5e-6 * np.exp(0.7j), 1.5e-6 * np.exp(-2.0j)
+    sd = 0.3e-6
+    x = np.real(h1 * np.exp(1j * phi)) + np.real(h2 * np.exp(2j * phi)) + 2e-6 + sd * rng.standard_normal(t.size)
+    y = np.real(1j * h1 * np.exp(1j * phi)) + sd * rng.standard_normal(t.size)
+    F = extract(t, x, y, phi, om)
+    ok = np.isfinite(F.H[0, 1])
+    # errors within 4 standard deviations of the stated sd (white noise: the sd formula is exact)
+    assert np.all(np.abs(F.H[0, 0] - h1) < 4 * np.sqrt(2) * F.H_sd[0, 0])
+    assert np.all(np.abs(F.H[0, 1, ok] - h2) < 4 * np.sqrt(2) * F.H_sd[0, 1, ok])
+    assert np.all(np.abs(F.H[1, 0] - 1j * h1) < 4 * np.sqrt(2) * F.H_sd[1, 0])
+    # the stated sd is the real one: within 30 % of the scatter
+    scatter = np.std(np.real(F.H[0, 0] - h1))
+    assert 0.7 < scatter / np.median(F.H_sd[0, 0]) < 1.3
+    # aliased orders are reported missing, not made up
+    assert np.all(np.isnan(F.H[0, 2][3 * F.f_rot > 0.45 * FS]))
+
+
+def test_keyphasor_angle_matches_true_angle():
+    t, om, phi = _ramp()
+    turns = np.floor(phi / (2 * np.pi))
+    key = np.concatenate(([0.0], (np.diff(turns) > 0).astype(float)))
+    ang, spd = angle_from_key(t, key)
+    ok = np.isfinite(ang) & (om > 2 * np.pi * 10)
+    # the angle is known up to the mark: compare modulo 2 pi, after the first pulse
+    err = np.angle(np.exp(1j * (ang[ok] - phi[ok])))
+    # a pulse is only known to the sample: at most about half a sample of shaft angle off
+    half_sample = np.pi * om[ok] / (2 * np.pi) / FS
+    assert np.quantile(np.abs(err) - half_sample, 0.99) < 0.05
+    assert np.median(np.abs(err)) < 0.1
+    assert np.median(np.abs(spd[ok] - om[ok]) / om[ok]) < 0.01
+
+
+def test_free_mode_pole_per_direction():
+    t, om, phi = _ramp()
+    m = Reduced(f0=40.0, zeta=0.02, ecc=1e-6, force_noise=0.5, sensor_noise=1e-8, aniso=0.05)
+    x, y = simulate(m, phi, om, FS, seed=5)
+    F = extract(t, x, y, phi, om)
+    fx = 40.0 * np.sqrt(1.05)  # f = |s| / 2 pi: the undamped natural frequency
+    fy = 40.0 * np.sqrt(0.95)
+    assert abs(np.nanmedian(F.f[0]) - fx) < 0.5
+    assert abs(np.nanmedian(F.f[1]) - fy) < 0.5
+    assert np.nanmedian(F.f[0]) - np.nanmedian(F.f[1]) > 1.5  # the split shows
+    assert 0.01 < np.nanmedian(F.zeta[0]) < 0.035
+
+
+def test_error_is_small_for_same_model_other_noise_and_large_for_a_fault():
+    t, om, phi = _ramp()
+    m = Reduced(f0=40.0, zeta=0.02, ecc=2e-6, force_noise=0.3, sensor_noise=2e-8)
+    bands = make_bands(t, om)
+    feats = [extract(t, *simulate(mm, phi, om, FS, seed=s), phi, om, bands)
+             for mm, s in ((m, 1), (m, 2), (m.with_(aniso=0.08), 2))]
+    fit, held = split(len(bands))
+    same = error(residuals(feats[0], feats[1]), held)
+    fault = error(residuals(feats[0], feats[2]), held)
+    assert same < 2.0
+    assert fault > 2 * same
