@@ -14,6 +14,7 @@ For a complex channel (``x + j y``) every complex pole is reported: ``Im z > 0``
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -315,42 +316,44 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
                               transient_start=transient_start, contiguous=contiguous, restart=restart)
     f_rot = res.speed_rpm / 60.0 if np.isfinite(res.speed_rpm) else np.nan
+    # bulk conversion to Python lists: the per-channel loop below then touches no numpy scalars
+    ok_l, order_l, rep_l = res.ok.tolist(), res.order.tolist(), res.report.tolist()
+    f_l, ze_l = res.f_hz.tolist(), res.zeta.tolist()
+    zr_l, zi_l = res.z.real.tolist(), res.z.imag.tolist()
+    cz_l, cf_l = res.cov_z.tolist(), res.cov_fz.tolist()
+    s2_l = res.sigma2.tolist()
+    stab_l = res.stable.tolist() if res.stable is not None else None
+    isfin = math.isfinite
     out: list[ChannelEstimate] = []
     for c in range(st.channels):
-        q = int(res.order[c])
-        if not res.ok[c]:
+        q = order_l[c]
+        if not ok_l[c]:
             out.append(ChannelEstimate(ok=False, reason=res.reason[c], order=q, poles=[],
                                        speed_rpm=res.speed_rpm))
             continue
-        zc = res.z[c, :q]
-        keep = np.flatnonzero(res.report[c, :q])
-        real = [] if st.complex_ else [complex(v) for v in zc[zc.imag == 0]]
-        cand = []
-        stab = []
-        for j in keep:
-            cfj = res.cov_fz[c, j]
-            if not (np.isfinite(cfj).all() and np.isfinite(res.cov_z[c, j]).all()):
+        cand, stab = [], []
+        real = []
+        for j in range(q):
+            if not rep_l[c][j]:
+                if not st.complex_ and zi_l[c][j] == 0.0:
+                    real.append(complex(zr_l[c][j], 0.0))
+                continue
+            cfj, czj = cf_l[c][j], cz_l[c][j]
+            if not all(isfin(v) for row in (cfj[0], cfj[1], czj[0], czj[1]) for v in row):
                 continue  # a repeated root has no first-order covariance
-            cand.append(dict(
-                f_hz=float(res.f_hz[c, j]), zeta=float(res.zeta[c, j]), re=float(zc[j].real),
-                im=float(zc[j].imag), f_sd=float(np.sqrt(cfj[0, 0])) if cfj[0, 0] >= 0 else float("nan"),
-                zeta_sd=float(np.sqrt(cfj[1, 1])) if cfj[1, 1] >= 0 else float("nan"),
-                cov_z=res.cov_z[c, j], cov_fz=cfj))
-            stab.append(bool(res.stable[c, j]) if res.stable is not None else None)
+            cand.append(dict(f_hz=f_l[c][j], zeta=ze_l[c][j], re=zr_l[c][j], im=zi_l[c][j],
+                             f_sd=math.sqrt(cfj[0][0]) if cfj[0][0] >= 0 else math.nan,
+                             zeta_sd=math.sqrt(cfj[1][1]) if cfj[1][1] >= 0 else math.nan,
+                             cov_z=czj, cov_fz=cfj))
+            stab.append(bool(stab_l[c][j]) if stab_l is not None else None)
         if config.track:
             modes, harmonic = st.trackers[c].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
             modes, harmonic = list(range(len(cand))), [0] * len(cand)
-        plist = [
-            Pole.model_construct(mode=int(m), harmonic=int(h), f_hz=d["f_hz"], zeta=d["zeta"], re=d["re"],
-                                 im=d["im"], f_sd=d["f_sd"], zeta_sd=d["zeta_sd"],
-                                 cov_z=d["cov_z"].tolist(), cov_fz=d["cov_fz"].tolist(), )
-            for d, m, h in zip(cand, modes, harmonic)
-        ]
-        order_ = np.argsort([p_.f_hz for p_ in plist], kind="stable")
-        plist = [plist[i] for i in order_]
-        stab = [stab[i] for i in order_] if res.stable is not None else None
-        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real, stable=stab,
-                                   sigma2=float(res.sigma2[c]), speed_rpm=res.speed_rpm,
+        items = sorted(zip(cand, modes, harmonic, stab), key=lambda it: it[0]["f_hz"])
+        plist = [Pole.model_construct(mode=m, harmonic=h, **d) for d, m, h, _ in items]
+        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
+                                   stable=[it[3] for it in items] if stab_l is not None else None,
+                                   sigma2=s2_l[c], speed_rpm=res.speed_rpm,
                                    theta=res.theta[c].copy()))
     return out, st

@@ -13,6 +13,7 @@ running speed ``f_rot`` is a candidate harmonic ``k``; it is flagged when its tr
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,42 +26,55 @@ GATE_D2 = 13.8155  # chi2.ppf(0.999, 2)
 
 def harmonic_order(f_hz: float, f_sd: float, f_rot: float, tol: float = 0.02, sigma: float = 3.0,
                    k_max: int = 8) -> int:
-    """k in 1..k_max when ``|f - k f_rot| <= max(tol k f_rot, sigma f_sd)`` is not wide enough to be
-    meaningless (``sigma f_sd`` capped at ``tol k f_rot * 2``), else 0. f_rot [Hz] nan -> 0."""
-    if not (np.isfinite(f_rot) and f_rot > 0 and np.isfinite(f_hz)):
+    """k in 1..k_max when ``|f - k f_rot| <= max(tol k f_rot, min(sigma f_sd, 2 tol k f_rot))``
+    (the sigma band counts, but never widens the test past twice the relative band), else 0.
+    f_rot [Hz]; nan -> 0."""
+    if not (math.isfinite(f_rot) and f_rot > 0 and math.isfinite(f_hz)):
         return 0
     k = int(round(f_hz / f_rot))
     if not 1 <= k <= k_max:
         return 0
     band = tol * k * f_rot
-    sd_band = min(sigma * f_sd, 2 * band) if np.isfinite(f_sd) else 0.0
+    sd_band = min(sigma * f_sd, 2 * band) if math.isfinite(f_sd) else 0.0
     return k if abs(f_hz - k * f_rot) <= max(band, sd_band) else 0
 
 
-def assign(prev_x: np.ndarray, prev_c: np.ndarray, new_x: np.ndarray, new_c: np.ndarray,
-           gate: float = GATE_D2) -> list[tuple[int, int]]:
-    """Hungarian assignment of new points ``(m, 2)`` to previous ``(n, 2)`` with covariances
-    ``(.., 2, 2)``; returns matched (prev index, new index) pairs with d^2 <= gate."""
-    if len(prev_x) == 0 or len(new_x) == 0:
-        return []
-    d = new_x[None, :, :] - prev_x[:, None, :]
-    cov = prev_c[:, None] + new_c[None, :]
-    a, b, c = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+def _d2(x1, c1, x2, c2, q):
+    """Squared Mahalanobis distance of two (f, zeta) points with covariance c1 + c2 + q (2x2 as
+    nested lists/tuples); inf when that covariance is not positive definite."""
+    a = c1[0][0] + c2[0][0] + q[0]
+    b = c1[0][1] + c2[0][1]
+    c = c1[1][1] + c2[1][1] + q[1]
     det = a * c - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d2 = (c * d[..., 0] ** 2 - 2 * b * d[..., 0] * d[..., 1] + a * d[..., 1] ** 2) / det
-    d2 = np.where((det > 0) & np.isfinite(d2), d2, np.inf)
+    if not det > 0:
+        return math.inf
+    d0, d1 = x2[0] - x1[0], x2[1] - x1[1]
+    r = (c * d0 * d0 - 2 * b * d0 * d1 + a * d1 * d1) / det
+    return r if math.isfinite(r) else math.inf
+
+
+def assign(prev_x, prev_c, new_x, new_c, gate: float = GATE_D2, q=None) -> list[tuple[int, int]]:
+    """Hungarian assignment of new points ``(m, 2)`` to previous ``(n, 2)`` with 2x2 covariances
+    (the distance uses their sum plus ``q[i] = (var_f, var_zeta)`` of track i); returns matched
+    (prev index, new index) pairs with d^2 <= gate."""
+    n, m = len(prev_x), len(new_x)
+    if n == 0 or m == 0:
+        return []
+    qq = q if q is not None else [(0.0, 0.0)] * n
+    cost = [[_d2(prev_x[i], prev_c[i], new_x[j], new_c[j], qq[i]) for j in range(m)] for i in range(n)]
+    if n == 1 and m == 1:
+        return [(0, 0)] if cost[0][0] <= gate else []
     big = 1e12
-    cost = np.where(d2 <= gate, d2, big)
-    r, k = linear_sum_assignment(cost)
-    return [(int(i), int(j)) for i, j in zip(r, k) if cost[i, j] < big]
+    cm = np.array([[v if v <= gate else big for v in row] for row in cost])
+    r, k = linear_sum_assignment(cm)
+    return [(int(i), int(j)) for i, j in zip(r, k) if cm[i, j] < big]
 
 
 @dataclass
 class _Track:
     id: int
-    x: np.ndarray          # (f, zeta)
-    c: np.ndarray          # 2x2
+    x: tuple               # (f, zeta)
+    c: list                # 2x2 nested list
     harmonic: int = 0
     missed: int = 0
 
@@ -84,45 +98,39 @@ class ModeTracker:
                sigma: float = 3.0) -> tuple[list[int], list[int]]:
         """Mode id and harmonic k for each pole, in input order; updates the tracks."""
         n = len(poles)
+        for t in self.tracks:
+            t.missed += 1
         if n == 0:
-            for t in self.tracks:
-                t.missed += 1
             self.tracks = [t for t in self.tracks if t.missed <= self.max_missed]
             return [], []
-        nx = np.array([[p["f_hz"], p["zeta"]] for p in poles], float)
-        nc = np.array([np.asarray(p["cov_fz"], float) for p in poles])
-        nc = np.where(np.isfinite(nc), nc, 0.0)
+        nx = [(float(p["f_hz"]), float(p["zeta"])) for p in poles]
+        nc = [_as_cov(p["cov_fz"]) for p in poles]
         if self.tracks:
-            px = np.array([t.x for t in self.tracks])
-            q = np.zeros((len(self.tracks), 2, 2))
-            q[:, 0, 0] = (self.q_f * px[:, 0]) ** 2
-            q[:, 1, 1] = self.q_zeta ** 2
-            pc = np.array([t.c for t in self.tracks]) + q
-            pairs = assign(px, pc, nx, nc, self.gate)
+            q = [((self.q_f * t.x[0]) ** 2, self.q_zeta ** 2) for t in self.tracks]
+            pairs = assign([t.x for t in self.tracks], [t.c for t in self.tracks], nx, nc, self.gate, q)
         else:
             pairs = []
         ids = [-1] * n
         harm = [0] * n
-        matched_tracks = set()
+        matched = {}
         for ti, pj in pairs:
-            t = self.tracks[ti]
-            ids[pj] = t.id
-            matched_tracks.add(ti)
-        for ti, t in enumerate(self.tracks):
-            if ti not in matched_tracks:
-                t.missed += 1
-        by_id = {t.id: t for t in self.tracks}
+            matched[pj] = self.tracks[ti]
         for j in range(n):
-            k = harmonic_order(nx[j, 0], float(poles[j].get("f_sd", np.nan)), f_rot, tol, sigma)
-            if ids[j] < 0:
-                t = _Track(id=self.next_id, x=nx[j], c=nc[j], harmonic=k)
+            k = harmonic_order(nx[j][0], float(poles[j].get("f_sd", math.nan)), f_rot, tol, sigma)
+            t = matched.get(j)
+            if t is None:
+                t = _Track(id=self.next_id, x=nx[j], c=nc[j], harmonic=k, missed=0)
                 self.next_id += 1
                 self.tracks.append(t)
-                ids[j] = t.id
                 harm[j] = k
             else:
-                t = by_id[ids[j]]
                 harm[j] = k if (k and t.harmonic == k) else 0
                 t.x, t.c, t.harmonic, t.missed = nx[j], nc[j], k, 0
+            ids[j] = t.id
         self.tracks = [t for t in self.tracks if t.missed <= self.max_missed]
         return ids, harm
+
+
+def _as_cov(c) -> list:
+    c = c.tolist() if hasattr(c, "tolist") else c
+    return [[v if math.isfinite(v) else 0.0 for v in row] for row in c]
