@@ -46,3 +46,14 @@ def test_wuhan_kfold_accuracy_and_not_worse_than_baseline(wuhan_folds):
     base, _ = pooled(wuhan_folds, "stats_knn")
     assert acc >= 0.90, f"WuHan pole accuracy {acc:.3f}\n{cm}"
     assert acc >= base, f"WuHan poles {acc:.3f} < baseline {base:.3f}"
+
+
+@pytest.mark.slow
+def test_full_protocol_all_windows_and_repeated_folds(cwru_records, wuhan_records):
+    """The bench protocol without subsampling: every CWRU window, WuHan 5-fold x 5 shuffles."""
+    for fold in evaluate_cwru(cwru_records):
+        assert fold.accuracy("poles") >= 0.95
+        assert fold.accuracy("poles") >= max(fold.accuracy("stats_knn"), fold.accuracy("envelope_knn"))
+    folds = evaluate_wuhan(wuhan_records, k=5, repeats=5)
+    acc, _ = pooled(folds, "poles")
+    assert acc >= 0.90 and acc >= pooled(folds, "stats_knn")[0]
