@@ -29,8 +29,15 @@ def _read_record(path: Path, x: str, y: str, speed_col: str | None, fs: float | 
         _fail(str(exc))
     cols = table.columns
     rate = fs or table.fs
+    if not rate and "t" in cols:
+        from service.ident.io import RecordError, record_fs
+
+        try:
+            rate = record_fs(cols["t"])
+        except RecordError as exc:
+            _fail(f"{path}: {exc}; pass --fs")
     if not rate:
-        _fail(f"{path} does not say its sampling frequency: pass --fs")
+        _fail(f"{path} does not say its sampling frequency (no time column t): pass --fs")
     for name in (x, y) + ((speed_col,) if speed_col else ()):
         if name and name not in cols:
             _fail(f"{path} has no column {name!r} (columns: {', '.join(cols)})")

@@ -74,11 +74,13 @@ def flatten_poles(doc: Mapping, *, include_harmonics: bool = False, channel: str
     for w in doc["windows"]:
         if channel is not None and w.get("channel") != channel:
             continue
-        if ok_only and w.get("quality"):
+        if ok_only and (w.get("quality") or w.get("ok") is False):
             continue
         for p in w.get("poles", []):
             if not include_harmonics and p.get("harmonic", 0):
                 continue
+            if any(p.get(k) is None for k in ("f_hz", "zeta", "re", "im")):
+                continue  # `polewatch identify` writes non-finite numbers as null: nothing to draw
             q = dict(p)
             for k in ("speed_rpm", "t0", "t1", "channel"):
                 q.setdefault(k, w.get(k))

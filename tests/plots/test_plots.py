@@ -186,3 +186,16 @@ def test_class_regions_are_drawn_at_3_sigma_of_the_class_covariance(tmp_path):
                                  "-o", str(tmp_path / "c.svg")])
     assert r.exit_code == 0, r.output
     assert "healthy" in (tmp_path / "c.svg").read_text()
+
+
+def test_identify_output_conventions_nulls_and_not_ok_windows_are_left_out():
+    rng = np.random.default_rng(9)
+    doc = _doc(rng, n=3)
+    doc["windows"][0]["ok"] = False  # `polewatch identify` marks failed windows
+    doc["windows"][1]["poles"][0]["zeta"] = None  # non-finite numbers come as null
+    doc["windows"][2]["poles"][0]["cov_fz"] = [[None, None], [None, None]]
+    poles = flatten_poles(validate_pole_doc(doc))
+    assert len(poles) == 6 - 2  # window 0 dropped, the null pole dropped
+    fig = plot_pole_map([PoleGroup("all", poles, "#1f77b4")])
+    # the pole with a null covariance is drawn as a point without an ellipse
+    assert len(_ellipse_lines(fig.axes[1], "#1f77b4")) == len(poles) - 1
