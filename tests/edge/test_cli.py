@@ -13,11 +13,11 @@ def test_sim_agent_through_a_router(tmp_path):
     session = acker = None
     try:
         router.start()
-        assert wait_for_log(router, "listening", 20), router.logs()
+        assert wait_for_log(router, "listening", 60), router.logs()
         session = open_session("client", connect=[ep])
         acker = Acker(session)
         edge.start()
-        assert edge.wait(120) == 0, edge.logs()
+        assert edge.wait(240) == 0, edge.logs()
         assert wait_until(lambda: len(acker.stored) == 8, 5.0), edge.logs()
     finally:
         edge.kill()

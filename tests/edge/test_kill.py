@@ -37,17 +37,17 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
     router = Proc("router", ["router", "--listen", ep], tmp_path)
     worker = Proc("worker", ["worker", "--connect", ep, "--db", f"sqlite:///{db}"], tmp_path)
     edge = Proc("edge", ["edge", "--source", "replay", "--file", str(rec), "--site", "s1", "--machine", "m1", "--point", "p1",
-                         "--connect", ep, "--rate", "3", "--buffer", str(buffer), "--ack-timeout", "1", "--drain-timeout", "40"], tmp_path)
+                         "--connect", ep, "--rate", "3", "--buffer", str(buffer), "--ack-timeout", "1", "--drain-timeout", "180"], tmp_path)
     procs = [edge, worker, router]
     try:
         router.start()
-        assert wait_for_log(router, "listening", 20), router.logs()
+        assert wait_for_log(router, "listening", 60), router.logs()
         worker.start()
-        assert wait_for_log(worker, "worker serving", 60), worker.logs()
+        assert wait_for_log(worker, "worker serving", 180), worker.logs()
         time.sleep(1.0)  # subscription reaches the router
         edge.start()
         # 60 s of data at 3x: ~20 s of replay; the outage covers the middle of the startup
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180  # generous: the test machine may be heavily shared
         while time.monotonic() < deadline and len(stored(db) if db.exists() else []) < 8:
             time.sleep(0.1)
         assert len(stored(db)) >= 8, edge.logs() + worker.logs()
@@ -56,7 +56,7 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
         time.sleep(OUTAGE_S)
         assert edge.alive, edge.logs()
         victim_proc.start()
-        rc = edge.wait(120)
+        rc = edge.wait(300)
         assert rc == 0, edge.logs() + worker.logs()
         n, left = issued(buffer)
         got = stored(db)

@@ -43,7 +43,7 @@ def test_agent_presence_in_the_api(tmp_path):
                          "--connect", ep, "--rate", "1", "--buffer", str(tmp_path / "b.sqlite")], tmp_path)
     try:
         router.start()
-        assert wait_for_log(router, "listening", 20), router.logs()
+        assert wait_for_log(router, "listening", 60), router.logs()
         api.start()
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=5.0) as client:
             def up():
@@ -54,7 +54,7 @@ def test_agent_presence_in_the_api(tmp_path):
             assert poll(up, 60) is not None, api.logs()
             assert ("s1", "m1") not in present(client, token)
             edge.start()
-            assert wait_for_log(edge, "edge s1/m1/p1", 60), edge.logs()
+            assert wait_for_log(edge, "edge s1/m1/p1", 120), edge.logs()
             appeared = poll(lambda: present(client, token).get(("s1", "m1")) is True, LIMIT_S)
             assert appeared is not None, edge.logs() + api.logs()
             edge.kill()

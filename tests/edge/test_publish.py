@@ -107,3 +107,38 @@ def test_presence_token_follows_the_agent(zenoh_pair):
         t.join(10)
         sub.undeclare()
         agent.close()
+
+
+def test_damaged_recording_arrives_flagged(zenoh_pair, tmp_path):
+    """NaN, flatline, clipping and a lost keyphasor in one replayed file: each shows as a flag."""
+    from edge.sources.replay import ReplaySource, write_table
+
+    a, b = zenoh_pair
+    acker = Acker(b)
+    fs = 1024.0
+    data = startup_arrays(16.0, fs=fs, rpm1=3000.0, rest=0.0)
+    x, y, key = data["x"].copy(), data["y"].copy(), data["key"].copy()
+    sec = lambda s0, s1: slice(int(s0 * fs), int(s1 * fs))
+    x[sec(5, 6)][::50] = np.nan
+    y[sec(7, 8)] = 1e-3
+    x[sec(9, 10)] = np.clip(x[sec(9, 10)], None, 1e-3 + 10e-6)
+    key[sec(11, 13)] = 0.0
+    path = write_table(tmp_path / "damaged.parquet", {"x": x, "y": y, "key": key}, fs)
+    cfg = AgentConfig(site="s1", machine="m1", point="p1", rate=0, ack_timeout=0.5, drain_timeout=15, keyphasor={"min_rpm": 300})
+    agent = Agent(ReplaySource(path), a, cfg, Buffer())
+    try:
+        wait_until(lambda: False, 0.3)
+        res = agent.run()
+    finally:
+        agent.close()
+        acker.close()
+    assert res.unacked == 0
+    flags = {h.t0_ns: set(h.quality) for h, _ in acker.stored.values()}
+    t0 = min(flags)
+    at = lambda s: flags[t0 + int(round(int(s * fs) // 512 * 512 / fs * 1e9))]
+    assert at(3.0) == set()
+    assert Quality.nan in at(5.5)
+    assert Quality.flatline in at(7.5)
+    assert Quality.clipping in at(9.5)
+    assert Quality.no_keyphasor in at(12.5)
+    assert at(15.0) == set()

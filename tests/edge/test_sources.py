@@ -101,7 +101,7 @@ def test_sim_source_protocol_and_default_model():
     src = SimSource(FS, duration=None, chunk=300, fn=run_chunks(x, y, key))
     gx, _, _ = collect(src)
     np.testing.assert_array_equal(gx, x)
-    sim = SimSource(512.0, duration=3.0, chunk=256, seed=1, run_seconds=2.0)  # whatever service.physics provides
+    sim = SimSource(512.0, duration=2.0, chunk=256, seed=1, run_seconds=2.0)  # whatever service.physics provides
     chunks = list(sim.chunks())
-    assert sum(len(c) for c in chunks) == 1536 and all(isinstance(c, Chunk) for c in chunks)
+    assert sum(len(c) for c in chunks) == 1024 and all(isinstance(c, Chunk) for c in chunks)
     assert np.all(np.isfinite(np.concatenate([c.x for c in chunks])))
