@@ -182,3 +182,20 @@ def test_operator_acknowledges_with_the_button(page_for, server, tokens, store):
     a = _get(server, tokens["viewer"], f"/alarms/{alarm_id}")
     assert a["state"] == "ack" and a["acked_by"] == "operator-user"
     shot(page, "alarm-operator-acked")
+
+
+def test_operator_shelves_with_the_button(page_for, server, tokens, store):
+    alarm_id = store.get("alarm_id") or _raise_alarm(server, tokens, store)
+    page = page_for("operator")
+    row = f"#fleet-alarms tr.alarm-row[data-alarm-id='{alarm_id}']"
+    page.wait_for_selector(f"{row} .shelve-btn", timeout=5000)
+    page.select_option(f"{row} select.shelve-for", "3600")
+    page.click(f"{row} .shelve-btn")
+    page.wait_for_selector(row, state="detached", timeout=5000)  # shelved alarms leave the active list
+    a = _get(server, tokens["viewer"], f"/alarms/{alarm_id}")
+    assert a["state"] == "shelved"
+    from datetime import datetime as dt
+
+    left = (dt.fromisoformat(a["shelved_until"].replace("Z", "+00:00")) - datetime.now(timezone.utc)).total_seconds()
+    assert 3500 < left <= 3600
+    shot(page, "alarm-operator-shelved")
