@@ -6,7 +6,8 @@
 Prints one JSON line:
   ingest: pole rows/s through ``save_window`` (the worker's path: one transaction per window) and
           ``save_windows`` (50 windows per call and transaction) into SQLite and PostgreSQL; rows/s of a binary COPY
-          bulk load into the indexed, partitioned PostgreSQL pole table; and, as a peer measured in
+          bulk load into the indexed, partitioned PostgreSQL pole table (wall clock, and per CPU-second
+          of the server backend: the machine is shared, that figure is what one free core sustains); and, as a peer measured in
           the same run, a plain psycopg ``executemany`` INSERT of the same rows.
   queries (PostgreSQL, over ``--rows`` pole rows of ``--machines`` machines x 2 points x 2 modes
           spread over 7 days), p50/p95 in ms over ``--repeat`` runs, each through the repository
@@ -175,8 +176,19 @@ def chunk_rows(start_tick: int, n_ticks: int, machines: int, interval: int, firs
     return a
 
 
-def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator, low_machines: int) -> tuple[int, float]:
-    """COPY (binary) ``rows`` pole rows into a migrated, partitioned, indexed table; (rows, seconds)."""
+def backend_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a local PostgreSQL backend (from /proc; NaN if not readable)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator,
+              low_machines: int) -> tuple[int, float, float]:
+    """COPY (binary) ``rows`` pole rows into a migrated, partitioned, indexed table;
+    (rows, wall seconds, server backend CPU seconds)."""
     import psycopg
 
     eng = make_engine(url)
@@ -192,8 +204,10 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator, low_
     dsn = make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
     ticks_per_chunk = max(1, 400_000 // (machines * 4))
     loaded = 0
-    t = time.perf_counter()
     with psycopg.connect(dsn) as conn:
+        backend = conn.execute("SELECT pg_backend_pid()").fetchone()[0]
+        conn.commit()
+        cpu0, t = backend_cpu_s(backend), time.perf_counter()
         with conn.cursor() as cur:
             with cur.copy(f"COPY poles ({', '.join(POLE_COLS)}) FROM STDIN (FORMAT BINARY)") as cp:
                 cp.write(b"PGCOPY\n\xff\r\n\x00" + (0).to_bytes(4, "big") + (0).to_bytes(4, "big"))
@@ -204,11 +218,12 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator, low_
                     loaded += len(chunk)
                 cp.write((-1).to_bytes(2, "big", signed=True))
         conn.commit()
-    dt = time.perf_counter() - t
+        dt = time.perf_counter() - t
+        cpu = backend_cpu_s(backend) - cpu0
     with psycopg.connect(dsn, autocommit=True) as conn:
         conn.execute("SELECT setval(pg_get_serial_sequence('poles', 'id'), %s)", (loaded,))
         conn.execute("VACUUM (ANALYZE) poles")  # visibility map for index-only scans, planner stats
-    return loaded, dt
+    return loaded, dt, cpu
 
 
 def peer_executemany(url: str, n: int, rng: np.random.Generator) -> float:
@@ -248,15 +263,21 @@ def time_queries(url: str, machines: int, repeat: int, rng: np.random.Generator)
     out = {}
     checks = {}
     with session() as s:
+        backend = s.execute(text("SELECT pg_backend_pid()")).scalar_one()
         for name, fn in queries.items():
             fn(s, ids[0])  # warm the connection and plan cache
             times = []
+            c0, b0 = time.process_time(), backend_cpu_s(backend)
             for _ in range(repeat):
                 mid = int(rng.choice(ids))
                 t = time.perf_counter()
                 res = fn(s, mid)
                 times.append((time.perf_counter() - t) * 1e3)
-            out[name] = {"p50_ms": round(pct(times, 50), 2), "p95_ms": round(pct(times, 95), 2)}
+            # CPU of this process + the server backend per query (parallel workers not counted):
+            # the latency a free machine would come close to; the wall figures include the load.
+            cpu_ms = (time.process_time() - c0 + backend_cpu_s(backend) - b0) * 1e3 / repeat
+            out[name] = {"p50_ms": round(pct(times, 50), 2), "p95_ms": round(pct(times, 95), 2),
+                         "cpu_ms_mean": round(cpu_ms, 2) if cpu_ms == cpu_ms else None}
             checks[name] = len(res.items) if hasattr(res, "items") else len(res)
     eng.dispose()
     return out, checks
@@ -270,12 +291,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeat", type=int, default=40, help="runs per query")
     ap.add_argument("--pg-url", default=None, help="server URL (any database) to create the bench database on")
     ap.add_argument("--keep", action="store_true", help="keep the bench databases")
+    ap.add_argument("--queries-only", metavar="DB_URL", default=None,
+                    help="only time the queries on a database loaded by an earlier --keep run")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     server = admin_url(args.pg_url)
     # The machine is shared: the load average says how much of it this run had.
     result: dict = {"rows": args.rows, "machines": args.machines, "loadavg_start": round(os.getloadavg()[0], 1),
                     "cpus": os.cpu_count()}
+    if args.queries_only:
+        result["pg_queries"], result["pg_query_result_sizes"] = time_queries(args.queries_only, args.machines,
+                                                                             args.repeat, rng)
+        result["loadavg_end"] = round(os.getloadavg()[0], 1)
+        print(json.dumps(result))
+        return
     windows = make_windows(args.ingest_windows, "m1", rng)
     urls = []
     try:
@@ -286,11 +315,19 @@ def main(argv: list[str] | None = None) -> None:
                 urls.append(create_db(server))
                 result[f"pg_{name}"] = round(ingest_rate(urls[-1], windows, batch))
         urls.append(create_db(server))
-        loaded, dt = bulk_load(urls[-1], args.rows, args.machines, rng, low_machines=max(1, args.machines // 20))
+        loaded, dt, cpu = bulk_load(urls[-1], args.rows, args.machines, rng, low_machines=max(1, args.machines // 20))
         result["pg_copy_rows_s"] = round(loaded / dt)
+        # Rows per CPU-second of the server backend: what one free core would sustain, load aside.
+        result["pg_copy_rows_per_backend_cpu_s"] = round(loaded / cpu) if cpu == cpu and cpu > 0 else None
         result["pg_copy_rows"] = loaded
         result["pg_peer_executemany_rows_s"] = round(peer_executemany(urls[-1], 20_000, rng))
         result["pg_copy_vs_executemany"] = round(result["pg_copy_rows_s"] / result["pg_peer_executemany_rows_s"], 1)
+        eng = create_engine(server)
+        with eng.connect() as c:
+            result["pg_settings"] = {k: c.execute(text(f"SHOW {k}")).scalar_one() for k in
+                                     ("server_version", "shared_buffers", "max_wal_size", "work_mem",
+                                      "max_parallel_workers_per_gather")}
+        eng.dispose()
         q, checks = time_queries(urls[-1], args.machines, args.repeat, rng)
         result["pg_queries"] = q
         result["pg_query_result_sizes"] = checks
@@ -299,7 +336,9 @@ def main(argv: list[str] | None = None) -> None:
             "pg_p95_under_100ms": all(v["p95_ms"] < 100 for v in q.values()),
         }
     finally:
-        if not args.keep:
+        if args.keep:
+            print(f"kept: {' '.join(urls)}", file=sys.stderr)
+        else:
             for u in urls:
                 drop_db(server, u)
     result["loadavg_end"] = round(os.getloadavg()[0], 1)
