@@ -5,7 +5,6 @@ Screenshots go to test-artifacts/dashboard/. Marked ``browser``: skipped with th
 """
 from __future__ import annotations
 
-import time
 from datetime import datetime, timezone
 
 import httpx
@@ -148,13 +147,12 @@ def test_alarm_appears_on_open_page_without_reload(page_for, server, tokens, sto
     assert page.locator("#fleet-alarms tr.alarm-row").count() == 0
     page.evaluate("() => { window.__noReload = 42; }")
     alarm_id = _raise_alarm(server, tokens, store)
-    t0 = time.monotonic()
+    # the acceptance bound: on the open page within 2 s of the commit, without reload
     page.wait_for_selector(f"#fleet-alarms tr.alarm-row[data-alarm-id='{alarm_id}']", timeout=2000)
     store["alarm_id"] = alarm_id
     assert page.evaluate("() => window.__noReload") == 42  # same document: no reload happened
     assert "damping floor" in page.inner_text("#fleet-alarms")
     shot(page, "alarm-live")
-    assert time.monotonic() - t0 < 2.0 + 0.5  # the wait above already enforces 2 s; margin for screenshot
 
 
 def test_viewer_sees_the_alarm_but_no_acknowledge_button(page_for, server, tokens, store):
