@@ -24,6 +24,7 @@ def register(app: typer.Typer) -> None:
 
         def ready(info: dict) -> None:
             typer.echo(f"PoleWatch demo running (Ctrl-C to stop{'' if duration is None else f', or after {duration:g} s'})")
+            typer.echo(f"  dashboard  {info['api']}/   (log in with the token below)")
             typer.echo(f"  API        {info['api']}/api/v1/machines   (OpenAPI: {info['api']}/docs)")
             typer.echo(f"  health     {info['api']}/healthz")
             typer.echo(f"  token      {info['token']}")
