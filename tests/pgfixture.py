@@ -28,12 +28,14 @@ import os
 import shutil
 import socket
 import tempfile
+import time
 import uuid
 from collections.abc import Iterator
 
 import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import OperationalError
 
 ENV = "POLEWATCH_TEST_PG_URL"
 
@@ -56,19 +58,33 @@ def _admin(url: str):  # noqa: ANN202
     return create_engine(url, isolation_level="AUTOCOMMIT", pool_pre_ping=True)
 
 
+def _admin_sql(url: str, sql: str, wait_s: float = 30.0) -> None:
+    """Run one admin statement, retrying while the server restarts (a shared server may be
+    restarted by someone else's test; a restart takes a few seconds)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        eng = _admin(url)
+        try:
+            with eng.connect() as c:
+                c.execute(text(sql))
+            return
+        except OperationalError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
+        finally:
+            eng.dispose()
+
+
 @pytest.fixture(scope="session")
 def pg_server_url() -> Iterator[str]:
     """URL of a reachable PostgreSQL server (any existing database on it, used for admin work)."""
     url = os.environ.get(ENV)
     if url:
-        eng = _admin(url)
         try:
-            with eng.connect() as c:
-                c.execute(text("SELECT 1"))
+            _admin_sql(url, "SELECT 1")
         except Exception as exc:  # noqa: BLE001
             pytest.fail(f"{ENV}={url} is set but PostgreSQL is not reachable: {exc}")
-        finally:
-            eng.dispose()
         yield url
         return
     pg_ctl = _find_pg_ctl()
@@ -98,23 +114,12 @@ def pg_server_url() -> Iterator[str]:
 def create_database(server_url: str, prefix: str = "pw_test", template: str | None = None) -> str:
     """Create a uniquely named database on the server (empty, or a copy of ``template``); its URL."""
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
-    eng = _admin(server_url)
-    try:
-        with eng.connect() as c:
-            c.execute(text(f'CREATE DATABASE "{name}"' + (f' TEMPLATE "{template}"' if template else "")))
-    finally:
-        eng.dispose()
+    _admin_sql(server_url, f'CREATE DATABASE "{name}"' + (f' TEMPLATE "{template}"' if template else ""))
     return make_url(server_url).set(database=name).render_as_string(hide_password=False)
 
 
 def drop_database(server_url: str, db_url: str) -> None:
-    name = make_url(db_url).database
-    eng = _admin(server_url)
-    try:
-        with eng.connect() as c:
-            c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-    finally:
-        eng.dispose()
+    _admin_sql(server_url, f'DROP DATABASE IF EXISTS "{make_url(db_url).database}" WITH (FORCE)')
 
 
 @pytest.fixture
@@ -157,13 +162,9 @@ def fresh_pg_schema(pg_server_url: str) -> Iterator[str]:
     after the test. Lighter than a database per test on a shared server: DROP DATABASE forces a
     checkpoint, DROP SCHEMA does not."""
     name = f"pw_test_{uuid.uuid4().hex[:12]}"
-    eng = _admin(pg_server_url)
+    _admin_sql(pg_server_url, f'CREATE SCHEMA "{name}"')
     try:
-        with eng.connect() as c:
-            c.execute(text(f'CREATE SCHEMA "{name}"'))
         url = make_url(pg_server_url).update_query_dict({"options": f"-csearch_path={name}"})
         yield url.render_as_string(hide_password=False)
     finally:
-        with eng.connect() as c:
-            c.execute(text(f'DROP SCHEMA IF EXISTS "{name}" CASCADE'))
-        eng.dispose()
+        _admin_sql(pg_server_url, f'DROP SCHEMA IF EXISTS "{name}" CASCADE')
