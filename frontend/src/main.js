@@ -49,6 +49,7 @@ async function login(token) {
   document.body.dataset.role = state.me.role;
   $("#logout").hidden = false;
   $("#login-view").hidden = true;
+  $("#events-view").hidden = false;
   openStream();
 }
 
@@ -57,6 +58,7 @@ function showLogin(msg) {
   $("#login-view").hidden = false;
   $("#fleet-view").hidden = true;
   $("#machine-view").hidden = true;
+  $("#events-view").hidden = true;
   $("#who").textContent = "";
   $("#logout").hidden = true;
   $("#login-error").textContent = msg || "";
@@ -74,6 +76,7 @@ function openStream() {
     let data = null;
     try { data = JSON.parse(ev.data); } catch (_) { return; }
     toast(data);
+    logEvent(data);
     refreshCurrent();
   };
   for (const name of ["message", "alarm", "alarm_event"]) es.addEventListener(name, onEvent);
@@ -84,6 +87,21 @@ function openStream() {
 function closeStream() {
   if (state.stream) state.stream.close();
   state.stream = null;
+}
+
+// Events received on this page, newest first (the audit trail itself is /api/v1/alarms/events).
+const EVENT_LOG_MAX = 50;
+function logEvent(ev) {
+  const tbody = $("#events tbody");
+  tbody.prepend(el("tr", { class: `event-row ${ev.level || ""}`, dataset: { eventId: ev.id, alarmId: ev.alarm_id } },
+    el("td", {}, fmtTime(ev.t)),
+    el("td", {}, `${ev.site ?? ""}/${ev.machine ?? ""}`),
+    el("td", {}, ev.event),
+    el("td", {}, `${ev.from_state} → ${ev.to_state}`),
+    el("td", {}, ev.user || ""),
+    el("td", {}, ev.message || "")));
+  while (tbody.children.length > EVENT_LOG_MAX) tbody.lastChild.remove();
+  $("#events").classList.remove("empty");
 }
 
 function toast(ev) {

@@ -152,6 +152,8 @@ def test_alarm_appears_on_open_page_without_reload(page_for, server, tokens, sto
     store["alarm_id"] = alarm_id
     assert page.evaluate("() => window.__noReload") == 42  # same document: no reload happened
     assert "damping floor" in page.inner_text("#fleet-alarms")
+    # the event itself is logged on the page as it arrives
+    page.wait_for_selector(f"#events tr.event-row[data-alarm-id='{alarm_id}']", timeout=2000)
     shot(page, "alarm-live")
 
 
