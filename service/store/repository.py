@@ -134,6 +134,8 @@ def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFra
 def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[PoleFrame]]]) -> list[bool]:
     """Store many windows in a few statements (a backlog, a replay burst); one bool per item, as
     :func:`save_window`. A (point, seq) repeated inside ``items`` is stored once, the first time."""
+    if not items:
+        return []
     for header, frames in items:
         _check_frames(header, frames)
     ids: dict[tuple[str, str, str], tuple[int, int, int]] = {}
@@ -167,6 +169,7 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
     # round trips); RETURNING yields only the rows ON CONFLICT let in.
     stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
                    .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
+    values.sort(key=lambda v: (v["point_id"], v["seq"]))  # one lock order for all writers: no deadlocks
     new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
     result = [False] * len(items)
     rows: list[dict] = []

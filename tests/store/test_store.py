@@ -333,3 +333,8 @@ def test_save_windows_batch_matches_one_by_one(Session):
             (1, 1, 3), (1, 2, 3), (2, 1, 3), (2, 2, 3)]
         run = s.scalars(select(m.Run)).one()
         assert (run.t_start_ns, run.t_end_ns) == (T0, T0 + 6 * DT)
+
+
+def test_save_windows_of_nothing(Session):
+    with Session() as s:
+        assert repo.save_windows(s, []) == []
