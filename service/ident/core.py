@@ -122,6 +122,15 @@ def _screen(y: np.ndarray, finite=None, span=None, scale=None) -> tuple[np.ndarr
     return finite & ~flat, reasons
 
 
+def _rotating(angle: np.ndarray) -> bool:
+    """True when the angle advances by at least a quarter turn over the window."""
+    idx = np.flatnonzero(np.isfinite(angle))
+    if idx.size < 2:
+        return False
+    ua = np.unwrap(angle[idx])
+    return bool(abs(ua[-1] - ua[0]) >= np.pi / 2)
+
+
 def _speed_rpm(angle: np.ndarray | None, fs: float) -> float:
     """Mean speed [rpm] over the window; the angle may be cumulative or wrapped to 2 pi."""
     if angle is None:
@@ -206,6 +215,9 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
 
     row_ok = None
     n_exo = st.ewls.n_exo
+    speed = _speed_rpm(angle, fs)
+    if angle is not None and not _rotating(angle):
+        angle = None   # a stopped shaft (the edge sends angle 0): no harmonic regressors this window
     if cfg.harmonics > 0 and angle is not None:
         a_ok = np.isfinite(angle)
         row_ok = a_ok if not a_ok.all() else None
@@ -218,7 +230,6 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
             x[:, 0] = 1.0
     good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
     st.windows += 1
-    speed = _speed_rpm(angle, fs)
 
     if cfg.order == "auto":
         from service.ident.order import select_order

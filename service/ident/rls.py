@@ -263,7 +263,8 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
 
     Channels whose normal matrix is singular or ill-conditioned (``rcond`` on the diagonally scaled
     matrix), or that have too few rows (fewer than ``min_rows``, default ``2 n``), come back with
-    ``ok = False`` and a reason; their theta/cov are nan.
+    ``ok = False`` and a reason; their theta/cov are nan. Exogenous columns that are identically
+    zero in the statistics (never excited) are dropped: coefficient 0, zero variance.
     """
     q = state.p if order is None else int(order)
     if not 0 <= q <= state.p:
@@ -280,7 +281,19 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
     min_rows = 2 * n + 1 if min_rows is None else min_rows
     reason: list = [None] * C
     ok = np.ones(C, bool)
-    short = state.rows < max(min_rows, n + 1)
+    # exogenous columns that were never excited (all-zero: harmonics requested but no angle seen
+    # yet) are left out of the model: coefficient 0, no variance, no degree of freedom used
+    diag = np.einsum("cii->ci", A).real
+    inact = np.zeros((C, n), bool)
+    inact[:, q:] = diag[:, q:] == 0
+    n_inact = inact.sum(axis=1)
+    if n_inact.any():
+        pair = inact[:, :, None] | inact[:, None, :]
+        eye_n = np.broadcast_to(np.eye(n, dtype=bool), (C, n, n))
+        A = np.where(pair, eye_n, A)
+        A2 = np.where(pair, eye_n, A2)
+        b = np.where(inact, 0, b)
+    short = state.rows < np.maximum(min_rows, n - n_inact + 1)
     d = np.sqrt(np.abs(np.einsum("cii->ci", A).real))
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_d = np.where(d > 0, 1.0 / d, 0.0)
@@ -310,14 +323,17 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
     else:
         sand = Ainv @ A2 @ Ainv
         tr = np.einsum("cij,cji->c", Ainv, A2).real
-    dof = state.sw - tr
+    dof = state.sw - (tr - n_inact)
     with np.errstate(divide="ignore", invalid="ignore"):
         sigma2 = np.where(dof > 0, np.maximum(ssr, 0.0) / dof, np.nan)
     cov = sigma2[:, None, None] * sand
+    if n_inact.any():
+        cov = np.where(inact[:, :, None] | inact[:, None, :], 0.0, cov)
     nodof = ~(dof > 0)
     for c in np.flatnonzero(~ok | nodof):
         if short[c]:
-            reason[c] = f"too few samples: {int(state.rows[c])} regression rows, need >= {max(min_rows, n + 1)}"
+            reason[c] = (f"too few samples: {int(state.rows[c])} regression rows, "
+                         f"need >= {max(min_rows, n - int(n_inact[c]) + 1)}")
         elif singular[c]:
             reason[c] = "singular regressors (constant or degenerate signal)"
         elif not np.isfinite(syy[c]):

@@ -81,9 +81,29 @@ def test_nan_angle_rows_are_skipped():
     assert est[0].ok and abs(est[0].poles[0].f_hz - 44) < 1.5
 
 
-def test_harmonics_without_angle_is_flagged_not_crash():
-    est, _ = identify_window(ar2(np.random.default_rng(5), (2, 512)), FS, config=IdentConfig(harmonics=2))
-    assert not any(e.ok for e in est) and "singular" in est[0].reason
+def test_harmonics_without_angle_fall_back_to_plain_ar():
+    """Harmonics configured but no angle (or a stopped shaft, angle 0): the never-excited harmonic
+    columns drop out and the window is a plain AR estimate, identical to one without harmonics."""
+    y = ar2(np.random.default_rng(5), (2, 512))
+    plain, _ = identify_window(y, FS, config=IdentConfig(harmonics=0))
+    for ang in (None, np.zeros(512)):
+        est, st = identify_window(y, FS, angle=ang, config=IdentConfig(harmonics=2))
+        assert all(e.ok for e in est)
+        for a, b in zip(est, plain):
+            assert a.poles[0].f_hz == pytest.approx(b.poles[0].f_hz, rel=1e-10)
+            assert a.poles[0].f_sd == pytest.approx(b.poles[0].f_sd, rel=1e-10)
+            assert np.all(a.theta[3:] == 0)
+    assert est[0].speed_rpm == 0.0
+
+
+def test_collinear_regressors_flagged():
+    """A window whose lags are exactly collinear with the intercept (a pure ramp) is singular."""
+    from service.ident import rls
+
+    st = rls.new_state(1, 2, 1, 1.0)
+    rls.update(st, np.arange(100.0)[None], np.ones((100, 1)))
+    sol = rls.solve(st)
+    assert not sol.ok[0] and "singular" in sol.reason[0]
 
 
 def test_non_uniform_time(tmp_path):

@@ -116,3 +116,20 @@ def test_harmonic_order():
     assert harmonic_order(50.2, 0.1, 25.0) == 2
     assert harmonic_order(44.0, 0.5, 25.0) == 0
     assert harmonic_order(25.0, 0.1, float("nan")) == 0
+
+
+def test_measurement_noise_bias_and_over_ordering():
+    """20 dB of white measurement noise biases the AR(2) damping upward (0.05 -> ~0.13, design.md
+    section 2); order="auto" over-orders, and its stable pole has the true damping back."""
+    from .simdata import ar2
+
+    rng = np.random.default_rng(0)
+    y = ar2(rng, (4, 8192))
+    y = y + 0.1 * y.std() * rng.standard_normal(y.shape)
+    ar2_est, _ = identify_window(y, FS, config=IdentConfig(order=2))
+    auto, _ = identify_window(y, FS, config=IdentConfig(order="auto", max_order=16))
+    for a, b in zip(ar2_est, auto):
+        assert a.poles[0].zeta > 0.1
+        assert b.order > 2
+        [p] = [p for p, s in zip(b.poles, b.stable) if s]
+        assert abs(p.f_hz - 44.0) < 0.6 and abs(p.zeta - 0.05) < 0.01
