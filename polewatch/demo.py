@@ -16,8 +16,15 @@ import numpy as np
 
 log = logging.getLogger("polewatch.demo")
 
-# Three small machines whose first modes differ, so the pole map shows three clusters.
-DEMO_MACHINES = (("fan-1", 44.0), ("pump-2", 42.7), ("mill-3", 38.0))
+# Three machines built like the seed's rig A; the third has a loose bearing housing, so its first
+# mode sits lower and softer than the others' and the healthy-region rule flags it.
+# (name, FE-model faults, Jeffcott natural frequency [Hz] for the light-weight model)
+DEMO_MACHINES = (
+    ("fan-1", (), 44.0),
+    ("pump-2", ("support_anisotropy:ratio=1.06",), 42.7),
+    ("mill-3", ("looseness",), 38.0),
+)
+POINT = "brg-right"
 
 
 @dataclass
@@ -33,6 +40,7 @@ class DemoConfig:
     window: int = 512
     seed: int = 1
     api: bool = True
+    model: str = "fe"  # "fe": FE rotor of rig seed-a (service.physics); "jeffcott": disk on a shaft
 
 
 @dataclass
@@ -43,6 +51,12 @@ class DemoSummary:
     alarms_raised: int = 0
     malformed: int = 0
     per_machine: dict = field(default_factory=dict)
+
+
+def _issued(counters: dict) -> int:
+    """Distinct windows an agent gave a seq (resends not counted)."""
+    agent = counters.get("agent")
+    return 0 if agent is None or agent.last_seq is None else agent.last_seq - agent.first_seq + 1
 
 
 def _count(session_factory, model) -> int:
@@ -63,8 +77,11 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     stop = stop or threading.Event()
     cfg.var_dir.mkdir(parents=True, exist_ok=True)
     db_file = cfg.var_dir / "demo.db"
-    for suffix in ("", "-wal", "-shm"):  # the demo starts from an empty store each run
+    # the demo starts from an empty store each run, and so do its edge buffers (their seqs)
+    for suffix in ("", "-wal", "-shm"):
         Path(f"{db_file}{suffix}").unlink(missing_ok=True)
+    for old in (cfg.var_dir / "edge").glob(f"{cfg.site}-*.sqlite*"):
+        old.unlink()
     db_url = f"sqlite:///{db_file}"
     engine = make_engine(db_url)
     init_db(engine)
@@ -79,9 +96,11 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
         server, token = _start_api(cfg, db_url, endpoint, sf)
 
     agents: list[tuple[str, threading.Thread, dict]] = []
-    for i, (name, f_n) in enumerate(DEMO_MACHINES[: cfg.machines]):
+    if cfg.model not in ("fe", "jeffcott"):
+        raise ValueError(f"demo model must be 'fe' or 'jeffcott', not {cfg.model!r}")
+    for i, (name, faults, f_n) in enumerate(DEMO_MACHINES[: cfg.machines]):
         counters: dict = {}
-        args = (cfg, name, f_n, cfg.seed + i, endpoint, stop, counters)
+        args = (cfg, name, faults, f_n, cfg.seed + i, endpoint, stop, counters)
         th = threading.Thread(target=_sim_agent, args=args, name=f"edge-{name}", daemon=True)
         th.start()
         agents.append((name, th, counters))
@@ -100,12 +119,12 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
             th.join(15)
         worker.wait_idle(30)
         summary = DemoSummary(
-            windows_published=sum(c.get("published", 0) for _, _, c in agents),
+            windows_published=sum(_issued(c) for _, _, c in agents),
             windows_stored=_count(sf, models.Window),
             poles_stored=_count(sf, models.Pole),
             alarms_raised=worker.stats.alarms,
             malformed=worker.stats.malformed,
-            per_machine={name: c.get("published", 0) for name, _, c in agents},
+            per_machine={name: _issued(c) for name, _, c in agents},
         )
         worker.stop()
         if server is not None:
@@ -138,44 +157,36 @@ def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
     return server, token
 
 
-def _sim_agent(cfg: DemoConfig, machine: str, f_n: float, seed: int, endpoint: str, stop: threading.Event, counters: dict) -> None:
-    """Skeleton edge agent: Jeffcott rotor -> windows -> Zenoh (BLOCK), paced by ``speedup``."""
-    import zenoh
+def _rotor(cfg: DemoConfig, faults: tuple[str, ...], f_n: float, seed: int):
+    """The simulated machine: startup 0 -> 7000 rpm in 140 s, hold 20 s, coastdown, rest 10 s, repeated."""
+    if cfg.model == "jeffcott":
+        from service.physics.jeffcott import Jeffcott, JeffcottStream, cycle_speed
 
-    from schemas import keys
+        return JeffcottStream(Jeffcott(f_n=f_n), cfg.fs, speed=cycle_speed, seed=seed)
+    from service.physics import RotorStream, SpeedProfile
+
+    return RotorStream("seed-a", SpeedProfile.cycle(rpm_max=7000.0, ramp=140.0, hold=20.0, rest=10.0), cfg.fs,
+                       faults=list(faults), seed=seed)
+
+
+def _sim_agent(cfg: DemoConfig, machine: str, faults: tuple[str, ...], f_n: float, seed: int, endpoint: str,
+               stop: threading.Event, counters: dict) -> None:
+    """One edge agent: simulated rotor -> keyphasor, capture, windows -> Zenoh, store-and-forward."""
+    from edge.agent import Agent, AgentConfig
+    from edge.buffer import Buffer
+    from edge.sources.sim import SimSource
     from schemas.bus import open_session
-    from schemas.wire import TransientState, WindowHeader, encode_window
-    from service.physics.jeffcott import Jeffcott, JeffcottStream
 
-    stream = JeffcottStream(Jeffcott(f_n=f_n), cfg.fs, seed=seed)
+    rotor = _rotor(cfg, faults, f_n, seed)
+    source = SimSource(cfg.fs, chunk=cfg.window // 2, fn=rotor.next)
+    buffer = Buffer(cfg.var_dir / "edge" / f"{cfg.site}-{machine}.sqlite")
     zs = open_session("peer", connect=[endpoint])
+    agent = Agent(source, zs, AgentConfig(site=cfg.site, machine=machine, point=POINT, size=cfg.window,
+                                          rate=cfg.speedup, drain_timeout=20.0), buffer)
     try:
-        token = zs.liveliness().declare_token(keys.alive_key(cfg.site, machine))
-        pub = zs.declare_publisher(keys.window_key(cfg.site, machine, "brg-right"),
-                                   congestion_control=zenoh.CongestionControl.BLOCK)
-        t_start = time.time_ns()
-        wall0 = time.monotonic()
-        seq = 0
-        while not stop.is_set():
-            chunk = stream.next(cfg.window)
-            rpm = chunk["speed_rpm"]
-            state = TransientState.startup if rpm[-1] > rpm[0] + 1 else (
-                TransientState.coastdown if rpm[-1] < rpm[0] - 1 else
-                (TransientState.steady if rpm.mean() > 1 else TransientState.stopped))
-            header = WindowHeader(
-                site=cfg.site, machine=machine, point="brg-right", seq=seq,
-                t0_ns=t_start + int(chunk["t"][0] * 1e9), fs=cfg.fs, n=cfg.window,
-                channels=["x", "y", "angle"], units=["m", "m", "rad"],
-                speed_rpm=float(rpm.mean()), state=state,
-            )
-            pub.put(encode_window(header, np.vstack([chunk["x"], chunk["y"], chunk["angle"]])))
-            seq += 1
-            counters["published"] = seq
-            # pace simulated time against the wall clock
-            lag = stream.t / cfg.speedup - (time.monotonic() - wall0)
-            if lag > 0:
-                stop.wait(lag)
-        token.undeclare()
-        pub.undeclare()
+        counters["agent"] = agent
+        agent.run(stop)
     finally:
+        agent.close()
+        buffer.close()
         zs.close()

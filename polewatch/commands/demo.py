@@ -16,6 +16,7 @@ def register(app: typer.Typer) -> None:
         machines: int = typer.Option(3, min=1, max=3, help="simulated machines"),
         port: int = typer.Option(8000, help="API port on 127.0.0.1"),
         var: Path = typer.Option(Path("var"), help="folder for the SQLite file"),
+        model: str = typer.Option("fe", help="simulated rotor: fe (FE model of the seed rig) or jeffcott"),
     ) -> None:
         """Simulated machines -> Zenoh -> RLS worker -> SQLite -> API on http://127.0.0.1:PORT."""
         from polewatch.demo import DemoConfig, run_demo
@@ -31,7 +32,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"  try        curl -H 'Authorization: Bearer {info['token']}' {info['api']}/api/v1/machines")
             typer.echo(f"  zenoh      {info['zenoh']}   store {info['db']}")
 
-        cfg = DemoConfig(duration=duration, speedup=speedup, machines=machines, port=port, var_dir=var)
+        cfg = DemoConfig(duration=duration, speedup=speedup, machines=machines, port=port, var_dir=var, model=model)
         summary = run_demo(cfg, on_ready=ready)
         typer.echo("summary " + json.dumps(summary.__dict__))
         if summary.windows_published != summary.windows_stored:
