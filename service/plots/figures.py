@@ -150,7 +150,9 @@ def model_campbell(rig: str, rpm_max: float = RPM_MAX, n_speeds: int = 36, f_max
     and backward whirl modes below ``f_max`` [Hz]."""
     from service.physics import campbell
 
-    cb = campbell(rig, rpm_max=rpm_max, n_speeds=n_speeds, n_modes=8)
+    # start just above standstill: at 0 rpm forward and backward whirl are degenerate and the
+    # whirl direction of a mode is not defined
+    cb = campbell(rig, np.linspace(rpm_max / n_speeds, rpm_max, n_speeds), n_modes=8)
     curves, labels = [], []
     for whirl, tag in (("forward", "FW"), ("backward", "BW")):
         for k in range(4):
