@@ -99,13 +99,16 @@ def pg_server_url() -> Iterator[str]:
     ex = PostgreSQLExecutor(executable=pg_ctl, host="127.0.0.1", port=port, datadir=os.path.join(tmp, "data"),
                             unixsocketdir=tmp, logfile=os.path.join(tmp, "pg.log"), startparams="-w",
                             dbname="postgres", user="postgres")
+    url = f"postgresql+psycopg://postgres@127.0.0.1:{port}/postgres"
     try:
         ex.start()
+        _admin_sql(url, "SELECT 1")  # start() can return while the server is still starting up
     except Exception as exc:  # noqa: BLE001
+        ex.stop()
         shutil.rmtree(tmp, ignore_errors=True)
         pytest.skip(f"PostgreSQL tests skipped: could not start a throwaway server with {pg_ctl}: {exc}")
     try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:{port}/postgres"
+        yield url
     finally:
         ex.stop()
         shutil.rmtree(tmp, ignore_errors=True)
