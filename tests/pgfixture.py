@@ -104,7 +104,10 @@ def pg_server_url() -> Iterator[str]:
         ex.start()
         _admin_sql(url, "SELECT 1")  # start() can return while the server is still starting up
     except Exception as exc:  # noqa: BLE001
-        ex.stop()
+        try:
+            ex.stop()
+        except Exception:  # noqa: BLE001, S110  (it may never have started)
+            pass
         shutil.rmtree(tmp, ignore_errors=True)
         pytest.skip(f"PostgreSQL tests skipped: could not start a throwaway server with {pg_ctl}: {exc}")
     try:
