@@ -89,7 +89,8 @@ class RuleSpec(BaseModel):
     rpm_max: float | None = Field(None, ge=0, description="speed band, upper edge [rpm]")
     alert: float | None = Field(None, description="alert setpoint in value units; default per kind")
     danger: float | None = Field(None, description="danger setpoint in value units; None: no danger level")
-    hysteresis: float = Field(0.0, ge=0, description="deadband in value units: clears at setpoint -/+ this")
+    hysteresis: float = Field(0.0, ge=0, description="deadband in value units: clears at setpoint -/+ this "
+                              "(a polygon's value is 0/1: use the delays there)")
     on_delay_s: float = Field(0.0, ge=0, description="condition must hold this long before it annunciates")
     off_delay_s: float = Field(0.0, ge=0, description="condition must be absent this long before it clears")
     latching: bool = False
