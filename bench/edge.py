@@ -180,7 +180,7 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
             pub = Publisher(s, "bench", "lat", buf, ack_timeout=3600)  # no replays: measure first-send latency
             # real agent windows: a 3000 rpm steady run through the pipeline
             total = int(rate * seconds)
-            tt = np.arange(total * N) / FS
+            tt = np.arange((total + 5) * N) / FS
             phi = 2 * np.pi * 50.0 * tt
             key = np.concatenate(([0.0], (np.diff(np.floor(phi / (2 * np.pi))) > 0).astype(float)))
             rng = np.random.default_rng(1)
@@ -191,7 +191,18 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
             for c in ArraySource(FS, x, y, key, chunk=4096).chunks():
                 drafts += fe.feed(c)
             drafts += fe.flush()
-            drafts = drafts[:total]
+            warm, drafts = drafts[:5], drafts[5 : 5 + total]
+            # warm-up: the worker compiles its numba kernels on the first window (tens of seconds on
+            # a loaded machine when the cache is cold); that is start-up, not latency
+            pub.publish_many("p1", [(d.wire_fields(), d.samples) for d in warm])
+            deadline = time.monotonic() + 300
+            while pub.stats.acked < len(warm) and time.monotonic() < deadline:
+                pub.flush_acks()
+                time.sleep(0.05)
+            if pub.stats.acked < len(warm):
+                return {"error": "worker did not acknowledge the warm-up windows in 300 s"}
+            pub.latencies.clear()
+            pub.stats.acked = 0
             t0 = time.perf_counter()
             for i, d in enumerate(drafts):
                 delay = t0 + i / rate - time.perf_counter()
@@ -209,6 +220,9 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
             if len(lat):
                 out.update(p50_ms=round(float(np.percentile(lat, 50)), 2), p99_ms=round(float(np.percentile(lat, 99)), 2),
                            max_ms=round(float(lat.max()), 2))
+            stats = [l for l in (tmp / "worker.log").read_text(errors="replace").splitlines() if "stats" in l]
+            if stats:  # the worker's own count, to tell a slow worker from lost acks
+                out["worker_stats"] = stats[-1].split("stats ", 1)[-1]
             pub.close()
             buf.close()
             return out
