@@ -142,3 +142,28 @@ def test_damaged_recording_arrives_flagged(zenoh_pair, tmp_path):
     assert Quality.clipping in at(9.5)
     assert Quality.no_keyphasor in at(12.5)
     assert at(15.0) == set()
+
+
+def test_restarted_agent_replays_the_old_buffer_and_continues_numbering(zenoh_pair, tmp_path):
+    a, b = zenoh_pair
+    path = tmp_path / "buffer.sqlite"
+    first = agent_for(a, startup_arrays(6.0), buffer=Buffer(path))
+    first.config.drain_timeout = 0.0
+    try:
+        r1 = first.run()  # nobody listens: everything stays in the buffer
+    finally:
+        first.close()
+        first.buffer.close()
+    assert r1.unacked == r1.published > 0
+    acker = Acker(b)
+    second = agent_for(a, startup_arrays(4.0, seed=1), buffer=Buffer(path))
+    try:
+        wait_until(lambda: False, 0.3)
+        r2 = second.run()
+    finally:
+        second.close()
+        acker.close()
+    assert r2.first_seq == r1.published  # numbering continues after the old windows
+    assert r2.unacked == 0
+    assert sorted(s for _, s in acker.stored) == list(range(r1.published + r2.published))
+    assert all(Quality.replayed in acker.stored[("p1", s)][0].quality for s in range(r1.published))
