@@ -241,7 +241,8 @@ def learn_centres(freqs: np.ndarray, n: int, seed: int = 0) -> tuple[float, ...]
     if freqs.size < n:
         raise ValueError(f"{freqs.size} pole frequencies are too few to learn {n} centres")
     km = KMeans(n_clusters=n, n_init=5, random_state=seed).fit(freqs[:, None])
-    return tuple(float(c) for c in np.sort(km.cluster_centers_.ravel()))
+    # rounded to 0.01 Hz so the recipe written into ReferenceClass.source reads back identical
+    return tuple(round(float(c), 2) for c in np.sort(km.cluster_centers_.ravel()))
 
 
 def with_centres(spec: FeatureSpec, centres: tuple[float, ...]) -> FeatureSpec:

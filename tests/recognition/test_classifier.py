@@ -48,3 +48,13 @@ def test_training_needs_two_classes():
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="two classes"):
         train_classes([_cloud("a", [1, 0.1, 2, 0.1], 10, rng)], SPEC)
+
+
+def test_trained_cwru_classes_carry_the_recipe_they_were_trained_with(cwru_records):
+    from service.recognition.evaluate import cwru_split
+    from service.recognition.pipeline import fit_spec, default_spec, train
+
+    recs = cwru_split(cwru_records, 0)
+    classes, _ = train(recs, "cwru", max_windows=5)
+    assert spec_of(classes) == fit_spec(recs, default_spec("cwru"), 5)
+    assert len(spec_of(classes).centres) == 6 and all(len(c.source) <= 256 for c in classes)
