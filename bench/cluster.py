@@ -1,0 +1,222 @@
+"""Cluster benchmark: how many machines x channels the multi-process deployment sustains.
+
+    .venv/bin/python bench/cluster.py                                   # steps 25,50,100,200,400,1000 machines, 30 s each
+    .venv/bin/python bench/cluster.py --machines 50,100 --seconds 20 --db postgresql+psycopg://postgres@127.0.0.1:5432/test
+
+Processes: a Zenoh router (`polewatch router`), two workers sharded by key expression
+(`pw/site-a/**`, `pw/site-b/**`) on PostgreSQL (a fresh database per step), and this process as the
+load: M machines x 2 channels (x, y) plus the shaft angle, one 512-sample window at 512 Hz per second
+each (AR(2) response at 44 Hz), published with BLOCK, and a live subscriber on `pw/**/alarms`.
+Every 5th window of a machine has a lightly damped pole (zeta 0.005) so a damping-floor rule
+(alert 0.02) activates on it and clears on the next: window-to-alarm latency = time the alarm
+event reaches the subscriber minus the time its window was published.
+
+Per step it prints the published and stored counts (stored after a 10 s drain), the worker lag
+(published - stored, sampled each second: its growth over the step says whether the workers keep
+up), and the alarm latency p50/p99. One JSON line at the end:
+  {"steps": [...], "sustained_machines": largest M with every window stored and lag not growing,
+   "lag_grows_at": smallest M whose lag grew}
+Not part of the test suite.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import zenoh  # noqa: E402
+
+from schemas import keys  # noqa: E402
+from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec  # noqa: E402
+from schemas.bus import free_tcp_port, open_session  # noqa: E402
+from schemas.wire import TransientState, WindowHeader, encode_window  # noqa: E402
+
+FS, N = 512.0, 512
+SITES = ("site-a", "site-b")
+
+
+def ar2_windows(count: int, zeta: float, f: float = 44.0, seed: int = 0) -> np.ndarray:
+    """``count`` windows (x, y, angle) of an AR(2) process with the given pole, float32."""
+    rng = np.random.default_rng(seed)
+    r = np.exp(-zeta * 2 * np.pi * f / FS)
+    th = 2 * np.pi * f * np.sqrt(1 - zeta**2) / FS
+    a1, a2 = 2 * r * np.cos(th), -r * r
+    out = np.empty((count, 3, N), np.float32)
+    for i in range(count):
+        e = rng.standard_normal((2, N + 200)) * 1e-6
+        y = np.zeros_like(e)
+        for t in range(2, N + 200):
+            y[:, t] = a1 * y[:, t - 1] + a2 * y[:, t - 2] + e[:, t]
+        out[i, :2] = y[:, 200:]
+        out[i, 2] = np.mod(np.arange(N) * 2 * np.pi * 25.0 / FS, 2 * np.pi)
+    return out
+
+
+def fresh_database(server_url: str) -> str:
+    url = make_url(server_url)
+    name = f"pw_bench_{uuid.uuid4().hex[:8]}"
+    admin = create_engine(url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as c:
+        c.execute(text(f'CREATE DATABASE "{name}"'))
+    admin.dispose()
+    return url.set(database=name).render_as_string(hide_password=False)
+
+
+def drop_database(db_url: str, server_url: str) -> None:
+    name = make_url(db_url).database
+    admin = create_engine(make_url(server_url), isolation_level="AUTOCOMMIT")
+    with admin.connect() as c:
+        c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    admin.dispose()
+
+
+def spawn(args: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "polewatch.cli", *args], cwd=ROOT, stdout=open(log, "wb"),
+                            stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def wait_log(log: Path, text_: str, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and text_ in log.read_text(errors="replace"):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def stored_count(engine) -> int:
+    with engine.connect() as c:
+        return int(c.scalar(text("SELECT COUNT(*) FROM windows")))
+
+
+def run_step(machines: int, seconds: float, server_url: str, tmp: Path) -> dict:
+    from service.alarms import create_rule
+    from service.store.db import init_db, make_engine, session_factory
+    from service.store.repository import ensure_point
+
+    db_url = fresh_database(server_url)
+    engine = make_engine(db_url)
+    init_db(engine)
+    names = [(SITES[i % 2], f"m{i:04d}") for i in range(machines)]
+    with session_factory(engine)() as s:
+        for site, m in names:
+            ensure_point(s, site, m, "p1")
+        create_rule(s, AlarmRuleIn(name="damping floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
+        s.commit()
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    procs = [spawn(["router", "--listen", ep], tmp / "router.log")]
+    assert wait_log(tmp / "router.log", "listening", 30)
+    for site in SITES:
+        log = tmp / f"worker-{site}.log"
+        procs.append(spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys", f"pw/{site}/**"], log))
+    for site in SITES:
+        assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
+
+    normal = ar2_windows(8, 0.05, seed=1)
+    fault = ar2_windows(2, 0.005, seed=2)
+    zs = open_session("client", connect=[ep])
+    latencies: list[float] = []
+    last_fault_sent: dict[str, float] = {}  # machine -> publish time of its latest fault window
+
+    def on_alarm(sample) -> None:
+        ev = json.loads(sample.payload.to_bytes())
+        # only fault windows activate the damping floor, and each is followed by a clearing one
+        if ev.get("event") == "activate" and ev["machine"] in last_fault_sent:
+            latencies.append(time.time() - last_fault_sent[ev["machine"]])
+
+    t_base = time.time_ns()
+    sub = zs.declare_subscriber(keys.ALL_ALARMS, on_alarm)
+    pubs = {(site, m): zs.declare_publisher(keys.window_key(site, m, "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
+            for site, m in names}
+    time.sleep(1.0)
+    published = 0
+    lag_samples = []
+    start = time.monotonic()
+    for sec in range(int(seconds)):
+        tick = start + sec
+        for i, (site, m) in enumerate(names):
+            data = fault[sec % 2] if sec % 5 == 4 else normal[(sec + i) % 8]
+            h = WindowHeader(site=site, machine=m, point="p1", seq=sec, t0_ns=t_base + sec * 1_000_000_000, fs=FS, n=N,
+                             channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1500.0,
+                             state=TransientState.steady)
+            frame = encode_window(h, data)
+            if sec % 5 == 4:
+                last_fault_sent[m] = time.time()
+            pubs[(site, m)].put(frame)
+            published += 1
+        lag_samples.append(published - stored_count(engine))
+        pause = tick + 1.0 - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+    offered_s = time.monotonic() - start
+    deadline = time.monotonic() + 10.0
+    while stored_count(engine) < published and time.monotonic() < deadline:
+        time.sleep(0.2)
+    stored = stored_count(engine)
+    sub.undeclare()
+    for p in pubs.values():
+        p.undeclare()
+    zs.close()
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    engine.dispose()
+    drop_database(db_url, server_url)
+    half = max(1, len(lag_samples) // 2)
+    lag_growth = float(np.mean(lag_samples[half:]) - np.mean(lag_samples[:half])) if len(lag_samples) > 1 else 0.0
+    lat = np.array(latencies) * 1e3
+    return {
+        "machines": machines, "channels": 2 * machines, "seconds": round(offered_s, 1),
+        "windows_published": published, "windows_stored": stored, "not_stored_after_drain": published - stored,
+        "offered_windows_per_s": round(published / offered_s, 1),
+        "lag_windows_first_half": float(np.mean(lag_samples[:half])), "lag_windows_second_half": float(np.mean(lag_samples[half:])),
+        "lag_growing": bool(lag_growth > machines),  # more than one window per machine behind, and rising
+        "alarm_latency_ms_p50": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
+        "alarm_latency_ms_p99": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
+        "alarms_seen": int(lat.size),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--machines", default="25,50,100,200,400,1000", help="comma-separated steps")
+    ap.add_argument("--seconds", type=float, default=30.0, help="length of each step [s]")
+    ap.add_argument("--db", default=os.environ.get("POLEWATCH_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"),
+                    help="PostgreSQL server URL (a fresh database is created on it per step)")
+    ap.add_argument("--stop-when-lagging", action="store_true", default=True)
+    args = ap.parse_args()
+    steps = []
+    for m in (int(v) for v in args.machines.split(",")):
+        with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
+            step = run_step(m, args.seconds, args.db, Path(tmp))
+        print(json.dumps(step), file=sys.stderr)
+        steps.append(step)
+        if args.stop_when_lagging and (step["lag_growing"] or step["not_stored_after_drain"]):
+            break
+    ok = [s["machines"] for s in steps if not s["not_stored_after_drain"] and not s["lag_growing"]]
+    bad = [s["machines"] for s in steps if s["not_stored_after_drain"] or s["lag_growing"]]
+    print(json.dumps({"steps": steps, "sustained_machines": max(ok) if ok else 0,
+                      "lag_grows_at": min(bad) if bad else None, "target": "1000 machines x 2 channels, p99 < 250 ms"}))
+
+
+if __name__ == "__main__":
+    main()
