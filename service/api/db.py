@@ -14,14 +14,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.requests import HTTPConnection
 
 from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable
+from service.store.db import init_db, make_engine
 
 
 class Database:
     def __init__(self, url: str, retry_s: float = 2.0) -> None:
-        from service.store.db import init_db, make_engine
-
         self.url = url
-        self._init_db = init_db
         self.engine: Engine = make_engine(url)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
         self._ready = False
@@ -41,7 +39,7 @@ class Database:
             if now < self._next_try:
                 raise DatabaseUnavailable(self._last_error)
             try:
-                self._init_db(self.engine)
+                init_db(self.engine)
             except DB_UNAVAILABLE as exc:
                 self._next_try = now + self._retry_s
                 self._last_error = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]

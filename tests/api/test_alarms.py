@@ -104,3 +104,28 @@ def test_reference_classes(api):
     assert api.call("PUT", "/api/v1/classes", role="engineer", json={"classes": [asym]}).status_code == 422
     assert api.call("DELETE", "/api/v1/classes/rub", role="engineer", params={"machine_id": mid}).status_code == 204
     assert api.call("DELETE", "/api/v1/classes/rub", role="engineer", params={"machine_id": mid}).status_code == 404
+
+
+def test_timed_shelving_ends_by_itself(db_url, sessions):
+    import time
+
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+    from service.api.settings import Settings
+    from tests.api.conftest import Api, _tokens
+
+    tokens = _tokens(sessions)
+    app = create_app(Settings(db_url=db_url, presence=False, shelve_check_s=0.1))
+    with TestClient(app) as c:
+        api = Api(c, tokens, sessions, db_url)
+        alarm_id = _rule_and_alarm(api)
+        r = api.post(f"/api/v1/alarms/{alarm_id}/shelve", role="operator", json={"duration_s": 0.3})
+        assert r.json()["alarm"]["state"] == "shelved"
+        deadline = time.monotonic() + 10  # hang guard only
+        while api.get(f"/api/v1/alarms/{alarm_id}").json()["state"] == "shelved":
+            assert time.monotonic() < deadline, "shelving never expired"
+            time.sleep(0.05)
+        assert api.get(f"/api/v1/alarms/{alarm_id}").json()["state"] == "unack"  # condition still holds
+        events = [e["event"] for e in api.get("/api/v1/alarms/events").json()["items"]]
+        assert events[-2:] == ["shelve", "shelve_expired"]
