@@ -145,18 +145,18 @@ class Agent:
                     break
             else:
                 self._handle(self.frontend.flush())
-            self.drain(c.drain_timeout, stop)
+            self.drain(c.drain_timeout)  # re-read: a signal may have shortened it
         finally:
             self._token.undeclare()
             self._token = None
         return self.result()
 
-    def drain(self, timeout: float, stop: threading.Event | None = None) -> bool:
+    def drain(self, timeout: float) -> bool:
         """Keep replaying until every window is acknowledged or ``timeout`` s pass; True if empty."""
         if self.config.poles_only:
             return True
         deadline = time.monotonic() + timeout
-        while self.buffer.frames and time.monotonic() < deadline and not (stop and stop.is_set() and timeout <= 0):
+        while self.buffer.frames and time.monotonic() < deadline:
             self.publisher.tick()
             time.sleep(min(self.config.tick_every, 0.05))
         if self.buffer.frames:

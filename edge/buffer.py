@@ -3,7 +3,8 @@
 One SQLite file (stdlib ``sqlite3``, WAL journal, ``synchronous=NORMAL``: a committed window
 survives a crash of the agent; a power cut may lose the last few). Tables:
 
-    frames(point, seq, t0_ns, nbytes, frame, sends, last_sent)   PRIMARY KEY (point, seq)
+    frames(point, seq, t0_ns, nbytes, sends, due_at, frame)   PRIMARY KEY (point, seq)
+                                a window is due for re-sending at due_at (time.time())
     seqs(point, next_seq)       the next sequence number per point, so a restarted agent
                                 continues its numbering instead of colliding with stored windows
     gaps(point, first_seq, last_seq, reason, at)   windows given up on: reported, never silent
@@ -11,6 +12,9 @@ survives a crash of the agent; a power cut may lose the last few). Tables:
 Bounded by ``max_bytes`` of frame payload and ``max_frames``: when a new window does not fit, the
 *oldest* windows are evicted (the newest data matters most for monitoring), each eviction is logged
 at WARNING, counted in :attr:`Buffer.evicted`, and recorded as a gap.
+
+Re-sending backs off: after its k-th send a window is due again ``retry_after * min(2**(k-1), 16)``
+seconds later, so a slow worker catching up on a backlog is not buried under duplicates.
 
 Thread-safe: Zenoh delivers acks on its own threads, so every call holds one lock.
 """
@@ -28,8 +32,10 @@ log = logging.getLogger("polewatch.edge.buffer")
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS frames (
     point TEXT NOT NULL, seq INTEGER NOT NULL, t0_ns INTEGER NOT NULL, nbytes INTEGER NOT NULL,
-    frame BLOB NOT NULL, sends INTEGER NOT NULL DEFAULT 0, last_sent REAL NOT NULL DEFAULT 0,
-    PRIMARY KEY (point, seq)) WITHOUT ROWID;
+    sends INTEGER NOT NULL DEFAULT 0, due_at REAL NOT NULL DEFAULT 0,
+    frame BLOB NOT NULL,  -- last: scans of the small columns never walk the blob's overflow pages
+    PRIMARY KEY (point, seq));
+CREATE INDEX IF NOT EXISTS ix_frames_t0 ON frames (t0_ns, seq);
 CREATE TABLE IF NOT EXISTS seqs (point TEXT PRIMARY KEY, next_seq INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS gaps (point TEXT NOT NULL, first_seq INTEGER NOT NULL, last_seq INTEGER NOT NULL,
     reason TEXT NOT NULL, at REAL NOT NULL);
@@ -62,13 +68,15 @@ class BufferFull(RuntimeError):
 class Buffer:
     """``path`` a file, or ":memory:" (then nothing survives a restart: tests only)."""
 
-    def __init__(self, path: str | Path = ":memory:", *, max_bytes: int = 256 * 1024 * 1024, max_frames: int = 1_000_000):
+    def __init__(self, path: str | Path = ":memory:", *, max_bytes: int = 256 * 1024 * 1024, max_frames: int = 1_000_000,
+                 retry_after: float = 3.0):
         if max_bytes <= 0 or max_frames <= 0:
             raise ValueError(f"buffer bounds must be positive (max_bytes {max_bytes}, max_frames {max_frames})")
         self.path = str(path)
         if self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
         self.max_bytes, self.max_frames = int(max_bytes), int(max_frames)
+        self.retry_after = float(retry_after)  # [s] the publisher sets it to its ack timeout
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
@@ -143,8 +151,8 @@ class Buffer:
             while self._frames and (self._bytes + size > self.max_bytes or self._frames + len(rows) > self.max_frames):
                 gaps.append(self._evict_oldest_locked(now))
             self._db.executemany(
-                "INSERT INTO frames(point, seq, t0_ns, nbytes, frame, sends, last_sent) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [(p, q, t, len(f), f, int(sent), now if sent else 0.0) for p, q, t, f in rows])
+                "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, frame) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(p, q, t, len(f), int(sent), now + self.retry_after if sent else 0.0, f) for p, q, t, f in rows])
             if next_seq is not None:
                 self._db.execute(_UPSERT_SEQ, next_seq)
             self._db.execute("COMMIT")
@@ -192,18 +200,20 @@ class Buffer:
             self.acked += removed
             return removed
 
-    def due(self, older_than: float, limit: int) -> list[Pending]:
-        """Unacked windows last sent before ``older_than`` (a time.time()), oldest first."""
+    def due(self, now: float, limit: int) -> list[Pending]:
+        """Unacked windows due for re-sending at ``now`` (a time.time()), oldest first."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT point, seq, frame, sends FROM frames WHERE last_sent < ? ORDER BY t0_ns, seq LIMIT ?", (older_than, int(limit))).fetchall()
+                "SELECT point, seq, frame, sends FROM frames WHERE due_at <= ? ORDER BY t0_ns, seq LIMIT ?", (now, int(limit))).fetchall()
         return [Pending(p, s, bytes(f), n) for p, s, f, n in rows]
 
     def mark_sent(self, items: list[Pending]) -> None:
+        """Count one more send of each item and set when it is due again (exponential back-off)."""
         now = time.time()
         with self._lock:
             self._db.execute("BEGIN")
-            self._db.executemany("UPDATE frames SET sends = sends + 1, last_sent = ? WHERE point = ? AND seq = ?", [(now, p.point, p.seq) for p in items])
+            self._db.executemany("UPDATE frames SET sends = sends + 1, due_at = ? WHERE point = ? AND seq = ?",
+                                 [(now + self.retry_after * min(2 ** p.sends, 16), p.point, p.seq) for p in items])
             self._db.execute("COMMIT")
 
     def gaps(self) -> list[Gap]:

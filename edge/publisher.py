@@ -6,7 +6,8 @@ reliability, so a slow subscriber pushes back instead of dropping. The worker an
 (or duplicate) seq on ``.../ack``; acknowledged windows leave the buffer.
 
 Replay (:meth:`Publisher.tick`, called by the agent's loop): a window not acknowledged
-``ack_timeout`` seconds after it was last sent is sent again, marked ``Quality.replayed``:
+``ack_timeout`` seconds after it was sent is sent again, marked ``Quality.replayed``, and again
+after 2, 4, ... 16 x ``ack_timeout`` (exponential back-off, see :mod:`edge.buffer`):
 
   * link healthy (an ack arrived within ``ack_timeout``): up to ``replay_batch`` windows per tick;
   * outage (no ack for longer): one probe window every ``probe_every`` seconds, so a dead worker
@@ -67,6 +68,7 @@ class Publisher:
         self.machine = keys.check_name("machine", machine)
         self.buffer = buffer
         self.ack_timeout = float(ack_timeout)
+        buffer.retry_after = self.ack_timeout
         self.replay_batch = int(replay_batch)
         self.probe_every = float(probe_every)
         self.stats = PublisherStats()
@@ -177,7 +179,7 @@ class Publisher:
             limit = 1
         else:
             return 0
-        due: list[Pending] = self.buffer.due(now - self.ack_timeout, limit)
+        due: list[Pending] = self.buffer.due(now, limit)
         if not due:
             return 0
         if limit == 1:

@@ -1,5 +1,6 @@
 """Store-and-forward buffer: keeps until acked, evicts the oldest loudly, survives a restart."""
 import logging
+import time
 
 import pytest
 
@@ -14,11 +15,16 @@ def test_keeps_until_acked_and_reports_due(tmp_path):
     assert b.frames == 10 and b.nbytes == 1000
     assert b.ack("p", [0, 1, 2, 99]) == 3
     assert b.seqs("p") == list(range(3, 10))
-    due = b.due(older_than=float("inf"), limit=4)
+    due = b.due(float("inf"), limit=4)
     assert [d.seq for d in due] == [3, 4, 5, 6] and due[0].frame == bytes([3]) * 100
-    assert b.due(older_than=0.0, limit=10) == []  # just sent, not due yet
+    now = time.time()
+    assert b.due(now, limit=10) == []  # just sent, not due yet
+    assert len(b.due(now + b.retry_after + 0.1, limit=10)) == 7  # due one retry_after later
     b.mark_sent(due)
     assert [d.sends for d in b.due(float("inf"), 10)][:4] == [2, 2, 2, 2]
+    # back-off: re-sent twice -> due 2 x retry_after after the last send, not before
+    assert [d.seq for d in b.due(time.time() + 1.5 * b.retry_after, 10)] == [7, 8, 9]
+    assert [d.seq for d in b.due(time.time() + 2.5 * b.retry_after, 10)] == list(range(3, 10))
 
 
 def test_full_buffer_keeps_the_newest_and_says_so(tmp_path, caplog):
