@@ -8,7 +8,7 @@ Public API (SI units; rpm only where named so):
 
     simulate_run(rig="seed-a", profile="startup", *, rpm_max=7000.0, duration=140.0, fs=512.0,
                  faults=(), noise=0.0, seed=None, force_noise=None, substeps=8, n_modes=12,
-                 refresh=1, outputs=()) -> Record
+                 refresh=8, outputs=()) -> Record
         profile: "startup" | "coastdown" | "steady" | SpeedProfile | callable t[s] -> Omega[rad/s].
         faults: Fault objects, "name:param=value,..." strings or dicts (see service.physics.faults).
         noise: measurement noise sd relative to each channel's RMS; force_noise [N] broadband force.
@@ -16,7 +16,7 @@ Public API (SI units; rpm only where named so):
         speed_rpm [rpm], angle [rad]; fs, rig, faults, extra. Unpacks as t, x, y, key, speed_rpm.
 
     RotorStream(rig="seed-a", speed=SpeedProfile.cycle(), fs=512.0, *, faults=(), seed=None,
-                force_noise=None, sensor_noise=0.0, substeps=8, n_modes=12, refresh=1, outputs=())
+                force_noise=None, sensor_noise=0.0, substeps=8, n_modes=12, refresh=8, outputs=())
         .next(n) -> dict(t, x, y, key, speed_rpm, angle): the next n samples, state carried between
         calls (drop-in for the skeleton's JeffcottStream.next). .chunks(total, chunk) generator.
 

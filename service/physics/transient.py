@@ -123,15 +123,23 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds,
         for k in range(nw):
             w[k] = z[sel[k]]
         _g_all(kinds, params, w, om[0], g0)
-    b0 = np.zeros(n)
-    b1 = np.zeros(n)
     j = 0
     cphi = math.cos(ph[0])
     sphi = math.sin(ph[0])
-    for r in range(n):
-        b0[r] = (B[r, 0] + om[0] ** 2 * (cphi * B[r, 1] + sphi * B[r, 2]) + dom[0] * (sphi * B[r, 1] - cphi * B[r, 2])
-                 + math.cos(2 * ph[0]) * B[r, 3] + math.sin(2 * ph[0]) * B[r, 4] + wn[0, 0] * B[r, 5] + wn[0, 1] * B[r, 6])
+    # force coefficients of the B columns (F0, U1c, U1s, W2c, W2s, Nx, Ny) at the step ends
+    k0 = np.zeros(7)
+    k1 = np.zeros(7)
+    k0[0] = 1.0
+    k0[1] = om[0] ** 2 * cphi + dom[0] * sphi
+    k0[2] = om[0] ** 2 * sphi - dom[0] * cphi
+    k0[3] = math.cos(2 * ph[0])
+    k0[4] = math.sin(2 * ph[0])
+    k0[5] = wn[0, 0]
+    k0[6] = wn[0, 1]
+    GB = np.zeros((n, 7))
     Jm = np.zeros((nw, nw))
+    z = z.copy()
+    zc = np.zeros(n)
     for i in range(nout):
         for c in range(Cout.shape[0]):
             acc = 0.0
@@ -142,8 +150,9 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds,
             omm = om[i * substeps + substeps // 2]
             A = A0 + omm * AG
             Li = np.linalg.inv(I - 0.5 * h * A)
-            Phi = Li @ (I + 0.5 * h * A)
-            Gam = 0.5 * h * Li
+            Phi = np.ascontiguousarray(Li @ (I + 0.5 * h * A))
+            Gam = np.ascontiguousarray(0.5 * h * Li)
+            GB = np.ascontiguousarray(Gam @ B)
             if ne > 0:
                 GP = Gam @ P
                 for k in range(nw):
@@ -158,12 +167,24 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds,
             c2 = math.cos(2 * ph[j])
             s2 = math.sin(2 * ph[j])
             o2 = om[j] ** 2
-            for r in range(n):
-                b1[r] = (B[r, 0] + o2 * (cphi * B[r, 1] + sphi * B[r, 2]) + dom[j] * (sphi * B[r, 1] - cphi * B[r, 2])
-                         + c2 * B[r, 3] + s2 * B[r, 4] + wx * B[r, 5] + wy * B[r, 6])
-            zc = Phi @ z + Gam @ (b0 + b1)
+            k1[0] = 1.0
+            k1[1] = o2 * cphi + dom[j] * sphi
+            k1[2] = o2 * sphi - dom[j] * cphi
+            k1[3] = c2
+            k1[4] = s2
+            k1[5] = wx
+            k1[6] = wy
+            for r in range(n):  # zc = Phi z + Gam B (k0 + k1), without temporaries
+                acc = 0.0
+                for c in range(n):
+                    acc += Phi[r, c] * z[c]
+                for c in range(7):
+                    acc += GB[r, c] * (k0[c] + k1[c])
+                zc[r] = acc
             if ne > 0:
-                zc += GP @ g0
+                for r in range(n):
+                    for c in range(2 * ne):
+                        zc[r] += GP[r, c] * g0[c]
                 # Newton on the element DOFs: w = S zc + Q g(w)
                 for k in range(nw):
                     w[k] = zc[sel[k]] + 0.0
@@ -196,10 +217,12 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds,
                     if nrm <= 1e-10 * ref:
                         break
                 _g_all(kinds, params, w, om[j], g1)
-                zc += GP @ g1
+                for r in range(n):
+                    for c in range(2 * ne):
+                        zc[r] += GP[r, c] * g1[c]
                 g0[:] = g1
-            z = zc
-            b0[:] = b1
+            z, zc = zc, z
+            k0[:] = k1
     return z
 
 
@@ -218,7 +241,7 @@ class RotorStream:
     """
 
     def __init__(self, rig="seed-a", speed: Callable | SpeedProfile | None = None, fs: float = 512.0, *, faults=(), seed: int | None = None,
-                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12, refresh: int = 1,
+                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12, refresh: int = 8,
                  outputs: tuple[tuple[int, str], ...] = ()):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs must be a positive number of Hz, not {fs!r}")
@@ -324,7 +347,7 @@ class RotorStream:
 
 def simulate_run(rig="seed-a", profile: str | SpeedProfile | Callable = "startup", *, rpm_max: float = 7000.0, duration: float = 140.0, fs: float = 512.0,
                  faults=(), noise: float = 0.0, seed: int | None = None, force_noise: float | None = None, substeps: int = 8, n_modes: int = 12,
-                 refresh: int = 1, outputs: tuple[tuple[int, str], ...] = ()) -> Record:
+                 refresh: int = 8, outputs: tuple[tuple[int, str], ...] = ()) -> Record:
     """Simulate one run; returns a :class:`Record` (unpacks as ``t, x, y, key, speed_rpm``).
 
     rig: shipped name, TOML path, :class:`Rig` or built :class:`SystemModel`. profile: 'startup'

@@ -25,7 +25,7 @@ def ross_rotor(rig: Rig | str):
     rig = load_rig(rig)
     steel = rs.Material(name="pw_steel", rho=rig.rho, E=rig.E, G_s=rig.G)
     inner = rig.inner_diameters or (0.0,) * len(rig.lengths)
-    shaft = [rs.ShaftElement(L=L, idl=di, odl=d, material=steel, n=i, shear_effects=rig.shear, rotary_inertia=True, gyroscopic=True)
+    shaft = [rs.ShaftElement(L=L, idl=di, odl=d, material=steel, n=i, shear_effects=rig.shear, rotary_inertia=True, gyroscopic=True, beta=rig.damping_beta)
              for i, (L, d, di) in enumerate(zip(rig.lengths, rig.diameters, inner))]
     disks = [rs.DiskElement(n=dk.node - 1, m=dk.mass, Id=dk.Id, Ip=dk.Ip) for dk in rig.disks]
     brgs = []
