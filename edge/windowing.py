@@ -61,7 +61,10 @@ def _signal_flags(v: np.ndarray, c: QualityConfig) -> set[Quality]:
         return flags
     if c.clip_level is not None and max(abs(lo), abs(hi)) >= c.clip_level:
         flags.add(Quality.clipping)
-    starts, lengths = _runs(v)
+    if not np.any(v[1:] == v[:-1]):  # no two equal neighbours (any noisy float signal): no runs
+        starts = lengths = np.zeros(0, int)
+    else:
+        starts, lengths = _runs(v)
     vals = v[starts]
     at_edge = (vals == lo) | (vals == hi)
     if np.any(at_edge & (lengths >= c.clip_run)):
