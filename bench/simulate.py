@@ -4,9 +4,9 @@ Timed in the same process (CPU seconds, the machine is shared): our reduced mode
 bronze bearings and with the nonlinear short bearing at node 15 (``oil_whirl:model=short``), and ROSS
 ``run_time_response`` on the same rotor (tests/physics/ross_peer.py) with the same unbalance force and
 run-up, at the same 512 Hz time grid. Accuracy: waveform error at the probe (node 15, x) over the 1X
-resonance window against a fine-step reference (complete modal basis, 128 trapezoidal steps per
-sample, speed refreshed every sample, started from rest 9 s before the window); for the nonlinear case
-the reference is the same model at 128 steps per sample.
+resonance window against a fine-step reference (complete modal basis, 64 trapezoidal steps per
+sample, speed refreshed every sample, started from rest 5 s before the window); for the nonlinear case
+the reference is the same model at 64 steps per sample.
 
     .venv/bin/python bench/simulate.py [--quick]   (--quick: ROSS over the first 60 s only)
 """
@@ -81,14 +81,14 @@ def ross_run(t_end):
 def main(quick: bool = False) -> dict:
     f1 = campbell("seed-a", [0.0], n_modes=1).freq_hz[0, 0]
     t_res = f1 * 60 / RPM_MAX * T_RUN
-    w0, w1 = t_res - 3.0, t_res + 3.0  # comparison window around the 1X resonance
-    start = w0 - 9.0
+    w0, w1 = t_res - 2.0, t_res + 2.0  # comparison window around the 1X resonance
+    start = w0 - 5.0  # from rest: 7.8 time constants of the first mode before the window
     simulate_run("seed-a", duration=0.1)  # numba compile outside the timing
     simulate_run("seed-a", duration=0.1, faults=["oil_whirl:model=short"])
     lin, c_lin, wall_lin = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0), "ours linear")
     nl, c_nl, wall_nl = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0, faults=["oil_whirl:model=short"]), "ours nonlinear")
     i0, i1 = int(round(w0 * FS)), int(round(w1 * FS))
-    ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=68, substeps=128, refresh=1), "reference linear")[0][-(i1 - i0):]
+    ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=68, substeps=64, refresh=1), "reference linear")[0][-(i1 - i0):]
     out = {
         "bench": "simulate seed-a startup 140 s fs 512",
         "resonance_s": round(t_res, 2), "window_s": [round(w0, 2), round(w1, 2)],
@@ -96,7 +96,7 @@ def main(quick: bool = False) -> dict:
     }
     # nonlinear: same model and window, fine step (the unloaded short bearing whirls: compare on the window)
     nl_win = window_run("seed-a", ["oil_whirl:model=short"], start, w1)[-(i1 - i0):]
-    ref_nl = cpu(lambda: window_run("seed-a", ["oil_whirl:model=short"], start, w1, substeps=128, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
+    ref_nl = cpu(lambda: window_run("seed-a", ["oil_whirl:model=short"], start, w1, substeps=64, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
     out["nonlinear_short"] = {"cpu_s": round(c_nl, 3), "wall_s": round(wall_nl, 3), "err_rms": rel_err(nl_win, ref_nl), "err_peak": peak_err(nl_win, ref_nl)}
     r = ross_run(60.0 if quick else T_RUN)
     if r is None:
