@@ -42,6 +42,7 @@ class PublisherStats:
     acked: int = 0  # windows acknowledged (and forgotten)
     acks_received: int = 0
     bad_acks: int = 0
+    put_errors: int = 0
     evicted: int = 0  # windows lost because the buffer was full
     gaps: list[tuple[str, int, int, str]] = field(default_factory=list)
     last_ack: float | None = None  # time.time() of the last ack
@@ -140,7 +141,7 @@ class Publisher:
         for seq, frame in zip(seqs, frames):
             with self._lock:
                 self._sent_at[(point, seq)] = time.monotonic()
-            pub.put(frame)
+            self._put(pub, frame, point, seq)
         self.stats.published += len(seqs)
         with self._lock:
             if len(self._sent_at) > 200_000:  # acks that never came (outage): keep the map bounded
@@ -151,6 +152,13 @@ class Publisher:
         if self._pending_acks >= 256:  # tick() flushes too; this bounds the backlog between ticks
             self.flush_acks()
         return seqs
+
+    def _put(self, pub: zenoh.Publisher, frame: bytes, point: str, seq: int) -> None:
+        try:
+            pub.put(frame)
+        except Exception as exc:  # the session is failing: the window is safe in the buffer, re-sent later
+            self.stats.put_errors += 1
+            log.warning("put of %s seq %d failed (%s); it stays in the buffer", point, seq, exc)
 
     def _report(self, gaps: list[Gap]) -> None:
         self.stats.evicted = self.buffer.evicted
@@ -185,7 +193,7 @@ class Publisher:
         if limit == 1:
             self._last_probe = now
         for item in due:
-            self._pub(item.point).put(mark_replayed(item.frame))
+            self._put(self._pub(item.point), mark_replayed(item.frame), item.point, item.seq)
         self.buffer.mark_sent(due)
         self.stats.replayed += len(due)
         return len(due)
