@@ -16,13 +16,14 @@ import numpy as np
 
 log = logging.getLogger("polewatch.demo")
 
-# Three machines built like the seed's rig A; the third has a loose bearing housing, so its first
-# mode sits lower and softer than the others' and the healthy-region rule flags it.
+# Three machines built like the seed's rig A: a healthy one, one with anisotropic supports, and one
+# with a 40 N vertical preload that stiffens its first mode in y (37.4 -> ~44 Hz), so the
+# healthy-region rule raises an alarm on it.
 # (name, FE-model faults, Jeffcott natural frequency [Hz] for the light-weight model)
 DEMO_MACHINES = (
-    ("fan-1", (), 44.0),
-    ("pump-2", ("support_anisotropy:ratio=1.06",), 42.7),
-    ("mill-3", ("looseness",), 38.0),
+    ("fan-1", (), 37.4),
+    ("pump-2", ("support_anisotropy:ratio=1.2",), 37.4),
+    ("mill-3", ("preload:force=40,direction=y",), 44.0),
 )
 POINT = "brg-right"
 
@@ -87,9 +88,11 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     init_db(engine)
     sf = session_factory(engine)
 
+    _default_rules(sf, cfg)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     hub = open_session("peer", listen=[endpoint])
-    worker = Worker(hub, sf, ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
+    # The probe sees more than one mode of the FE rotor: over-order and let MDL pick (design.md sec. 2)
+    worker = Worker(hub, sf, ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998)).start()
 
     server = token = None
     if cfg.api:
@@ -132,6 +135,27 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
         hub.close()
         engine.dispose()
     return summary
+
+
+def _default_rules(sf, cfg: DemoConfig) -> None:
+    """What a plant gets out of the box: a healthy region around the model's first mode, and a
+    damping floor (stability). Fleet-wide rules, first mode only, above slow roll."""
+    from schemas.alarms import AlarmRuleIn, Ellipse, RuleKind, RuleSpec
+    from service.alarms import create_rule
+
+    f1 = 37.4
+    if cfg.model == "fe":
+        from service.physics import campbell
+
+        c = campbell("seed-a", [0.0])
+        f1 = float(c.freq_hz[0, 0])
+    with sf() as s:
+        create_rule(s, AlarmRuleIn(name="first mode: healthy region", spec=RuleSpec(
+            kind=RuleKind.region, mode=0, rpm_min=600.0, region=Ellipse(center=(f1, 0.012), axes=(2.0, 0.03)),
+            sense="leave", on_delay_s=2.0, off_delay_s=5.0)))
+        create_rule(s, AlarmRuleIn(name="first mode: damping floor", spec=RuleSpec(
+            kind=RuleKind.damping_floor, mode=0, rpm_min=600.0, alert=0.002, on_delay_s=2.0)))
+        s.commit()
 
 
 def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):

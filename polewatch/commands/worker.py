@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
         db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
         keys: str = typer.Option("pw/**", help="key expression of the slice to serve, e.g. 'pw/site-a/**'"),
-        order: int = typer.Option(2, help="AR order"),
+        order: str = typer.Option("2", help="AR order, or 'auto' (MDL over orders, stabilisation check)"),
         harmonics: int = typer.Option(2, help="ARX harmonics of running speed (0 = plain AR)"),
         forgetting: float = typer.Option(0.99, help="RLS forgetting factor lambda per sample"),
     ) -> None:
@@ -26,6 +26,9 @@ def register(app: typer.Typer) -> None:
         from service.store.db import init_db, make_engine, session_factory
         from service.worker import Worker
 
+        if order != "auto" and not order.isdigit():
+            raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
+        ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
         engine = make_engine(db)
         init_db(engine)
@@ -33,8 +36,7 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
-        w = Worker(zs, session_factory(engine), keys_expr=keys,
-                   ident=IdentConfig(order=order, harmonics=harmonics, forgetting=forgetting)).start()
+        w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident).start()
         typer.echo(f"worker serving {keys} -> {db}", err=True)
         try:
             while not stop.wait(5.0):
