@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 
-.PHONY: demo test test-slow venv bench clean cluster
+.PHONY: demo test test-slow venv bench clean cluster figures dashboard
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -25,6 +25,12 @@ test: venv
 
 test-slow: venv
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+figures: venv
+	$(BIN)/python -m service.plots.figures --out docs/figures
+
+dashboard:  # rebuild the committed front-end bundle (needs npm)
+	cd frontend && npm ci --no-audit --no-fund && npm run build
 
 cluster: venv
 	$(BIN)/polewatch cluster $(CLUSTER_ARGS)
