@@ -137,3 +137,29 @@ def test_bad_arguments_are_named():
         Keyphasor(FS, high=0.5)
     with pytest.raises(ValueError, match="sampling"):
         Keyphasor(0.0)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(rpm0=st.floats(300, 6000), rpm1=st.floats(300, 6000), phase=st.floats(0, 6.28),
+       chunk=st.integers(1, 5000), width=st.integers(1, 5))
+def test_any_smooth_ramp_any_chunking(rpm0, rpm1, phase, chunk, width):
+    """Property: for a smooth ramp between 300 and 6000 rpm (at most 570 rpm/s), however the stream
+    is chunked, every sample after the first turn gets the true angle within ~1.5 samples of
+    rotation and no flag."""
+    seconds = 10.0
+    t = np.arange(int(seconds * FS)) / FS
+    omega = 2 * np.pi / 60 * (rpm0 + (rpm1 - rpm0) * t / seconds)
+    phi = np.concatenate(([0.0], np.cumsum(omega[:-1]) / FS)) + phase
+    key = pulse_train(phi, width=width)
+    kp = Keyphasor(FS, high=0.5, low=0.2)
+    parts = [kp.feed(key[i : i + chunk]) for i in range(0, len(key), chunk)] + [kp.flush()]
+    angle = np.concatenate([p.angle for p in parts])
+    flags = np.concatenate([p.flags for p in parts])
+    assert len(angle) == len(key)
+    first_turn = int(np.ceil(60 * FS / min(rpm0, rpm1)))  # may precede the first pulse by a turn
+    assert not np.any(flags[first_turn:-first_turn])
+    err = np.angle(np.exp(1j * (angle - np.mod(phi, 2 * np.pi))))[first_turn:-first_turn]
+    assert np.max(np.abs(err)) < 1.5 * omega.max() / FS + 1e-9
