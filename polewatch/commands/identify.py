@@ -43,7 +43,7 @@ def _clean(v):
 def identify_record(cols: dict, *, x: str = "x", y: str = "y", key: str = "key", units: str = "m",
                     window: int = 512, hop: int = 512, order: int | str = 2, harmonics: int = 2,
                     forgetting: float = 1.0, sigma: float = 3.0, whirl: bool = False,
-                    criterion: str = "mdl", max_order: int = 16) -> dict:
+                    criterion: str = "mdl", max_order: int = 16, harmonic_lags: int = 0) -> dict:
     """Identify a record given as columns (see :func:`service.ident.io.read_record`); returns the
     OUT.json document. Raises RecordError / ValueError for unusable input."""
     from service.ident import IdentConfig, identify_window
@@ -87,7 +87,7 @@ def identify_record(cols: dict, *, x: str = "x", y: str = "y", key: str = "key",
         warnings.append(f"no key column {key!r}: plain AR without harmonic regressors")
     K = harmonics if kp is not None else 0
     cfg = IdentConfig(order=order, harmonics=K, forgetting=forgetting, sigma=sigma,
-                      criterion=criterion, max_order=max_order)
+                      criterion=criterion, max_order=max_order, harmonic_lags=harmonic_lags if K else 0)
     n = data.shape[1]
     starts = list(range(0, n - window + 1, hop)) if n >= window else [0]
     recursive = forgetting < 1.0
@@ -151,6 +151,7 @@ def register(app: typer.Typer) -> None:
         criterion: str = typer.Option("mdl", "--criterion", help="order criterion: mdl, aic, aicc"),
         max_order: int = typer.Option(16, "--max-order", help="largest order for --order auto"),
         whirl: bool = typer.Option(False, "--whirl", help="also identify the complex x + jy signal"),
+        harmonic_lags: int = typer.Option(0, "--harmonic-lags", help="lagged harmonic regressors (additive runout during speed changes)"),
         json_out: Path = typer.Option(None, "--json", help="write the result here (default: stdout)"),
     ) -> None:
         """AR/ARX poles with confidence ellipses, window by window."""
@@ -165,7 +166,8 @@ def register(app: typer.Typer) -> None:
             cols = read_record(input)
             doc = identify_record(cols, x=x, y=y, key=key, units=units, window=window, hop=hop,
                                   order=ordv, harmonics=harmonics, forgetting=forgetting, sigma=sigma,
-                                  whirl=whirl, criterion=criterion, max_order=max_order)
+                                  whirl=whirl, criterion=criterion, max_order=max_order,
+                                  harmonic_lags=harmonic_lags)
         except (RecordError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2)

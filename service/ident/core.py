@@ -39,6 +39,8 @@ class IdentConfig:
     criterion: str = "mdl"        # "aic" | "mdl" | "aicc" for order="auto"
     track: bool = True            # stable mode ids across windows (Mahalanobis assignment)
     harmonic_tol: float = 0.02    # relative tolerance of |f - k f_rot| for the harmonic flag
+    harmonic_lags: int = 0        # also cos/sin(k angle_{t-j}), j = 1..L: additive 1X (runout)
+                                  # stays exact while the speed changes (see rls.exogenous)
 
     def __post_init__(self):
         if isinstance(self.order, str):
@@ -48,6 +50,8 @@ class IdentConfig:
             raise ValueError(f"order must be >= 1, got {self.order}")
         if self.harmonics < 0:
             raise ValueError("harmonics must be >= 0")
+        if self.harmonic_lags < 0:
+            raise ValueError("harmonic_lags must be >= 0")
         if not 0.0 < self.forgetting <= 1.0:
             raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
         if not self.sigma > 0:
@@ -85,6 +89,7 @@ class IdentState:
     ewls: rls.EwlsState
     trackers: list
     windows: int = 0
+    angle_tail: np.ndarray | None = None   # last harmonic_lags angles (lagged harmonic regressors)
 
     def matches(self, config: IdentConfig, fs: float, channels: int, is_complex: bool) -> bool:
         return (self.config == config and self.fs == fs and self.channels == channels
@@ -94,7 +99,7 @@ class IdentState:
 def _new_state(config: IdentConfig, fs: float, C: int, is_complex: bool) -> IdentState:
     from service.ident.tracking import ModeTracker
 
-    n_exo = int(config.intercept) + 2 * config.harmonics
+    n_exo = int(config.intercept) + 2 * config.harmonics * (config.harmonic_lags + 1)
     st = rls.new_state(C, config.lags, n_exo, config.forgetting,
                        dtype=np.complex128 if is_complex else np.float64)
     return IdentState(config=config, fs=fs, channels=C, complex_=is_complex, ewls=st,
@@ -218,23 +223,40 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     speed = _speed_rpm(angle, fs)
     if angle is not None and not _rotating(angle):
         angle = None   # a stopped shaft (the edge sends angle 0): no harmonic regressors this window
+    L = cfg.harmonic_lags
     if cfg.harmonics > 0 and angle is not None:
-        a_ok = np.isfinite(angle)
+        before = st.angle_tail if (L and contiguous and not restart and st.angle_tail is not None) else None
+        if L:
+            head_ok = np.isfinite(before) if before is not None else np.full(L, bool(np.isfinite(angle[:1]).all()))
+            ext_ok = np.concatenate([head_ok, np.isfinite(angle)])
+            a_ok = np.ones(N, bool)
+            for j in range(L + 1):   # row t needs angle_{t-j} for every lag j
+                a_ok &= ext_ok[L - j:L - j + N]
+        else:
+            a_ok = np.isfinite(angle)
         row_ok = a_ok if not a_ok.all() else None
-        x = rls.exogenous(np.where(a_ok, angle, 0.0), N, cfg.harmonics, cfg.intercept)
+        x = rls.exogenous(np.where(np.isfinite(angle), angle, 0.0), N, cfg.harmonics, cfg.intercept,
+                          lags=L, angle_before=None if before is None else np.where(np.isfinite(before), before, 0.0))
+        x = np.where(np.isfinite(x), x, 0.0)
+        if L:
+            prev = before if before is not None else np.full(L, np.nan)
+            st.angle_tail = np.concatenate([prev, angle])[-L:]
     else:
+        st.angle_tail = None
         # no angle: harmonic columns are zero in this window; they stay identifiable only through
-        # earlier windows of the state, otherwise solve() reports them singular
+        # earlier windows of the state, otherwise solve() leaves them out (plain AR)
         x = np.zeros((N, n_exo))
         if cfg.intercept:
             x[:, 0] = 1.0
     good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
     st.windows += 1
 
+    # lagged harmonic regressors are collinear at constant speed: a tiny ridge on that block
+    ridge = 1e-9 if (cfg.harmonic_lags and cfg.harmonics) else 0.0
     if cfg.order == "auto":
         from service.ident.order import select_order
 
-        orders, _ = select_order(st.ewls, cfg.criterion, max_order=cfg.max_order)
+        orders, _ = select_order(st.ewls, cfg.criterion, max_order=cfg.max_order, exo_ridge=ridge)
     else:
         orders = np.full(C, int(cfg.order))
     r = int(orders.max()) if C else 0
@@ -250,7 +272,7 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     for q in np.unique(orders):
         q = int(q)
         sel = np.flatnonzero(orders == q)
-        sol = rls.solve(st.ewls, order=q)
+        sol = _solve(st.ewls, q, ridge)
         okq = sol.ok[sel] & good[sel]
         phi = np.where(okq[:, None], sol.theta[sel, :q], 0)
         cphi = np.where(okq[:, None, None], sol.cov[sel, :q, :q], 0)
@@ -273,14 +295,30 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         if cfg.order == "auto":
             if res.stable is None:
                 res.stable = np.zeros((C, r), bool)
-            res.stable[sel, :q] = _stability(st.ewls, sel, q, z, fs)
+            res.stable[sel, :q] = _stability(st.ewls, sel, q, z, fs, ridge=ridge)
         for c in sel:
             if good[c] and not sol.ok[c]:
                 res.reason[c] = sol.reason[c]
     return res, st
 
 
-def _stability(ew, sel, q, z, fs, need=2):
+def _solve(ew, q, ridge):
+    """rls.solve; channels found singular are solved again with the exogenous ridge (lagged
+    harmonics at constant speed), so the ridge never touches a well-posed problem."""
+    sol = rls.solve(ew, order=q)
+    if ridge:
+        redo = np.array([not o and r is not None and r.startswith("singular")
+                         for o, r in zip(sol.ok, sol.reason)])
+        if redo.any():
+            s2 = rls.solve(ew, order=q, exo_ridge=ridge)
+            for name in ("theta", "cov", "sigma2", "dof", "ok"):
+                getattr(sol, name)[redo] = getattr(s2, name)[redo]
+            for c in np.flatnonzero(redo):
+                sol.reason[c] = s2.reason[c]
+    return sol
+
+
+def _stability(ew, sel, q, z, fs, need=2, ridge=0.0):
     """Stabilisation check for the chosen order q: which of its roots reappear at orders q+1 and
     q+2 of the same statistics (1 % in f, 5 % in zeta; :func:`service.ident.order.stable_poles`).
     A physical pole survives over-ordering; a noise pole moves. Orders above the state's maximum
@@ -289,7 +327,7 @@ def _stability(ew, sel, q, z, fs, need=2):
 
     higher = []
     for qq in range(q + 1, min(q + need, ew.p) + 1):
-        sol = rls.solve(ew, order=qq)
+        sol = _solve(ew, qq, ridge)
         phi = np.where(np.isfinite(sol.theta[sel, :qq]), sol.theta[sel, :qq], 0)
         higher.append(pm.ar_roots(phi))
     out = np.zeros(z.shape, bool)

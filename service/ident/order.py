@@ -36,23 +36,28 @@ def information_criterion(ssr: np.ndarray, n: np.ndarray, k: int | np.ndarray, k
     raise ValueError(f"unknown criterion {kind!r}")
 
 
-def criterion_values(state: rls.EwlsState, kind: str = "mdl", max_order: int | None = None) -> np.ndarray:
+def criterion_values(state: rls.EwlsState, kind: str = "mdl", max_order: int | None = None,
+                     exo_ridge: float = 0.0) -> np.ndarray:
     """Criterion for orders 1..P, shape (C, P); inf where the order cannot be solved."""
     P = state.p if max_order is None else min(max_order, state.p)
     out = np.full((state.channels, P), np.inf)
     for q in range(1, P + 1):
         sol = rls.solve(state, order=q)
+        if exo_ridge and not sol.ok.all():
+            s2 = rls.solve(state, order=q, exo_ridge=exo_ridge)
+            redo = ~sol.ok & s2.ok
+            sol.sigma2[redo], sol.dof[redo], sol.ok[redo] = s2.sigma2[redo], s2.dof[redo], True
         ssr = sol.sigma2 * sol.dof
         v = information_criterion(ssr, state.sw, q + state.n_exo, kind)
         out[:, q - 1] = np.where(sol.ok & np.isfinite(v), v, np.inf)
     return out
 
 
-def select_order(state: rls.EwlsState, kind: str = "mdl", max_order: int | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def select_order(state: rls.EwlsState, kind: str = "mdl", max_order: int | None = None,
+                 exo_ridge: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Order minimising the criterion per channel (C,) and the criterion table (C, P).
     Channels where no order solves get order 1 (and their solve reports the reason)."""
-    crit = criterion_values(state, kind, max_order)
+    crit = criterion_values(state, kind, max_order, exo_ridge)
     orders = np.argmin(crit, axis=1) + 1
     orders = np.where(np.isfinite(crit).any(axis=1), orders, 1)
     return orders, crit

@@ -82,9 +82,17 @@ def reset_channels(state: EwlsState, which: np.ndarray) -> None:
     state.tail_ok[which] = False
 
 
-def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool) -> np.ndarray:
-    """Exogenous regressors ``(n, E)``: ``[1]`` if intercept, then ``cos(k angle), sin(k angle)``
-    for k = 1..harmonics. angle [rad] per sample (required when harmonics > 0)."""
+def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool,
+              lags: int = 0, angle_before: np.ndarray | None = None) -> np.ndarray:
+    """Exogenous regressors ``(n, E)``: ``[1]`` if intercept, then for j = 0..lags and k = 1..K
+    ``cos(k angle_{t-j}), sin(k angle_{t-j})`` (j-outer order). angle [rad] per sample (required when
+    harmonics > 0); angle_before: the ``lags`` angles preceding the window (default: extrapolated
+    back at the speed of the first two samples).
+
+    lags = 0 is the input model ``A(q) y = sum_k (a_k cos + b_k sin)(k angle_t) + e`` (unbalance as a
+    force through the same dynamics). lags = p also makes an *additive* harmonic (runout) exact
+    during speed changes: ``A(q) [c cos(k angle_t + d)]`` is a fixed combination of the lagged
+    cos/sin terms, while with lags = 0 its coefficients would drift with the speed."""
     cols = []
     if intercept:
         cols.append(np.ones(n))
@@ -92,9 +100,16 @@ def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool)
         if angle is None:
             raise ValueError("harmonic regressors need the shaft angle")
         a = np.asarray(angle, float)
-        for k in range(1, harmonics + 1):
-            cols.append(np.cos(k * a))
-            cols.append(np.sin(k * a))
+        if lags:
+            if angle_before is None or len(angle_before) != lags:
+                step = np.unwrap(a[:2])[1] - a[0] if a.size >= 2 else 0.0
+                angle_before = a[0] - step * np.arange(lags, 0, -1)
+            a = np.concatenate([np.asarray(angle_before, float), a])
+        for j in range(lags + 1):
+            aj = a[lags - j:lags - j + n]
+            for k in range(1, harmonics + 1):
+                cols.append(np.cos(k * aj))
+                cols.append(np.sin(k * aj))
     if not cols:
         return np.zeros((n, 0))
     return np.stack(cols, axis=1)
@@ -258,13 +273,16 @@ def _select(M: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 def solve(state: EwlsState, order: int | None = None, min_rows: int | None = None,
-          rcond: float = 1e-12) -> Solution:
+          rcond: float = 1e-12, exo_ridge: float = 0.0) -> Solution:
     """Solve the weighted normal equations for AR order ``order`` (<= state.p, default state.p).
 
     Channels whose normal matrix is singular or ill-conditioned (``rcond`` on the diagonally scaled
     matrix), or that have too few rows (fewer than ``min_rows``, default ``2 n``), come back with
     ``ok = False`` and a reason; their theta/cov are nan. Exogenous columns that are identically
     zero in the statistics (never excited) are dropped: coefficient 0, zero variance.
+    exo_ridge > 0 adds ``exo_ridge * diag`` to the exogenous block of the normal matrix: lagged
+    harmonic regressors are exactly collinear at constant speed, and this keeps the AR part (which
+    the collinearity does not touch) solvable; it changes the solution by O(exo_ridge).
     """
     q = state.p if order is None else int(order)
     if not 0 <= q <= state.p:
@@ -293,6 +311,10 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
         A = np.where(pair, eye_n, A)
         A2 = np.where(pair, eye_n, A2)
         b = np.where(inact, 0, b)
+    if exo_ridge > 0 and n > q:
+        A = A.copy()
+        k = np.arange(q, n)
+        A[:, k, k] = A[:, k, k] * (1.0 + exo_ridge)
     short = state.rows < np.maximum(min_rows, n - n_inact + 1)
     d = np.sqrt(np.abs(np.einsum("cii->ci", A).real))
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -53,3 +53,29 @@ def test_speed_reported():
     kp = keyphasor_angle(rec["key"], FS)
     est, _ = identify_window(rec["x"][None, :512], FS, angle=kp.angle[:512], config=IdentConfig(harmonics=1))
     assert est[0].speed_rpm == pytest.approx(1500.0, rel=2e-3)
+
+
+def test_additive_runout_during_ramp_needs_lagged_harmonics():
+    """An additive 1X (runout) through a 1200 -> 1800 rpm ramp: with harmonic_lags = 0 the ARX
+    harmonic coefficients would have to drift with the speed and the damping comes out ~0.07;
+    lagged cos/sin regressors make the model exact again."""
+    rec = rotor_record(np.random.default_rng(1), 512 * 16, rpm=1200.0, rpm_end=1800.0, forcing="output")
+    kp = keyphasor_angle(rec["key"], FS)
+    out = {}
+    for L in (0, 2):
+        cfg = IdentConfig(harmonics=1, harmonic_lags=L)
+        st = None
+        for w in range(16):
+            s = slice(w * 512, (w + 1) * 512)
+            est, st = identify_window(rec["x"][None, s], FS, angle=kp.angle[s], config=cfg, state=st)
+        out[L] = est[0].poles[0]
+    assert abs(out[0].zeta - 0.05) > 0.015
+    assert abs(out[2].f_hz - 44.0) < 0.5 and abs(out[2].zeta - 0.05) < 0.01
+
+
+def test_lagged_harmonics_at_constant_speed_still_solve():
+    rec = rotor_record(np.random.default_rng(2), 512 * 8, rpm=1500.0, forcing="output")
+    kp = keyphasor_angle(rec["key"], FS)
+    est, _ = identify_window(rec["x"][None], FS, angle=kp.angle, config=IdentConfig(harmonics=1, harmonic_lags=2))
+    assert est[0].ok
+    assert abs(est[0].poles[0].f_hz - 44.0) < 1.0 and abs(est[0].poles[0].zeta - 0.05) < 0.015

@@ -25,18 +25,22 @@ def _exact_ewls(y, x, p, lam):
     return theta, s2 * Ai @ A2 @ Ai
 
 
-@pytest.mark.parametrize("lam,harmonics", [(0.9995, 2), (1.0, 0), (1.0, 2)])
-def test_recursive_equals_exact_after_1e6_samples(lam, harmonics):
+# (lagged harmonic regressors are left out here: nearly collinear unless the speed sweeps widely
+#  within the memory, so their normal equations are ill-conditioned and no 1e-9 claim holds)
+@pytest.mark.parametrize("lam,harmonics,lags", [(0.9995, 2, 0), (1.0, 0, 0), (1.0, 2, 0)])
+def test_recursive_equals_exact_after_1e6_samples(lam, harmonics, lags):
     n, N = 2**20, 2048   # 1,048,576 samples in 512 windows
-    rec = rotor_record(np.random.default_rng(8), n, rpm=1500.0, unbalance=2.0, harmonic2=0.5)
+    # lagged harmonics are collinear at constant speed: that case runs through a slow ramp
+    rec = rotor_record(np.random.default_rng(8), n, rpm=1500.0, rpm_end=1700.0 if lags else None,
+                       unbalance=2.0, harmonic2=0.5)
     y, angle = rec["x"] / 1e-6, rec["angle"]   # in um: keeps the exact solve well scaled
-    cfg = IdentConfig(order=2, harmonics=harmonics, forgetting=lam)
+    cfg = IdentConfig(order=2, harmonics=harmonics, forgetting=lam, harmonic_lags=lags)
     state = None
     for w in range(n // N):
         s = slice(w * N, (w + 1) * N)
         res, state = identify_arrays(y[None, s], 512.0, angle=angle[s] if harmonics else None,
                                      config=cfg, state=state)
-    x = rls.exogenous(angle, n, harmonics, True)
+    x = rls.exogenous(angle, n, harmonics, True, lags=lags)
     theta, cov = _exact_ewls(y, x, 2, lam)
     np.testing.assert_allclose(res.theta[0], theta, rtol=1e-9, atol=1e-12 * np.abs(theta).max())
     np.testing.assert_allclose(res.cov_theta[0], cov, rtol=1e-9, atol=1e-9 * np.abs(cov).max())
