@@ -59,6 +59,11 @@ COMMON_RESPONSES = {
 }
 
 
+def _operation_id(route) -> str:  # noqa: ANN001
+    """Readable, stable operationIds for generated clients: '<tag>_<function>', e.g. 'alarms_ack'."""
+    return f"{route.tags[0]}_{route.name}" if route.tags else route.name
+
+
 def _version() -> str:
     try:
         return version("polewatch")
@@ -130,6 +135,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "`Authorization: Bearer <token>` (create one with `polewatch token create --role viewer`).",
         openapi_tags=TAGS,
         lifespan=lifespan,
+        generate_unique_id_function=_operation_id,
     )
     app.state.settings = settings
     app.state.db = Database(settings.db_url, settings.db_retry_s)

@@ -104,7 +104,7 @@ def unshelve(alarm_id: IdPath, request: Request, session: SessionDep, who: Opera
 
 @router.post("/alarms/{alarm_id}/service", response_model=AlarmActionResult, responses={**_404, **_409},
              summary="Take out of service or return to service (engineer)")
-def service(alarm_id: IdPath, body: ServiceRequest, request: Request, session: SessionDep, who: Engineer) -> AlarmActionResult:
+def set_service(alarm_id: IdPath, body: ServiceRequest, request: Request, session: SessionDep, who: Engineer) -> AlarmActionResult:
     return _act(request, session, alarm_id,
                 lambda now: alarm_store.set_in_service(session, alarm_id, body.in_service, user=who.name, now=now,
                                                        comment=body.comment))

@@ -49,7 +49,7 @@ def delete_class(name: Annotated[str, Path(min_length=1, max_length=128)], sessi
 @router.post("/classes/learn", response_model=list[ReferenceClass],
              responses={422: {"description": "unknown machine, bad features or too few observations"}},
              summary="Learn classes from a machine's stored poles with a Gaussian mixture (engineer)")
-def learn(body: LearnClassesRequest, session: SessionDep, _: Engineer) -> list[ReferenceClass]:
+def learn_classes(body: LearnClassesRequest, session: SessionDep, _: Engineer) -> list[ReferenceClass]:
     try:
         classes = alarm_store.learn_from_store(session, body)
     except (LookupError, ValueError) as exc:

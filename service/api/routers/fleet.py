@@ -114,7 +114,7 @@ def _pages(request: Request, q: queries.PoleQuery, bucket_s: float | None, max_r
                      "description": "columns: " + ", ".join(EXPORT_COLUMNS)},
                400: {"description": "bad range"}},
 )
-def export(
+def export_poles(
     request: Request, f: Filter, _: Viewer,
     format: Annotated[ExportFormat, Query(description="csv or parquet")] = ExportFormat.csv,
     bucket_s: Bucket = None,
