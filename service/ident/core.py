@@ -394,13 +394,16 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
                              f_sd=math.sqrt(cfj[0][0]) if cfj[0][0] >= 0 else math.nan,
                              zeta_sd=math.sqrt(cfj[1][1]) if cfj[1][1] >= 0 else math.nan,
                              cov_z=czj, cov_fz=cfj))
+            if st.complex_:
+                cand[-1]["f_track"] = math.copysign(f_l[c][j], zi_l[c][j])
             stab.append(bool(stab_l[c][j]) if stab_l is not None else None)
         if config.track:
             modes, harmonic = st.trackers[c].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
             modes, harmonic = list(range(len(cand))), [0] * len(cand)
         items = sorted(zip(cand, modes, harmonic, stab), key=lambda it: it[0]["f_hz"])
-        plist = [Pole.model_construct(mode=m, harmonic=h, **d) for d, m, h, _ in items]
+        plist = [Pole.model_construct(mode=m, harmonic=h, **{k: v for k, v in d.items() if k != "f_track"})
+                 for d, m, h, _ in items]
         out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
                                    stable=[it[3] for it in items] if stab_l is not None else None,
                                    sigma2=s2_l[c], speed_rpm=res.speed_rpm,

@@ -103,10 +103,12 @@ class ModeTracker:
         if n == 0:
             self.tracks = [t for t in self.tracks if t.missed <= self.max_missed]
             return [], []
-        nx = [(float(p["f_hz"]), float(p["zeta"])) for p in poles]
+        # "f_track" (optional): the frequency to track on, e.g. signed by the whirl direction so
+        # that a forward and a backward mode at the same |f| never swap ids
+        nx = [(float(p.get("f_track", p["f_hz"])), float(p["zeta"])) for p in poles]
         nc = [_as_cov(p["cov_fz"]) for p in poles]
         if self.tracks:
-            q = [((self.q_f * t.x[0]) ** 2, self.q_zeta ** 2) for t in self.tracks]
+            q = [((self.q_f * abs(t.x[0])) ** 2, self.q_zeta ** 2) for t in self.tracks]
             pairs = assign([t.x for t in self.tracks], [t.c for t in self.tracks], nx, nc, self.gate, q)
         else:
             pairs = []
@@ -116,7 +118,7 @@ class ModeTracker:
         for ti, pj in pairs:
             matched[pj] = self.tracks[ti]
         for j in range(n):
-            k = harmonic_order(nx[j][0], float(poles[j].get("f_sd", math.nan)), f_rot, tol, sigma)
+            k = harmonic_order(float(poles[j]["f_hz"]), float(poles[j].get("f_sd", math.nan)), f_rot, tol, sigma)
             t = matched.get(j)
             if t is None:
                 t = _Track(id=self.next_id, x=nx[j], c=nc[j], harmonic=k, missed=0)

@@ -133,3 +133,20 @@ def test_measurement_noise_bias_and_over_ordering():
         assert b.order > 2
         [p] = [p for p, s in zip(b.poles, b.stable) if s]
         assert abs(p.f_hz - 44.0) < 0.6 and abs(p.zeta - 0.05) < 0.01
+
+
+def test_forward_and_backward_whirl_keep_their_ids():
+    """Complex x + jy with a forward and a backward mode at the same |f|: tracked apart."""
+    rng = np.random.default_rng(9)
+    zf = complex(fzeta_to_z(44.0, 0.05, FS))
+    a = np.poly([zf, np.conj(zf) * 0.999])
+    e = (rng.standard_normal(512 * 8 + 500) + 1j * rng.standard_normal(512 * 8 + 500)) / np.sqrt(2)
+    y = lfilter([1.0], a, e)[500:] * 1e-6
+    st = None
+    seen = {1: set(), -1: set()}
+    for w in range(8):
+        est, st = identify_window(y[None, w * 512:(w + 1) * 512], FS, state=st, restart=True)
+        assert est[0].ok and len(est[0].poles) == 2
+        for p in est[0].poles:
+            seen[int(np.sign(p.im))].add(p.mode)
+    assert len(seen[1]) == 1 and len(seen[-1]) == 1 and seen[1] != seen[-1]
