@@ -7,7 +7,8 @@ tried the nominal model is calibrated on the fit bands:
 2. stiffness scale: f0 <- f0 median(f_meas) / median(f_mod) over both directions (f ~ sqrt(k));
 3. unbalance (complex scale alpha) and runout vectors by weighted linear least squares
    (:func:`service.diagnosis.model.fit_linear`), then re-simulated with e <- alpha e;
-4. force noise: scaled by median(rms_meas / rms_mod) of the harmonic-free residual;
+4. force noise: scaled by median(rms_meas / rms_mod) of the harmonic-free residual over the
+   lower half of the speed range (a self-excited whirl would inflate the upper half);
 5. damping: a 1-D search of zeta on the 1X, pole-frequency and damping features.
 
 Returns the calibrated model, its linear terms and features, and what was changed (for the report).
@@ -92,7 +93,8 @@ def calibrate(run: Run, meas: Features, nominal: Reduced, mask: np.ndarray) -> C
     fl = np.nanmedian(meas.floor[:, mask])
     model = nominal.with_(sensor_noise=float(np.sqrt(max(fl, 0.0) * run.fs / 2)))
     model, lin, feat = refit(run, meas, model, mask)
-    r = _median_ratio(meas.rms[:, mask].ravel(), feat.rms[:, mask].ravel())
+    low = mask & (meas.omega <= np.median(meas.omega))  # a self-excited whirl lives at high speed
+    r = _median_ratio(meas.rms[:, low].ravel(), feat.rms[:, low].ravel())
     if abs(r - 1) > 0.05:
         model = model.with_(force_noise=model.force_noise * r)
     fams = ("H1", "f", "zeta", "noise")
@@ -111,7 +113,7 @@ def calibrate(run: Run, meas: Features, nominal: Reduced, mask: np.ndarray) -> C
         e = error(residuals(meas, feat2), mask, fams)
         if e < e0:
             e0, model, lin, feat = e, m2, lin2, feat2
-    r = _median_ratio(meas.rms[:, mask].ravel(), feat.rms[:, mask].ravel())
+    r = _median_ratio(meas.rms[:, low].ravel(), feat.rms[:, low].ravel())
     if abs(r - 1) > 0.05:  # the damping changed the noise-driven response: rescale the force noise
         model = model.with_(force_noise=model.force_noise * r)
     model, lin, feat = refit(run, meas, model, mask)

@@ -4,8 +4,8 @@ Catalog (parameters of :class:`service.diagnosis.reduced.Reduced`, searched on a
 the record: A is the measured orbit scale [m] (:func:`orbit_scale`), W_max the top running speed [rad/s]):
 
 support_anisotropy  a in {0.7, 1, 1.35} a0, a0 = (fx^2 - fy^2) / (fx^2 + fy^2) from the pole split
-looseness           s in {0.2, 0.4}, gap g / A in {-0.1, 0.2, 0.5}
-preload             p in {0.04, 0.12}, hardening length l_nl / A in {4, 8}
+looseness           s in {1, 1.5} s0, s0 = 1 - fy^2 / fx^2 (clipped 0.1-0.6); gap g / A in {0.05, 0.3}
+preload             p in {0.8, 1.2} p0, p0 = fy^2 / fx^2 - 1 (clipped 0.02-0.3); l_nl / A in {3.5, 6}
 rub                 delta / A in {0.35, 0.6}, kappa in {1.5, 4}
 oil_whirl           W_th / W_max in {0.6, 0.7, 0.8, 0.9, 1.05}; orbit limit r_lim from the
                     residual orbit at top speed r_top = r_lim sqrt(W_max / W_th - 1)
@@ -65,16 +65,19 @@ def orbit_scale(x: np.ndarray, y: np.ndarray) -> float:
 def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray, A: float) -> list[dict]:
     Ay = A
     wmax = float(np.max(meas.omega))
+    fx, fy = np.nanmedian(meas.f[0, fit]), np.nanmedian(meas.f[1, fit])
     if cause == "support_anisotropy":
-        fx, fy = np.nanmedian(meas.f[0, fit]), np.nanmedian(meas.f[1, fit])
         a0 = float((fx**2 - fy**2) / (fx**2 + fy**2)) if np.isfinite(fx) and np.isfinite(fy) else 0.0
         if abs(a0) < 0.005:
             a0 = 0.01
         return [{"aniso": a0 * s} for s in (0.7, 1.0, 1.35)]
     if cause == "looseness":
-        return [{"loose_s": s, "loose_gap": g * Ay} for s in (0.2, 0.4) for g in (-0.1, 0.2, 0.5)]
+        # softening in y: the open joint's share of a cycle makes the apparent loss <= s
+        s0 = float(np.clip(1 - fy**2 / fx**2, 0.1, 0.6)) if np.isfinite(fx) and np.isfinite(fy) else 0.3
+        return [{"loose_s": min(0.9, s0 * k), "loose_gap": g * Ay} for k in (1.0, 1.5) for g in (0.05, 0.3)]
     if cause == "preload":
-        return [{"preload_p": p, "l_nl": ln * A} for p in (0.04, 0.12) for ln in (4.0, 8.0)]
+        p0 = float(np.clip(fy**2 / fx**2 - 1, 0.02, 0.3)) if np.isfinite(fx) and np.isfinite(fy) else 0.08
+        return [{"preload_p": p0 * k, "l_nl": ln * A} for k in (0.8, 1.2) for ln in (3.5, 6.0)]
     if cause == "rub":
         return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.35, 0.6) for k in (1.5, 4.0)]
     if cause == "oil_whirl":

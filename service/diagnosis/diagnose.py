@@ -10,6 +10,9 @@ the rig. Steps:
 4. every candidate of the catalog fitted on the fit bands, scored on the held-out bands;
 5. the cause is the candidate with the largest held-out gain when that gain is significant
    (``gain >= GAIN_MIN`` and the held-out error drops by at least ``DELTA_MIN``); else ``none``.
+   A near tie (within ``TIE``) between support_anisotropy and looseness/preload goes to the
+   nonlinear candidate when it explains the held-out 2X/3X features clearly better
+   (:func:`_choose`).
 
 With ``reference`` (a healthy record of the same machine) the calibration is done on the
 reference's bands instead and frozen: a change from the healthy state (e.g. a uniform stiffness
@@ -29,8 +32,8 @@ from service.diagnosis.score import error, residuals, split, summarise
 
 __all__ = ["Diagnosis", "diagnose_record", "GAIN_MIN", "DELTA_MIN"]
 
-GAIN_MIN = 0.25   # relative held-out error reduction needed to name a cause
-DELTA_MIN = 0.5   # absolute held-out error reduction (robust-loss units, ~0.8 for a perfect model)
+GAIN_MIN = 0.12   # relative held-out error reduction needed to name a cause
+DELTA_MIN = 0.08  # absolute held-out error reduction (robust-loss units, ~1 for a perfect model)
 
 
 @dataclass
@@ -115,6 +118,31 @@ def _explain(cause: str, best: Candidate | None, cal: dict, res_nom: dict, cands
     return " ".join(lines)
 
 
+TIE = 0.08        # gains closer than this are a tie between a linear and a nonlinear explanation
+HARMONIC_EDGE = 0.15  # relative advantage on the harmonic features that breaks such a tie
+
+
+def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
+    """The candidate with the largest held-out gain; a near tie between support_anisotropy (linear:
+    it makes no harmonics) and looseness or preload (one-sided nonlinear supports that also soften
+    or stiffen one direction) goes to the nonlinear one when it explains the held-out harmonic
+    features (2X, 3X, free-mode harmonics) clearly better, since that is the signature the linear model cannot produce."""
+    if not cands:
+        return None
+    best = max(cands, key=lambda c: c.gain)
+    if best.cause != "support_anisotropy" or best.features is None:
+        return best
+
+    def harm(c):
+        return error(residuals(meas, c.features), held, ("H2", "H3", "nl"))
+
+    h_best = harm(best)
+    rivals = [c for c in cands if c.cause in ("looseness", "preload") and c.features is not None
+              and c.gain >= best.gain - TIE and c.gain >= GAIN_MIN]
+    rivals = [c for c in rivals if harm(c) < (1 - HARMONIC_EDGE) * h_best]
+    return max(rivals, key=lambda c: c.gain) if rivals else best
+
+
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = 2.0,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
@@ -145,7 +173,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     cal_dict["nominal_heldout_error"] = error(residuals(meas, nom_feat), held)
     cal_dict["reference"] = reference is not None
     cands = fit_candidates(run, meas, cal, fit, held, causes, A=orbit_scale(x, y))
-    best = max(cands, key=lambda c: c.gain) if cands else None
+    best = _choose(cands, meas, held)
     significant = best is not None and best.gain >= GAIN_MIN and \
         (best.heldout_error_before - best.heldout_error_after) >= DELTA_MIN
     cause = best.cause if significant else "none"

@@ -13,6 +13,10 @@ contiguous stretch of ``band_s`` seconds) and per direction d (x = horizontal, y
   input; harmonic part by the order fit above, AR part by :mod:`service.ident.batch`): frequency
   [Hz] and damping ratio with their standard deviations; poles locked to k x running speed are
   excluded.
+* free-mode harmonics: log10 of the residual power within 3 Hz of 2 f_p and of 3 f_p over the
+  power within 3 Hz of f_p (f_p the median pole frequency of the direction). A linear rotor has
+  none beyond the noise floor; a one-sided support (looseness, preload, partial rub) bends the
+  noise-driven free vibration and puts power there.
 * subsynchronous content: the share of the residual power r(t) that lies in [0.38, 0.56] x
   running speed, relative to [0.15, 0.95] x running speed (oil whirl sits at ~0.42-0.49 X).
 
@@ -29,6 +33,7 @@ __all__ = ["Bands", "Features", "angle_from_key", "make_bands", "extract"]
 
 SUB_BAND = (0.38, 0.56)   # subsynchronous band [x running speed]
 SUB_REF = (0.15, 0.95)    # reference band for the subsynchronous share
+NL_HALF = 3.0             # [Hz] half width of the bands around f_p, 2 f_p, 3 f_p
 
 
 def angle_from_key(t: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +118,7 @@ class Features:
     sub: np.ndarray                   # (2, B) subsynchronous power share [-]
     rms: np.ndarray                   # (2, B) residual rms after harmonics [m]
     floor: np.ndarray                 # (2, B) median residual PSD in the top of the band [m^2/Hz]
+    nl: np.ndarray                    # (2, 2, B) log10 residual power at 2 f_p and 3 f_p over f_p
     spectra: dict = field(default_factory=dict)  # band index -> (freq [Hz], |X| x, |X| y) for reports
 
     @property
@@ -184,7 +190,18 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
         for b in range(0, B, spectra_every):
             spectra[b] = (fq, amp[0, b], amp[1, b])
     f, f_sd, zeta, zeta_sd = _poles(resid, fs, fr, order)
-    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, spectra)
+    nl = np.full((2, 2, B), np.nan)
+    for d in range(2):
+        fp = np.nanmedian(f[d]) if np.isfinite(f[d]).any() else np.nan
+        if not np.isfinite(fp):
+            continue
+        p1 = S[d][:, np.abs(fq - fp) <= NL_HALF].sum(-1)
+        for j, k in enumerate((2, 3)):
+            if k * fp + NL_HALF < fs / 2:
+                pk = S[d][:, np.abs(fq - k * fp) <= NL_HALF].sum(-1)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    nl[d, j] = np.log10(pk / p1)
+    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, spectra)
 
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):

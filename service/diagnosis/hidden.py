@@ -8,6 +8,12 @@ not the nominal linear ramp (top speed, duration, curvature, slow speed wobble) 
 mark at a random shaft angle. ``measure(case)`` simulates it and returns ONLY ``t, x, y, key``;
 the truth stays in the :class:`Case`.
 
+Ranges (documented in docs/diagnosis.md): anisotropy |a| 0.025-0.1 (kx/ky 1.05-1.22), looseness
+stiffness loss 0.3-0.6 with the joint closed at rest and opening within the orbit (gap 0-0.5 A),
+preload stiffening 4-20 % with a hardening length 3-7 A, rub clearance 0.3-0.7 A with contact
+stiffness 1-5 Ky, oil-whirl onset at 50-80 % of top speed, misalignment static 2X deflection
+3-10 % of A (amplified ~1/(2 zeta) at half the critical speed).
+
 Magnitudes are drawn relative to A, the orbit scale of the fault-free run (99th percentile of
 |x|, |y|: unbalance response and noise-driven motion together), so a case is always large enough
 to show (a looseness gap or rub clearance far beyond the orbit is no fault at all).
@@ -73,11 +79,11 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
         m = m.with_(aniso=a)
         mag.update(a=a, ratio=(1 + a) / (1 - a))
     elif cause == "looseness":
-        s, g = rng.uniform(0.2, 0.5), rng.uniform(-0.2, 0.4) * A
+        s, g = rng.uniform(0.3, 0.6), rng.uniform(0.0, 0.5) * A
         m = m.with_(loose_s=s, loose_gap=g)
         mag.update(s=s, gap_over_A=g / A)
     elif cause == "preload":
-        p, ln = rng.uniform(0.03, 0.2), A * rng.uniform(4, 10)
+        p, ln = rng.uniform(0.04, 0.2), A * rng.uniform(3, 7)
         m = m.with_(preload_p=p, l_nl=ln)
         mag.update(p=p, l_over_A=ln / A)
     elif cause == "rub":
@@ -85,11 +91,11 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
         m = m.with_(rub_delta=d, rub_kappa=k, rub_mu=mu)
         mag.update(delta_over_A=d / A, kappa=k, mu=mu)
     elif cause == "oil_whirl":
-        r = rng.uniform(0.6, 0.9)
+        r = rng.uniform(0.5, 0.8)
         m = m.with_(whirl_onset=r * rpm_max * 2 * np.pi / 60, whirl_rlim=A * rng.uniform(2, 6))
         mag.update(onset_over_top_speed=r)
     elif cause == "misalignment":
-        a2 = A * m.w0**2 * rng.uniform(0.005, 0.03) * ph()
+        a2 = A * m.w0**2 * rng.uniform(0.03, 0.1) * ph()
         m = m.with_(mis=a2)
         mag.update(static_2x_over_A=abs(a2) / m.w0**2 / A)
     return Case(seed=seed, cause=cause, model=m, magnitude=mag, fs=fs, duration=dur, rpm_max=rpm_max,

@@ -7,6 +7,7 @@ with s combining both estimates' standard deviations and a model-error floor:
     f:               r = (f_meas - f_mod) / sqrt(f_sd_meas^2 + f_sd_mod^2 + 0.25^2)       [Hz]
     zeta:            r = (zeta_meas - zeta_mod) / sqrt(zeta_sd_meas^2 + zeta_sd_mod^2 + 0.003^2)
     noise:           r = ln(rms_meas / rms_mod) / 0.15                                    (residual rms)
+    nl:              r = mean over k = 2, 3 of (nl_k,meas - nl_k,mod) / 0.2   (free-mode harmonics, decades)
 
 The error of a band set is the mean over families of the mean robust loss
 rho(r) = c^2 ln(1 + r^2 / c^2), c = 3 (Cauchy: a wild band cannot dominate). For a perfect model
@@ -18,19 +19,22 @@ halves span the whole speed range.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from service.diagnosis.features import Features
 
 __all__ = ["FAMILIES", "residuals", "error", "split", "summarise"]
 
-FAMILIES = ("H1", "H2", "H3", "f", "zeta", "noise")
+FAMILIES = ("H1", "H2", "H3", "f", "zeta", "noise", "nl")
 C_LOSS = 3.0
 H_REL = 0.05
 H_ABS = 0.2e-6  # [m]: below this an order amplitude is not resolved on a proximity probe
 F_FLOOR = 0.25  # [Hz]
 Z_FLOOR = 0.003
 LN_RMS_SD = 0.15
+NL_SD = 0.2  # [decades] a power ratio summed over ~12 periodogram bins
 
 
 def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
@@ -46,6 +50,9 @@ def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
     out["zeta"] = (meas.zeta - mod.zeta) / zs
     with np.errstate(divide="ignore", invalid="ignore"):
         out["noise"] = np.log(meas.rms / mod.rms) / LN_RMS_SD
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-nan slices: no estimate there
+        out["nl"] = np.nanmean((meas.nl - mod.nl) / NL_SD, axis=1)
     return out
 
 

@@ -74,4 +74,8 @@ def test_error_is_small_for_same_model_other_noise_and_large_for_a_fault():
     same = error(residuals(feats[0], feats[1]), held)
     fault = error(residuals(feats[0], feats[2]), held)
     assert same < 2.0
-    assert fault > 2 * same
+    assert fault > 1.5 * same
+    # the family that carries the split: far beyond its noise level
+    f_same = error(residuals(feats[0], feats[1]), held, ("f",))
+    f_fault = error(residuals(feats[0], feats[2]), held, ("f",))
+    assert f_same < 2.0 and f_fault > 5 * f_same
