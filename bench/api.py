@@ -24,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,17 +84,23 @@ def bench(repeats: int) -> dict:
         h = {"Authorization": f"Bearer {tokens['viewer']}"}
         with httpx.Client(base_url=base, headers=h, timeout=20) as http:
 
-            def present() -> bool:
-                return any(a["present"] for a in http.get("/api/v1/agents").json()["items"])
+            last: dict = {}
 
-            api_up, api_down, z_up, z_down = [], [], [], []
+            def present() -> bool:
+                items = http.get("/api/v1/agents").json()["items"]
+                last["items"] = items
+                return any(a["present"] for a in items)
+
+            api_up, api_down, z_up, z_down, cb_up = [], [], [], [], []
             for _ in range(repeats):
                 agent = open_session("peer", connect=both)
                 time.sleep(0.3)  # the agent's session is connected; measure the token alone
                 seen.clear()
-                t0 = time.perf_counter()
+                t0, wall0 = time.perf_counter(), datetime.now(timezone.utc)
                 token = agent.liveliness().declare_token(keys.alive_key("plant", "pump1"))
                 api_up.append((_until(present) - t0) * 1e3)
+                since = datetime.fromisoformat(last["items"][0]["since"])
+                cb_up.append((since - wall0).total_seconds() * 1e3)
                 _until(lambda: "put" in seen)
                 z_up.append((seen["put"] - t0) * 1e3)
                 t0 = time.perf_counter()
@@ -103,7 +110,7 @@ def bench(repeats: int) -> dict:
                 z_down.append((seen["delete"] - t0) * 1e3)
                 del token
             out["presence"] = {
-                "api_appear_ms": _stats(api_up), "zenoh_appear_ms": _stats(z_up),
+                "api_appear_ms": _stats(api_up), "api_session_appear_ms": _stats(cb_up), "zenoh_appear_ms": _stats(z_up),
                 "api_disappear_ms": _stats(api_down), "zenoh_disappear_ms": _stats(z_down),
                 "appear_ratio": round(statistics.median(api_up) / statistics.median(z_up), 2),
                 "disappear_ratio": round(statistics.median(api_down) / statistics.median(z_down), 2),
