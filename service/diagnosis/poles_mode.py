@@ -254,8 +254,9 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
     gain = best["gain"] if significant else max(0.0, best["gain"])
     ranked = ", ".join(f"{c['cause']} {c['gain']:+.2f}" for c in sorted(out_c, key=lambda c: -c["gain"]))
     expl = (f"Measured {condition}: {fh:.1f} Hz horizontal, {fv:.1f} Hz vertical (split {fh - fv:+.1f} Hz). "
-            f"Nominal {Path(str(rig)).stem} model: {nom[0]:.1f} / {nom[1]:.1f} Hz (split {nom[0] - nom[1]:+.2f} Hz): "
-            f"an isotropic rotor gives one frequency for both directions and cannot produce the split. {scoring}. "
+            f"Nominal {Path(str(rig)).stem} model: {nom[0]:.1f} / {nom[1]:.1f} Hz (split {nom[0] - nom[1]:+.2f} Hz)"
+            + (": an isotropic rotor gives one frequency for both directions and cannot produce the split. "
+               if reference is None else ". ") + f"{scoring}. "
             f"Gains: {ranked}. ")
     if cause != "none":
         ps = ", ".join(f"{k} = {v:.4g}" for k, v in best["parameters"].items() if isinstance(v, float))
