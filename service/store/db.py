@@ -48,7 +48,16 @@ def make_engine(url: str, **kwargs) -> Engine:
         return engine
     if url.startswith("postgresql+psycopg://"):
         kwargs.setdefault("pool_pre_ping", True)
-        return create_engine(url, **kwargs)
+        engine = create_engine(url, **kwargs)
+
+        @event.listens_for(engine, "connect")
+        def _pg_settings(dbapi_conn, _record) -> None:  # noqa: ANN001
+            # Pole queries are short; JIT compilation alone cost ~40 ms per query at 10^7 rows.
+            with dbapi_conn.cursor() as cur:
+                cur.execute("SET jit = off")
+            dbapi_conn.commit()
+
+        return engine
     raise ValueError(f"unsupported database url {url.split('://')[0]!r}: use sqlite:/// or postgresql+psycopg://")
 
 

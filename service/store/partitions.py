@@ -40,6 +40,9 @@ def ensure_pole_partitions(session: Session, t_ns: Iterable[int], *, lock_timeou
                     session.execute(text(
                         f"CREATE TABLE IF NOT EXISTS {name} PARTITION OF poles "
                         f"FOR VALUES FROM ({week * WEEK_NS}) TO ({(week + 1) * WEEK_NS})"))
+                    # a point belongs to one machine: tell the planner (see migration 0002)
+                    session.execute(text(f"CREATE STATISTICS IF NOT EXISTS {name}_machine_point (dependencies) "
+                                         f"ON machine_id, point_id FROM {name}"))
                     session.execute(text("SET LOCAL lock_timeout = DEFAULT"))
             except DBAPIError as exc:  # rows of this week stay in poles_default
                 _log.warning("pole partition %s not created (%s); using poles_default", name, exc.orig)

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, bindparam, case, func, literal_column, or_, select
+from sqlalchemy import and_, bindparam, case, func, literal_column, or_, select, text, union_all
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -310,12 +310,22 @@ def _pole_record(r, point_names: dict[int, str]) -> PoleRecord:  # noqa: ANN001
         cov_fz=[[r.cov_fz_ff, r.cov_fz_fz], [r.cov_fz_fz, r.cov_fz_zz]])
 
 
-def _page(session: Session, q, limit: int, cursor: str | None) -> PolePage:  # noqa: ANN001
+def _page(session: Session, q, limit: int, cursor: str | None, split_points: list[int] | None = None) -> PolePage:  # noqa: ANN001
+    """One keyset page of ``q`` ordered by (t_ns, id). With ``split_points`` the page is the merge
+    of one ordered, limited scan per point: the (machine, point, t) index yields each point in
+    time order, so no query has to sort a machine's whole history to find its first rows."""
     limit = _check_limit(limit)
     if cursor is not None:
         ct, cid = decode_cursor(cursor)
         q = q.where(or_(m.Pole.t_ns > ct, and_(m.Pole.t_ns == ct, m.Pole.id > cid)))
-    rows = session.execute(q.order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1)).all()
+    if split_points is not None and len(split_points) > 1:
+        parts = [select(q.where(m.Pole.point_id == p).order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1).subquery())
+                 for p in split_points]
+        merged = union_all(*parts).subquery()
+        q = select(merged).order_by(merged.c.t_ns, merged.c.id).limit(limit + 1)
+        rows = session.execute(q).all()
+    else:
+        rows = session.execute(q.order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1)).all()
     more = len(rows) > limit
     rows = rows[:limit]
     pids = {r.point_id for r in rows}
@@ -350,12 +360,13 @@ def pole_history(
     limit: int = 1000, cursor: str | None = None,
 ) -> PolePage:
     """Poles of one machine, oldest first, keyset-paginated over (t_ns, id); ``t_to`` exclusive."""
-    q = select(m.Pole).where(m.Pole.machine_id == machine_id)
+    q = select(*m.Pole.__table__.c).where(m.Pole.machine_id == machine_id)
     if point_id is not None:
         q = q.where(m.Pole.point_id == point_id)
     q = _pole_filters(q, t_from=t_from, t_to=t_to, rpm_min=rpm_min, rpm_max=rpm_max, mode=mode,
                       channel=channel, ok_only=ok_only)
-    return _page(session, q.with_only_columns(*m.Pole.__table__.c), limit, cursor)
+    points = None if point_id is not None else sorted(list_points(session, machine_id))
+    return _page(session, q, limit, cursor, split_points=points)
 
 
 def fleet_poles(
@@ -415,16 +426,26 @@ def pole_trend(
     # Integer division of BIGINTs on both backends; the integers are inlined so SELECT and GROUP BY
     # carry the same expression (PostgreSQL cannot match two separate bound parameters).
     bucket = (P.t_ns - literal_column(str(int(t_from)))).self_group().op("/")(literal_column(str(width)))
+    pg = session.get_bind().dialect.name == "postgresql"
+    if pg:
+        # The planner cannot count the buckets of an expression and sorts ~10^5 rows (a machine's
+        # week) to group them; there are only hundreds of groups, so hash them (measured 217 -> 127 ms).
+        session.execute(text("SET LOCAL enable_sort = off"))
     q = (select(P.point_id, P.channel, P.mode, bucket.label("b"), func.count().label("n"),
                 func.avg(P.f_hz), func.min(P.f_hz), func.max(P.f_hz), func.avg(P.zeta), func.min(P.zeta))
          .where(P.machine_id == machine_id, P.t_ns >= t_from, P.t_ns < t_to)
-         .group_by(P.point_id, P.channel, P.mode, bucket).order_by(P.point_id, P.channel, P.mode, bucket))
+         .group_by(P.point_id, P.channel, P.mode, bucket))
     if mode is not None:
         q = q.where(P.mode == mode)
     if ok_only:
         q = q.where(P.ok.is_(True))
+    try:
+        rows = sorted(session.execute(q).all(), key=lambda r: (r[0], r[1], r[2], r[3]))  # hundreds of rows
+    finally:
+        if pg:
+            session.execute(text("SET LOCAL enable_sort = on"))
     return [TrendRow(point_id=r[0], channel=r[1], mode=r[2], t_ns=t_from + int(r[3]) * width, n=r[4], f_hz_mean=r[5],
-                     f_hz_min=r[6], f_hz_max=r[7], zeta_mean=r[8], zeta_min=r[9]) for r in session.execute(q)]
+                     f_hz_min=r[6], f_hz_max=r[7], zeta_mean=r[8], zeta_min=r[9]) for r in rows]
 
 
 def fleet_summary(

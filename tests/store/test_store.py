@@ -236,9 +236,12 @@ def test_postgres_poles_are_partitioned_by_week(fresh_pg_database):
         s.commit()
         kind = s.execute(text("SELECT relkind FROM pg_class WHERE oid = 'poles'::regclass")).scalar_one()
         parts = s.execute(text("SELECT DISTINCT tableoid::regclass::text FROM poles ORDER BY 1")).scalars().all()
+        stats = s.execute(text("SELECT stxname FROM pg_statistic_ext WHERE stxname LIKE 'poles_w%_machine_point' "
+                               "ORDER BY 1")).scalars().all()
     eng.dispose()
     assert kind == "p"
     assert parts == [f"poles_w{T0 // WEEK_NS}", f"poles_w{T0 // WEEK_NS + 1}"]
+    assert stats == [f"{p}_machine_point" for p in parts]
 
 
 def test_sqlite_engine_pragmas(tmp_path):
