@@ -3,7 +3,9 @@
     .venv/bin/python bench/ident.py            # full (about a minute on 2 cores)
     .venv/bin/python bench/ident.py --quick    # smoke run, small sizes
 
-Figures are channel-samples per second (channels x samples / wall time), covariance included:
+Figures are channel-samples per second (channels x samples / time), covariance included, from the
+process CPU time (``*_cpu``, what a dedicated core would give; the shared 2-core machine makes wall
+time swing with other people's load) and from wall time (``*_wall``):
 every window is added to the exponentially weighted statistics (lambda = 0.999), solved, and its
 poles get their z-plane and (f, zeta) covariances.
 
@@ -49,12 +51,14 @@ def _signal(rng, C, n):
 
 
 def _rate(fn, samples, repeats):
-    best = np.inf
+    """(cpu rate, wall rate): best of ``repeats`` runs."""
+    cpu = wall = np.inf
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t)
-    return samples / best
+        wall = min(wall, time.perf_counter() - t)
+        cpu = min(cpu, time.process_time() - c)
+    return samples / max(cpu, 1e-9), samples / wall
 
 
 def bench_ours(C, windows, harmonics, fn, repeats):
@@ -82,9 +86,7 @@ def bench_padasip(n):
     X = np.column_stack([y[1:-1], y[:-2]])
     d = y[2:]
     f = pa.filters.FilterRLS(n=2, mu=LAM, w="zeros")
-    t = time.perf_counter()
-    f.run(d, X)
-    return n / (time.perf_counter() - t)
+    return _rate(lambda: f.run(d, X), n, 1)
 
 
 def bench_statsmodels(n):
@@ -97,9 +99,7 @@ def bench_statsmodels(n):
     d = y[2:]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        t = time.perf_counter()
-        sm.RecursiveLS(d, X).fit()
-    return n / (time.perf_counter() - t)
+        return _rate(lambda: sm.RecursiveLS(d, X).fit(), n, 1)
 
 
 def main(argv=None) -> int:
@@ -114,16 +114,17 @@ def main(argv=None) -> int:
     w_many = 2 if q else 20
     w_one = 20 if q else 400
     for name, K in (("ar2", 0), ("arx2_k2", 2)):
-        out[f"core_{name}_1ch"] = bench_ours(1, w_one, K, identify_arrays, reps)
-        out[f"core_{name}_{many}ch"] = bench_ours(many, w_many, K, identify_arrays, reps)
-        out[f"window_{name}_1ch"] = bench_ours(1, w_one, K, identify_window, reps)
-        out[f"window_{name}_{many}ch"] = bench_ours(many, w_many, K, identify_window, reps)
+        for C, W in ((1, w_one), (many, w_many)):
+            for kind, fn in (("core", identify_arrays), ("window", identify_window)):
+                cpu, wall = bench_ours(C, W, K, fn, reps)
+                out[f"{kind}_{name}_{C}ch_cpu"] = cpu
+                out[f"{kind}_{name}_{C}ch_wall"] = wall
     n_peer = 2000 if q else 20000
-    out["padasip_rls"] = bench_padasip(n_peer)
-    out["statsmodels_recursivels"] = bench_statsmodels(n_peer)
-    out[f"ratio_core_ar2_{many}ch_vs_padasip"] = out[f"core_ar2_{many}ch"] / out["padasip_rls"]
-    out[f"ratio_core_arx2_k2_{many}ch_vs_padasip"] = out[f"core_arx2_k2_{many}ch"] / out["padasip_rls"]
-    out[f"ratio_core_ar2_{many}ch_vs_statsmodels"] = out[f"core_ar2_{many}ch"] / out["statsmodels_recursivels"]
+    out["padasip_rls_cpu"], out["padasip_rls_wall"] = bench_padasip(n_peer)
+    out["statsmodels_recursivels_cpu"], out["statsmodels_recursivels_wall"] = bench_statsmodels(n_peer)
+    for name in ("ar2", "arx2_k2"):
+        for peer in ("padasip_rls", "statsmodels_recursivels"):
+            out[f"ratio_core_{name}_{many}ch_vs_{peer}"] = out[f"core_{name}_{many}ch_cpu"] / out[f"{peer}_cpu"]
     print(json.dumps({k: (float(f"{v:.4g}") if isinstance(v, float) else v) for k, v in out.items()}))
     return 0
 
