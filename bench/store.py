@@ -226,6 +226,21 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator,
     return loaded, dt, cpu
 
 
+def copy_small(url: str, n: int, rng: np.random.Generator) -> float:
+    """Rows/s of a binary COPY of ``n`` rows into the loaded table, rolled back (same size as the peer)."""
+    import psycopg
+
+    dsn = make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
+    a = chunk_rows(0, max(1, n // 4), 1, 1_000_000_000, 60_000_000_000, rng, 0)
+    t = time.perf_counter()
+    with psycopg.connect(dsn) as conn:
+        with conn.cursor() as cur, cur.copy(f"COPY poles ({', '.join(POLE_COLS)}) FROM STDIN (FORMAT BINARY)") as cp:
+            cp.write(b"PGCOPY\n\xff\r\n\x00" + bytes(8) + a.tobytes() + (-1).to_bytes(2, "big", signed=True))
+        dt = time.perf_counter() - t
+        conn.rollback()
+    return len(a) / dt
+
+
 def peer_executemany(url: str, n: int, rng: np.random.Generator) -> float:
     """Rows/s of a plain psycopg executemany INSERT into the same pole table (the peer)."""
     import psycopg
@@ -320,8 +335,10 @@ def main(argv: list[str] | None = None) -> None:
         # Rows per CPU-second of the server backend: what one free core would sustain, load aside.
         result["pg_copy_rows_per_backend_cpu_s"] = round(loaded / cpu) if cpu == cpu and cpu > 0 else None
         result["pg_copy_rows"] = loaded
+        # Same-size bursts into the loaded table, back to back: COPY against the peer.
         result["pg_peer_executemany_rows_s"] = round(peer_executemany(urls[-1], 20_000, rng))
-        result["pg_copy_vs_executemany"] = round(result["pg_copy_rows_s"] / result["pg_peer_executemany_rows_s"], 1)
+        result["pg_copy_20k_rows_s"] = round(copy_small(urls[-1], 20_000, rng))
+        result["pg_copy_vs_executemany"] = round(result["pg_copy_20k_rows_s"] / result["pg_peer_executemany_rows_s"], 1)
         eng = create_engine(server)
         with eng.connect() as c:
             result["pg_settings"] = {k: c.execute(text(f"SHOW {k}")).scalar_one() for k in
