@@ -249,6 +249,9 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         if cfg.intercept:
             x[:, 0] = 1.0
     good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
+    for c in np.flatnonzero(~good):
+        if reasons[c] is None:
+            reasons[c] = "samples too large: statistics overflowed, channel state reset"
     st.windows += 1
 
     # lagged harmonic regressors are collinear at constant speed: a tiny ridge on that block

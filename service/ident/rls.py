@@ -217,11 +217,12 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
         cw = channel_weights()
         Rw = assemble(*gram(cw))
         R2w = assemble(*gram(cw * cw)) if state.R2 is not None else None
-    state.R *= dec[:, None, None]
-    state.R += Rw
-    if state.R2 is not None:
-        state.R2 *= (dec**2)[:, None, None]
-        state.R2 += R2w
+    with np.errstate(over="ignore", invalid="ignore"):
+        state.R *= dec[:, None, None]
+        state.R += Rw
+        if state.R2 is not None:
+            state.R2 *= (dec**2)[:, None, None]
+            state.R2 += R2w
     hp = min(p, N)
     w_all, w_head = w.sum(), w[:hp].sum()
     w2_all, w2_head = (w * w).sum(), (w[:hp] ** 2).sum()
@@ -238,6 +239,11 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
     # a window that was skipped breaks the lag history; a too-short window continues it only
     # when the tail was already valid
     state.tail_ok = good & (state.tail_ok | (N >= p))
+    # samples so large that their products overflow would poison the statistics for good
+    blown = good & ~np.isfinite(state.R).all(axis=(1, 2))
+    if blown.any():
+        reset_channels(state, blown)
+        good = good & ~blown
     return good
 
 
@@ -287,6 +293,11 @@ def solve(state: EwlsState, order: int | None = None, min_rows: int | None = Non
     q = state.p if order is None else int(order)
     if not 0 <= q <= state.p:
         raise ValueError(f"order {q} outside 0..{state.p}")
+    with np.errstate(all="ignore"):   # pathological statistics are flagged below, not warned about
+        return _solve(state, q, min_rows, rcond, exo_ridge)
+
+
+def _solve(state, q, min_rows, rcond, exo_ridge):
     p, E = state.p, state.n_exo
     m = p + E + 1
     idx = np.r_[np.arange(q), np.arange(p, p + E)].astype(int)

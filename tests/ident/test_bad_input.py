@@ -178,3 +178,14 @@ def test_keyphasor_any_amplitude_and_offset():
         kp = keyphasor_angle(rec["key"] * abs(scale) + off, FS)
         assert kp.flags == []
         assert np.nanmedian(kp.speed_rpm) == pytest.approx(3000.0, rel=1e-3)
+
+
+def test_overflowing_samples_reset_the_channel_and_recover():
+    rng = np.random.default_rng(8)
+    y = ar2(rng, (2, 512))
+    y[0] *= 1e200           # finite, but its squares overflow
+    est, st = identify_window(y, FS)
+    assert not est[0].ok and "overflow" in est[0].reason
+    assert est[1].ok
+    est, st = identify_window(ar2(rng, (2, 512)), FS, state=st)
+    assert all(e.ok for e in est)
