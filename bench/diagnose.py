@@ -41,7 +41,7 @@ def timing(duration: float) -> dict:
     from service.diagnosis.model import Run, nominal_reduced
 
     one((1, "none", 20.0))  # compile and warm caches
-    case = draw_case(2024, "support_anisotropy", duration=duration)
+    case = draw_case(2024, "support_anisotropy", duration=duration, exact_duration=True)
     rec = measure(case)
     t, x, y, phi, om, fs, bands = _prepare(rec["t"], rec["x"], rec["y"], rec["key"], 2.0)
     run = Run(t, phi, om, fs, bands)

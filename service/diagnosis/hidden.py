@@ -50,8 +50,11 @@ def speed_profile(t: np.ndarray, rpm_max: float, duration: float, curvature: flo
 
 
 def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float = 140.0,
-              fs: float = 512.0) -> Case:
-    """A random case (see module docstring); ``cause`` fixes the cause, else it is drawn too."""
+              fs: float = 512.0, exact_duration: bool = False) -> Case:
+    """A random case (see module docstring); ``cause`` fixes the cause, else it is drawn too.
+
+    The run lasts ``duration`` x U(0.93, 1.07) s, or exactly ``duration`` with ``exact_duration``.
+    """
     from service.diagnosis.model import nominal_reduced
 
     rng = np.random.default_rng(seed)
@@ -67,6 +70,8 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
                   sensor_noise=0.0)
     rpm_max = 7000.0 * rng.uniform(0.95, 1.05)
     dur = duration * rng.uniform(0.93, 1.07)
+    if exact_duration:
+        dur = float(duration)
     curv, wob = float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0, 0.01))
     A = orbit_scale(m, fs, dur, rpm_max, curv, wob, seed)
     m = m.with_(sensor_noise=A * rng.uniform(0.002, 0.01))

@@ -68,3 +68,15 @@ def test_hidden_effect_accuracy_30_per_cause():
     print(f"accuracy {acc:.3f}, false alarms on none {false_alarm:.3f}, cases {len(results)}")
     assert acc >= 0.90
     assert false_alarm <= 0.10
+
+
+def test_reference_run_freezes_calibration():
+    # two runs of one healthy machine (same draw, other noise and key mark): with the first as the
+    # healthy reference the second is still `none`, and the calibration says it came from the reference
+    case = draw_case(105, "none", duration=DURATION_FAST)
+    ref = measure(case)
+    other = measure(type(case)(**{**case.__dict__, "seed": case.seed + 1}))
+    d = diagnose_record(other["t"], other["x"], other["y"], other["key"], "seed-a", reference=ref,
+                        keep_features=False)
+    assert d.calibration["reference"] is True
+    assert d.cause == "none", d.explanation
