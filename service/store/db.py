@@ -6,6 +6,9 @@
 """
 from __future__ import annotations
 
+import fcntl
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
@@ -15,6 +18,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+MIGRATION_LOCK = 0x706F6C6577  # "polew": advisory lock key of init_db
+_MIGRATE_THREAD_LOCK = threading.Lock()
 
 
 def make_engine(url: str, **kwargs) -> Engine:
@@ -70,12 +75,39 @@ def alembic_config(engine: Engine) -> Config:
     return cfg
 
 
+@contextmanager
+def _sqlite_file_lock(engine: Engine):  # noqa: ANN202
+    """An exclusive lock on ``<db file>.migrate-lock`` (no-op for in-memory databases)."""
+    path = engine.url.database
+    if not path or path == ":memory:":
+        yield
+        return
+    with open(f"{path}.migrate-lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def init_db(engine: Engine, revision: str = "head") -> None:
-    """Bring the schema to ``revision`` (alembic upgrade) on ``engine``."""
+    """Bring the schema to ``revision`` (alembic upgrade) on ``engine``.
+
+    Safe to call from many processes and threads at once (workers and API replicas starting
+    together): the first migrates, the others wait and then find the schema at ``revision``.
+    """
     cfg = alembic_config(engine)
-    with engine.begin() as conn:
-        cfg.attributes["connection"] = conn
-        command.upgrade(cfg, revision)
+    # alembic's migration context is process-global: one migration per process at a time.
+    with _MIGRATE_THREAD_LOCK:
+        if engine.dialect.name == "sqlite":
+            with _sqlite_file_lock(engine), engine.begin() as conn:
+                cfg.attributes["connection"] = conn
+                command.upgrade(cfg, revision)
+            return
+        with engine.begin() as conn:
+            conn.exec_driver_sql(f"SELECT pg_advisory_xact_lock({MIGRATION_LOCK})")
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, revision)
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

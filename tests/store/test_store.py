@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
 import threading
+from pathlib import Path
 from datetime import datetime, timedelta, timezone
 
 import pytest
@@ -341,3 +344,24 @@ def test_save_windows_batch_matches_one_by_one(Session):
 def test_save_windows_of_nothing(Session):
     with Session() as s:
         assert repo.save_windows(s, []) == []
+
+
+_INIT = """
+import sys
+from service.store.db import init_db, make_engine
+e = make_engine(sys.argv[1])
+init_db(e)
+e.dispose()
+"""
+
+
+def test_concurrent_init_db_from_processes_is_safe(db_url):
+    """Workers and API replicas starting at once all call init_db on an empty database."""
+    root = Path(__file__).resolve().parents[2]
+    procs = [subprocess.Popen([sys.executable, "-c", _INIT, db_url], cwd=root, stderr=subprocess.PIPE)
+             for _ in range(3)]
+    errs = [p.communicate(timeout=240)[1].decode() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], errs
+    eng = make_engine(db_url)
+    assert TABLES <= set(inspect(eng).get_table_names())
+    eng.dispose()
