@@ -104,8 +104,9 @@ def _g_all(kinds, params, w, om, out):
 
 
 @nb.njit(cache=True)
-def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds, params, sel, P, out):
-    """Advance z over len(out) output samples; B columns: F0, U1c, U1s, W2c, W2s, Nx, Ny (state form)."""
+def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, params, sel, P, out):
+    """Advance z over len(out) output samples; B columns: F0, U1c, U1s, W2c, W2s, Nx, Ny (state form).
+    om_blk[i]: the speed the matrices are frozen at for output sample i (block-wise constant)."""
     n = z.shape[0]
     nout = out.shape[0]
     ne = kinds.shape[0]
@@ -146,8 +147,8 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, refresh, kinds,
             for r in range(n):
                 acc += Cout[c, r] * z[r]
             out[i, c] = acc
-        if i % refresh == 0:
-            omm = om[i * substeps + substeps // 2]
+        if i == 0 or om_blk[i] != om_blk[i - 1]:
+            omm = om_blk[i]
             A = A0 + omm * AG
             Li = np.linalg.inv(I - 0.5 * h * A)
             Phi = np.ascontiguousarray(Li @ (I + 0.5 * h * A))
@@ -317,7 +318,12 @@ class RotorStream:
         A0, AG, B, Cout = self._arrays
         kinds, params, sel, P = self._nl
         out = np.zeros((n, Cout.shape[0]))
-        self.z = _integrate(self.z, A0, AG, B, Cout, om, dom, ph, wn, k, self.h, self.refresh, kinds, params, sel, P, out)
+        # matrices frozen per block of ``refresh`` samples, at the block's middle, counted from the
+        # start of the run so that the result does not depend on how the run is chunked
+        first = int(round(self.t * self.fs))
+        blk = (first + np.arange(n)) // self.refresh
+        om_blk = self._speed((blk * self.refresh + 0.5 * self.refresh) / self.fs)
+        self.z = _integrate(self.z, A0, AG, B, Cout, om, dom, ph, wn, k, self.h, om_blk, kinds, params, sel, P, out)
         idx = np.arange(n) * k
         phi_s = ph[idx]
         key = _keyphasor(phi_s, self._phi_prev)
