@@ -272,9 +272,10 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         theta=np.full((C, n_par), np.nan, dtype=y.dtype), cov_theta=np.full((C, n_par, n_par), np.nan, dtype=y.dtype),
         sigma2=np.full(C, np.nan), speed_rpm=speed,
     )
+    single = cfg.order != "auto"
     for q in np.unique(orders):
         q = int(q)
-        sel = np.flatnonzero(orders == q)
+        sel = np.flatnonzero(orders == q) if not single else slice(None)
         sol = _solve(st.ewls, q, ridge)
         okq = sol.ok[sel] & good[sel]
         phi = np.where(okq[:, None], sol.theta[sel, :q], 0)
@@ -290,17 +291,20 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         res.z[sel, :q], res.cov_z[sel, :q], res.f_hz[sel, :q], res.zeta[sel, :q] = z, cz, f, zeta
         res.cov_fz[sel, :q] = cfz
         res.report[sel, :q] = ((z.imag != 0) if is_complex else (z.imag > 0)) & okq[:, None]
-        ix = np.r_[np.arange(q), np.arange(r, r + n_exo)].astype(int)
-        res.theta[np.ix_(sel, ix)] = sol.theta[sel]
-        res.cov_theta[np.ix_(sel, ix, ix)] = sol.cov[sel]
-        res.sigma2[sel] = sol.sigma2[sel]
+        if single:   # one order for all channels: the solution arrays are the result
+            res.theta, res.cov_theta, res.sigma2 = sol.theta, sol.cov, sol.sigma2
+        else:
+            ix = np.r_[np.arange(q), np.arange(r, r + n_exo)].astype(int)
+            res.theta[np.ix_(sel, ix)] = sol.theta[sel]
+            res.cov_theta[np.ix_(sel, ix, ix)] = sol.cov[sel]
+            res.sigma2[sel] = sol.sigma2[sel]
         res.ok[sel] = okq
         if cfg.order == "auto":
             if res.stable is None:
                 res.stable = np.zeros((C, r), bool)
             res.stable[sel, :q] = _stability(st.ewls, sel, q, z, fs, ridge=ridge)
-        for c in sel:
-            if good[c] and not sol.ok[c]:
+        for c in np.flatnonzero(good & ~sol.ok):
+            if single or orders[c] == q:
                 res.reason[c] = sol.reason[c]
     return res, st
 
