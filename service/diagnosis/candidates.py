@@ -12,7 +12,9 @@ oil_whirl           W_th / W_max in {0.6, 0.7, 0.8, 0.9, 1.05}; orbit limit r_li
 misalignment        complex 2X force a2: linear least squares on the 2X features (unit-force run)
 
 For each grid point the stiffness scale and the unbalance are re-fitted on the fit bands (the
-candidate may shift the frequencies), then the fit-band error picks the parameters. The held-out
+candidate may shift the frequencies), then the fit-band error picks the parameters; the main
+parameter of the winner can then be refined by x0.85 / x1.15 steps (``refine=True``; off by
+default: on 9 confused cases it changed no decision and costs ~20 % more evaluations). The held-out
 error of the winner is compared with the calibrated nominal model's on the held-out bands:
     gain = 1 - E_after / E_before.
 """
@@ -24,7 +26,7 @@ import numpy as np
 
 from service.diagnosis.calibrate import Calibration, refit
 from service.diagnosis.features import Features
-from service.diagnosis.model import Run, apply_linear, fit_linear
+from service.diagnosis.model import Run, fit_linear
 from service.diagnosis.score import error, residuals
 
 __all__ = ["CAUSES", "Candidate", "fit_candidates"]
@@ -141,8 +143,12 @@ def _misalignment(run: Run, meas: Features, cal: Calibration, fit, held):
     return params
 
 
+MAIN = {"support_anisotropy": "aniso", "looseness": "loose_s", "preload": "preload_p", "rub": "rub_delta",
+        "oil_whirl": "whirl_onset"}
+
+
 def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, held: np.ndarray,
-                   causes=CAUSES, A: float | None = None) -> list[Candidate]:
+                   causes=CAUSES, A: float | None = None, refine: bool = False) -> list[Candidate]:
     """Fit every candidate on ``fit`` bands and score it on ``held`` bands (see module docstring)."""
     before = error(residuals(meas, cal.features), held)
     out = []
@@ -161,6 +167,15 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
                 best = (params, feat, e_fit, e_held)
         if best is None:
             continue
+        if refine and cause in MAIN:
+            # local refinement of the main parameter around the best grid point (fit bands only)
+            key = MAIN[cause]
+            for k in (0.85, 1.15):
+                p2 = dict(best[0])
+                p2[key] = best[0][key] * k
+                m, feat, e_fit, e_held = _score_point(run, meas, cal, p2, fit, held, stiffness=stiff)
+                if e_fit < best[2]:
+                    best = (p2, feat, e_fit, e_held)
         params, feat, e_fit, e_held = best
         c = Candidate(cause, _public(cause, params, cal), e_fit, before, e_held, feat)
         c.score = c.gain
