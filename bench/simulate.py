@@ -55,10 +55,14 @@ def peak_err(a, ref):
 
 
 def ross_run(t_end):
+    import contextlib
+    import io
+
     from ross_peer import import_ross, ross_rotor
 
-    if import_ross() is None:
-        return None
+    with contextlib.redirect_stdout(io.StringIO()):  # ROSS's dependencies print banners on import
+        if import_ross() is None:
+            return None
     model = build_model("seed-a")
     rot = ross_rotor("seed-a")
     t = np.arange(int(round(t_end * FS))) / FS
@@ -70,9 +74,6 @@ def ross_run(t_end):
         me, a = u.mass * u.radius, u.phase
         F[:, 6 * (u.node - 1) + 0] += me * (om**2 * np.cos(phi + a) + dom * np.sin(phi + a))
         F[:, 6 * (u.node - 1) + 1] += me * (om**2 * np.sin(phi + a) - dom * np.cos(phi + a))
-    import contextlib
-    import io
-
     with contextlib.redirect_stdout(io.StringIO()):
         res, c, w = cpu(lambda: rot.run_time_response(om, F, t), "ross")
     return t, res.yout[:, 6 * (model.probe_node - 1) + 0], c, w
@@ -105,8 +106,9 @@ def main(quick: bool = False) -> dict:
         out["ross"] = "not importable"
     else:
         t, xr, c, w = r
-        scale = T_RUN / t[-1]  # quick mode: extrapolate the ROSS time to the whole run
-        out["ross"] = {"cpu_s": round(c * scale, 3), "wall_s": round(w * scale, 3), "extrapolated": bool(scale != 1.0),
+        t_end_short = quick
+        scale = T_RUN / (t[-1] + 1 / FS)  # quick mode: extrapolate the ROSS time to the whole run
+        out["ross"] = {"cpu_s": round(c * scale, 3), "wall_s": round(w * scale, 3), "extrapolated": bool(t_end_short),
                        "err_rms": rel_err(xr[i0:i1], ref_lin), "err_peak": peak_err(xr[i0:i1], ref_lin)}
         out["speedup_linear_vs_ross_cpu"] = round(c * scale / c_lin, 2)
         out["speedup_nonlinear_vs_ross_cpu"] = round(c * scale / c_nl, 2)

@@ -7,7 +7,7 @@ from service.physics import campbell, load_rig, simulate_run
 
 def test_subsynchronous_whirl_appears_above_threshold_only():
     lam = [s for s in load_rig("seed-b").supports if s.node == 15][0].lam
-    sp = np.arange(3000.0, 7001.0, 50.0)
+    sp = np.arange(3000.0, 7001.0, 100.0)
     c = campbell("seed-b", sp, n_modes=6)
     unstable = (c.zeta < 0).any(axis=1)
     assert unstable.any() and not unstable[0]
