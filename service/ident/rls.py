@@ -303,10 +303,14 @@ def _solve(state, q, min_rows, rcond, exo_ridge):
     idx = np.r_[np.arange(q), np.arange(p, p + E)].astype(int)
     n = idx.size
     C = state.channels
-    A = _select(state.R, idx)
+    if q == p:   # all lags and exogenous columns: a view, no gather
+        A = state.R[:, :n, :n]
+        A2 = A if state.R2 is None else state.R2[:, :n, :n]
+    else:
+        A = _select(state.R, idx)
+        A2 = A if state.R2 is None else _select(state.R2, idx)
     b = state.R[:, idx, m - 1]
     syy = state.R[:, m - 1, m - 1].real
-    A2 = A if state.R2 is None else _select(state.R2, idx)
     min_rows = 2 * n + 1 if min_rows is None else min_rows
     reason: list = [None] * C
     ok = np.ones(C, bool)
