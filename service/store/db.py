@@ -82,7 +82,14 @@ def _sqlite_file_lock(engine: Engine):  # noqa: ANN202
     if not path or path == ":memory:":
         yield
         return
-    with open(f"{path}.migrate-lock", "a") as fh:
+    try:
+        fh = open(f"{path}.migrate-lock", "a")  # noqa: SIM115
+    except OSError:
+        # The directory is unusable: let SQLite itself report it (as an OperationalError the
+        # callers already handle) instead of failing here with another kind of error.
+        yield
+        return
+    with fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
