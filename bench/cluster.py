@@ -84,9 +84,13 @@ def drop_database(db_url: str, server_url: str) -> None:
     admin.dispose()
 
 
+WORKER_PATH = "fast"  # --path: the workers' processing path (POLEWATCH_WORKER_PATH)
+
+
 def spawn(args: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "polewatch.cli", *args], cwd=ROOT, stdout=open(log, "wb"),
-                            stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                            stderr=subprocess.STDOUT,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1", POLEWATCH_WORKER_PATH=WORKER_PATH))
 
 
 def wait_log(log: Path, text_: str, timeout: float) -> bool:
@@ -203,7 +207,11 @@ def main() -> None:
     ap.add_argument("--db", default=os.environ.get("POLEWATCH_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"),
                     help="PostgreSQL server URL (a fresh database is created on it per step)")
     ap.add_argument("--stop-when-lagging", action="store_true", default=True)
+    ap.add_argument("--path", choices=("fast", "legacy"), default="fast",
+                    help="worker processing path: fast (batched) or legacy (per window, the reference)")
     args = ap.parse_args()
+    global WORKER_PATH
+    WORKER_PATH = args.path
     steps = []
     for m in (int(v) for v in args.machines.split(",")):
         with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
@@ -214,7 +222,7 @@ def main() -> None:
             break
     ok = [s["machines"] for s in steps if not s["not_stored_after_drain"] and not s["lag_growing"]]
     bad = [s["machines"] for s in steps if s["not_stored_after_drain"] or s["lag_growing"]]
-    print(json.dumps({"steps": steps, "sustained_machines": max(ok) if ok else 0,
+    print(json.dumps({"path": args.path, "steps": steps, "sustained_machines": max(ok) if ok else 0,
                       "lag_grows_at": min(bad) if bad else None, "target": "1000 machines x 2 channels, p99 < 250 ms"}))
 
 

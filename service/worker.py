@@ -19,6 +19,7 @@ A window whose transaction fails is not acknowledged: the edge's store-and-forwa
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
 import time
@@ -31,7 +32,10 @@ from schemas import keys
 from schemas.poles import PoleFrame
 from schemas.wire import AckFrame, WindowHeader, WireError, decode_window
 from service.alarms import evaluate as evaluate_alarms
+from service.alarms.cache import RuleCache, evaluate_batch
 from service.ident import IdentConfig, identify_window
+from service.ident_batch import identify_many
+from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
 
 log = logging.getLogger("polewatch.worker")
@@ -79,6 +83,10 @@ class Worker:
     ident: IdentConfig = field(default_factory=IdentConfig)
     queue_size: int = 4096
     batch_size: int = 64
+    # batched path (cached ids and rules, bulk ingest, batched alarms); False: the per-window
+    # reference path (window by window save_window + evaluate), selectable for a deployed worker by
+    # POLEWATCH_WORKER_PATH=legacy (bench/cluster.py --path legacy measures the two)
+    fast: bool = field(default_factory=lambda: os.environ.get("POLEWATCH_WORKER_PATH", "fast") != "legacy")
     stats: WorkerStats = field(default_factory=WorkerStats)
 
     def __post_init__(self) -> None:
@@ -90,6 +98,8 @@ class Worker:
         self._publishers: dict[str, object] = {}
         self._idle = threading.Event()
         self._idle.set()
+        self._ids = PointIds()      # fast path: site/machine/point ids, kept once committed
+        self._rules = RuleCache()   # fast path: enabled rules, re-read when alarm_rules changes
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> "Worker":
@@ -182,7 +192,14 @@ class Worker:
                 self._publish(header, [], [])
                 decoded.append(False)
                 continue
-            decoded.append((header, self._identify(header, samples)))
+            decoded.append((header, samples))
+        todo = [i for i, d in enumerate(decoded) if isinstance(d, tuple)]
+        if self.fast:
+            frames_of = self._identify_many([decoded[i] for i in todo])
+        else:
+            frames_of = [self._identify(*decoded[i]) for i in todo]
+        for i, pole_frames in zip(todo, frames_of):
+            decoded[i] = (decoded[i][0], pole_frames)
         items = [d for d in decoded if isinstance(d, tuple)]
         try:
             results = self._store(items)
@@ -219,6 +236,17 @@ class Worker:
 
     def _store(self, items: list[tuple[WindowHeader, list[PoleFrame]]]) -> list[tuple[bool, list]]:
         """Store and evaluate alarms for ``items`` in one transaction; (new, events) per item."""
+        if not items:
+            return []
+        if self.fast:
+            try:
+                return self._store_fast(items)
+            except Exception:
+                # the cached ids or rules may be what failed (a machine deleted under us): the
+                # per-frame retry starts from the store again
+                self._ids.clear()
+                self._rules.invalidate()
+                raise
         out = []
         with self.session_factory() as session:
             now = datetime.now(timezone.utc)
@@ -227,6 +255,23 @@ class Worker:
                 events = evaluate_alarms(session, pole_frames, now=now) if new else []
                 out.append((new, events))
             session.commit()
+        return out
+
+    def _store_fast(self, items: list[tuple[WindowHeader, list[PoleFrame]]]) -> list[tuple[bool, list]]:
+        """:meth:`_store` in a few statements per batch: bulk ingest with cached ids, then the
+        alarm rules of all new windows at once (cached rules, alarm rows locked together)."""
+        with self.session_factory() as session:
+            try:
+                now = datetime.now(timezone.utc)
+                saved = save_windows_cached(session, items, self._ids)
+                new = [(frames, mid, pid) for (_, frames), (is_new, mid, pid) in zip(items, saved) if is_new]
+                events = iter(evaluate_batch(session, new, now=now, rules=self._rules))
+                out = [(is_new, next(events) if is_new else []) for is_new, _, _ in saved]
+                session.commit()
+            except Exception:
+                self._ids.discard()
+                raise
+        self._ids.commit()
         return out
 
     def _seen_recently(self, header: WindowHeader) -> bool:
@@ -239,6 +284,40 @@ class Worker:
             del seqs[next(iter(seqs))]  # dicts keep insertion order: drop the oldest
 
     def _identify(self, header: WindowHeader, samples: np.ndarray) -> list[PoleFrame]:
+        job = self._ident_job(header, samples)
+        if not isinstance(job, tuple):
+            return job
+        y, angle, state = job[:3]
+        return self._ident_done(header, job, identify_window(y, header.fs, angle=angle, config=self.ident, state=state))
+
+    def _identify_many(self, jobs: list[tuple[WindowHeader, np.ndarray]]) -> list[list[PoleFrame]]:
+        """:meth:`_identify` for a batch: windows of different points identified together
+        (:func:`service.ident_batch.identify_many`), in waves that hold at most one window per
+        point, so a point's second window in the batch starts from the state its first one left
+        (the same state decisions, in the same order, as frame after frame)."""
+        out: list = [None] * len(jobs)
+        waves: dict[int, list[int]] = {}
+        last_wave: dict[tuple[str, str, str], int] = {}
+        for i, (header, _) in enumerate(jobs):
+            key = (header.site, header.machine, header.point)
+            w = last_wave[key] = last_wave.get(key, -1) + 1
+            waves.setdefault(w, []).append(i)
+        for w in sorted(waves):
+            calls = []
+            for i in waves[w]:
+                job = self._ident_job(*jobs[i])
+                if isinstance(job, tuple):
+                    calls.append((i, job))
+                else:
+                    out[i] = job
+            results = identify_many([(j[0], jobs[i][0].fs, j[1], j[2]) for i, j in calls], self.ident)
+            for (i, job), result in zip(calls, results):
+                out[i] = self._ident_done(jobs[i][0], job, result)
+        return out
+
+    def _ident_job(self, header: WindowHeader, samples: np.ndarray):  # noqa: ANN202
+        """(y, angle, state to continue, channels, base fields) for a window to identify, or its
+        (empty) pole frames when there is nothing to identify."""
         channels = [i for i, u in enumerate(header.units) if u in DISPLACEMENT_UNITS]
         t1_ns = header.t0_ns + int(round(header.n / header.fs * 1e9))
         base = dict(
@@ -252,14 +331,18 @@ class Worker:
         if ANGLE_CHANNEL in header.channels and self.ident.harmonics > 0:
             angle = samples[header.channels.index(ANGLE_CHANNEL)].astype(np.float64)
         y = samples[channels].astype(np.float64)
-        point = (header.site, header.machine, header.point)
-        prev = self._points.get(point)
+        prev = self._points.get((header.site, header.machine, header.point))
         in_sequence = prev is not None and header.seq == prev.last_seq + 1
         if in_sequence and self.ident.reset_on_transient and header.run_id != prev.run_id:
             in_sequence = False
-        estimates, state = identify_window(
-            y, header.fs, angle=angle, config=self.ident, state=prev.ident_state if in_sequence else None
-        )
+        return y, angle, prev.ident_state if in_sequence else None, channels, base
+
+    def _ident_done(self, header: WindowHeader, job: tuple, result: tuple) -> list[PoleFrame]:
+        """Keep the new state (only a window past the last one continues the point) and build the frames."""
+        channels, base = job[3], job[4]
+        estimates, state = result
+        point = (header.site, header.machine, header.point)
+        prev = self._points.get(point)
         if prev is None or header.seq > prev.last_seq:
             self._points[point] = _PointState(header.seq, header.run_id, state)
         return [

@@ -1,0 +1,206 @@
+"""Batched alarm evaluation for the worker: the rules of every machine cached across batches, the
+alarm rows of a whole batch of windows locked and created in two statements, the audit rows
+inserted in one flush.
+
+Same results as calling :func:`service.alarms.evaluate` window after window in one transaction
+(the tests hold the two equal): the same pure logic (:func:`service.alarms.rules.step`,
+:func:`service.alarms.lifecycle.transition`) runs over the same rows in the same order; only the
+loading and storing is grouped.
+
+Rule cache invalidation is exact, not timed: each batch reads ``(id, machine_id, name, kind,
+enabled, spec)`` of ``alarm_rules`` in one Core query (a handful of rows) and re-parses the specs
+only when that listing changed, so a rule created, edited, disabled or deleted by the API after the
+worker started is seen by the next batch.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec
+from schemas.poles import PoleFrame
+from service.alarms import store as st
+from service.alarms.engine import _message
+from service.alarms.lifecycle import LEVELS, Event, transition
+from service.alarms.rules import Condition, Observation, applies_to, step
+from service.store import models as m
+from service.store.repository import _insert
+
+__all__ = ["RuleSnapshot", "RuleCache", "evaluate_batch"]
+
+_log = logging.getLogger("service.alarms.engine")  # same logger as evaluate: one place to watch skipped rules
+
+
+@dataclass(frozen=True)
+class RuleSnapshot:
+    """An enabled rule as the worker needs it; ``spec`` None when the stored spec does not parse
+    (``error`` says why: the rule is skipped with a warning, as :func:`evaluate` does)."""
+
+    id: int
+    machine_id: int | None
+    name: str
+    kind: str
+    spec: RuleSpec | None
+    error: str | None = None
+
+
+class RuleCache:
+    """Enabled rules per machine, refreshed when the ``alarm_rules`` listing changes."""
+
+    def __init__(self) -> None:
+        self._listing: tuple | None = None
+        self._rules: list[RuleSnapshot] = []
+        self._per_machine: dict[int, list[RuleSnapshot]] = {}
+        self.reloads = 0  # how often the specs were parsed (observable in tests)
+
+    def refresh(self, session: Session) -> None:
+        """One query; re-parse only if a rule was added, changed or removed since the last call."""
+        t = m.AlarmRule.__table__
+        rows = session.execute(select(t.c.id, t.c.machine_id, t.c.name, t.c.kind, t.c.enabled, t.c.spec)
+                               .order_by(t.c.id)).all()
+        listing = tuple((r.id, r.machine_id, r.name, r.kind, r.enabled, json.dumps(r.spec, sort_keys=True))
+                        for r in rows)
+        if listing == self._listing:
+            return
+        rules = []
+        for r in rows:
+            if not r.enabled:
+                continue
+            try:
+                rules.append(RuleSnapshot(r.id, r.machine_id, r.name, r.kind, RuleSpec.model_validate(r.spec)))
+            except ValueError as exc:  # pydantic's ValidationError is a ValueError
+                rules.append(RuleSnapshot(r.id, r.machine_id, r.name, r.kind, None, str(exc)))
+        self._listing, self._rules, self._per_machine = listing, rules, {}
+        self.reloads += 1
+
+    def invalidate(self) -> None:
+        self._listing, self._rules, self._per_machine = None, [], {}
+
+    def rules_for(self, machine_id: int) -> list[RuleSnapshot]:
+        """The machine's own and the fleet-wide enabled rules, in id order (as :func:`evaluate`)."""
+        got = self._per_machine.get(machine_id)
+        if got is None:
+            got = self._per_machine[machine_id] = [r for r in self._rules
+                                                   if r.machine_id is None or r.machine_id == machine_id]
+        return got
+
+
+def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: datetime) -> dict:
+    """Alarm rows for ``keys`` = {(rule_id, machine_id, point_id, channel)}, locked FOR UPDATE,
+    created (state normal) when absent; {(rule_id, point_id, channel): row}."""
+    if not keys:
+        return {}
+    A = m.Alarm
+
+    def fetch(ks) -> dict:
+        rules = sorted({k[0] for k in ks})
+        points = sorted({k[2] for k in ks})
+        q = (select(A).where(A.rule_id.in_(rules), A.point_id.in_(points)).order_by(A.id).with_for_update())
+        return {(a.rule_id, a.point_id, a.channel): a for a in session.execute(q).scalars()}
+
+    rows = fetch(keys)
+    missing = sorted(k for k in keys if (k[0], k[2], k[3]) not in rows)
+    if missing:
+        session.execute(_insert(session, A).values([
+            dict(rule_id=r, machine_id=mid, point_id=pid, channel=ch, state=AlarmState.normal.value, condition={},
+                 updated_at=now) for r, mid, pid, ch in missing]).on_conflict_do_nothing())
+        rows.update(fetch(missing))
+    return rows
+
+
+def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame], int, int]], *, now: datetime,
+                   rules: RuleCache) -> list[list[AlarmEventOut]]:
+    """Evaluate the rules over the pole frames of several new windows, in order.
+
+    windows: ``(frames, machine_id, point_id)`` per window (ids from the store); rules: a
+    :class:`RuleCache` (refreshed here). Returns the events of each window, as :func:`evaluate`
+    would return them had it been called window by window in the same transaction.
+    """
+    if now.tzinfo is None:
+        raise ValueError("evaluate_batch needs an aware UTC 'now'")
+    rules.refresh(session)
+    plan = []  # per window: [(frame, obs, [rules that apply])]
+    keys: set[tuple[int, int, int, str]] = set()
+    for frames, machine_id, point_id in windows:
+        todo = []
+        rs = rules.rules_for(machine_id)
+        if rs:
+            for frame in frames:
+                obs = Observation.from_frame(frame)
+                use = []
+                for rule in rs:
+                    if rule.spec is None:
+                        _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
+                                     frame.point, frame.channel, rule.error)
+                        continue
+                    if applies_to(rule.spec, obs):
+                        use.append(rule)
+                        keys.add((rule.id, machine_id, point_id, frame.channel))
+                todo.append((frame, obs, use))
+        plan.append(todo)
+    alarms = _lock_alarms(session, keys, now)
+    classes: dict[int, dict] = {}
+    pending: list[tuple[int, m.AlarmEvent, tuple]] = []  # (window index, event row, names)
+    for wi, ((_, machine_id, point_id), todo) in enumerate(zip(windows, plan)):
+        for frame, obs, use in todo:
+            for rule in use:
+                try:
+                    if rule.spec.kind is RuleKind.distance and machine_id not in classes:
+                        classes[machine_id] = {c.name: c for c in st.list_classes(session, machine_id=machine_id)}
+                    row = alarms[(rule.id, point_id, frame.channel)]
+                    for ev, names in _evaluate_rule(row, rule, frame, obs, classes.get(machine_id, {}), now):
+                        session.add(ev)
+                        pending.append((wi, ev, names))
+                except (LookupError, ValueError) as exc:
+                    _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
+                                 frame.point, frame.channel, exc)
+    out: list[list[AlarmEventOut]] = [[] for _ in windows]
+    if pending:
+        session.flush()  # one INSERT for all audit rows, in the order added: ids follow evaluation order
+        for wi, ev, (rule_name, kind, site, machine, point, channel) in pending:
+            out[wi].append(st._event_out(ev, rule_name, kind, site, machine, point, channel))
+    return out
+
+
+def _evaluate_rule(row: m.Alarm, rule: RuleSnapshot, frame: PoleFrame, obs: Observation, classes: dict,
+                   now: datetime) -> list[tuple[m.AlarmEvent, tuple]]:
+    """:func:`service.alarms.engine._evaluate_rule` on a row already locked; audit rows unflushed."""
+    spec = rule.spec
+    status = st.status_of(row, spec.latching)
+    audits = []
+    status, a = transition(status, Event("tick"), now)  # timed shelving ends on data arrival too
+    audits += a
+    if spec.suppress_in_transient:
+        status, a = transition(status, Event("suppress" if obs.in_transient else "unsuppress"), now)
+        audits += a
+    stored = row.condition or {}
+    cond = Condition.from_json(stored.get("cond"))
+    if cond.level != status.condition:  # lifecycle reset the condition (unsuppress, restore)
+        cond = Condition(level=status.condition)
+    memory = stored.get("memory", {})
+    result = None
+    if status.state is not AlarmState.suppressed:
+        result = step(spec, obs, cond, memory, classes)
+        cond, memory = result.condition, result.memory
+        status, a = transition(status, Event("condition", level=cond.level), now)
+        audits += a
+    st.apply_status(row, status, now)
+    row.condition = {"cond": cond.to_json(), "memory": memory}
+    meas = result.measurement if result is not None else None
+    if meas is not None:
+        row.value, row.class_name = meas.value, meas.class_name
+    if not audits:
+        return []
+    message = _message(spec, frame, meas.value if meas else None, meas.mode if meas else None, cond.level,
+                       meas.class_name if meas else None)
+    names = (rule.name, rule.kind, frame.site, frame.machine, frame.point, row.channel)
+    return [(m.AlarmEvent(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,
+                          from_state=a.from_state.value, to_state=a.to_state.value, level=LEVELS[a.level],
+                          value=row.value, class_name=row.class_name, user=a.user, comment=a.comment,
+                          message=message), names) for a in audits]
