@@ -32,6 +32,11 @@ Public API (SI units; rpm only where named so):
 
     build_model(rig, faults) -> SystemModel (full-order M, K, C, G, forces, nonlinear elements);
     parse_fault("name:k=v,...") -> Fault; FAULT_DEFAULTS: names, parameters and defaults.
+
+    service.physics.bearings.force(kind, params, x, y, vx, vy, omega) -> (Fx, Fy): the force laws
+    (short, long, heuristic, loose, rub) vectorised; bearings.linearised(...) -> (K, C) 2x2.
+    service.physics.seed_compare: seed_comparison(), first_mode_hv(rig, faults),
+    anisotropy_ratio_for_split(), moment_stiffness_for(f_hz) (docs/model_vs_seed.md).
 """
 from service.physics.faults import DEFAULTS as FAULT_DEFAULTS
 from service.physics.faults import Fault, parse_fault
