@@ -40,7 +40,7 @@ class Database:
                 raise DatabaseUnavailable(self._last_error)
             try:
                 init_db(self.engine)
-            except DB_UNAVAILABLE as exc:
+            except (*DB_UNAVAILABLE, OSError) as exc:  # OSError: a SQLite file that cannot be opened
                 self._next_try = now + self._retry_s
                 self._last_error = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
                 raise DatabaseUnavailable(self._last_error) from exc

@@ -5,7 +5,7 @@ import hashlib
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 
@@ -42,8 +42,11 @@ def not_found(what: str) -> HTTPException:
 
 ETAG_RESPONSES = {304: {"description": "not modified since the ETag given in If-None-Match"}}
 
-# Store ids are 32-bit INTEGER columns on PostgreSQL: larger path values cannot name a row.
-IdPath = Annotated[int, Path(ge=1, le=2_147_483_647, description="store id")]
+# Store ids and mode numbers are 32-bit INTEGER columns on PostgreSQL: larger values cannot name a row.
+INT32_MAX = 2_147_483_647
+IdPath = Annotated[int, Path(ge=1, le=INT32_MAX, description="store id")]
+IdItem = Annotated[int, Field(ge=1, le=INT32_MAX)]
+ModeItem = Annotated[int, Field(ge=-INT32_MAX - 1, le=INT32_MAX)]
 
 # Routers carry the prefix themselves so a route's own path (used as the metrics label) is the full one.
 API_PREFIX = "/api/v1"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 from dataclasses import dataclass
 from datetime import datetime
 from enum import Enum
@@ -18,7 +19,7 @@ from schemas.api import FleetAggregate, FleetAggregateList, FleetPoleList, Fleet
 from service.api import queries
 from service.api.auth import Viewer
 from service.api.db import get_database
-from service.api.deps import API_PREFIX, SessionDep
+from service.api.deps import API_PREFIX, IdItem, ModeItem, SessionDep
 from service.api.routers.poles import MAX_LIMIT, check_ranges, fetch_page
 
 router = APIRouter(prefix=API_PREFIX, tags=["fleet"])
@@ -36,8 +37,8 @@ class FleetFilter:
     end: Annotated[datetime | None, Query(description="until this time (UTC, exclusive)")] = None
     site: Annotated[str | None, Query(max_length=64)] = None
     machine_type: Annotated[str | None, Query(max_length=64)] = None
-    machine_id: Annotated[list[int] | None, Query(description="only these machines (repeatable)")] = None
-    mode: Annotated[list[int] | None, Query(description="only these tracked modes (repeatable)")] = None
+    machine_id: Annotated[list[IdItem] | None, Query(description="only these machines (repeatable)")] = None
+    mode: Annotated[list[ModeItem] | None, Query(description="only these tracked modes (repeatable)")] = None
     channel: Annotated[list[str] | None, Query(description="only these channels (repeatable)")] = None
     f_min_hz: Annotated[float | None, Query(description="lowest natural frequency [Hz]")] = None
     f_max_hz: Annotated[float | None, Query(description="highest natural frequency [Hz]")] = None
@@ -121,6 +122,10 @@ def export_poles(
     max_rows: Annotated[int, Query(ge=1, le=5_000_000, description="stop after this many rows")] = 1_000_000,
 ) -> Response:
     q = f.query()
+    # The first page is read now, so a bad request is still answered with a status code.
+    pages = _pages(request, q, bucket_s, max_rows)
+    first = next(pages)
+    pages = itertools.chain([first], pages)
     name = f"polewatch-poles.{format.value}"
     disposition = {"Content-Disposition": f'attachment; filename="{name}"'}
     if format is ExportFormat.csv:
@@ -128,7 +133,7 @@ def export_poles(
             buf = io.StringIO()
             w = csv.DictWriter(buf, EXPORT_COLUMNS, extrasaction="ignore", lineterminator="\n")
             w.writeheader()
-            for rows in _pages(request, q, bucket_s, max_rows):
+            for rows in pages:
                 for r in rows:
                     w.writerow({**r, "t": r["t"].isoformat().replace("+00:00", "Z")})
                 yield buf.getvalue()
@@ -146,6 +151,6 @@ def export_poles(
     ])
     sink = io.BytesIO()
     with pq.ParquetWriter(sink, schema) as writer:
-        for rows in _pages(request, q, bucket_s, max_rows):
+        for rows in pages:
             writer.write_table(pa.Table.from_pylist(rows, schema=schema))
     return Response(sink.getvalue(), media_type="application/vnd.apache.parquet", headers=disposition)

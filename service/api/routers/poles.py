@@ -9,7 +9,7 @@ from fastapi import APIRouter, HTTPException, Query
 from schemas.api import PoleHistory, PoleRow
 from service.api import queries
 from service.api.auth import Viewer
-from service.api.deps import API_PREFIX, IdPath, SessionDep, not_found
+from service.api.deps import API_PREFIX, IdPath, ModeItem, SessionDep, not_found
 
 router = APIRouter(prefix=API_PREFIX, tags=["poles"])
 
@@ -81,7 +81,7 @@ def machine_poles(
     end: Annotated[datetime | None, Query(description="until this time (UTC, exclusive)")] = None,
     speed_min_rpm: Annotated[float | None, Query(ge=0, description="lowest shaft speed [rpm]")] = None,
     speed_max_rpm: Annotated[float | None, Query(ge=0, description="highest shaft speed [rpm]")] = None,
-    mode: Annotated[list[int] | None, Query(description="only these tracked modes (repeatable)")] = None,
+    mode: Annotated[list[ModeItem] | None, Query(description="only these tracked modes (repeatable)")] = None,
     point: Annotated[list[str] | None, Query(description="only these points (repeatable)")] = None,
     channel: Annotated[list[str] | None, Query(description="only these channels: x, y, xy (repeatable)")] = None,
     ok_only: Annotated[bool, Query(description="skip poles of windows with quality flags")] = False,
