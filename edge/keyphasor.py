@@ -101,7 +101,7 @@ class Keyphasor:
     # Finalised stretches are recorded as (end, start, period, flags) and turned into arrays once
     # per feed: a numpy call per revolution would cost more than the rest of the edge pipeline.
     def _emit_flat(self, end: int, flags: int) -> None:
-        """Finalise [done, end) with speed 0, angle 0 and ``flags``."""
+        """Finalise [done, end) with speed 0, angle unknown (NaN) and ``flags``."""
         end = min(int(end), self._n)
         if end > self._done:
             self._segs.append((end, 0.0, 0.0, flags))
@@ -127,7 +127,9 @@ class Keyphasor:
         period = np.repeat(periods, lengths)
         rev = period > 0
         safe = np.where(rev, period, 1.0)
-        angle = np.where(rev, np.mod(TWO_PI * (i - start) / safe, TWO_PI), 0.0)
+        # unknown angle is NaN, not 0: the identifier leaves NaN rows out of the harmonic fit,
+        # while a 0 would be taken for a real shaft angle
+        angle = np.where(rev, np.mod(TWO_PI * (i - start) / safe, TWO_PI), np.nan)
         speed = np.where(rev, 60.0 * self.fs / safe, 0.0)
         return KeyOutput(angle, speed, np.repeat(flags.astype(np.uint8), lengths))
 
