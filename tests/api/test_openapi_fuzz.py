@@ -2,6 +2,8 @@
 and content types are the documented ones. Runs in-process (ASGI) on a filled SQLite store."""
 from __future__ import annotations
 
+import os
+
 import pytest
 
 schemathesis = pytest.importorskip("schemathesis", reason="pip install schemathesis (4.x) to fuzz the API")
@@ -18,7 +20,8 @@ from service.api.settings import Settings  # noqa: E402
 from tests.api.conftest import DAMPING_RULE, _tokens, feed  # noqa: E402
 
 CHECKS = [not_a_server_error, response_schema_conformance, status_code_conformance, content_type_conformance]
-EXAMPLES = 12  # per operation (~30 operations): ~400 requests
+# per operation (~30 operations); POLEWATCH_FUZZ_EXAMPLES=200 for a deeper run
+EXAMPLES = int(os.environ.get("POLEWATCH_FUZZ_EXAMPLES", "12"))
 _state: dict = {}
 
 
