@@ -103,7 +103,9 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
         raise ValueError(f"demo model must be 'fe' or 'jeffcott', not {cfg.model!r}")
     for i, (name, faults, f_n) in enumerate(DEMO_MACHINES[: cfg.machines]):
         counters: dict = {}
-        args = (cfg, name, faults, f_n, cfg.seed + i, endpoint, stop, counters)
+        rotor = _rotor(cfg, faults, f_n, cfg.seed + i)
+        rotor.next(8)  # compile the model's kernels now, so --duration counts flowing time
+        args = (cfg, name, rotor, endpoint, stop, counters)
         th = threading.Thread(target=_sim_agent, args=args, name=f"edge-{name}", daemon=True)
         th.start()
         agents.append((name, th, counters))
@@ -193,15 +195,13 @@ def _rotor(cfg: DemoConfig, faults: tuple[str, ...], f_n: float, seed: int):
                        faults=list(faults), seed=seed)
 
 
-def _sim_agent(cfg: DemoConfig, machine: str, faults: tuple[str, ...], f_n: float, seed: int, endpoint: str,
-               stop: threading.Event, counters: dict) -> None:
+def _sim_agent(cfg: DemoConfig, machine: str, rotor, endpoint: str, stop: threading.Event, counters: dict) -> None:
     """One edge agent: simulated rotor -> keyphasor, capture, windows -> Zenoh, store-and-forward."""
     from edge.agent import Agent, AgentConfig
     from edge.buffer import Buffer
     from edge.sources.sim import SimSource
     from schemas.bus import open_session
 
-    rotor = _rotor(cfg, faults, f_n, seed)
     source = SimSource(cfg.fs, chunk=cfg.window // 2, fn=rotor.next)
     buffer = Buffer(cfg.var_dir / "edge" / f"{cfg.site}-{machine}.sqlite")
     zs = open_session("peer", connect=[endpoint])

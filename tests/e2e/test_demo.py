@@ -24,3 +24,41 @@ def test_demo_runs_by_itself_and_stores_every_window(tmp_path):
     assert summary["poles_stored"] > 0
     assert set(summary["per_machine"]) == {"fan-1", "pump-2", "mill-3"}
     assert (tmp_path / "demo.db").exists()
+
+
+def test_demo_api_lists_three_machines_with_poles_at_the_model_natural_frequency(tmp_path):
+    import threading
+    import time
+
+    import httpx
+    import numpy as np
+
+    from polewatch.demo import DemoConfig, run_demo
+    from service.physics import campbell
+
+    f1 = float(campbell("seed-a", [0.0]).freq_hz[0, 0])  # the simulator's first natural frequency
+    port = free_tcp_port()
+    stop = threading.Event()
+    info: dict = {}
+    cfg = DemoConfig(port=port, var_dir=tmp_path, speedup=5.0)
+    th = threading.Thread(target=lambda: info.setdefault("summary", run_demo(cfg, stop=stop, on_ready=info.update)))
+    th.start()
+    try:
+        deadline = time.monotonic() + 60
+        while "token" not in info and time.monotonic() < deadline:
+            time.sleep(0.1)
+        auth = {"Authorization": f"Bearer {info['token']}"}
+        api = info["api"]
+        time.sleep(20.0)  # ~100 s of simulated startup
+        machines = httpx.get(f"{api}/api/v1/machines", headers=auth, timeout=10).json()["items"]
+        assert sorted(m["name"] for m in machines) == ["fan-1", "mill-3", "pump-2"]
+        fan = next(m for m in machines if m["name"] == "fan-1")
+        poles = httpx.get(f"{api}/api/v1/machines/{fan['id']}/poles", params={"mode": 0, "limit": 1000},
+                          headers=auth, timeout=10).json()["items"]
+        f = np.array([p["f_hz"] for p in poles])
+        assert f.size >= 20
+        assert abs(np.median(f) - f1) / f1 < 0.05, (np.median(f), f1)
+    finally:
+        stop.set()
+        th.join(90)
+    assert info["summary"].windows_published == info["summary"].windows_stored
