@@ -85,8 +85,9 @@ def drop_pg(db_url: str, server_url: str) -> None:
     admin.dispose()
 
 
-def run(path: str, db_url: str, data: list[bytes], batch: int, profile: bool) -> dict:
+def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, profile: bool) -> dict:
     from service.alarms import create_rule
+    from service.store.repository import ensure_point
     from service.ident import IdentConfig
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
@@ -97,7 +98,9 @@ def run(path: str, db_url: str, data: list[bytes], batch: int, profile: bool) ->
     engine = make_engine(db_url)
     init_db(engine)
     Session = session_factory(engine)
-    with Session() as s:
+    with Session() as s:  # machines registered beforehand, as bench/cluster.py does: steady state, not first sight
+        for i in range(machines):
+            ensure_point(s, SITES[i % 2], f"m{i:04d}", "p1")
         create_rule(s, AlarmRuleIn(name="damping floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
     w = Worker(NullBus(), Session, ident=IdentConfig(order=2, harmonics=2, forgetting=0.99), batch_size=batch,
@@ -139,11 +142,11 @@ def main() -> None:
         for path in args.paths.split(","):
             if db == "sqlite":
                 with tempfile.TemporaryDirectory(prefix="pw-bench-worker-") as tmp:
-                    res[path] = run(path, f"sqlite:///{tmp}/pw.db", data, args.batch, args.profile == path)
+                    res[path] = run(path, f"sqlite:///{tmp}/pw.db", data, args.machines, args.batch, args.profile == path)
             else:
                 url = fresh_pg(args.pg_url)
                 try:
-                    res[path] = run(path, url, data, args.batch, args.profile == path)
+                    res[path] = run(path, url, data, args.machines, args.batch, args.profile == path)
                 finally:
                     drop_pg(url, args.pg_url)
             print(db, path, json.dumps(res[path]), file=sys.stderr)

@@ -1,6 +1,7 @@
 """Batched alarm evaluation for the worker: the rules of every machine cached across batches, the
-alarm rows of a whole batch of windows locked and created in two statements, the audit rows
-inserted in one flush.
+alarm rows of a whole batch of windows locked and created in two statements, written back in one
+executemany UPDATE, the audit rows inserted in one multi-row INSERT ... RETURNING id (Core rows,
+no ORM objects).
 
 Same results as calling :func:`service.alarms.evaluate` window after window in one transaction
 (the tests hold the two equal): the same pure logic (:func:`service.alarms.rules.step`,
@@ -20,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec
@@ -91,25 +92,43 @@ class RuleCache:
         return got
 
 
+class _Row:
+    """An ``alarms`` row as a plain object: the attributes :func:`service.alarms.store.status_of` /
+    ``apply_status`` read and write, without ORM identity-map and unit-of-work costs."""
+
+    def __init__(self, mapping) -> None:  # noqa: ANN001
+        self.__dict__.update(mapping)
+
+
+_ALARM = m.Alarm.__table__
+_EVENT = m.AlarmEvent.__table__
+_STATE_COLS = ("state", "level", "condition", "value", "class_name", "shelved_until", "active_since", "acked_by",
+               "acked_at", "updated_at")
+_UPDATE = (_ALARM.update().where(_ALARM.c.id == bindparam("b_id"))
+           .values({c: bindparam(f"b_{c}") for c in _STATE_COLS}))
+_INSERT_EVENTS = _EVENT.insert().returning(_EVENT.c.id, sort_by_parameter_order=True)
+
+
 def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: datetime) -> dict:
     """Alarm rows for ``keys`` = {(rule_id, machine_id, point_id, channel)}, locked FOR UPDATE,
     created (state normal) when absent; {(rule_id, point_id, channel): row}."""
     if not keys:
         return {}
-    A = m.Alarm
+    A = _ALARM.c
 
-    def fetch(ks) -> dict:
-        rules = sorted({k[0] for k in ks})
-        points = sorted({k[2] for k in ks})
-        q = (select(A).where(A.rule_id.in_(rules), A.point_id.in_(points)).order_by(A.id).with_for_update())
-        return {(a.rule_id, a.point_id, a.channel): a for a in session.execute(q).scalars()}
+    def fetch(ks) -> dict:  # noqa: ANN001
+        q = (select(_ALARM).where(A.rule_id.in_(sorted({k[0] for k in ks})), A.point_id.in_(sorted({k[2] for k in ks})))
+             .order_by(A.id).with_for_update())
+        rows = (_Row(r._mapping) for r in session.execute(q))
+        return {(r.rule_id, r.point_id, r.channel): r for r in rows}
 
     rows = fetch(keys)
     missing = sorted(k for k in keys if (k[0], k[2], k[3]) not in rows)
     if missing:
-        session.execute(_insert(session, A).values([
+        session.execute(_insert(session, _ALARM).on_conflict_do_nothing(), [
             dict(rule_id=r, machine_id=mid, point_id=pid, channel=ch, state=AlarmState.normal.value, condition={},
-                 updated_at=now) for r, mid, pid, ch in missing]).on_conflict_do_nothing())
+                 level=None, value=None, class_name=None, shelved_until=None, active_since=None, acked_by=None,
+                 acked_at=None, updated_at=now) for r, mid, pid, ch in missing])
         rows.update(fetch(missing))
     return rows
 
@@ -146,7 +165,8 @@ def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame]
         plan.append(todo)
     alarms = _lock_alarms(session, keys, now)
     classes: dict[int, dict] = {}
-    pending: list[tuple[int, m.AlarmEvent, tuple]] = []  # (window index, event row, names)
+    pending: list[tuple[int, dict, tuple]] = []  # (window index, event values, names)
+    touched: dict[int, _Row] = {}
     for wi, ((_, machine_id, point_id), todo) in enumerate(zip(windows, plan)):
         for frame, obs, use in todo:
             for rule in use:
@@ -155,22 +175,26 @@ def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame]
                         classes[machine_id] = {c.name: c for c in st.list_classes(session, machine_id=machine_id)}
                     row = alarms[(rule.id, point_id, frame.channel)]
                     for ev, names in _evaluate_rule(row, rule, frame, obs, classes.get(machine_id, {}), now):
-                        session.add(ev)
                         pending.append((wi, ev, names))
+                    touched[row.id] = row
                 except (LookupError, ValueError) as exc:
                     _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
                                  frame.point, frame.channel, exc)
+    if touched:  # one executemany UPDATE of every evaluated alarm row (apply_status stamps updated_at)
+        session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS})
+                                  for r in sorted(touched.values(), key=lambda r: r.id)])
     out: list[list[AlarmEventOut]] = [[] for _ in windows]
     if pending:
-        session.flush()  # one INSERT for all audit rows, in the order added: ids follow evaluation order
-        for wi, ev, (rule_name, kind, site, machine, point, channel) in pending:
-            out[wi].append(st._event_out(ev, rule_name, kind, site, machine, point, channel))
+        # one INSERT for all audit rows; ids come back in parameter order, i.e. evaluation order
+        ids = session.execute(_INSERT_EVENTS, [ev for _, ev, _ in pending]).scalars().all()
+        for (wi, ev, (rule_name, kind, site, machine, point, channel)), eid in zip(pending, ids):
+            out[wi].append(st._event_out(_Row(dict(ev, id=eid)), rule_name, kind, site, machine, point, channel))
     return out
 
 
-def _evaluate_rule(row: m.Alarm, rule: RuleSnapshot, frame: PoleFrame, obs: Observation, classes: dict,
-                   now: datetime) -> list[tuple[m.AlarmEvent, tuple]]:
-    """:func:`service.alarms.engine._evaluate_rule` on a row already locked; audit rows unflushed."""
+def _evaluate_rule(row: _Row, rule: RuleSnapshot, frame: PoleFrame, obs: Observation, classes: dict,
+                   now: datetime) -> list[tuple[dict, tuple]]:
+    """:func:`service.alarms.engine._evaluate_rule` on a row already locked; the audit rows as values."""
     spec = rule.spec
     status = st.status_of(row, spec.latching)
     audits = []
@@ -200,7 +224,7 @@ def _evaluate_rule(row: m.Alarm, rule: RuleSnapshot, frame: PoleFrame, obs: Obse
     message = _message(spec, frame, meas.value if meas else None, meas.mode if meas else None, cond.level,
                        meas.class_name if meas else None)
     names = (rule.name, rule.kind, frame.site, frame.machine, frame.point, row.channel)
-    return [(m.AlarmEvent(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,
-                          from_state=a.from_state.value, to_state=a.to_state.value, level=LEVELS[a.level],
-                          value=row.value, class_name=row.class_name, user=a.user, comment=a.comment,
-                          message=message), names) for a in audits]
+    return [(dict(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,
+                  from_state=a.from_state.value, to_state=a.to_state.value, level=LEVELS[a.level], value=row.value,
+                  class_name=row.class_name, user=a.user, comment=a.comment, message=message), names)
+            for a in audits]
