@@ -25,16 +25,11 @@ EXAMPLES = int(os.environ.get("POLEWATCH_FUZZ_EXAMPLES", "12"))
 _state: dict = {}
 
 
-@pytest.fixture(scope="module")
-def fuzz_app(tmp_path_factory):
-    from service.alarms import store as alarm_store
+@pytest.fixture
+def fuzz_app(db_url, sessions):
     from schemas.alarms import AlarmRuleIn
-    from service.store.db import init_db, make_engine, session_factory
+    from service.alarms import store as alarm_store
 
-    url = f"sqlite:///{tmp_path_factory.mktemp('fuzz') / 'pw.db'}"
-    engine = make_engine(url)
-    init_db(engine)
-    sessions = session_factory(engine)
     _state["tokens"] = _tokens(sessions)
     feed(sessions, 0, 0.05)
     with sessions() as s:
@@ -42,8 +37,7 @@ def fuzz_app(tmp_path_factory):
         s.commit()
     for seq in range(1, 5):
         feed(sessions, seq, 0.02 if seq % 2 else 0.05)
-    engine.dispose()
-    return create_app(Settings(db_url=url, presence=False))
+    return create_app(Settings(db_url=db_url, presence=False))
 
 
 def test_openapi_contract(fuzz_app):

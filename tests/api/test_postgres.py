@@ -36,6 +36,13 @@ test_pg_ack = test_alarms.test_viewer_cannot_acknowledge_operator_can_idempotent
 test_pg_events = test_alarms.test_event_log_cursor
 test_pg_sse_resume = test_stream.test_sse_resume_delivers_missed_alarms_exactly_once
 ruled = test_stream.ruled
+try:  # without schemathesis only the contract test is skipped, not this whole module
+    from tests.api import test_openapi_fuzz
+
+    test_pg_openapi_contract = test_openapi_fuzz.test_openapi_contract
+    fuzz_app = test_openapi_fuzz.fuzz_app
+except pytest.skip.Exception:
+    pass
 
 
 def test_pg_down_is_503_and_recovers(db_url, sessions):
