@@ -12,6 +12,8 @@ from service.store.models import Alarm, AlarmRule, Machine, ModeTrack, Point, Po
 NS = 1_000_000_000
 
 
+# Unlike service.store.records (to_ns, ns_to_datetime) these take query-string input: naive times
+# are read as UTC, out-of-range ones are clamped, and the microseconds are exact (no float).
 def ns_to_dt(t_ns: int) -> datetime:
     return datetime.fromtimestamp(t_ns // NS, timezone.utc).replace(microsecond=(t_ns % NS) // 1000)
 
@@ -42,10 +44,6 @@ def machine(session: Session, machine_id: int) -> Machine | None:
     return session.scalar(
         select(Machine).where(Machine.id == machine_id).options(selectinload(Machine.site), selectinload(Machine.points))
     )
-
-
-def machine_by_name(session: Session, site: str, name: str) -> Machine | None:
-    return session.scalar(select(Machine).join(Site).where(Site.name == site, Machine.name == name))
 
 
 def latest_windows(session: Session, machine_ids: list[int]) -> dict[int, list[tuple[Window, str]]]:
