@@ -29,7 +29,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "docs" / "figures"
 
 # The seed's identification conditions (Tables 1-2): startup 0 -> 7000 rpm in 140 s, analysed
-# 10-90 s, phase-marker input (ARX with 1X and 2X regressors), AR(2), fs 512 Hz.
+# 10-90 s, phase-marker input (ARX with 1X and 2X regressors), fs 512 Hz. The seed fitted AR(2)
+# to its rig; the model's probe sees more than one mode (and AR(2) puts zeta near 0.17 where the model
+# has 0.007), so the order is over-chosen by MDL and the least-damped mode is the one drawn.
 FS = 512.0
 RPM_MAX = 7000.0
 RAMP_S = 140.0
@@ -59,9 +61,12 @@ def simulate(cond: Condition, duration: float = T_ANALYSE[1]):
 
 
 def identify_record(rec, *, t_range: tuple[float, float] = T_ANALYSE, window: int = WINDOW,
-                    harmonics: int = HARMONICS, order: int = 2) -> dict:
+                    harmonics: int = HARMONICS, order: int | str = "auto", first_mode_only: bool = True) -> dict:
     """Pole document (the ``polewatch identify`` JSON format) of a record, one fresh estimate per
-    ``window`` samples and channel (x, y), so the scatter between windows is the real scatter."""
+    ``window`` samples and channel (x, y), so the scatter between windows is the real scatter.
+    ``first_mode_only``: keep the least-damped pole in the analysis band ``BAND_HZ`` that is not
+    locked to running speed (the structural mode; an over-ordered model also fits heavily damped
+    noise-shaping poles, and the second bending mode lies above the band)."""
     from service.ident import IdentConfig, identify_window
 
     cfg = IdentConfig(order=order, harmonics=harmonics)
@@ -76,9 +81,19 @@ def identify_record(rec, *, t_range: tuple[float, float] = T_ANALYSE, window: in
                 "t0": float(rec.t[a]), "t1": float(rec.t[a + window - 1] + 1 / fs),
                 "speed_rpm": float(np.mean(rec.speed_rpm[sl])), "channel": ch,
                 "quality": [] if e.ok else [e.reason or "not ok"],
-                "poles": [p.model_dump() for p in e.poles] if e.ok else [],
+                "poles": _keep(e.poles, first_mode_only) if e.ok else [],
             })
     return {"fs": fs, "windows": windows}
+
+
+BAND_HZ = (5.0, 100.0)  # analysis band of the first bending mode (the seed's pole maps), below 1X at 7000 rpm
+
+
+def _keep(poles, first_mode_only: bool) -> list[dict]:
+    if not first_mode_only:
+        return [p.model_dump() for p in poles]
+    modes = [p for p in poles if not p.harmonic and BAND_HZ[0] < p.f_hz < BAND_HZ[1]]
+    return [min(modes, key=lambda p: p.zeta).model_dump()] if modes else []
 
 
 def _pole_map_by_channel(docs: dict[str, dict], title: str):
@@ -179,8 +194,8 @@ def fig_campbell(out: Path) -> Path:
 
 
 FIGURES = {
-    "setup_a_looseness": lambda out: fig_setup(SETUP_A, "Setup A (model): reference vs looseness, AR(2)+1X/2X, 2 s windows, 10-90 s", out),
-    "setup_b_preload": lambda out: fig_setup(SETUP_B, "Setup B (model): reference vs 10 N vertical preload, AR(2)+1X/2X, 2 s windows, 10-90 s", out),
+    "setup_a_looseness": lambda out: fig_setup(SETUP_A, "Setup A (model): reference vs looseness, ARX (MDL order)+1X/2X, least-damped mode, 2 s windows, 10-90 s", out),
+    "setup_b_preload": lambda out: fig_setup(SETUP_B, "Setup B (model): reference vs 10 N vertical preload, ARX (MDL order)+1X/2X, least-damped mode, 2 s windows, 10-90 s", out),
     "startup_waterfall": fig_waterfall,
     "campbell": fig_campbell,
 }
