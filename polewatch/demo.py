@@ -133,6 +133,9 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
         )
         worker.stop()
         if server is not None:
+            from service.api.app import stop_streams
+
+            stop_streams(server.config.app)  # open SSE streams would hold the server otherwise
             server.should_exit = True
         hub.close()
         engine.dispose()
