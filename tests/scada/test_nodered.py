@@ -5,38 +5,20 @@ import json
 import subprocess
 import threading
 import time
-from datetime import datetime, timezone
 
 import pytest
 import uvicorn
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from schemas.bus import free_tcp_port
-from schemas.poles import Pole, PoleFrame
-from schemas.wire import TransientState, WindowHeader
-from service.alarms import create_rule, evaluate
+from service.alarms import create_rule
 from service.api.app import create_app
 from service.api.auth import create_token
 from service.api.settings import Settings
 from service.store.db import init_db, make_engine, session_factory
-from service.store.repository import find_machine, save_window
+from service.store.repository import find_machine
+from tests.scada.seeding import store_window
 from tests.scada.nodered import node_red_bin, scada_flow
-
-T0 = 1_800_000_000_000_000_000
-
-
-def _store(sf, seq: int, zeta: float) -> None:
-    header = WindowHeader(site="s1", machine="fan", point="p1", seq=seq, t0_ns=T0 + seq * 10**9, fs=512.0, n=512,
-                          channels=["x"], units=["m"], speed_rpm=3000.0, state=TransientState.steady)
-    pole = Pole(mode=0, f_hz=44.0, zeta=zeta, re=0.8, im=0.5, f_sd=0.1, zeta_sd=0.001, harmonic=0,
-                cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[[0.01, 0], [0, 1e-6]])
-    frame = PoleFrame(site="s1", machine="fan", point="p1", channel="x", seq=seq, t0_ns=header.t0_ns,
-                      t1_ns=header.t0_ns + 10**9, speed_rpm=3000.0, order=2, poles=[pole])
-    with sf() as s:
-        save_window(s, header, [frame])
-        evaluate(s, [frame], now=datetime.now(timezone.utc))
-        s.commit()
-
 
 def _lines(path):
     if not path.exists():
@@ -62,7 +44,7 @@ def test_node_red_polls_state_and_receives_alarms(tmp_path):
     engine = make_engine(db_url)
     init_db(engine)
     sf = session_factory(engine)
-    _store(sf, 0, zeta=0.05)
+    store_window(sf, 's1', 'fan', 0, zeta=0.05)
     with sf() as s:
         create_rule(s, AlarmRuleIn(name="damping floor", machine_id=find_machine(s, "s1", "fan"),
                                    spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
@@ -91,7 +73,7 @@ def test_node_red_polls_state_and_receives_alarms(tmp_path):
         assert state["body"]["items"][0]["machine"] == "fan"
         assert state["body"]["items"][0]["status"] == "ok"
         time.sleep(2.0)  # let the WebSocket client connect before the alarm
-        _store(sf, 1, zeta=0.005)
+        store_window(sf, 's1', 'fan', 1, zeta=0.005)
         assert _wait(lambda: any(l["kind"] == "alarm" for l in _lines(out)), 30), "no alarm reached Node-RED"
         events = [l["body"]["event"] for l in _lines(out) if l["kind"] == "alarm" and l["body"]["type"] == "alarm"]
         assert any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events), events

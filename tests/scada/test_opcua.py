@@ -2,35 +2,17 @@
 from __future__ import annotations
 
 import asyncio
-from datetime import datetime, timezone
 
 import pytest
 from asyncua import Client, ua
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from schemas.bus import free_tcp_port
-from schemas.poles import Pole, PoleFrame
-from schemas.wire import TransientState, WindowHeader
-from service.alarms import create_rule, evaluate
+from service.alarms import create_rule
 from service.opcua.gateway import Gateway
 from service.store.db import init_db, make_engine, session_factory
-from service.store.repository import find_machine, save_window
-
-T0 = 1_800_000_000_000_000_000
-
-
-def _store_window(sf, seq: int, zeta: float) -> None:
-    header = WindowHeader(site="s1", machine="pump", point="p1", seq=seq, t0_ns=T0 + seq * 10**9, fs=512.0, n=512,
-                          channels=["x"], units=["m"], speed_rpm=3000.0, state=TransientState.steady)
-    pole = Pole(mode=0, f_hz=44.0, zeta=zeta, re=0.8, im=0.5, f_sd=0.1, zeta_sd=0.001, harmonic=0,
-                cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[[0.01, 0], [0, 1e-6]])
-    frame = PoleFrame(site="s1", machine="pump", point="p1", channel="x", seq=seq, t0_ns=header.t0_ns,
-                      t1_ns=header.t0_ns + 10**9, speed_rpm=3000.0, order=2, poles=[pole])
-    with sf() as s:
-        assert save_window(s, header, [frame])
-        evaluate(s, [frame], now=datetime.now(timezone.utc))
-        s.commit()
-
+from service.store.repository import find_machine
+from tests.scada.seeding import store_window
 
 class _Events:
     def __init__(self) -> None:
@@ -45,7 +27,7 @@ def test_client_reads_state_and_receives_an_alarm_event(tmp_path):
     engine = make_engine(f"sqlite:///{tmp_path / 'pw.db'}")
     init_db(engine)
     sf = session_factory(engine)
-    _store_window(sf, 0, zeta=0.05)
+    store_window(sf, 's1', 'pump', 0, zeta=0.05)
     with sf() as s:
         mid = find_machine(s, "s1", "pump")
         create_rule(s, AlarmRuleIn(name="damping floor", machine_id=mid,
@@ -71,7 +53,7 @@ def test_client_reads_state_and_receives_an_alarm_event(tmp_path):
                 sub = await client.create_subscription(50, handler)
                 await sub.subscribe_events(machine, ua.ObjectIds.AlarmConditionType)
                 await asyncio.sleep(0.3)
-                _store_window(sf, 1, zeta=0.005)  # below the damping floor: the rule fires
+                store_window(sf, 's1', 'pump', 1, zeta=0.005)  # below the damping floor: the rule fires
                 for _ in range(100):
                     if handler.items:
                         break
