@@ -47,7 +47,10 @@ def evaluate(session: Session, frames: Sequence[PoleFrame], *, now: datetime) ->
     """
     if now.tzinfo is None:
         raise ValueError("evaluate needs an aware UTC 'now'")
-    events: list[AlarmEventOut] = []
+    # Audit rows are written after every alarm row is evaluated: the first event insert takes the
+    # event-id counter lock (migration 0003) until commit, so it must come after this call's alarm
+    # row locks, or a concurrent operator action on one of them would deadlock with us.
+    pending: list[tuple] = []
     rule_cache: dict[int, list[m.AlarmRule]] = {}
     for frame in frames:
         _, machine_id, point_id = ensure_point(session, frame.site, frame.machine, frame.point)
@@ -68,14 +71,18 @@ def evaluate(session: Session, frames: Sequence[PoleFrame], *, now: datetime) ->
                     continue
                 if spec.kind is RuleKind.distance and classes is None:
                     classes = {c.name: c for c in st.list_classes(session, machine_id=machine_id)}
-                events += _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes or {}, now)
+                pending.append(_evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes or {}, now))
             except (LookupError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
                 _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
                              frame.point, frame.channel, exc)
+    events: list[AlarmEventOut] = []
+    for row, audits, kw in pending:
+        events += st.record_audit(session, row, audits, **kw)
     return events
 
 
-def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> list[AlarmEventOut]:  # noqa: ANN001
+def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> tuple:  # noqa: ANN001
+    """Step one rule on one frame and update its alarm row; (row, audits, record_audit keywords)."""
     row = st.get_or_create_alarm(session, rule.id, machine_id, point_id, frame.channel, now)
     names = (rule.name, rule.kind, frame.site, frame.machine, frame.point)
     status = st.status_of(row, spec.latching)
@@ -103,7 +110,7 @@ def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classe
     meas = result.measurement if result is not None else None
     if meas is not None:
         row.value, row.class_name = meas.value, meas.class_name
-    return st.record_audit(
-        session, row, audits, value=row.value, class_name=row.class_name, names=names,
+    return row, audits, dict(
+        value=row.value, class_name=row.class_name, names=names,
         message=_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, cond.level,
                          meas.class_name if meas else None))

@@ -256,8 +256,11 @@ def set_in_service(session: Session, alarm_id: int, in_service: bool, *, user: s
 
 def expire_shelves(session: Session, *, now: datetime) -> list[AlarmEventOut]:
     """Unshelve every alarm whose shelving time is over (call periodically: worker or API)."""
+    # Lock every row first (in id order): once the first audit row is written this transaction
+    # holds the event-id counter (migration 0003), and must not wait for an alarm row after that.
     ids = session.execute(select(m.Alarm.id).where(m.Alarm.state == AlarmState.shelved.value,
-                                                   m.Alarm.shelved_until <= now)).scalars().all()
+                                                   m.Alarm.shelved_until <= now)
+                          .order_by(m.Alarm.id).with_for_update()).scalars().all()
     out: list[AlarmEventOut] = []
     for i in ids:
         out += _act(session, i, Event("tick"), now)

@@ -234,7 +234,8 @@ class Alarm(Base):
 
 
 class AlarmEvent(Base):
-    """Audit trail: one row per alarm transition. ``id`` is the event cursor (SSE id)."""
+    """Audit trail: one row per alarm transition. ``id`` is the event cursor (SSE id); on
+    PostgreSQL it is assigned in commit order from :class:`AlarmEventCounter` (migration 0003)."""
 
     __tablename__ = "alarm_events"
     __table_args__ = (Index("ix_alarm_events_alarm", "alarm_id"), Index("ix_alarm_events_machine", "machine_id", "id"))
@@ -253,6 +254,17 @@ class AlarmEvent(Base):
     user: Mapped[str | None] = mapped_column(String(128), default=None)
     comment: Mapped[str | None] = mapped_column(Text, default=None)
     message: Mapped[str] = mapped_column(Text, default="")
+
+
+class AlarmEventCounter(Base):
+    """The one-row counter ``alarm_events.id`` is taken from on PostgreSQL (migration 0003's
+    trigger), so event ids become visible in commit order; ``n`` is the last id handed out."""
+
+    __tablename__ = "alarm_event_counter"
+    __table_args__ = (CheckConstraint("id = 1", name="ck_alarm_event_counter_one_row"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    n: Mapped[int] = mapped_column(BigInteger)
 
 
 class ReferenceClassRow(Base):
