@@ -11,6 +11,8 @@ support_anisotropy  ratio [-] = 1.06 (kxx / kyy), node = 0 (0: every linear supp
 looseness           gap [m] = 20e-6, k_ratio [-] = 0.3, node = 15, axes = 3 (1 x, 2 y, 3 both)
                     the linear support stiffness k at ``node`` becomes piecewise (bearings.LOOSE): k while
                     seated (u < 0), k_ratio k while lifted off by 0..gap, k again on the stop; damping kept.
+                    Signatures: lower linearised frequency, 2X and 3X; 1/2X (period doubling) only in the
+                    regime of ``LOOSENESS_SUBHARMONIC`` below (docs/model_vs_seed.md, section 5).
 preload             force [N] = 10, direction = "y" (or "x", or an angle [rad]), node = 10,
                     k [N/m] = force / 2 mm (the preload frame's springs)
                     static force plus the frame stiffness in its direction.
@@ -39,6 +41,27 @@ DEFAULTS: dict[str, dict[str, object]] = {
     "misalignment": {"force": 1.0, "phase": 0.0, "node": 1, "static": 0.0, "direction": "y"},
 }
 _STRING_PARAMS = {"direction", "model"}
+
+# A documented parameter set in which looseness produces its 1/2X subharmonic (period doubling) on seed-a.
+# Muszynska / Bently & Hatch: a loose support driven by 1X unbalance doubles its period when the running
+# speed is near twice the natural frequency of the loosened system and the rotor alternates between seated
+# and free flight. On seed-a that needs (all found by sweeping steady runs, docs/model_vs_seed.md section 5):
+#   * the loose support at node 3, the bearing next to the disk: there the support carries most of the first
+#     mode's stiffness (k_ratio 0.05 lowers f1 from 37.4 to 21 Hz); at node 15 f1 moves < 2 Hz and no 1/2X
+#     appears at any speed or gap tried;
+#   * a static load seating it: gravity (rig.gravity = 9.81 m/s^2 along -y, sag ~25 um at node 3), the
+#     loose direction along it (axes = 2), lift-off by the unbalance (4 g at 35 mm; the seed's 2 g does not
+#     lift the carrier far enough), a clearance the carrier can fly in (gap 50-150 um; 20-30 um does not);
+#   * running speed 4200-4350 rpm (1/2X at 35-36 Hz). At 4300 rpm the probe's vertical 1/2X is ~24 um,
+#     as large as 1X (~22 um), five orders of magnitude above the healthy run's line; the once-per-turn
+#     samples alternate between two values (period 2).
+# Use: simulate_run(dataclasses.replace(load_rig("seed-a"), gravity=...), "steady", rpm_max=rpm, faults=faults)
+LOOSENESS_SUBHARMONIC: dict[str, object] = {
+    "rig": "seed-a",
+    "gravity": 9.81,  # [m/s^2]
+    "rpm": 4300.0,  # [rpm]
+    "faults": ("unbalance:mass=4e-3", "looseness:gap=100e-6,k_ratio=0.05,node=3,axes=2"),
+}
 
 
 @dataclass(frozen=True)

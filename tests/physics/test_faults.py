@@ -1,8 +1,11 @@
 """Each malfunction produces its documented signature (spectra of steady runs, Campbell shifts)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
-from service.physics import campbell, parse_fault, simulate_run
+from service.physics import campbell, load_rig, parse_fault, simulate_run
+from service.physics.faults import LOOSENESS_SUBHARMONIC
 
 U = "unbalance:mass=2e-3"  # the seed's added 2 g at 35 mm: orbits large enough to reach gaps
 
@@ -46,6 +49,47 @@ def test_looseness_lowers_frequency_and_adds_harmonics():
     loose = orders(steady(2000, [U, "looseness"]).x, 2000)
     assert base[2] < 1e-6 * base[1]
     assert loose[2] > 0.02 * loose[1] and loose[3] > 0.02 * loose[1]
+
+
+def line_and_floor(x, rpm, fs, order, settle=4.0, band=5.0):
+    """Amplitude [m] of the ``order`` line and the median of the bins within +-band [Hz] of it (the line and
+    the 1X-multiple bins left out), from an FFT over a whole, even number of revolutions after ``settle`` s."""
+    f1 = rpm / 60.0
+    n_rev = 2 * int((len(x) / fs - settle) * f1 / 2)
+    n = int(round(n_rev / f1 * fs))
+    s = x[-n:] - x[-n:].mean()
+    X = np.abs(np.fft.rfft(s)) * 2 / n
+    f = np.fft.rfftfreq(n, 1 / fs)
+    k = int(np.argmin(np.abs(f - order * f1)))
+    near = (np.abs(f - order * f1) < band) & (np.abs(np.arange(len(f)) - k) > 1)
+    return X[k], np.median(X[near])
+
+
+def test_looseness_subharmonic_in_its_documented_regime():
+    """LOOSENESS_SUBHARMONIC: a gravity-seated loose carrier that the unbalance lifts off doubles its
+    period near 2 x the loosened first mode: 1/2X far above the healthy run and the noise floor, plus 2X,
+    and the loose support lowers the linearised first mode."""
+    p = LOOSENESS_SUBHARMONIC
+    rig = dataclasses.replace(load_rig(p["rig"]), gravity=p["gravity"])
+    rpm, faults = p["rpm"], list(p["faults"])
+    healthy = [f for f in faults if not f.startswith("looseness")]
+    kw = dict(profile="steady", rpm_max=rpm, duration=8.0, fs=512.0, seed=7)  # the rig's broadband force noise
+    loose = simulate_run(rig, faults=faults, **kw)
+    base = simulate_run(rig, faults=healthy, **kw)
+    for ch in ("x", "y"):
+        half, floor = line_and_floor(getattr(loose, ch), rpm, 512.0, 0.5)
+        half0, _ = line_and_floor(getattr(base, ch), rpm, 512.0, 0.5)
+        assert half > 10 * half0 and half > 10 * floor, (ch, half, half0, floor)
+    one, _ = line_and_floor(loose.y, rpm, 512.0, 1)
+    two, _ = line_and_floor(loose.y, rpm, 512.0, 2)
+    two0, _ = line_and_floor(base.y, rpm, 512.0, 2)
+    half, _ = line_and_floor(loose.y, rpm, 512.0, 0.5)
+    assert half > 0.3 * one  # a subharmonic of the size of 1X, not a trace
+    assert two > 0.02 * one and two > 10 * two0
+    loose_fault = [f for f in faults if f.startswith("looseness")]
+    fh0, fv0 = first_pair([])
+    fh, fv = first_pair(loose_fault)
+    assert fv < fv0 - 1.0 and abs(fh - fh0) < 0.1  # axes = 2: only the vertical mode softens
 
 
 def test_misalignment_adds_2x():
