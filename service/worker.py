@@ -15,6 +15,14 @@ Per window:
 5. acknowledge the seq to the edge (also for duplicates, so the edge buffer lets them go), publish
    the pole frames and the alarm events.
 A window whose transaction fails is not acknowledged: the edge's store-and-forward sends it again.
+
+Throughput (issue #9): the processing thread drains up to ``batch_size`` frames and, on the default
+fast path, handles them together: identification stacked across points
+(:func:`service.ident_batch.identify_many`, in waves of at most one window per point so each point's
+state advances exactly as frame after frame), one bulk ingest with cached site/machine/point ids
+(:mod:`service.store.ingest`), one batched alarm evaluation with cached rules
+(:mod:`service.alarms.cache`), one commit. ``fast=False`` (or POLEWATCH_WORKER_PATH=legacy) runs
+the per-window reference path; tests/worker holds the two equal row by row.
 """
 from __future__ import annotations
 

@@ -110,7 +110,8 @@ def test_malformed_window_is_counted_and_the_worker_keeps_running(bus, store):
         worker.stop()
 
 
-def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(store):
+@pytest.mark.parametrize("fast", [True, False], ids=["batched", "reference"])
+def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(store, fast):
     class _Bus:  # the worker only declares publishers here; collect what it acknowledges
         def __init__(self):
             self.acks = []
@@ -126,11 +127,11 @@ def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(stor
             return _P()
 
     bus = _Bus()
-    worker = Worker(bus, store, ident=IdentConfig(order=2))
+    worker = Worker(bus, store, ident=IdentConfig(order=2), fast=fast)
     frames = list(_windows(44.0, rpm=1500.0, count=5))
     assert worker.process_batch(frames) == [True] * 5
     assert worker.process_batch(frames[:2]) == [False, False]  # resent while this worker remembers them
-    fresh = Worker(bus, store, ident=IdentConfig(order=2))  # a restarted worker: the store decides
+    fresh = Worker(bus, store, ident=IdentConfig(order=2), fast=fast)  # a restarted worker: the store decides
     assert fresh.process_batch(frames[2:4]) == [False, False]
     assert worker.process(b"junk") is None
     with store() as s:
