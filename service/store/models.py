@@ -191,6 +191,32 @@ class ModeTrack(Base):
     zeta_sum: Mapped[float] = mapped_column(Float)
 
 
+class PoleHourly(Base):
+    """Hourly rollup of the poles (migration 0004): per machine, point, channel, mode, ok flag and
+    UTC hour (``hour`` = t_ns // 3.6e12) the count, sum, sum of squares, min and max of f [Hz] and
+    zeta [-], and the last pole time [UTC ns]. Maintained on ingest for new windows only."""
+
+    __tablename__ = "pole_hourly"
+    __table_args__ = (Index("ix_pole_hourly_hour", "hour"),)
+
+    machine_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hour: Mapped[int] = mapped_column(BigInteger, primary_key=True)
+    point_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    channel: Mapped[str] = mapped_column(String(16), primary_key=True)
+    mode: Mapped[int] = mapped_column(Integer, primary_key=True)
+    ok: Mapped[bool] = mapped_column(Boolean, primary_key=True)
+    n: Mapped[int] = mapped_column(BigInteger)
+    f_sum: Mapped[float] = mapped_column(Float)
+    f_sq: Mapped[float] = mapped_column(Float)
+    f_min: Mapped[float] = mapped_column(Float)
+    f_max: Mapped[float] = mapped_column(Float)
+    zeta_sum: Mapped[float] = mapped_column(Float)
+    zeta_sq: Mapped[float] = mapped_column(Float)
+    zeta_min: Mapped[float] = mapped_column(Float)
+    zeta_max: Mapped[float] = mapped_column(Float)
+    t_max_ns: Mapped[int] = mapped_column(BigInteger)
+
+
 class AlarmRule(Base):
     """An alarm rule; ``spec`` is a validated :class:`schemas.alarms.RuleSpec` as JSON.
     ``machine_id`` NULL means every machine."""

@@ -50,7 +50,8 @@ def _cached(session: Session, name: str, build):  # noqa: ANN001, ANN202
     stmt = _STATEMENTS.get(key)
     if stmt is None:
         # Core tables, not ORM entities: the ORM bulk path adds nothing here but time.
-        tables = {"window": m.Window.__table__, "run": m.Run.__table__, "track": m.ModeTrack.__table__}
+        tables = {"window": m.Window.__table__, "run": m.Run.__table__, "track": m.ModeTrack.__table__,
+                  "hourly": m.PoleHourly.__table__}
         stmt = _STATEMENTS[key] = build(_insert(session, tables[name]))
     return stmt
 
@@ -195,7 +196,10 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
 
 
 def _update_tracks(session: Session, rows: list[dict]) -> None:
-    """One multi-row upsert of the mode-track summaries touched by ``rows``."""
+    """Everything derived from new pole rows: one multi-row upsert of the mode-track summaries
+    touched by ``rows``, and one of the hourly rollup (:func:`_update_hourly`). Call it only with
+    the poles of new windows (the (point, seq) rule), as both ingest paths do."""
+    _update_hourly(session, rows)
     agg: dict[tuple[int, str, int], dict] = {}
     for r in rows:
         key = (r["point_id"], r["channel"], r["mode"])
@@ -212,6 +216,84 @@ def _update_tracks(session: Session, rows: list[dict]) -> None:
             a["harmonic"] = r["harmonic"]
     rows_ = sorted(agg.values(), key=lambda a: (a["point_id"], a["channel"], a["mode"]))  # sorted: no lock-order deadlocks
     session.execute(_cached(session, "track", _track_upsert), rows_)
+
+
+HOUR_NS = 3_600_000_000_000
+
+
+def _update_hourly(session: Session, rows: list[dict]) -> None:
+    """Add ``rows`` (new poles) to ``pole_hourly``: one multi-row upsert, keys sorted so
+    concurrent writers lock in one order."""
+    agg: dict[tuple, list] = {}
+    for r in rows:
+        key = (r["machine_id"], r["t_ns"] // HOUR_NS, r["point_id"], r["channel"], r["mode"], bool(r["ok"]))
+        f, z, t = r["f_hz"], r["zeta"], r["t_ns"]
+        a = agg.get(key)
+        if a is None:
+            agg[key] = [1, f, f * f, f, f, z, z * z, z, z, t]
+        else:
+            a[0] += 1
+            a[1] += f
+            a[2] += f * f
+            a[3], a[4] = min(a[3], f), max(a[4], f)
+            a[5] += z
+            a[6] += z * z
+            a[7], a[8] = min(a[7], z), max(a[8], z)
+            a[9] = max(a[9], t)
+    values = [dict(machine_id=k[0], hour=k[1], point_id=k[2], channel=k[3], mode=k[4], ok=k[5], n=a[0], f_sum=a[1],
+                   f_sq=a[2], f_min=a[3], f_max=a[4], zeta_sum=a[5], zeta_sq=a[6], zeta_min=a[7], zeta_max=a[8],
+                   t_max_ns=a[9]) for k, a in sorted(agg.items())]
+    if values:
+        session.execute(_cached(session, "hourly", _hourly_upsert), values)
+
+
+def _hourly_upsert(ins):  # noqa: ANN001, ANN202
+    ex, H = ins.excluded, m.PoleHourly
+    return ins.on_conflict_do_update(
+        index_elements=["machine_id", "hour", "point_id", "channel", "mode", "ok"],
+        set_={
+            "n": H.n + ex.n, "f_sum": H.f_sum + ex.f_sum, "f_sq": H.f_sq + ex.f_sq,
+            "f_min": case((ex.f_min < H.f_min, ex.f_min), else_=H.f_min),
+            "f_max": case((ex.f_max > H.f_max, ex.f_max), else_=H.f_max),
+            "zeta_sum": H.zeta_sum + ex.zeta_sum, "zeta_sq": H.zeta_sq + ex.zeta_sq,
+            "zeta_min": case((ex.zeta_min < H.zeta_min, ex.zeta_min), else_=H.zeta_min),
+            "zeta_max": case((ex.zeta_max > H.zeta_max, ex.zeta_max), else_=H.zeta_max),
+            "t_max_ns": case((ex.t_max_ns > H.t_max_ns, ex.t_max_ns), else_=H.t_max_ns),
+        })
+
+
+def rebuild_hourly(session: Session, *, t_from: datetime | int | None = None, t_to: datetime | int | None = None) -> int:
+    """Recompute ``pole_hourly`` from the poles for the hours overlapping [t_from, t_to) (all when
+    unbounded); the number of rollup rows written. For poles loaded around the ingest path (a
+    bulk COPY, a repair); ingest through ``save_window(s)`` keeps the rollup current by itself."""
+    lo, hi = to_ns(t_from), to_ns(t_to)
+    h_lo = None if lo is None else lo // HOUR_NS
+    h_hi = None if hi is None else -(-hi // HOUR_NS)
+    H, P = m.PoleHourly, m.Pole
+    d = H.__table__.delete()
+    if h_lo is not None:
+        d = d.where(H.hour >= h_lo)
+    if h_hi is not None:
+        d = d.where(H.hour < h_hi)
+    session.execute(d)
+    hour = P.t_ns.op("/")(literal_column(str(HOUR_NS))).label("hour")  # BIGINT division on both backends
+    q = select(P.machine_id, hour, P.point_id, P.channel, P.mode, P.ok, func.count(), func.sum(P.f_hz),
+               func.sum(P.f_hz * P.f_hz), func.min(P.f_hz), func.max(P.f_hz), func.sum(P.zeta),
+               func.sum(P.zeta * P.zeta), func.min(P.zeta), func.max(P.zeta), func.max(P.t_ns))
+    if h_lo is not None:
+        q = q.where(P.t_ns >= h_lo * HOUR_NS)
+    if h_hi is not None:
+        q = q.where(P.t_ns < h_hi * HOUR_NS)
+    q = q.group_by(P.machine_id, hour, P.point_id, P.channel, P.mode, P.ok)
+    cols = ["machine_id", "hour", "point_id", "channel", "mode", "ok", "n", "f_sum", "f_sq", "f_min", "f_max",
+            "zeta_sum", "zeta_sq", "zeta_min", "zeta_max", "t_max_ns"]
+    session.execute(H.__table__.insert().from_select(cols, q))
+    n = select(func.count()).select_from(H)
+    if h_lo is not None:
+        n = n.where(H.hour >= h_lo)
+    if h_hi is not None:
+        n = n.where(H.hour < h_hi)
+    return session.execute(n).scalar_one()
 
 
 def _track_upsert(ins):  # noqa: ANN001, ANN202
@@ -409,19 +491,70 @@ def machines_zeta_below(
     return sorted(out, key=lambda r: r.min_zeta)
 
 
+def _merge(acc: dict, key, n, f_sum, f_min, f_max, z_sum, z_min, t_max) -> None:  # noqa: ANN001
+    a = acc.get(key)
+    if a is None:
+        acc[key] = [n, f_sum, f_min, f_max, z_sum, z_min, t_max]
+    else:
+        a[0] += n
+        a[1] += f_sum
+        a[2], a[3] = min(a[2], f_min), max(a[3], f_max)
+        a[4] += z_sum
+        a[5] = min(a[5], z_min)
+        a[6] = max(a[6], t_max)
+
+
+def _hour_span(t_from: int, t_to: int | None) -> tuple[int, int | None]:
+    """Whole UTC hours inside [t_from, t_to): [first hour, end hour) (end None: unbounded)."""
+    h0 = -(-t_from // HOUR_NS)
+    h1 = None if t_to is None else t_to // HOUR_NS
+    return h0, h1
+
+
 def pole_trend(
     session: Session, machine_id: int, *, t_from: datetime | int, t_to: datetime | int, bucket_s: float = 3600.0,
     mode: int | None = None, ok_only: bool = True,
 ) -> list[TrendRow]:
     """Poles of one machine in [t_from, t_to) aggregated into buckets of ``bucket_s`` seconds
-    (bucket k starts at t_from + k bucket_s): count, mean/min/max f [Hz], mean/min zeta. A week of
-    history in a few hundred rows per mode, served by the (machine, point, t) INCLUDE (f, zeta) index."""
+    (bucket k starts at t_from + k bucket_s): count, mean/min/max f [Hz], mean/min zeta.
+
+    When every bucket is made of whole UTC hours (t_from on an hour, bucket_s a multiple of
+    3600 s) the whole hours come from the ``pole_hourly`` rollup and only a partial last hour from
+    the poles; otherwise every pole in range is aggregated. Both give the same numbers (the
+    rollup holds exact sums, minima and maxima)."""
     t_from, t_to = to_ns(t_from), to_ns(t_to)
     if t_from is None or t_to is None or t_to <= t_from:
         raise ValueError(f"pole_trend needs t_from < t_to, got {t_from}, {t_to}")
     width = int(round(bucket_s * 1e9))
     if width <= 0 or (t_to - t_from) // width > 100_000:
         raise ValueError(f"bucket_s={bucket_s} gives too many buckets (at most 100000)")
+    acc: dict[tuple, list] = {}
+    raw_from = t_from
+    if t_from % HOUR_NS == 0 and width % HOUR_NS == 0:
+        h0, h1 = _hour_span(t_from, t_to)
+        if h1 > h0:
+            H = m.PoleHourly
+            q = (select(H.point_id, H.channel, H.mode, H.hour, H.n, H.f_sum, H.f_min, H.f_max, H.zeta_sum,
+                        H.zeta_min, H.t_max_ns).where(H.machine_id == machine_id, H.hour >= h0, H.hour < h1))
+            if mode is not None:
+                q = q.where(H.mode == mode)
+            if ok_only:
+                q = q.where(H.ok.is_(True))
+            for r in session.execute(q):
+                _merge(acc, (r[0], r[1], r[2], (r[3] * HOUR_NS - t_from) // width), *r[4:])
+            raw_from = h1 * HOUR_NS
+    if raw_from < t_to:
+        for r in _raw_trend(session, machine_id, raw_from, t_to, t_from, width, mode, ok_only):
+            _merge(acc, (r[0], r[1], r[2], int(r[3])), *r[4:])
+    return [TrendRow(point_id=k[0], channel=k[1], mode=k[2], t_ns=t_from + k[3] * width, n=a[0], f_hz_mean=a[1] / a[0],
+                     f_hz_min=a[2], f_hz_max=a[3], zeta_mean=a[4] / a[0], zeta_min=a[5])
+            for k, a in sorted(acc.items())]
+
+
+def _raw_trend(session: Session, machine_id: int, lo: int, hi: int, t_from: int, width: int, mode: int | None,
+               ok_only: bool) -> list:
+    """(point, channel, mode, bucket, n, sum f, min f, max f, sum zeta, min zeta, max t) of the
+    poles in [lo, hi), bucket k = (t - t_from) // width."""
     P = m.Pole
     # Integer division of BIGINTs on both backends; the integers are inlined so SELECT and GROUP BY
     # carry the same expression (PostgreSQL cannot match two separate bound parameters).
@@ -432,46 +565,73 @@ def pole_trend(
         # week) to group them; there are only hundreds of groups, so hash them (measured 217 -> 127 ms).
         session.execute(text("SET LOCAL enable_sort = off"))
     q = (select(P.point_id, P.channel, P.mode, bucket.label("b"), func.count().label("n"),
-                func.avg(P.f_hz), func.min(P.f_hz), func.max(P.f_hz), func.avg(P.zeta), func.min(P.zeta))
-         .where(P.machine_id == machine_id, P.t_ns >= t_from, P.t_ns < t_to)
+                func.sum(P.f_hz), func.min(P.f_hz), func.max(P.f_hz), func.sum(P.zeta), func.min(P.zeta),
+                func.max(P.t_ns))
+         .where(P.machine_id == machine_id, P.t_ns >= lo, P.t_ns < hi)
          .group_by(P.point_id, P.channel, P.mode, bucket))
     if mode is not None:
         q = q.where(P.mode == mode)
     if ok_only:
         q = q.where(P.ok.is_(True))
     try:
-        rows = sorted(session.execute(q).all(), key=lambda r: (r[0], r[1], r[2], r[3]))  # hundreds of rows
+        return session.execute(q).all()
     finally:
         if pg:
             session.execute(text("SET LOCAL enable_sort = on"))
-    return [TrendRow(point_id=r[0], channel=r[1], mode=r[2], t_ns=t_from + int(r[3]) * width, n=r[4], f_hz_mean=r[5],
-                     f_hz_min=r[6], f_hz_max=r[7], zeta_mean=r[8], zeta_min=r[9]) for r in rows]
 
 
 def fleet_summary(
     session: Session, *, t_from: datetime | int, t_to: datetime | int | None = None, mode: int | None = None,
     ok_only: bool = True,
 ) -> list[FleetRow]:
-    """Every machine with poles in [t_from, t_to): per mode count, mean f, mean and min zeta."""
+    """Every machine with poles in [t_from, t_to): per mode count, mean f, mean and min zeta, last
+    pole time. Whole UTC hours come from the ``pole_hourly`` rollup, the partial hours at either
+    end from the poles."""
     t_from, t_to = to_ns(t_from), to_ns(t_to)
     if t_from is None:
         raise ValueError("fleet_summary needs t_from: a fleet-wide query must be bounded in time")
+    if t_to is not None and t_to <= t_from:
+        return []
+    h0, h1 = _hour_span(t_from, t_to)
+    acc: dict[tuple, list] = {}
+    if h1 is None or h1 > h0:
+        H = m.PoleHourly
+        q = (select(H.machine_id, H.mode, func.sum(H.n), func.sum(H.f_sum), func.min(H.f_min), func.max(H.f_max),
+                    func.sum(H.zeta_sum), func.min(H.zeta_min), func.max(H.t_max_ns))
+             .where(H.hour >= h0).group_by(H.machine_id, H.mode))
+        if h1 is not None:
+            q = q.where(H.hour < h1)
+        if mode is not None:
+            q = q.where(H.mode == mode)
+        if ok_only:
+            q = q.where(H.ok.is_(True))
+        for r in session.execute(q):
+            _merge(acc, (r[0], r[1]), int(r[2]), *r[3:])
+        raw = [(t_from, h0 * HOUR_NS)] + ([] if h1 is None else [(h1 * HOUR_NS, t_to)])
+    else:
+        raw = [(t_from, t_to)]
     P = m.Pole
-    q = (select(P.machine_id, P.mode, func.count(), func.avg(P.f_hz), func.avg(P.zeta), func.min(P.zeta),
-                func.max(P.t_ns)).where(P.t_ns >= t_from).group_by(P.machine_id, P.mode))
-    if t_to is not None:
-        q = q.where(P.t_ns < t_to)
-    if mode is not None:
-        q = q.where(P.mode == mode)
-    if ok_only:
-        q = q.where(P.ok.is_(True))
-    rows = session.execute(q).all()
-    if not rows:
+    for lo, hi in raw:
+        if hi is not None and hi <= lo:
+            continue
+        q = (select(P.machine_id, P.mode, func.count(), func.sum(P.f_hz), func.min(P.f_hz), func.max(P.f_hz),
+                    func.sum(P.zeta), func.min(P.zeta), func.max(P.t_ns))
+             .where(P.t_ns >= lo).group_by(P.machine_id, P.mode))
+        if hi is not None:
+            q = q.where(P.t_ns < hi)
+        if mode is not None:
+            q = q.where(P.mode == mode)
+        if ok_only:
+            q = q.where(P.ok.is_(True))
+        for r in session.execute(q):
+            _merge(acc, (r[0], r[1]), *r[2:])
+    if not acc:
         return []
     names = {r.id: (r.site, r.name) for r in session.execute(
-        _machine_select().where(m.Machine.id.in_({r[0] for r in rows}))).all()}
-    out = [FleetRow(machine_id=r[0], site=names[r[0]][0], machine=names[r[0]][1], mode=r[1], n=r[2], f_hz_mean=r[3],
-                    zeta_mean=r[4], zeta_min=r[5], last_t_ns=r[6]) for r in rows]
+        _machine_select().where(m.Machine.id.in_({k[0] for k in acc}))).all()}
+    out = [FleetRow(machine_id=k[0], site=names[k[0]][0], machine=names[k[0]][1], mode=k[1], n=a[0],
+                    f_hz_mean=a[1] / a[0], zeta_mean=a[4] / a[0], zeta_min=a[5], last_t_ns=a[6])
+           for k, a in acc.items()]
     return sorted(out, key=lambda x: (x.site, x.machine, x.mode))
 
 

@@ -1,0 +1,142 @@
+"""The hourly rollup (``pole_hourly``) against brute force over the stored poles, SQLite and PostgreSQL:
+maintained on ingest by both ingest paths, idempotent under repeated windows, equal to a rebuild
+from the poles, and ``pole_trend`` / ``fleet_summary`` (which read it) equal to aggregating the poles."""
+from __future__ import annotations
+
+import random
+
+import pytest
+from sqlalchemy import select
+
+from service.store import models as m
+from service.store import repository as repo
+from service.store.ingest import PointIds, save_windows_cached
+
+from .conftest import pole, window
+
+HOUR = repo.HOUR_NS
+BASE = 1_800_000_000_000_000_000  # on a UTC hour [ns]
+assert BASE % HOUR == 0
+
+
+def _items(rnd: random.Random, n: int) -> list:
+    """Windows of 2 machines x 2 points at random times over ~7 h, random channels, modes, OK flags."""
+    out = []
+    for seq in range(n):
+        mach, pt = rnd.choice(["m1", "m2"]), rnd.choice(["p1", "p2"])
+        t0 = BASE + rnd.randrange(0, 7 * HOUR)
+        poles = {ch: [pole(k, 40.0 * k + rnd.gauss(0, 1), 0.03 + rnd.random() * 0.04) for k in rnd.sample([1, 2, 3], 2)]
+                 for ch in rnd.sample(["x", "y"], rnd.randint(1, 2))}
+        out.append(window(seq, machine=mach, point=pt, t0_ns=t0, poles=poles,
+                          quality=("clipping",) if rnd.random() < 0.2 else ()))
+    return out
+
+
+def _poles(s) -> list:  # noqa: ANN001
+    return s.execute(select(m.Pole.machine_id, m.Pole.point_id, m.Pole.channel, m.Pole.mode, m.Pole.ok, m.Pole.t_ns,
+                            m.Pole.f_hz, m.Pole.zeta)).all()
+
+
+def _hourly(s) -> dict:  # noqa: ANN001
+    H = m.PoleHourly
+    return {(r.machine_id, r.hour, r.point_id, r.channel, r.mode, r.ok): (r.n, r.f_sum, r.f_sq, r.f_min, r.f_max,
+                                                                         r.zeta_sum, r.zeta_sq, r.zeta_min,
+                                                                         r.zeta_max, r.t_max_ns)
+            for r in s.execute(select(*H.__table__.c))}
+
+
+def _brute_hourly(poles) -> dict:  # noqa: ANN001
+    g: dict = {}
+    for mid, pid, ch, mode, ok, t, f, z in poles:
+        g.setdefault((mid, t // HOUR, pid, ch, mode, ok), []).append((t, f, z))
+    return {k: (len(v), sum(f for _, f, _ in v), sum(f * f for _, f, _ in v), min(f for _, f, _ in v),
+                max(f for _, f, _ in v), sum(z for _, _, z in v), sum(z * z for _, _, z in v),
+                min(z for _, _, z in v), max(z for _, _, z in v), max(t for t, _, _ in v)) for k, v in g.items()}
+
+
+def _assert_close(got: dict, expect: dict) -> None:
+    assert got.keys() == expect.keys() and got
+    for k in got:
+        assert got[k] == pytest.approx(expect[k], rel=1e-12), k
+
+
+@pytest.fixture
+def filled(Session):  # noqa: ANN001, ANN201, N803
+    """Half the windows through save_windows (batches, with repeats), half through the worker's
+    save_windows_cached, then everything again: the repeats must change nothing."""
+    items = _items(random.Random(7), 160)
+    ids = PointIds()
+    with Session() as s:
+        for i in range(0, 80, 16):
+            repo.save_windows(s, items[i : i + 16] + items[i : i + 3])
+        s.commit()
+        for i in range(80, 160, 20):
+            save_windows_cached(s, items[i : i + 20], ids)
+        s.commit()
+        ids.commit()
+        assert not any(repo.save_windows(s, items[:90]))
+        assert not any(new for new, _, _ in save_windows_cached(s, items[70:], ids))
+        repo.save_window(s, *items[5])
+        s.commit()
+    return Session
+
+
+def test_rollup_equals_brute_force_and_a_rebuild(filled) -> None:  # noqa: ANN001
+    with filled() as s:
+        poles = _poles(s)
+        assert len(poles) > 300
+        _assert_close(_hourly(s), _brute_hourly(poles))
+        before = _hourly(s)
+        assert repo.rebuild_hourly(s, t_from=BASE + 2 * HOUR + 5, t_to=BASE + 4 * HOUR + 1) > 0
+        _assert_close(_hourly(s), before)
+        repo.rebuild_hourly(s)
+        _assert_close(_hourly(s), before)
+
+
+def _brute_trend(poles, mid, t_from, t_to, width, mode, ok_only) -> dict:  # noqa: ANN001
+    g: dict = {}
+    for m_, pid, ch, md, ok, t, f, z in poles:
+        if m_ == mid and t_from <= t < t_to and (mode is None or md == mode) and (ok or not ok_only):
+            g.setdefault((pid, ch, md, t_from + (t - t_from) // width * width), []).append((f, z))
+    return {k: (len(v), sum(f for f, _ in v) / len(v), min(f for f, _ in v), max(f for f, _ in v),
+                sum(z for _, z in v) / len(v), min(z for _, z in v)) for k, v in g.items()}
+
+
+@pytest.mark.parametrize("t_from,t_to,bucket_s", [
+    (BASE, BASE + 7 * HOUR, 3600),                 # whole hours: rollup only
+    (BASE + HOUR, BASE + 5 * HOUR + 1234567, 3600),  # partial last hour from the poles
+    (BASE, BASE + 8 * HOUR, 7200),                  # two-hour buckets from the rollup
+    (BASE + 1800 * 10**9, BASE + 6 * HOUR, 3600),   # not on an hour: every pole
+    (BASE, BASE + 7 * HOUR, 900),                   # sub-hour buckets: every pole
+])
+@pytest.mark.parametrize("mode,ok_only", [(None, True), (2, False)])
+def test_trend_equals_brute_force(filled, t_from, t_to, bucket_s, mode, ok_only) -> None:  # noqa: ANN001
+    with filled() as s:
+        poles = _poles(s)
+        for mid in {p[0] for p in poles}:
+            got = {(r.point_id, r.channel, r.mode, r.t_ns): (r.n, r.f_hz_mean, r.f_hz_min, r.f_hz_max, r.zeta_mean,
+                                                              r.zeta_min)
+                   for r in repo.pole_trend(s, mid, t_from=t_from, t_to=t_to, bucket_s=bucket_s, mode=mode,
+                                            ok_only=ok_only)}
+            _assert_close(got, _brute_trend(poles, mid, t_from, t_to, bucket_s * 10**9, mode, ok_only))
+
+
+@pytest.mark.parametrize("t_from,t_to", [
+    (BASE + HOUR, BASE + 4 * HOUR),                       # whole hours
+    (BASE + HOUR + 17, BASE + 5 * HOUR - 3),              # partial hours at both ends
+    (BASE + 2 * HOUR + 5, None),                          # open end
+    (BASE + 2 * HOUR + 5, BASE + 2 * HOUR + 1800 * 10**9),  # inside one hour
+    (BASE - 3 * HOUR, None),                              # everything
+])
+@pytest.mark.parametrize("mode,ok_only", [(None, True), (1, False)])
+def test_fleet_summary_equals_brute_force(filled, t_from, t_to, mode, ok_only) -> None:  # noqa: ANN001
+    with filled() as s:
+        g: dict = {}
+        for mid, _, _, md, ok, t, f, z in _poles(s):
+            if t >= t_from and (t_to is None or t < t_to) and (mode is None or md == mode) and (ok or not ok_only):
+                g.setdefault((mid, md), []).append((t, f, z))
+        expect = {k: (len(v), sum(f for _, f, _ in v) / len(v), sum(z for _, _, z in v) / len(v),
+                      min(z for _, _, z in v), max(t for t, _, _ in v)) for k, v in g.items()}
+        got = {(r.machine_id, r.mode): (r.n, r.f_hz_mean, r.zeta_mean, r.zeta_min, r.last_t_ns)
+               for r in repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=mode, ok_only=ok_only)}
+        _assert_close(got, expect)
