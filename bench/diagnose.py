@@ -30,10 +30,18 @@ def one(args):
     case = draw_case(seed, cause, duration=duration)
     rec = measure(case)
     t0 = time.perf_counter()
-    d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a", keep_features=False)
-    return {"seed": seed, "hidden": cause, "diagnosed": d.cause, "gain": d.gain, "seconds": time.perf_counter() - t0,
+    d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a")
+    sec = time.perf_counter() - t0
+    from service.diagnosis.score import error, residuals, split
+
+    held = split(len(d.meas.omega))[1]
+    harm = {c.cause: round(error(residuals(d.meas, c.features), held, ("H2", "H3", "nl")), 4) for c in d.candidates}
+    harm["calibrated"] = round(error(residuals(d.meas, d.calibrated), held, ("H2", "H3", "nl")), 4)
+    return {"seed": seed, "hidden": cause, "diagnosed": d.cause, "gain": d.gain, "seconds": sec,
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
-            "gains": {c.cause: round(c.gain, 3) for c in d.candidates}}
+            "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
+            "before": d.candidates[0].heldout_error_before if d.candidates else None,
+            "harmonic_error": harm}
 
 
 def timing(duration: float) -> dict:

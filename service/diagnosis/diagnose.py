@@ -32,7 +32,7 @@ from service.diagnosis.score import error, residuals, split, summarise
 
 __all__ = ["Diagnosis", "diagnose_record", "GAIN_MIN", "DELTA_MIN"]
 
-GAIN_MIN = 0.12   # relative held-out error reduction needed to name a cause
+GAIN_MIN = 0.10   # relative held-out error reduction needed to name a cause
 DELTA_MIN = 0.08  # absolute held-out error reduction (robust-loss units, ~1 for a perfect model)
 
 
@@ -118,8 +118,8 @@ def _explain(cause: str, best: Candidate | None, cal: dict, res_nom: dict, cands
     return " ".join(lines)
 
 
-TIE = 0.08        # gains closer than this are a tie between a linear and a nonlinear explanation
-HARMONIC_EDGE = 0.15  # relative advantage on the harmonic features that breaks such a tie
+TIE = 0.12        # gains closer than this are a tie between a linear and a nonlinear explanation
+HARMONIC_EDGE = 0.0  # relative advantage on the harmonic features that breaks such a tie
 
 
 def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
