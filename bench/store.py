@@ -7,8 +7,10 @@ Prints one JSON line:
   ingest: pole rows/s through ``save_window`` (the worker's path: one transaction per window) and
           ``save_windows`` (50 windows per call and transaction) into SQLite and PostgreSQL; rows/s of a binary COPY
           bulk load into the indexed, partitioned PostgreSQL pole table (wall clock, and per CPU-second
-          of the server backend: the machine is shared, that figure is what one free core sustains); and, as a peer measured in
-          the same run, a plain psycopg ``executemany`` INSERT of the same rows.
+          of the server backend: the machine is shared, that figure is what one free core sustains),
+          also counting the set-based build of the hourly rollup (``repository.rebuild_hourly``) that
+          a COPY needs afterwards; and, as a peer measured in the same run, a plain psycopg
+          ``executemany`` INSERT of the same rows.
   queries (PostgreSQL, over ``--rows`` pole rows of ``--machines`` machines x 2 points x 2 modes
           spread over 7 days), p50/p95 in ms over ``--repeat`` runs, each through the repository
           function the API calls: one machine over 7 days (hourly trend, and the first 1000-row page
@@ -222,8 +224,20 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator,
         cpu = backend_cpu_s(backend) - cpu0
     with psycopg.connect(dsn, autocommit=True) as conn:
         conn.execute("SELECT setval(pg_get_serial_sequence('poles', 'id'), %s)", (loaded,))
+    # COPY goes around save_windows, so the hourly rollup is built afterwards, set-based, in one pass
+    # (the worker's ingest maintains it row by row); timed as part of the bulk load.
+    eng = make_engine(url)
+    with session_factory(eng)() as s:
+        backend = s.execute(text("SELECT pg_backend_pid()")).scalar_one()
+        cpu0, t = backend_cpu_s(backend), time.perf_counter()
+        repo.rebuild_hourly(s)
+        s.commit()
+        rollup_dt, rollup_cpu = time.perf_counter() - t, backend_cpu_s(backend) - cpu0
+    eng.dispose()
+    with psycopg.connect(dsn, autocommit=True) as conn:
         conn.execute("VACUUM (ANALYZE) poles")  # visibility map for index-only scans, planner stats
-    return loaded, dt, cpu
+        conn.execute("VACUUM (ANALYZE) pole_hourly")
+    return loaded, dt, cpu, rollup_dt, rollup_cpu
 
 
 def copy_small(url: str, n: int, rng: np.random.Generator) -> float:
@@ -330,10 +344,15 @@ def main(argv: list[str] | None = None) -> None:
                 urls.append(create_db(server))
                 result[f"pg_{name}"] = round(ingest_rate(urls[-1], windows, batch))
         urls.append(create_db(server))
-        loaded, dt, cpu = bulk_load(urls[-1], args.rows, args.machines, rng, low_machines=max(1, args.machines // 20))
+        loaded, dt, cpu, rdt, rcpu = bulk_load(urls[-1], args.rows, args.machines, rng,
+                                               low_machines=max(1, args.machines // 20))
         result["pg_copy_rows_s"] = round(loaded / dt)
         # Rows per CPU-second of the server backend: what one free core would sustain, load aside.
         result["pg_copy_rows_per_backend_cpu_s"] = round(loaded / cpu) if cpu == cpu and cpu > 0 else None
+        result["pg_rollup_build_s"] = round(rdt, 2)
+        result["pg_copy_plus_rollup_rows_s"] = round(loaded / (dt + rdt))
+        tot = cpu + rcpu
+        result["pg_copy_plus_rollup_rows_per_backend_cpu_s"] = round(loaded / tot) if tot == tot and tot > 0 else None
         result["pg_copy_rows"] = loaded
         # Same-size bursts into the loaded table, back to back: COPY against the peer.
         result["pg_peer_executemany_rows_s"] = round(peer_executemany(urls[-1], 20_000, rng))

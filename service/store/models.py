@@ -143,8 +143,8 @@ class Pole(Base):
     __table_args__ = (
         Index("ix_poles_machine_point_t", "machine_id", "point_id", "t_ns",
               postgresql_include=["f_hz", "zeta", "mode", "channel", "ok"]),
-        Index("ix_poles_t", "t_ns", postgresql_using="brin"),
-        Index("ix_poles_mode_zeta_t", "mode", "zeta", "t_ns", postgresql_include=["machine_id", "ok"]),
+        # the migrations are the schema: on PostgreSQL this one is ix_poles_t_id (t_ns, id) (0005)
+        Index("ix_poles_t", "t_ns"),
     )
 
     id: Mapped[int] = mapped_column(BigId, primary_key=True)

@@ -381,15 +381,31 @@ def _check_limit(limit: int) -> int:
     return limit
 
 
-def _pole_record(r, point_names: dict[int, str]) -> PoleRecord:  # noqa: ANN001
-    # model_construct: the values come from our own typed columns, validation would only cost time
-    return PoleRecord.model_construct(
-        id=r.id, machine_id=r.machine_id, point_id=r.point_id, point=point_names.get(r.point_id, ""),
-        window_id=r.window_id, t_ns=r.t_ns, t=ns_to_datetime(r.t_ns), speed_rpm=r.speed_rpm, ok=r.ok,
-        channel=r.channel, mode=r.mode, f_hz=r.f_hz, zeta=r.zeta, re=r.re, im=r.im, f_sd=r.f_sd,
-        zeta_sd=r.zeta_sd, harmonic=r.harmonic,
-        cov_z=[[r.cov_z_rr, r.cov_z_ri], [r.cov_z_ri, r.cov_z_ii]],
-        cov_fz=[[r.cov_fz_ff, r.cov_fz_fz], [r.cov_fz_fz, r.cov_fz_zz]])
+_POLE_FIELDS = frozenset(PoleRecord.model_fields)
+
+
+def _pole_record(v: dict, point_names: dict[int, str], times: dict[int, datetime]) -> PoleRecord:
+    """A PoleRecord from one pole row (as a dict) without validation (the values come from our own
+    typed columns). Pages are up to 10^4 of these and ``model_construct`` costs ~25 us each, 6x
+    what setting the four attributes it sets costs; tests/store check the result equals a
+    validated one."""
+    t_ns = v["t_ns"]
+    t = times.get(t_ns)
+    if t is None:
+        t = times[t_ns] = ns_to_datetime(t_ns)
+    ri, fz = v["cov_z_ri"], v["cov_fz_fz"]
+    rec = object.__new__(PoleRecord)
+    object.__setattr__(rec, "__dict__", {  # in field order: the serializer follows it
+        "id": v["id"], "machine_id": v["machine_id"], "point_id": v["point_id"],
+        "point": point_names.get(v["point_id"], ""), "window_id": v["window_id"], "t_ns": t_ns, "t": t,
+        "speed_rpm": v["speed_rpm"], "ok": v["ok"], "channel": v["channel"], "mode": v["mode"], "f_hz": v["f_hz"],
+        "zeta": v["zeta"], "re": v["re"], "im": v["im"], "f_sd": v["f_sd"], "zeta_sd": v["zeta_sd"],
+        "harmonic": v["harmonic"], "cov_z": [[v["cov_z_rr"], ri], [ri, v["cov_z_ii"]]],
+        "cov_fz": [[v["cov_fz_ff"], fz], [fz, v["cov_fz_zz"]]]})
+    object.__setattr__(rec, "__pydantic_fields_set__", _POLE_FIELDS)
+    object.__setattr__(rec, "__pydantic_extra__", None)
+    object.__setattr__(rec, "__pydantic_private__", None)
+    return rec
 
 
 def _page(session: Session, q, limit: int, cursor: str | None, split_points: list[int] | None = None) -> PolePage:  # noqa: ANN001
@@ -412,7 +428,9 @@ def _page(session: Session, q, limit: int, cursor: str | None, split_points: lis
     rows = rows[:limit]
     pids = {r.point_id for r in rows}
     names = dict(session.execute(select(m.Point.id, m.Point.name).where(m.Point.id.in_(pids))).all()) if pids else {}
-    items = [_pole_record(r, names) for r in rows]
+    times: dict[int, datetime] = {}
+    fields = rows[0]._fields if rows else ()
+    items = [_pole_record(dict(zip(fields, r)), names, times) for r in rows]
     return PolePage(items=items, next_cursor=encode_cursor(rows[-1].t_ns, rows[-1].id) if more else None)
 
 
@@ -471,16 +489,39 @@ def machines_zeta_below(
     session: Session, *, zeta_max: float = 0.02, mode: int = 1, t_from: datetime | int,
     t_to: datetime | int | None = None, ok_only: bool = True,
 ) -> list[ZetaBelowRow]:
-    """Machines with a pole of ``mode`` whose damping ratio fell below ``zeta_max`` in [t_from, t_to)."""
+    """Machines with a pole of ``mode`` whose damping ratio fell below ``zeta_max`` in [t_from, t_to):
+    lowest zeta, how many poles were below, first and last time below [UTC ns].
+
+    The hourly rollup's ``zeta_min`` names the (machine, point, hour)s that can hold such a pole;
+    only those hours of the poles are read (through the (machine, point, t) index)."""
     t_from, t_to = to_ns(t_from), to_ns(t_to)
-    q = (select(m.Pole.machine_id, func.min(m.Pole.zeta).label("min_zeta"), func.count().label("n"),
-                func.min(m.Pole.t_ns).label("first"), func.max(m.Pole.t_ns).label("last"))
-         .where(m.Pole.mode == mode, m.Pole.zeta < zeta_max, m.Pole.t_ns >= t_from)
-         .group_by(m.Pole.machine_id))
+    if t_from is None:
+        raise ValueError("machines_zeta_below needs t_from: a fleet-wide query must be bounded in time")
+    H, P = m.PoleHourly, m.Pole
+    q = (select(H.machine_id, H.point_id, H.hour).distinct()
+         .where(H.mode == mode, H.zeta_min < zeta_max, H.hour >= t_from // HOUR_NS))
     if t_to is not None:
-        q = q.where(m.Pole.t_ns < t_to)
+        q = q.where(H.hour <= (t_to - 1) // HOUR_NS)
     if ok_only:
-        q = q.where(m.Pole.ok.is_(True))
+        q = q.where(H.ok.is_(True))
+    spans: dict[tuple[int, int], list[list[int]]] = {}  # (machine, point) -> merged [hour0, hour1)
+    for mid, pid, h in sorted(session.execute(q).all()):
+        sp = spans.setdefault((mid, pid), [])
+        if sp and sp[-1][1] == h:
+            sp[-1][1] = h + 1
+        else:
+            sp.append([h, h + 1])
+    if not spans:
+        return []
+    ranges = [and_(P.machine_id == mid, P.point_id == pid, P.t_ns >= max(h0 * HOUR_NS, t_from),
+                   P.t_ns < (h1 * HOUR_NS if t_to is None else min(h1 * HOUR_NS, t_to)))
+              for (mid, pid), sp in spans.items() for h0, h1 in sp]
+    q = (select(P.machine_id, func.min(P.zeta).label("min_zeta"), func.count().label("n"),
+                func.min(P.t_ns).label("first"), func.max(P.t_ns).label("last"))
+         .where(or_(*ranges), P.mode == mode, P.zeta < zeta_max)
+         .group_by(P.machine_id))
+    if ok_only:
+        q = q.where(P.ok.is_(True))
     rows = session.execute(q).all()
     if not rows:
         return []

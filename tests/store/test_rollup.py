@@ -140,3 +140,35 @@ def test_fleet_summary_equals_brute_force(filled, t_from, t_to, mode, ok_only) -
         got = {(r.machine_id, r.mode): (r.n, r.f_hz_mean, r.zeta_mean, r.zeta_min, r.last_t_ns)
                for r in repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=mode, ok_only=ok_only)}
         _assert_close(got, expect)
+
+
+@pytest.mark.parametrize("t_from,t_to", [
+    (BASE + HOUR + 17, BASE + 5 * HOUR - 3), (BASE + 2 * HOUR + 5, None), (BASE - HOUR, BASE + 3 * HOUR),
+])
+@pytest.mark.parametrize("zeta_max,mode,ok_only", [(0.045, 1, True), (0.06, 2, False), (0.031, 3, True)])
+def test_zeta_below_equals_brute_force(filled, t_from, t_to, zeta_max, mode, ok_only) -> None:  # noqa: ANN001
+    with filled() as s:
+        g: dict = {}
+        for mid, _, _, md, ok, t, _, z in _poles(s):
+            if (t >= t_from and (t_to is None or t < t_to) and md == mode and z < zeta_max and (ok or not ok_only)):
+                g.setdefault(mid, []).append((t, z))
+        expect = {k: (min(z for _, z in v), len(v), min(t for t, _ in v), max(t for t, _ in v)) for k, v in g.items()}
+        got = {r.machine_id: (r.min_zeta, r.n, r.first_t_ns, r.last_t_ns)
+               for r in repo.machines_zeta_below(s, zeta_max=zeta_max, mode=mode, t_from=t_from, t_to=t_to,
+                                                 ok_only=ok_only)}
+        assert expect, "the case must select something"
+        assert got == expect
+
+
+def test_page_records_equal_validated_records(filled) -> None:  # noqa: ANN001
+    """Pages build PoleRecords without validation: they must be what validation would give."""
+    from service.store.records import PoleRecord
+
+    with filled() as s:
+        page = repo.fleet_poles(s, t_from=BASE, limit=50)
+        assert len(page.items) == 50
+        for rec in page.items:
+            valid = PoleRecord.model_validate(rec.model_dump())
+            assert rec == valid and rec.model_dump_json() == valid.model_dump_json()
+            assert rec.model_fields_set == valid.model_fields_set
+            assert list(rec.model_dump()) == list(PoleRecord.model_fields)
