@@ -141,8 +141,8 @@ class Pole(Base):
 
     __tablename__ = "poles"
     __table_args__ = (
-        Index("ix_poles_machine_point_t", "machine_id", "point_id", "t_ns",
-              postgresql_include=["f_hz", "zeta", "mode", "channel", "ok"]),
+        Index("ix_poles_machine_t", "machine_id", "t_ns", "id",
+              postgresql_include=["point_id", "f_hz", "zeta", "mode", "channel", "ok"]),
         # the migrations are the schema: on PostgreSQL this one is ix_poles_t_id (t_ns, id) (0005)
         Index("ix_poles_t", "t_ns"),
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, bindparam, case, func, literal_column, or_, select, text, union_all
+from sqlalchemy import and_, bindparam, case, func, literal_column, or_, select, text
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -408,22 +408,15 @@ def _pole_record(v: dict, point_names: dict[int, str], times: dict[int, datetime
     return rec
 
 
-def _page(session: Session, q, limit: int, cursor: str | None, split_points: list[int] | None = None) -> PolePage:  # noqa: ANN001
-    """One keyset page of ``q`` ordered by (t_ns, id). With ``split_points`` the page is the merge
-    of one ordered, limited scan per point: the (machine, point, t) index yields each point in
-    time order, so no query has to sort a machine's whole history to find its first rows."""
+def _page(session: Session, q, limit: int, cursor: str | None) -> PolePage:  # noqa: ANN001
+    """One keyset page of ``q`` ordered by (t_ns, id), read in order from the (machine, t, id) or
+    (t, id) index and stopped after the page."""
     limit = _check_limit(limit)
     if cursor is not None:
         ct, cid = decode_cursor(cursor)
-        q = q.where(or_(m.Pole.t_ns > ct, and_(m.Pole.t_ns == ct, m.Pole.id > cid)))
-    if split_points is not None and len(split_points) > 1:
-        parts = [select(q.where(m.Pole.point_id == p).order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1).subquery())
-                 for p in split_points]
-        merged = union_all(*parts).subquery()
-        q = select(merged).order_by(merged.c.t_ns, merged.c.id).limit(limit + 1)
-        rows = session.execute(q).all()
-    else:
-        rows = session.execute(q.order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1)).all()
+        # the plain t_ns bound lets both backends start the index scan at the cursor
+        q = q.where(m.Pole.t_ns >= ct, or_(m.Pole.t_ns > ct, and_(m.Pole.t_ns == ct, m.Pole.id > cid)))
+    rows = session.execute(q.order_by(m.Pole.t_ns, m.Pole.id).limit(limit + 1)).all()
     more = len(rows) > limit
     rows = rows[:limit]
     pids = {r.point_id for r in rows}
@@ -465,8 +458,8 @@ def pole_history(
         q = q.where(m.Pole.point_id == point_id)
     q = _pole_filters(q, t_from=t_from, t_to=t_to, rpm_min=rpm_min, rpm_max=rpm_max, mode=mode,
                       channel=channel, ok_only=ok_only)
-    points = None if point_id is not None else sorted(list_points(session, machine_id))
-    return _page(session, q, limit, cursor, split_points=points)
+    # one ordered scan of the (machine, t, id) index (migration 0006); no per-point merge needed
+    return _page(session, q, limit, cursor)
 
 
 def fleet_poles(
