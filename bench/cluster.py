@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/cluster.py                                   # steps 25,50,100,200,400,1000 machines, 30 s each
     .venv/bin/python bench/cluster.py --machines 50,100 --seconds 20 --db postgresql+psycopg://postgres@127.0.0.1:5432/test
+    .venv/bin/python bench/cluster.py --path legacy --machines 10,25,50   # the per-window reference worker path
 
 Processes: a Zenoh router (`polewatch router`), two workers sharded by key expression
 (`pw/site-a/**`, `pw/site-b/**`) on PostgreSQL (a fresh database per step), and this process as the
