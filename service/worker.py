@@ -18,7 +18,7 @@ A window whose transaction fails is not acknowledged: the edge's store-and-forwa
 
 Throughput (issue #9): the processing thread drains up to ``batch_size`` frames and, on the default
 fast path, handles them together: identification stacked across points
-(:func:`service.ident_batch.identify_many`, in waves of at most one window per point so each point's
+(:func:`service.ident.many.identify_many`, in waves of at most one window per point so each point's
 state advances exactly as frame after frame), one bulk ingest with cached site/machine/point ids
 (:mod:`service.store.ingest`), one batched alarm evaluation with cached rules
 (:mod:`service.alarms.cache`), one commit. ``fast=False`` (or POLEWATCH_WORKER_PATH=legacy) runs
@@ -42,7 +42,7 @@ from schemas.wire import AckFrame, WindowHeader, WireError, decode_window
 from service.alarms import evaluate as evaluate_alarms
 from service.alarms.cache import RuleCache, evaluate_batch
 from service.ident import IdentConfig, identify_window
-from service.ident_batch import identify_many
+from service.ident.many import identify_many
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
 
@@ -300,7 +300,7 @@ class Worker:
 
     def _identify_many(self, jobs: list[tuple[WindowHeader, np.ndarray]]) -> list[list[PoleFrame]]:
         """:meth:`_identify` for a batch: windows of different points identified together
-        (:func:`service.ident_batch.identify_many`), in waves that hold at most one window per
+        (:func:`service.ident.many.identify_many`), in waves that hold at most one window per
         point, so a point's second window in the batch starts from the state its first one left
         (the same state decisions, in the same order, as frame after frame)."""
         out: list = [None] * len(jobs)

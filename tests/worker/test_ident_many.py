@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from service.ident import IdentConfig, identify_window
-from service.ident_batch import identify_many, stackable
+from service.ident.many import identify_many, stackable
 
 FS, N = 512.0, 512
 
