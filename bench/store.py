@@ -16,6 +16,7 @@ Prints one JSON line:
           function the API calls: one machine over 7 days (hourly trend, and the first 1000-row page
           of raw history), the fleet over the last hour (per-machine summary, and the first page of
           raw poles), and the machines whose mode-1 zeta fell below 0.02 in the last 24 h.
+          ``pg_queries_gc_frozen``: the same after ``gc.freeze()`` (see ``time_queries_frozen``).
 Targets (issue #6): >= 50k rows/s into PostgreSQL; p95 < 100 ms for the queries.
 
 The database is a fresh ``pw_bench_<random>`` on the server of ``--pg-url`` (default
@@ -312,6 +313,21 @@ def time_queries(url: str, machines: int, repeat: int, rng: np.random.Generator)
     return out, checks
 
 
+def time_queries_frozen(url: str, machines: int, repeat: int, rng: np.random.Generator) -> dict:
+    """The queries again after ``gc.collect(); gc.freeze()``, as a long-running server would do once
+    after start-up: a page allocates ~10^4 containers, and the cyclic collector's full passes over
+    every object the process holds (modules, numpy, SQLAlchemy) were the p95 tail of the pages
+    (measured: page p95 110-180 ms with p50 20-30 ms; with the collector off, p95 ~20 ms)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    try:
+        return time_queries(url, machines, repeat, rng)[0]
+    finally:
+        gc.unfreeze()
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rows", type=int, default=10_000_000, help="pole rows bulk-loaded for the queries")
@@ -331,6 +347,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.queries_only:
         result["pg_queries"], result["pg_query_result_sizes"] = time_queries(args.queries_only, args.machines,
                                                                              args.repeat, rng)
+        result["pg_queries_gc_frozen"] = time_queries_frozen(args.queries_only, args.machines, args.repeat, rng)
         result["loadavg_end"] = round(os.getloadavg()[0], 1)
         print(json.dumps(result))
         return
@@ -367,9 +384,11 @@ def main(argv: list[str] | None = None) -> None:
         q, checks = time_queries(urls[-1], args.machines, args.repeat, rng)
         result["pg_queries"] = q
         result["pg_query_result_sizes"] = checks
+        result["pg_queries_gc_frozen"] = qf = time_queries_frozen(urls[-1], args.machines, args.repeat, rng)
         result["targets_met"] = {
             "pg_ingest_50k_rows_s": result["pg_copy_rows_s"] >= 50_000,
             "pg_p95_under_100ms": all(v["p95_ms"] < 100 for v in q.values()),
+            "pg_p95_under_100ms_gc_frozen": all(v["p95_ms"] < 100 for v in qf.values()),
         }
     finally:
         if args.keep:
