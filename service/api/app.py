@@ -7,6 +7,7 @@ there when it exists.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 from contextlib import asynccontextmanager
 from datetime import datetime, timezone
@@ -114,6 +115,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         app.state.loop = asyncio.get_running_loop()
+        # Move start-up objects out of the collector's reach: full collections over them were the p95
+        # tail of paged queries (bench/store.py, docs/store-and-alarms.md).
+        gc.collect()
+        gc.freeze()
         notifier.bind(app.state.loop)
         if presence is not None:
             await asyncio.to_thread(presence.start, settings.zenoh_mode, settings.zenoh_listen, settings.zenoh_connect)
