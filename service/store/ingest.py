@@ -17,10 +17,10 @@ from collections.abc import Sequence
 from sqlalchemy.orm import Session
 
 from schemas.poles import PoleFrame
-from schemas.wire import INFORMATIONAL_FLAGS, WindowHeader
-from service.store import models as m
-from service.store.partitions import ensure_pole_partitions
-from service.store.repository import _cached, _check_frames, _t1, _update_tracks, _upsert_run, ensure_point
+from schemas.wire import WindowHeader
+from service.store.repository import (
+    _cached, _check_frames, _t1, _upsert_run, ensure_point, insert_pole_rows, pole_rows,
+)
 
 __all__ = ["PointIds", "save_windows_cached"]
 
@@ -104,17 +104,6 @@ def save_windows_cached(session: Session, items: Sequence[tuple[WindowHeader, Se
         header, frames = items[i]
         mid = pids[i][1]
         result[i] = (True, mid, pid)
-        for fr in frames:
-            fr_ok = header.ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
-            for p in fr.poles:
-                rows.append(dict(
-                    window_id=wid, machine_id=mid, point_id=pid, t_ns=header.t0_ns, speed_rpm=header.speed_rpm,
-                    ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, re=p.re, im=p.im,
-                    f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic, cov_z_rr=p.cov_z[0][0],
-                    cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1], cov_fz_ff=p.cov_fz[0][0],
-                    cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
-    if rows:
-        ensure_pole_partitions(session, {r["t_ns"] for r in rows})
-        session.execute(m.Pole.__table__.insert(), rows)
-        _update_tracks(session, rows)
+        rows += pole_rows(header, frames, wid, mid, pid)
+    insert_pole_rows(session, rows)
     return result

@@ -179,20 +179,33 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
         result[i] = True
         header, frames = items[i]
         mid = ids[(header.site, header.machine, header.point)][1]
-        for fr in frames:
-            fr_ok = header.ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
-            for p in fr.poles:
-                rows.append(dict(
-                    window_id=wid, machine_id=mid, point_id=pid, t_ns=header.t0_ns, speed_rpm=header.speed_rpm,
-                    ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, re=p.re, im=p.im,
-                    f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic, cov_z_rr=p.cov_z[0][0],
-                    cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1], cov_fz_ff=p.cov_fz[0][0],
-                    cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
+        rows += pole_rows(header, frames, wid, mid, pid)
+    insert_pole_rows(session, rows)
+    return result
+
+
+def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int, machine_id: int,
+              point_id: int) -> list[dict]:
+    """The ``poles`` table rows of one stored window (time and speed denormalised for queries)."""
+    rows = []
+    for fr in frames:
+        fr_ok = header.ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
+        for p in fr.poles:
+            rows.append(dict(
+                window_id=window_id, machine_id=machine_id, point_id=point_id, t_ns=header.t0_ns,
+                speed_rpm=header.speed_rpm, ok=fr_ok, channel=fr.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta,
+                re=p.re, im=p.im, f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic, cov_z_rr=p.cov_z[0][0],
+                cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1], cov_fz_ff=p.cov_fz[0][0],
+                cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
+    return rows
+
+
+def insert_pole_rows(session: Session, rows: list[dict]) -> None:
+    """Insert new windows' pole rows, with their partitions, mode tracks and hourly rollup."""
     if rows:
         ensure_pole_partitions(session, {r["t_ns"] for r in rows})
         session.execute(m.Pole.__table__.insert(), rows)
         _update_tracks(session, rows)
-    return result
 
 
 def _update_tracks(session: Session, rows: list[dict]) -> None:
