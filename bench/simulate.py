@@ -23,7 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "physics")]
 
 from service.physics import RotorStream, SpeedProfile, build_model, campbell, simulate_run  # noqa: E402
-from service.physics.beam import X, dof  # noqa: E402
 
 FS, T_RUN, RPM_MAX = 512.0, 140.0, 7000.0
 PROFILE = SpeedProfile.named("startup", RPM_MAX, T_RUN)

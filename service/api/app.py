@@ -129,7 +129,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.state.closing.set()
             expiry.cancel()
             if presence is not None:
-                await asyncio.to_thread(presence.stop)
+                try:
+                    await asyncio.to_thread(presence.stop)
+                except RuntimeError:  # the executor is gone when the interpreter is shutting down
+                    presence.stop()
             app.state.db.dispose()
 
     app = FastAPI(

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.physics import bearings as brg
-from service.physics.beam import AX, AY, DOF_PER_NODE, X, Y, assemble_rotor, dof
+from service.physics.beam import DOF_PER_NODE, X, Y, assemble_rotor, dof
 from service.physics.faults import Fault, as_faults, direction_angle
 from service.physics.rig import Rig, Support, load_rig
 

@@ -6,7 +6,7 @@ Nodes are numbered from 1 in files and in this API, as in the seed's Fig. 10.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 RIG_DIR = Path(__file__).with_name("rigs")

@@ -13,7 +13,7 @@ import numpy as np
 
 from service.physics.beam import AX, AY, dof
 from service.physics.model import build_model
-from service.physics.modal import campbell, eigen, x_share
+from service.physics.modal import campbell, eigen
 
 ROOT = Path(__file__).resolve().parents[2]
 

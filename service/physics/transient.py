@@ -25,7 +25,7 @@ import numpy as np
 from service.physics.beam import X, Y, dof
 from service.physics.model import SystemModel, build_model
 from service.physics.bearings import element_force
-from service.physics.reduce import Reduced, reduce_model
+from service.physics.reduce import reduce_model
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
 

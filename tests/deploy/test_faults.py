@@ -8,7 +8,6 @@ received every alarm event exactly once.
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -17,9 +16,8 @@ import time
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
-from sqlalchemy import create_engine, text
+from sqlalchemy import text
 from sqlalchemy.engine import make_url
 
 from edge.sources.replay import write_table

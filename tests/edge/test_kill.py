@@ -3,7 +3,6 @@ it; every seq from first to last must be stored exactly once. Real processes, re
 import sqlite3
 import time
 
-import numpy as np
 import pytest
 
 from edge.sources.replay import write_table

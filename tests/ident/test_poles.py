@@ -1,6 +1,5 @@
 """Pole math: roots, Jacobians (against finite differences), f/zeta maps, ellipses."""
 import numpy as np
-import pytest
 
 from service.ident import poles as pm
 

@@ -1,7 +1,6 @@
 """The same rotor in ROSS (ross-rotordynamics), the peer implementation the tests compare against."""
 from __future__ import annotations
 
-import os
 import warnings
 
 from service.physics.rig import Rig, load_rig

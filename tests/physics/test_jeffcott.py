@@ -1,7 +1,7 @@
 """Jeffcott rotor (disk at mid-span of a nearly massless shaft): closed-form critical speed and peak."""
 import numpy as np
 
-from service.physics import build_model, campbell, simulate_run, unbalance_response
+from service.physics import campbell, simulate_run, unbalance_response
 from service.physics.rig import Disk, Rig, Support, Unbalance
 
 E, D, SPAN, MASS, ZETA = 2.1e11, 0.01, 0.5, 1.0, 0.03
