@@ -27,17 +27,15 @@ import pstats
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from sqlalchemy import create_engine, func, select, text  # noqa: E402
-from sqlalchemy.engine import make_url  # noqa: E402
+from sqlalchemy import func, select  # noqa: E402
 
-from cluster import FS, N, SITES, ar2_windows  # noqa: E402
+from cluster import FS, N, SITES, ar2_windows, drop_database, fresh_database  # noqa: E402
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec  # noqa: E402
 from schemas.wire import TransientState, WindowHeader, encode_window  # noqa: E402
 
@@ -66,23 +64,6 @@ def frames(machines: int, seconds: int) -> list[bytes]:
                              units=["m", "m", "rad"], speed_rpm=1500.0, state=TransientState.steady)
             out.append(encode_window(h, data))
     return out
-
-
-def fresh_pg(server_url: str) -> str:
-    url = make_url(server_url)
-    name = f"pw_bench_{uuid.uuid4().hex[:8]}"
-    admin = create_engine(url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as c:
-        c.execute(text(f'CREATE DATABASE "{name}"'))
-    admin.dispose()
-    return url.set(database=name).render_as_string(hide_password=False)
-
-
-def drop_pg(db_url: str, server_url: str) -> None:
-    admin = create_engine(make_url(server_url), isolation_level="AUTOCOMMIT")
-    with admin.connect() as c:
-        c.execute(text(f'DROP DATABASE IF EXISTS "{make_url(db_url).database}" WITH (FORCE)'))
-    admin.dispose()
 
 
 def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, profile: bool) -> dict:
@@ -144,11 +125,11 @@ def main() -> None:
                 with tempfile.TemporaryDirectory(prefix="pw-bench-worker-") as tmp:
                     res[path] = run(path, f"sqlite:///{tmp}/pw.db", data, args.machines, args.batch, args.profile == path)
             else:
-                url = fresh_pg(args.pg_url)
+                url = fresh_database(args.pg_url)
                 try:
                     res[path] = run(path, url, data, args.machines, args.batch, args.profile == path)
                 finally:
-                    drop_pg(url, args.pg_url)
+                    drop_database(url, args.pg_url)
             print(db, path, json.dumps(res[path]), file=sys.stderr)
         if "legacy" in res and "fast" in res:
             res["speedup"] = round(res["fast"]["windows_per_s"] / res["legacy"]["windows_per_s"], 2)
