@@ -27,9 +27,9 @@ from sqlalchemy.orm import Session
 from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec
 from schemas.poles import PoleFrame
 from service.alarms import store as st
-from service.alarms.engine import _message
-from service.alarms.lifecycle import LEVELS, Event, transition
-from service.alarms.rules import Condition, Observation, applies_to, step
+from service.alarms.engine import _message, advance_alarm
+from service.alarms.lifecycle import LEVELS
+from service.alarms.rules import Observation, applies_to
 from service.store import models as m
 from service.store.repository import _insert
 
@@ -196,32 +196,10 @@ def _evaluate_rule(row: _Row, rule: RuleSnapshot, frame: PoleFrame, obs: Observa
                    now: datetime) -> list[tuple[dict, tuple]]:
     """:func:`service.alarms.engine._evaluate_rule` on a row already locked; the audit rows as values."""
     spec = rule.spec
-    status = st.status_of(row, spec.latching)
-    audits = []
-    status, a = transition(status, Event("tick"), now)  # timed shelving ends on data arrival too
-    audits += a
-    if spec.suppress_in_transient:
-        status, a = transition(status, Event("suppress" if obs.in_transient else "unsuppress"), now)
-        audits += a
-    stored = row.condition or {}
-    cond = Condition.from_json(stored.get("cond"))
-    if cond.level != status.condition:  # lifecycle reset the condition (unsuppress, restore)
-        cond = Condition(level=status.condition)
-    memory = stored.get("memory", {})
-    result = None
-    if status.state is not AlarmState.suppressed:
-        result = step(spec, obs, cond, memory, classes)
-        cond, memory = result.condition, result.memory
-        status, a = transition(status, Event("condition", level=cond.level), now)
-        audits += a
-    st.apply_status(row, status, now)
-    row.condition = {"cond": cond.to_json(), "memory": memory}
-    meas = result.measurement if result is not None else None
-    if meas is not None:
-        row.value, row.class_name = meas.value, meas.class_name
+    audits, level, meas = advance_alarm(row, spec, obs, classes, now)
     if not audits:
         return []
-    message = _message(spec, frame, meas.value if meas else None, meas.mode if meas else None, cond.level,
+    message = _message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
                        meas.class_name if meas else None)
     names = (rule.name, rule.kind, frame.site, frame.machine, frame.point, row.channel)
     return [(dict(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,

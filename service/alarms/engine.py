@@ -81,10 +81,10 @@ def evaluate(session: Session, frames: Sequence[PoleFrame], *, now: datetime) ->
     return events
 
 
-def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> tuple:  # noqa: ANN001
-    """Step one rule on one frame and update its alarm row; (row, audits, record_audit keywords)."""
-    row = st.get_or_create_alarm(session, rule.id, machine_id, point_id, frame.channel, now)
-    names = (rule.name, rule.kind, frame.site, frame.machine, frame.point)
+def advance_alarm(row, spec: RuleSpec, obs: Observation, classes: dict, now: datetime):  # noqa: ANN001
+    """Step one alarm row (already locked) through one observation: shelving expiry, transient
+    suppression, the rule's condition and the ISA-18.2 lifecycle. Updates ``row`` in place;
+    returns (audit transitions, condition level, measurement or None)."""
     status = st.status_of(row, spec.latching)
     audits = []
     # Timed shelving ends on data arrival too, not only on the periodic expire_shelves.
@@ -110,7 +110,15 @@ def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classe
     meas = result.measurement if result is not None else None
     if meas is not None:
         row.value, row.class_name = meas.value, meas.class_name
+    return audits, cond.level, meas
+
+
+def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> tuple:  # noqa: ANN001
+    """Step one rule on one frame and update its alarm row; (row, audits, record_audit keywords)."""
+    row = st.get_or_create_alarm(session, rule.id, machine_id, point_id, frame.channel, now)
+    names = (rule.name, rule.kind, frame.site, frame.machine, frame.point)
+    audits, level, meas = advance_alarm(row, spec, obs, classes, now)
     return row, audits, dict(
         value=row.value, class_name=row.class_name, names=names,
-        message=_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, cond.level,
+        message=_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
                          meas.class_name if meas else None))
