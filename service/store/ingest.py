@@ -18,9 +18,7 @@ from sqlalchemy.orm import Session
 
 from schemas.poles import PoleFrame
 from schemas.wire import WindowHeader
-from service.store.repository import (
-    _cached, _check_frames, _t1, _upsert_run, ensure_point, insert_pole_rows, pole_rows,
-)
+from service.store.repository import _check_frames, ensure_point, store_windows
 
 __all__ = ["PointIds", "save_windows_cached"]
 
@@ -65,45 +63,8 @@ def save_windows_cached(session: Session, items: Sequence[tuple[WindowHeader, Se
     already stored, or repeated inside ``items``, is written once (the first time) and reported
     ``new = False`` afterwards.
     """
-    if not items:
-        return []
-    for header, frames in items:
+    for header, frames in items:  # refuse bad frames before anything is created
         _check_frames(header, frames)
     pids = [ids.get(session, (h.site, h.machine, h.point)) for h, _ in items]
-    runs: dict[tuple[int, str], list] = {}
-    for (header, _), (_, mid, _) in zip(items, pids):
-        if header.run_id:
-            t0, t1, rpm = header.t0_ns, _t1(header), header.speed_rpm
-            r = runs.setdefault((mid, header.run_id), [header.state.value, t0, t1, rpm, rpm, t1])
-            if t1 >= r[5]:
-                r[0], r[5] = header.state.value, t1
-            r[1], r[2], r[3], r[4] = min(r[1], t0), max(r[2], t1), min(r[3], rpm), max(r[4], rpm)
-    run_ids = {k: _upsert_run(session, k[0], k[1], r[0], r[1], r[2], r[3], r[4]) for k, r in runs.items()}
-
-    first: dict[tuple[int, int], int] = {}
-    values = []
-    for i, ((header, _), (_, mid, pid)) in enumerate(zip(items, pids)):
-        if (pid, header.seq) in first:
-            continue
-        first[(pid, header.seq)] = i
-        values.append(dict(point_id=pid, seq=header.seq, t0_ns=header.t0_ns, t1_ns=_t1(header),
-                           speed_rpm=header.speed_rpm, state=header.state.value,
-                           quality=[q.value for q in header.quality], ok=header.ok,
-                           run_id=run_ids.get((mid, header.run_id)) if header.run_id else None))
-    stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
-                   .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
-    values.sort(key=lambda v: (v["point_id"], v["seq"]))  # one lock order for all writers: no deadlocks
-    new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
-    result = [(False, mid, pid) for _, mid, pid in pids]
-    rows: list[dict] = []
-    # items order, not RETURNING order: the pole ids then follow the windows as save_windows' do
-    for (pid, seq), i in first.items():
-        wid = new.get((pid, seq))
-        if wid is None:
-            continue
-        header, frames = items[i]
-        mid = pids[i][1]
-        result[i] = (True, mid, pid)
-        rows += pole_rows(header, frames, wid, mid, pid)
-    insert_pole_rows(session, rows)
-    return result
+    new = store_windows(session, items, pids)
+    return [(is_new, mid, pid) for is_new, (_, mid, pid) in zip(new, pids)]

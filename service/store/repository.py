@@ -135,19 +135,26 @@ def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFra
 def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[PoleFrame]]]) -> list[bool]:
     """Store many windows in a few statements (a backlog, a replay burst); one bool per item, as
     :func:`save_window`. A (point, seq) repeated inside ``items`` is stored once, the first time."""
-    if not items:
-        return []
-    for header, frames in items:
+    for header, frames in items:  # refuse bad frames before anything is created
         _check_frames(header, frames)
     ids: dict[tuple[str, str, str], tuple[int, int, int]] = {}
     for header, _ in items:
         key = (header.site, header.machine, header.point)
         if key not in ids:
             ids[key] = ensure_point(session, *key)
+    return store_windows(session, items, [ids[(h.site, h.machine, h.point)] for h, _ in items])
+
+
+def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[PoleFrame]]],
+                  pids: Sequence[tuple[int, int, int]]) -> list[bool]:
+    """:func:`save_windows` with the (site_id, machine_id, point_id) of each item already known
+    (the worker caches them); one bool per item, True where the window was new. The caller has
+    checked the frames (:func:`_check_frames`)."""
+    if not items:
+        return []
     runs: dict[tuple[int, str], list] = {}
-    for header, _ in items:
+    for (header, _), (_, mid, _) in zip(items, pids):
         if header.run_id:
-            mid = ids[(header.site, header.machine, header.point)][1]
             t0, t1, rpm = header.t0_ns, _t1(header), header.speed_rpm
             r = runs.setdefault((mid, header.run_id), [header.state.value, t0, t1, rpm, rpm, t1])
             if t1 >= r[5]:
@@ -157,8 +164,7 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
 
     first: dict[tuple[int, int], int] = {}  # (point_id, seq) -> index of its first item
     values = []
-    for i, (header, _) in enumerate(items):
-        _, mid, pid = ids[(header.site, header.machine, header.point)]
+    for i, ((header, _), (_, mid, pid)) in enumerate(zip(items, pids)):
         if (pid, header.seq) in first:
             continue
         first[(pid, header.seq)] = i
@@ -174,12 +180,14 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
     new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
     result = [False] * len(items)
     rows: list[dict] = []
-    for (pid, seq), wid in new.items():
-        i = first[(pid, seq)]
+    # items order, not RETURNING order: pole ids then follow the windows as one-by-one saves' do
+    for (pid, seq), i in first.items():
+        wid = new.get((pid, seq))
+        if wid is None:
+            continue
         result[i] = True
         header, frames = items[i]
-        mid = ids[(header.site, header.machine, header.point)][1]
-        rows += pole_rows(header, frames, wid, mid, pid)
+        rows += pole_rows(header, frames, wid, pids[i][1], pid)
     insert_pole_rows(session, rows)
     return result
 
