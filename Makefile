@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 
-.PHONY: demo test test-slow venv bench clean cluster figures dashboard
+.PHONY: demo test test-slow venv clean cluster figures dashboard
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
