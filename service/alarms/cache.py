@@ -19,7 +19,7 @@ import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import datetime, timezone
 
 from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
@@ -31,6 +31,7 @@ from service.alarms.engine import _message, advance_alarm
 from service.alarms.lifecycle import LEVELS
 from service.alarms.rules import Observation, applies_to
 from service.store import models as m
+from service.store.pgbulk import cursor_of
 from service.store.repository import _insert
 
 __all__ = ["RuleSnapshot", "RuleCache", "evaluate_batch"]
@@ -110,16 +111,25 @@ _INSERT_EVENTS = _EVENT.insert().returning(_EVENT.c.id, sort_by_parameter_order=
 
 
 def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: datetime) -> dict:
-    """Alarm rows for ``keys`` = {(rule_id, machine_id, point_id, channel)}, locked FOR UPDATE,
-    created (state normal) when absent; {(rule_id, point_id, channel): row}."""
+    """Alarm rows for ``keys`` = {(rule_id, machine_id, point_id, channel)}, locked FOR UPDATE (in
+    id order), created (state normal) when absent; {(rule_id, point_id, channel): row}."""
     if not keys:
         return {}
+    pg = session.get_bind().dialect.name == "postgresql"
     A = _ALARM.c
 
     def fetch(ks) -> dict:  # noqa: ANN001
-        q = (select(_ALARM).where(A.rule_id.in_(sorted({k[0] for k in ks})), A.point_id.in_(sorted({k[2] for k in ks})))
-             .order_by(A.id).with_for_update())
-        rows = (_Row(r._mapping) for r in session.execute(q))
+        if pg:  # exactly the keys, one statement of constant text (prepared once per connection)
+            ks = sorted(ks)
+            with cursor_of(session) as cur:
+                cur.execute(_PG_LOCK, [[k[0] for k in ks], [k[2] for k in ks], [k[3] for k in ks]])
+                names = [d.name for d in cur.description]
+                rows = [_Row(_utc(dict(zip(names, r)))) for r in cur.fetchall()]
+        else:
+            q = (select(_ALARM).where(A.rule_id.in_(sorted({k[0] for k in ks})),
+                                      A.point_id.in_(sorted({k[2] for k in ks})))
+                 .order_by(A.id).with_for_update())
+            rows = [_Row(r._mapping) for r in session.execute(q)]
         return {(r.rule_id, r.point_id, r.channel): r for r in rows}
 
     rows = fetch(keys)
@@ -131,6 +141,61 @@ def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: da
                  acked_at=None, updated_at=now) for r, mid, pid, ch in missing])
         rows.update(fetch(missing))
     return rows
+
+
+_ALARM_COLS = ("id", "rule_id", "machine_id", "point_id", "channel") + _STATE_COLS
+_TIMES = ("shelved_until", "active_since", "acked_at", "updated_at")
+_PG_LOCK = (f"SELECT {', '.join('a.' + c for c in _ALARM_COLS)} FROM alarms AS a "
+            "JOIN unnest(%b::int4[], %b::int4[], %b::text[]) AS k(rule_id, point_id, channel) "
+            "ON a.rule_id = k.rule_id AND a.point_id = k.point_id AND a.channel = k.channel "
+            "ORDER BY a.id FOR UPDATE OF a")
+_PG_UPDATE = (
+    "UPDATE alarms AS a SET state = v.state, level = v.level, condition = v.condition::json, value = v.value, "
+    "class_name = v.class_name, shelved_until = v.shelved_until, active_since = v.active_since, "
+    "acked_by = v.acked_by, acked_at = v.acked_at, updated_at = v.updated_at "
+    "FROM unnest(%b::int4[], %b::text[], %b::text[], %b::text[], %b::float8[], %b::text[], %b::timestamptz[], "
+    "%b::timestamptz[], %b::text[], %b::timestamptz[], %b::timestamptz[]) "
+    "AS v(id, state, level, condition, value, class_name, shelved_until, active_since, acked_by, acked_at, "
+    "updated_at) WHERE a.id = v.id")
+_EVENT_COLS = ("alarm_id", "rule_id", "machine_id", "t", "event", "from_state", "to_state", "level", "value",
+               "class_name", "user", "comment", "message")
+_EVENT_TYPES = ("int4", "int4", "int4", "timestamptz", "text", "text", "text", "text", "float8", "text", "text",
+                "text", "text")
+_PG_EVENTS = (
+    f"INSERT INTO alarm_events ({', '.join(f'{chr(34)}{c}{chr(34)}' for c in _EVENT_COLS)}) "
+    f"SELECT {', '.join(f'v.{chr(34)}{c}{chr(34)}' for c in _EVENT_COLS)} "
+    f"FROM unnest({', '.join(f'%b::{t}[]' for t in _EVENT_TYPES)}) WITH ORDINALITY "
+    f"AS v({', '.join(f'{chr(34)}{c}{chr(34)}' for c in _EVENT_COLS)}, ord) ORDER BY v.ord RETURNING id")
+
+
+def _utc(row: dict) -> dict:
+    """psycopg hands timestamptz back in the session's time zone; the models give UTC."""
+    for c in _TIMES:
+        if row[c] is not None:
+            row[c] = row[c].astimezone(timezone.utc)
+    return row
+
+
+def _write_back(session: Session, rows: list[_Row]) -> None:
+    """One UPDATE of every evaluated alarm row (in id order)."""
+    if session.get_bind().dialect.name == "postgresql":
+        with cursor_of(session) as cur:
+            cur.execute(_PG_UPDATE, [[r.id for r in rows]] + [
+                [json.dumps(r.condition) for r in rows] if c == "condition" else [getattr(r, c) for r in rows]
+                for c in _STATE_COLS])
+        return
+    session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS}) for r in rows])
+
+
+def _insert_events(session: Session, values: list[dict]) -> list[int]:
+    """Insert audit rows; their ids in ``values`` order (= evaluation order)."""
+    if session.get_bind().dialect.name == "postgresql":
+        with cursor_of(session) as cur:
+            cur.execute(_PG_EVENTS, [[v[c] for v in values] for c in _EVENT_COLS])
+            # inserted in ``ord`` order, and both the commit-order trigger (migration 0003) and
+            # the sequence hand out increasing ids in insertion order: ascending ids = values order
+            return sorted(r[0] for r in cur.fetchall())
+    return session.execute(_INSERT_EVENTS, values).scalars().all()
 
 
 def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame], int, int]], *, now: datetime,
@@ -180,13 +245,12 @@ def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame]
                 except (LookupError, ValueError) as exc:
                     _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
                                  frame.point, frame.channel, exc)
-    if touched:  # one executemany UPDATE of every evaluated alarm row (apply_status stamps updated_at)
-        session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS})
-                                  for r in sorted(touched.values(), key=lambda r: r.id)])
+    if touched:  # one UPDATE of every evaluated alarm row (apply_status stamps updated_at)
+        _write_back(session, sorted(touched.values(), key=lambda r: r.id))
     out: list[list[AlarmEventOut]] = [[] for _ in windows]
     if pending:
         # one INSERT for all audit rows; ids come back in parameter order, i.e. evaluation order
-        ids = session.execute(_INSERT_EVENTS, [ev for _, ev, _ in pending]).scalars().all()
+        ids = _insert_events(session, [ev for _, ev, _ in pending])
         for (wi, ev, (rule_name, kind, site, machine, point, channel)), eid in zip(pending, ids):
             out[wi].append(st._event_out(_Row(dict(ev, id=eid)), rule_name, kind, site, machine, point, channel))
     return out

@@ -2,9 +2,11 @@
 machine / point ids resolved from a cache instead of a query per point and batch.
 
 ``save_windows_cached(session, items, ids)`` writes exactly what ``save_windows`` (and so
-``save_window`` item by item) writes: one run upsert per (machine, run), one multi-row
-``INSERT ... ON CONFLICT (point_id, seq) DO NOTHING RETURNING`` for the windows, one multi-row
-INSERT of the poles of the new windows, one upsert of the mode-track summaries.
+``save_window`` item by item) writes: one run upsert per (machine, run), one
+``INSERT ... ON CONFLICT (point_id, seq) DO NOTHING RETURNING`` for the windows, one INSERT of
+the poles of the new windows, one upsert of the mode-track summaries, one of the hourly rollup.
+On PostgreSQL these four are array statements of constant text (:mod:`service.store.pgbulk`,
+prepared once per connection); elsewhere SQLAlchemy Core executemany, as ``save_windows``.
 
 :class:`PointIds` is the cache. Ids seen for the first time in a transaction are kept apart until
 :meth:`PointIds.commit` (call it after the transaction committed; :meth:`PointIds.discard` after a
@@ -18,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from schemas.poles import PoleFrame
 from schemas.wire import WindowHeader
+from service.store.pgbulk import PG_WRITER
 from service.store.repository import _check_frames, ensure_point, store_windows
 
 __all__ = ["PointIds", "save_windows_cached"]
@@ -66,5 +69,6 @@ def save_windows_cached(session: Session, items: Sequence[tuple[WindowHeader, Se
     for header, frames in items:  # refuse bad frames before anything is created
         _check_frames(header, frames)
     pids = [ids.get(session, (h.site, h.machine, h.point)) for h, _ in items]
-    new = store_windows(session, items, pids)
+    writer = PG_WRITER if session.get_bind().dialect.name == "postgresql" else None
+    new = store_windows(session, items, pids, writer)
     return [(is_new, mid, pid) for is_new, (_, mid, pid) in zip(new, pids)]

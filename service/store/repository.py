@@ -146,12 +146,19 @@ def save_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[
 
 
 def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence[PoleFrame]]],
-                  pids: Sequence[tuple[int, int, int]]) -> list[bool]:
+                  pids: Sequence[tuple[int, int, int]], writer=None) -> list[bool]:  # noqa: ANN001
     """:func:`save_windows` with the (site_id, machine_id, point_id) of each item already known
     (the worker caches them); one bool per item, True where the window was new. The caller has
-    checked the frames (:func:`_check_frames`)."""
+    checked the frames (:func:`_check_frames`).
+
+    ``writer`` runs the four bulk statements (windows, poles, mode tracks, hourly rollup); the
+    default :class:`CoreWriter` uses SQLAlchemy Core executemany on any backend,
+    :class:`service.store.pgbulk.PgWriter` one array (``unnest``) statement each on PostgreSQL.
+    What is written is decided here, once, for both.
+    """
     if not items:
         return []
+    writer = writer or CORE_WRITER
     runs: dict[tuple[int, str], list] = {}
     for (header, _), (_, mid, _) in zip(items, pids):
         if header.run_id:
@@ -160,7 +167,7 @@ def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence
             if t1 >= r[5]:
                 r[0], r[5] = header.state.value, t1
             r[1], r[2], r[3], r[4] = min(r[1], t0), max(r[2], t1), min(r[3], rpm), max(r[4], rpm)
-    run_ids = {k: _upsert_run(session, k[0], k[1], r[0], r[1], r[2], r[3], r[4]) for k, r in runs.items()}
+    run_ids = {k: _upsert_run(session, k[0], k[1], r[0], r[1], r[2], r[3], r[4]) for k, r in sorted(runs.items())}
 
     first: dict[tuple[int, int], int] = {}  # (point_id, seq) -> index of its first item
     values = []
@@ -172,12 +179,8 @@ def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence
                            speed_rpm=header.speed_rpm, state=header.state.value,
                            quality=[q.value for q in header.quality], ok=header.ok,
                            run_id=run_ids.get((mid, header.run_id)) if header.run_id else None))
-    # executemany of one cached statement (SQLAlchemy "insertmanyvalues" batches it into few
-    # round trips); RETURNING yields only the rows ON CONFLICT let in.
-    stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
-                   .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
     values.sort(key=lambda v: (v["point_id"], v["seq"]))  # one lock order for all writers: no deadlocks
-    new = {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
+    new = writer.insert_windows(session, values)  # {(point_id, seq): window id} of the rows let in
     result = [False] * len(items)
     rows: list[dict] = []
     # items order, not RETURNING order: pole ids then follow the windows as one-by-one saves' do
@@ -188,7 +191,7 @@ def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence
         result[i] = True
         header, frames = items[i]
         rows += pole_rows(header, frames, wid, pids[i][1], pid)
-    insert_pole_rows(session, rows)
+    insert_pole_rows(session, rows, writer)
     return result
 
 
@@ -208,19 +211,31 @@ def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int,
     return rows
 
 
-def insert_pole_rows(session: Session, rows: list[dict]) -> None:
+def insert_pole_rows(session: Session, rows: list[dict], writer=None) -> None:  # noqa: ANN001
     """Insert new windows' pole rows, with their partitions, mode tracks and hourly rollup."""
     if rows:
+        writer = writer or CORE_WRITER
         ensure_pole_partitions(session, {r["t_ns"] for r in rows})
-        session.execute(m.Pole.__table__.insert(), rows)
-        _update_tracks(session, rows)
+        writer.insert_poles(session, rows)
+        _update_tracks(session, rows, writer)
 
 
-def _update_tracks(session: Session, rows: list[dict]) -> None:
+def _update_tracks(session: Session, rows: list[dict], writer=None) -> None:  # noqa: ANN001
     """Everything derived from new pole rows: one multi-row upsert of the mode-track summaries
-    touched by ``rows``, and one of the hourly rollup (:func:`_update_hourly`). Call it only with
+    touched by ``rows``, and one of the hourly rollup (:func:`hourly_values`). Call it only with
     the poles of new windows (the (point, seq) rule), as both ingest paths do."""
-    _update_hourly(session, rows)
+    writer = writer or CORE_WRITER
+    hourly = hourly_values(rows)
+    if hourly:
+        writer.upsert_hourly(session, hourly)
+    tracks = track_values(rows)
+    if tracks:
+        writer.upsert_tracks(session, tracks)
+
+
+def track_values(rows: list[dict]) -> list[dict]:
+    """The ``mode_tracks`` increments of new pole rows, one per (point, channel, mode), in key order
+    (sorted: concurrent writers lock in one order, no deadlocks)."""
     agg: dict[tuple[int, str, int], dict] = {}
     for r in rows:
         key = (r["point_id"], r["channel"], r["mode"])
@@ -235,16 +250,15 @@ def _update_tracks(session: Session, rows: list[dict]) -> None:
             a["f_sum"] += r["f_hz"]
             a["zeta_sum"] += r["zeta"]
             a["harmonic"] = r["harmonic"]
-    rows_ = sorted(agg.values(), key=lambda a: (a["point_id"], a["channel"], a["mode"]))  # sorted: no lock-order deadlocks
-    session.execute(_cached(session, "track", _track_upsert), rows_)
+    return [agg[k] for k in sorted(agg)]
 
 
 HOUR_NS = 3_600_000_000_000
 
 
-def _update_hourly(session: Session, rows: list[dict]) -> None:
-    """Add ``rows`` (new poles) to ``pole_hourly``: one multi-row upsert, keys sorted so
-    concurrent writers lock in one order."""
+def hourly_values(rows: list[dict]) -> list[dict]:
+    """The ``pole_hourly`` increments of new pole rows, keys sorted so concurrent writers lock in
+    one order."""
     agg: dict[tuple, list] = {}
     for r in rows:
         key = (r["machine_id"], r["t_ns"] // HOUR_NS, r["point_id"], r["channel"], r["mode"], bool(r["ok"]))
@@ -261,11 +275,32 @@ def _update_hourly(session: Session, rows: list[dict]) -> None:
             a[6] += z * z
             a[7], a[8] = min(a[7], z), max(a[8], z)
             a[9] = max(a[9], t)
-    values = [dict(machine_id=k[0], hour=k[1], point_id=k[2], channel=k[3], mode=k[4], ok=k[5], n=a[0], f_sum=a[1],
-                   f_sq=a[2], f_min=a[3], f_max=a[4], zeta_sum=a[5], zeta_sq=a[6], zeta_min=a[7], zeta_max=a[8],
-                   t_max_ns=a[9]) for k, a in sorted(agg.items())]
-    if values:
+    return [dict(machine_id=k[0], hour=k[1], point_id=k[2], channel=k[3], mode=k[4], ok=k[5], n=a[0], f_sum=a[1],
+                 f_sq=a[2], f_min=a[3], f_max=a[4], zeta_sum=a[5], zeta_sq=a[6], zeta_min=a[7], zeta_max=a[8],
+                 t_max_ns=a[9]) for k, a in sorted(agg.items())]
+
+
+class CoreWriter:
+    """The bulk statements of :func:`store_windows` as SQLAlchemy Core executemany (any backend;
+    SQLAlchemy's "insertmanyvalues" batches them into few round trips)."""
+
+    def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
+        # RETURNING yields only the rows ON CONFLICT let in
+        stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
+                       .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
+        return {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
+
+    def insert_poles(self, session: Session, rows: list[dict]) -> None:
+        session.execute(m.Pole.__table__.insert(), rows)
+
+    def upsert_tracks(self, session: Session, values: list[dict]) -> None:
+        session.execute(_cached(session, "track", _track_upsert), values)
+
+    def upsert_hourly(self, session: Session, values: list[dict]) -> None:
         session.execute(_cached(session, "hourly", _hourly_upsert), values)
+
+
+CORE_WRITER = CoreWriter()
 
 
 def _hourly_upsert(ins):  # noqa: ANN001, ANN202
