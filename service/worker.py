@@ -23,6 +23,13 @@ state advances exactly as frame after frame), one bulk ingest with cached site/m
 (:mod:`service.store.ingest`), one batched alarm evaluation with cached rules
 (:mod:`service.alarms.cache`), one commit. ``fast=False`` (or POLEWATCH_WORKER_PATH=legacy) runs
 the per-window reference path; tests/worker holds the two equal row by row.
+
+Latency (issue #9): a batch's alarms are published when the whole batch has committed, so the
+drain is adaptive (:class:`DrainPolicy`). After the queue ran empty the next batch starts small
+(``min_batch``) and each batch taken while frames keep waiting doubles, up to ``batch_size``: the
+first windows of a burst are identified, stored and alarmed on their own, and a backlog is still
+worked off in large, cheap batches. A batch is also capped so that its expected processing time
+(the measured cost per window, averaged) stays under ``batch_time_s``.
 """
 from __future__ import annotations
 
@@ -75,6 +82,41 @@ class _PointState:
     ident_state: object
 
 
+@dataclass
+class DrainPolicy:
+    """How many frames the processing thread takes next (slow start after idle, doubling while a
+    backlog lasts, capped by a time budget). Plain arithmetic, no clock: the worker feeds it the
+    measured time of each batch."""
+
+    batch_size: int = 64       # most frames per batch (one transaction)
+    min_batch: int = 4         # first batch after the queue ran empty
+    batch_time_s: float = 0.1  # aim: expected processing time of one batch [s]
+    _next: int = 0
+    _cost_s: float | None = None  # averaged processing time per frame [s]
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1 or self.min_batch < 1:
+            raise ValueError(f"batch_size and min_batch must be >= 1, got {self.batch_size}, {self.min_batch}")
+        if not self.batch_time_s > 0:
+            raise ValueError(f"batch_time_s must be > 0 s, got {self.batch_time_s}")
+        self.min_batch = min(self.min_batch, self.batch_size)
+        self._next = self.min_batch
+
+    def size(self) -> int:
+        """Frames to take for the next batch."""
+        n = self._next
+        if self._cost_s:
+            n = min(n, max(self.min_batch, int(self.batch_time_s / self._cost_s)))
+        return n
+
+    def done(self, frames: int, seconds: float, backlog: bool) -> None:
+        """A batch of ``frames`` took ``seconds``; ``backlog``: frames were waiting when it ended."""
+        if frames > 0 and seconds >= 0:
+            c = seconds / frames
+            self._cost_s = c if self._cost_s is None else 0.8 * self._cost_s + 0.2 * c
+        self._next = min(self.batch_size, 2 * max(frames, 1)) if backlog else self.min_batch
+
+
 def window_key_of(keys_expr: str) -> str:
     """'pw/site-a/**' -> 'pw/site-a/**/win'; a key already ending in /win stays."""
     expr = keys_expr.rstrip("/")
@@ -90,7 +132,9 @@ class Worker:
     keys_expr: str = keys.ALL_WINDOWS
     ident: IdentConfig = field(default_factory=IdentConfig)
     queue_size: int = 4096
-    batch_size: int = 64
+    batch_size: int = 64       # most frames per batch; see DrainPolicy
+    min_batch: int = 4         # first batch after idle
+    batch_time_s: float = 0.1  # time budget of one batch [s]
     # batched path (cached ids and rules, bulk ingest, batched alarms); False: the per-window
     # reference path (window by window save_window + evaluate), selectable for a deployed worker by
     # POLEWATCH_WORKER_PATH=legacy (bench/cluster.py --path legacy measures the two)
@@ -108,6 +152,7 @@ class Worker:
         self._idle.set()
         self._ids = PointIds()      # fast path: site/machine/point ids, kept once committed
         self._rules = RuleCache()   # fast path: enabled rules, re-read when alarm_rules changes
+        self.drain = DrainPolicy(self.batch_size, self.min_batch, self.batch_time_s)
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> "Worker":
@@ -150,8 +195,9 @@ class Worker:
     def _run(self) -> None:
         while True:
             batch = [self._queue.get()]
+            n = self.drain.size()
             # drain what has queued up meanwhile: one transaction for many windows
-            while len(batch) < self.batch_size and batch[-1] is not None:
+            while len(batch) < n and batch[-1] is not None:
                 try:
                     batch.append(self._queue.get_nowait())
                 except queue.Empty:
@@ -160,6 +206,7 @@ class Worker:
             frames = [f for f in batch if f is not None]
             if frames:
                 self._idle.clear()
+                t = time.perf_counter()
                 try:
                     self.process_batch(frames)
                 except Exception as exc:  # the last line of defence: a batch never stops the worker
@@ -167,7 +214,9 @@ class Worker:
                     self.stats.last_error = f"{type(exc).__name__}: {exc}"
                     log.exception("window batch processing failed")
                 finally:
-                    if self._queue.empty():
+                    empty = self._queue.empty()
+                    self.drain.done(len(frames), time.perf_counter() - t, backlog=not empty)
+                    if empty:
                         self._idle.set()
             if stop:
                 return

@@ -1,6 +1,7 @@
 """`polewatch worker`: identification worker for a slice of the key space."""
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import threading
@@ -19,6 +20,14 @@ def register(app: typer.Typer) -> None:
         order: str = typer.Option("2", help="AR order, or 'auto' (MDL over orders, stabilisation check)"),
         harmonics: int = typer.Option(2, help="ARX harmonics of running speed (0 = plain AR)"),
         forgetting: float = typer.Option(0.99, help="RLS forgetting factor lambda per sample"),
+        batch_size: int = typer.Option(64, min=1, help="most windows per batch (one transaction)"),
+        min_batch: int = typer.Option(4, min=1, help="windows in the first batch after the queue ran empty "
+                                      "(then doubling while a backlog lasts)"),
+        batch_ms: float = typer.Option(100.0, help="time budget of one batch (ms): caps the batch by the "
+                                       "measured cost per window"),
+        queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
+        path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
+                                 "default POLEWATCH_WORKER_PATH or fast"),
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
@@ -26,6 +35,10 @@ def register(app: typer.Typer) -> None:
         from service.store.db import init_db, make_engine, session_factory
         from service.worker import Worker
 
+        if not batch_ms > 0:
+            raise typer.BadParameter(f"--batch-ms must be > 0, not {batch_ms}")
+        if path not in ("", "fast", "legacy"):
+            raise typer.BadParameter(f"--path must be fast or legacy, not {path!r}")
         if order != "auto" and not order.isdigit():
             raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
         ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
@@ -36,8 +49,15 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
-        w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident).start()
-        typer.echo(f"worker serving {keys} -> {db}", err=True)
+        extra = {"fast": path == "fast"} if path else {}
+        w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident, queue_size=queue_size,
+                   batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, **extra).start()
+        # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
+        # the process: keep it out of the collector's full passes, which stall whole batches
+        gc.collect()
+        gc.freeze()
+        typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, {batch_ms:g} ms, "
+                   f"{'fast' if w.fast else 'legacy'} path)", err=True)
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())

@@ -1,0 +1,77 @@
+"""The adaptive drain: a burst is split (slow start after idle, doubling while a backlog lasts, a
+time budget per batch), and splitting changes nothing in what is stored or published."""
+from __future__ import annotations
+
+import threading
+
+import pytest
+from sqlalchemy import func, select
+from worker.test_fast_path import IDENT, Bus, ar2, dump, frame
+
+from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
+from service.alarms import create_rule
+from service.store import models as m
+from service.worker import DrainPolicy, Worker
+
+
+def test_slow_start_after_idle_then_doubling_up_to_the_batch_size():
+    d = DrainPolicy(batch_size=64, min_batch=4, batch_time_s=10.0)
+    sizes = []
+    for _ in range(6):
+        n = d.size()
+        sizes.append(n)
+        d.done(n, 0.001 * n, backlog=True)
+    assert sizes == [4, 8, 16, 32, 64, 64]
+    d.done(3, 0.003, backlog=False)  # the queue ran empty: the next burst starts small again
+    assert d.size() == 4
+
+
+def test_time_budget_caps_the_batch_by_the_measured_cost_per_window():
+    d = DrainPolicy(batch_size=64, min_batch=2, batch_time_s=0.05)
+    for _ in range(10):
+        d.done(d.size(), 0.01 * d.size(), backlog=True)  # 10 ms per window: 5 fit the budget
+    assert d.size() == 5
+    slow = DrainPolicy(batch_size=64, min_batch=2, batch_time_s=0.05)
+    slow.done(2, 2.0, backlog=True)  # slower than the budget allows: never below min_batch
+    assert slow.size() == 2
+
+
+@pytest.mark.parametrize("kw", [dict(batch_size=0), dict(min_batch=0), dict(batch_time_s=0.0)])
+def test_bad_settings_are_refused(kw):
+    with pytest.raises(ValueError):
+        DrainPolicy(**kw)
+
+
+def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batch_stores(db_pair):
+    split_db, whole_db = db_pair
+    for sf in db_pair:
+        with sf() as s:
+            create_rule(s, AlarmRuleIn(name="floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
+            s.commit()
+    normal, fault = ar2(0.05, 1), ar2(0.004, 2)
+    burst = [frame(f"m{i}", seq, fault if seq == 1 else normal) for seq in range(3) for i in range(10)]
+
+    worker = Worker(Bus(), split_db, ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0)
+    sizes: list[int] = []
+    real = worker.process_batch
+
+    def record(frames):  # noqa: ANN001, ANN202
+        sizes.append(len(frames))
+        return real(frames)
+
+    worker.process_batch = record
+    for f in burst:  # the whole burst is waiting before the thread takes the first frame
+        worker._queue.put(f)
+    worker._queue.put(None)
+    t = threading.Thread(target=worker._run)
+    t.start()
+    t.join(120)
+    assert not t.is_alive()
+    assert sizes == [2, 4, 8, 16]  # 30 frames: 2 + 4 + 8 + the remaining 16
+
+    whole = Worker(Bus(), whole_db, ident=IDENT)
+    assert whole.process_batch(burst) == [True] * len(burst)
+    assert worker.stats.as_dict() == whole.stats.as_dict() and worker.stats.alarms > 0
+    assert dump(split_db) == dump(whole_db)
+    with split_db() as s:
+        assert s.scalar(select(func.count()).select_from(m.Window)) == len(burst)
