@@ -119,7 +119,7 @@ def _screen(y: np.ndarray, finite=None, span=None, scale=None) -> tuple[np.ndarr
             span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
             scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
     flat = finite & ~(span > 1e-12 * np.maximum(scale, 1e-300))
-    for c in range(C):
+    for c in np.flatnonzero(~finite | flat).tolist():
         if not finite[c]:
             reasons[c] = "non-finite samples (nan/inf) in window"
         elif flat[c]:
@@ -146,6 +146,105 @@ def _speed_rpm(angle: np.ndarray | None, fs: float) -> float:
         return float("nan")
     ua = np.unwrap(a[idx])
     return float((ua[-1] - ua[0]) / ((idx[-1] - idx[0]) / fs) / (2 * np.pi) * 60.0)
+
+
+def _begin(y, fs, angle, config, state, transient_start=False, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+    """The checked window ``y (C, N)`` (float64 or complex128), angle (float or None) and the state
+    it continues (a fresh one when ``state`` is None or belongs to another channel set or
+    configuration), with the resets that transient_start / restart / contiguous ask for.
+    Raises ValueError for malformed arguments."""
+    y = np.asarray(y)
+    if y.ndim == 1:
+        y = y[None, :]
+    if y.ndim != 2:
+        raise ValueError(f"y must be (channels, samples), got shape {y.shape}")
+    if not (np.isfinite(fs) and fs > 0):
+        raise ValueError(f"fs must be a positive number, got {fs}")
+    C, N = y.shape
+    is_complex = np.iscomplexobj(y)
+    y = y.astype(np.complex128 if is_complex else np.float64, copy=False)
+    if angle is not None:
+        angle = np.asarray(angle, float)
+        if angle.shape != (N,):
+            raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
+    if state is not None and not isinstance(state, IdentState):
+        raise ValueError("state must be the object returned by a previous identify_window call")
+    if state is None or not state.matches(config, fs, C, is_complex):
+        # a state of another channel set / configuration cannot continue: start afresh (a worker
+        # whose point changed its channel list must not fail on it)
+        st = _new_state(config, fs, C, is_complex)
+    else:
+        st = state
+    if transient_start and config.reset_on_transient:
+        rls.reset_channels(st.ewls, np.ones(C, bool))
+        for tr in st.trackers:
+            tr.reset()
+    if restart:
+        rls.reset_channels(st.ewls, np.ones(C, bool))
+    if not contiguous:
+        st.ewls.tail_ok[:] = False
+    return y, angle, st
+
+
+def _regressors(angle, N, fs, cfg, st, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+    """(speed [rpm], exogenous regressors x (N, E), rows to use or None) of one window; keeps the
+    state's angle tail (lagged harmonic regressors)."""
+    speed = _speed_rpm(angle, fs)
+    if angle is not None and not _rotating(angle):
+        angle = None   # a stopped shaft (the edge sends angle 0): no harmonic regressors this window
+    row_ok = None
+    L = cfg.harmonic_lags
+    if cfg.harmonics > 0 and angle is not None:
+        before = st.angle_tail if (L and contiguous and not restart and st.angle_tail is not None) else None
+        if L:
+            head_ok = np.isfinite(before) if before is not None else np.full(L, bool(np.isfinite(angle[:1]).all()))
+            ext_ok = np.concatenate([head_ok, np.isfinite(angle)])
+            a_ok = np.ones(N, bool)
+            for j in range(L + 1):   # row t needs angle_{t-j} for every lag j
+                a_ok &= ext_ok[L - j:L - j + N]
+        else:
+            a_ok = np.isfinite(angle)
+        row_ok = a_ok if not a_ok.all() else None
+        x = rls.exogenous(np.where(np.isfinite(angle), angle, 0.0), N, cfg.harmonics, cfg.intercept,
+                          lags=L, angle_before=None if before is None else np.where(np.isfinite(before), before, 0.0))
+        x = np.where(np.isfinite(x), x, 0.0)
+        if L:
+            prev = before if before is not None else np.full(L, np.nan)
+            st.angle_tail = np.concatenate([prev, angle])[-L:]
+    else:
+        st.angle_tail = None
+        # no angle: harmonic columns are zero in this window; they stay identifiable only through
+        # earlier windows of the state, otherwise solve() leaves them out (plain AR)
+        x = np.zeros((N, st.ewls.n_exo))
+        if cfg.intercept:
+            x[:, 0] = 1.0
+    return speed, x, row_ok
+
+
+def _screener(y, reasons):  # noqa: ANN001, ANN202
+    """The ``screen`` callback of :func:`service.ident.rls.update`: :func:`_screen`, its reasons
+    written into ``reasons``."""
+    def screen(fin, span, scale):  # noqa: ANN001, ANN202
+        g, r = _screen(y, fin, span, scale)
+        reasons[:] = r
+        return g
+    return screen
+
+
+def _overflowed(reasons, good) -> None:  # noqa: ANN001
+    for c in np.flatnonzero(~good):
+        if reasons[c] is None:
+            reasons[c] = "samples too large: statistics overflowed, channel state reset"
+
+
+def _update_window(y, fs, angle, cfg, st, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+    """Add the window to the state's statistics: (reasons, updated channels, speed [rpm])."""
+    reasons: list = [None] * st.channels
+    speed, x, row_ok = _regressors(angle, y.shape[1], fs, cfg, st, contiguous, restart)
+    good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=_screener(y, reasons))
+    _overflowed(reasons, good)
+    st.windows += 1
+    return reasons, good, speed
 
 
 @dataclass
@@ -179,80 +278,12 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
                     ) -> tuple[WindowArrays, "IdentState"]:
     """:func:`identify_window` without building Pole objects or tracking modes: the vectorised
     core (statistics update, solve, roots, covariances) for throughput-bound callers."""
-    y = np.asarray(y)
-    if y.ndim == 1:
-        y = y[None, :]
-    if y.ndim != 2:
-        raise ValueError(f"y must be (channels, samples), got shape {y.shape}")
-    if not (np.isfinite(fs) and fs > 0):
-        raise ValueError(f"fs must be a positive number, got {fs}")
-    C, N = y.shape
-    is_complex = np.iscomplexobj(y)
-    y = y.astype(np.complex128 if is_complex else np.float64, copy=False)
-    if angle is not None:
-        angle = np.asarray(angle, float)
-        if angle.shape != (N,):
-            raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
+    y, angle, st = _begin(y, fs, angle, config, state, transient_start, contiguous, restart)
     cfg = config
-    if state is not None and not isinstance(state, IdentState):
-        raise ValueError("state must be the object returned by a previous identify_window call")
-    if state is None or not state.matches(config, fs, C, is_complex):
-        # a state of another channel set / configuration cannot continue: start afresh (a worker
-        # whose point changed its channel list must not fail on it)
-        st = _new_state(config, fs, C, is_complex)
-    else:
-        st = state
-    if transient_start and cfg.reset_on_transient:
-        rls.reset_channels(st.ewls, np.ones(C, bool))
-        for tr in st.trackers:
-            tr.reset()
-
-    if restart:
-        rls.reset_channels(st.ewls, np.ones(C, bool))
-    if not contiguous:
-        st.ewls.tail_ok[:] = False
-    reasons: list = [None] * C
-
-    def screen(fin, span, scale):
-        g, r = _screen(y, fin, span, scale)
-        reasons[:] = r
-        return g
-
-    row_ok = None
+    C = st.channels
     n_exo = st.ewls.n_exo
-    speed = _speed_rpm(angle, fs)
-    if angle is not None and not _rotating(angle):
-        angle = None   # a stopped shaft (the edge sends angle 0): no harmonic regressors this window
-    L = cfg.harmonic_lags
-    if cfg.harmonics > 0 and angle is not None:
-        before = st.angle_tail if (L and contiguous and not restart and st.angle_tail is not None) else None
-        if L:
-            head_ok = np.isfinite(before) if before is not None else np.full(L, bool(np.isfinite(angle[:1]).all()))
-            ext_ok = np.concatenate([head_ok, np.isfinite(angle)])
-            a_ok = np.ones(N, bool)
-            for j in range(L + 1):   # row t needs angle_{t-j} for every lag j
-                a_ok &= ext_ok[L - j:L - j + N]
-        else:
-            a_ok = np.isfinite(angle)
-        row_ok = a_ok if not a_ok.all() else None
-        x = rls.exogenous(np.where(np.isfinite(angle), angle, 0.0), N, cfg.harmonics, cfg.intercept,
-                          lags=L, angle_before=None if before is None else np.where(np.isfinite(before), before, 0.0))
-        x = np.where(np.isfinite(x), x, 0.0)
-        if L:
-            prev = before if before is not None else np.full(L, np.nan)
-            st.angle_tail = np.concatenate([prev, angle])[-L:]
-    else:
-        st.angle_tail = None
-        # no angle: harmonic columns are zero in this window; they stay identifiable only through
-        # earlier windows of the state, otherwise solve() leaves them out (plain AR)
-        x = np.zeros((N, n_exo))
-        if cfg.intercept:
-            x[:, 0] = 1.0
-    good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
-    for c in np.flatnonzero(~good):
-        if reasons[c] is None:
-            reasons[c] = "samples too large: statistics overflowed, channel state reset"
-    st.windows += 1
+    is_complex = st.complex_
+    reasons, good, speed = _update_window(y, fs, angle, cfg, st, contiguous, restart)
 
     # lagged harmonic regressors are collinear at constant speed: a tiny ridge on that block
     ridge = 1e-9 if (cfg.harmonic_lags and cfg.harmonics) else 0.0
@@ -278,16 +309,7 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
         sel = np.flatnonzero(orders == q) if not single else slice(None)
         sol = _solve(st.ewls, q, ridge)
         okq = sol.ok[sel] & good[sel]
-        phi = np.where(okq[:, None], sol.theta[sel, :q], 0)
-        cphi = np.where(okq[:, None, None], sol.cov[sel, :q, :q], 0)
-        z = pm.ar_roots(phi)
-        cz = pm.root_covariance(z, phi, cphi)
-        f, zeta = pm.z_to_fzeta(z, fs)
-        cfz = pm.fzeta_covariance(z, cz, fs)
-        nanc = ~okq
-        z[nanc] = np.nan
-        for a in (cz, f, zeta, cfz):
-            a[nanc] = np.nan
+        z, cz, f, zeta, cfz = _pole_arrays(sol.theta[sel], sol.cov[sel], okq, q, fs)
         res.z[sel, :q], res.cov_z[sel, :q], res.f_hz[sel, :q], res.zeta[sel, :q] = z, cz, f, zeta
         res.cov_fz[sel, :q] = cfz
         res.report[sel, :q] = ((z.imag != 0) if is_complex else (z.imag > 0)) & okq[:, None]
@@ -307,6 +329,23 @@ def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
             if single or orders[c] == q:
                 res.reason[c] = sol.reason[c]
     return res, st
+
+
+def _pole_arrays(theta, cov, okq, q, fs):  # noqa: ANN001, ANN202
+    """AR roots ``z (C, q)``, their covariance ``(C, q, 2, 2)``, f [Hz], zeta and the (f, zeta)
+    covariance from the solved coefficients ``theta (C, n)`` / ``cov (C, n, n)`` of the channels
+    ``okq`` (the others nan)."""
+    phi = np.where(okq[:, None], theta[:, :q], 0)
+    cphi = np.where(okq[:, None, None], cov[:, :q, :q], 0)
+    z = pm.ar_roots(phi)
+    cz = pm.root_covariance(z, phi, cphi)
+    f, zeta = pm.z_to_fzeta(z, fs)
+    cfz = pm.fzeta_covariance(z, cz, fs)
+    nanc = ~okq
+    z[nanc] = np.nan
+    for a in (cz, f, zeta, cfz):
+        a[nanc] = np.nan
+    return z, cz, f, zeta, cfz
 
 
 def _solve(ew, q, ridge):
@@ -371,48 +410,71 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     """
     res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
                               transient_start=transient_start, contiguous=contiguous, restart=restart)
-    f_rot = res.speed_rpm / 60.0 if np.isfinite(res.speed_rpm) else np.nan
-    # bulk conversion to Python lists: the per-channel loop below then touches no numpy scalars
-    ok_l, order_l, rep_l = res.ok.tolist(), res.order.tolist(), res.report.tolist()
-    f_l, ze_l = res.f_hz.tolist(), res.zeta.tolist()
-    zr_l, zi_l = res.z.real.tolist(), res.z.imag.tolist()
-    cz_l, cf_l = res.cov_z.tolist(), res.cov_fz.tolist()
-    s2_l = res.sigma2.tolist()
-    stab_l = res.stable.tolist() if res.stable is not None else None
-    isfin = math.isfinite
+    cols = _Columns(res.ok, res.reason, res.order, res.report, res.z, res.cov_z, res.f_hz, res.zeta,
+                    res.cov_fz, res.sigma2, res.theta, res.stable)
+    return _estimates(cols, 0, st, config, res.speed_rpm), st
+
+
+class _Columns:
+    """Per-channel results as Python lists (bulk ``tolist``: the per-channel loop of
+    :func:`_estimates` then touches no numpy scalars), for the channels of one window or of many
+    windows stacked."""
+
+    __slots__ = ("ok", "reason", "order", "report", "zr", "zi", "cz", "f", "zeta", "cf", "f_sd", "zeta_sd",
+                 "finite", "sigma2", "theta", "stable")
+
+    def __init__(self, ok, reason, order, report, z, cov_z, f, zeta, cov_fz, sigma2, theta, stable):  # noqa: ANN001
+        self.ok, self.reason, self.order, self.report = ok.tolist(), reason, order.tolist(), report.tolist()
+        self.zr, self.zi, self.cz, self.f, self.zeta = z.real.tolist(), z.imag.tolist(), cov_z.tolist(), f.tolist(), zeta.tolist()
+        self.cf, self.sigma2, self.theta = cov_fz.tolist(), sigma2.tolist(), theta
+        self.stable = stable.tolist() if stable is not None else None
+        # a repeated root has no first-order covariance: such roots are not reported
+        self.finite = (np.isfinite(cov_fz).all(axis=(-2, -1)) & np.isfinite(cov_z).all(axis=(-2, -1))).tolist()
+        with np.errstate(invalid="ignore"):
+            vf, vz = cov_fz[..., 0, 0], cov_fz[..., 1, 1]
+            self.f_sd = np.where(vf >= 0, np.sqrt(vf), np.nan).tolist()
+            self.zeta_sd = np.where(vz >= 0, np.sqrt(vz), np.nan).tolist()
+
+
+def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, speed: float) -> list[ChannelEstimate]:
+    """The ChannelEstimates of the window whose channels are ``c0 .. c0 + st.channels - 1`` of
+    ``cols``: reported poles as Pole objects sorted by frequency, mode ids and harmonic flags from
+    the channels' trackers (updated), real roots kept aside."""
+    f_rot = speed / 60.0 if math.isfinite(speed) else math.nan
+    cplx = st.complex_
     out: list[ChannelEstimate] = []
-    for c in range(st.channels):
-        q = order_l[c]
-        if not ok_l[c]:
-            out.append(ChannelEstimate(ok=False, reason=res.reason[c], order=q, poles=[],
-                                       speed_rpm=res.speed_rpm))
+    for k in range(st.channels):
+        c = c0 + k
+        q = cols.order[c]
+        if not cols.ok[c]:
+            out.append(ChannelEstimate(ok=False, reason=cols.reason[c], order=q, poles=[], speed_rpm=speed))
             continue
-        cand, stab = [], []
-        real = []
+        rep_c, zr_c, zi_c, fin_c = cols.report[c], cols.zr[c], cols.zi[c], cols.finite[c]
+        stab_c = cols.stable[c] if cols.stable is not None else None
+        cand, stab, real = [], [], []
         for j in range(q):
-            if not rep_l[c][j]:
-                if not st.complex_ and zi_l[c][j] == 0.0:
-                    real.append(complex(zr_l[c][j], 0.0))
+            if not rep_c[j]:
+                if not cplx and zi_c[j] == 0.0:
+                    real.append(complex(zr_c[j], 0.0))
                 continue
-            cfj, czj = cf_l[c][j], cz_l[c][j]
-            if not all(isfin(v) for row in (cfj[0], cfj[1], czj[0], czj[1]) for v in row):
-                continue  # a repeated root has no first-order covariance
-            cand.append(dict(f_hz=f_l[c][j], zeta=ze_l[c][j], re=zr_l[c][j], im=zi_l[c][j],
-                             f_sd=math.sqrt(cfj[0][0]) if cfj[0][0] >= 0 else math.nan,
-                             zeta_sd=math.sqrt(cfj[1][1]) if cfj[1][1] >= 0 else math.nan,
-                             cov_z=czj, cov_fz=cfj))
-            if st.complex_:
-                cand[-1]["f_track"] = math.copysign(f_l[c][j], zi_l[c][j])
-            stab.append(bool(stab_l[c][j]) if stab_l is not None else None)
+            if not fin_c[j]:
+                continue
+            d = dict(f_hz=cols.f[c][j], zeta=cols.zeta[c][j], re=zr_c[j], im=zi_c[j], f_sd=cols.f_sd[c][j],
+                     zeta_sd=cols.zeta_sd[c][j], cov_z=cols.cz[c][j], cov_fz=cols.cf[c][j])
+            if cplx:
+                d["f_track"] = math.copysign(d["f_hz"], zi_c[j])
+            cand.append(d)
+            stab.append(bool(stab_c[j]) if stab_c is not None else None)
         if config.track:
-            modes, harmonic = st.trackers[c].assign(cand, f_rot, config.harmonic_tol, config.sigma)
+            modes, harmonic = st.trackers[k].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
             modes, harmonic = list(range(len(cand))), [0] * len(cand)
         items = sorted(zip(cand, modes, harmonic, stab), key=lambda it: it[0]["f_hz"])
-        plist = [Pole.model_construct(mode=m, harmonic=h, **{k: v for k, v in d.items() if k != "f_track"})
-                 for d, m, h, _ in items]
+        if cplx:
+            for d, *_ in items:
+                del d["f_track"]
+        plist = [Pole.model_construct(mode=m, harmonic=h, **d) for d, m, h, _ in items]
         out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
-                                   stable=[it[3] for it in items] if stab_l is not None else None,
-                                   sigma2=s2_l[c], speed_rpm=res.speed_rpm,
-                                   theta=res.theta[c].copy()))
-    return out, st
+                                   stable=[it[3] for it in items] if stab_c is not None else None,
+                                   sigma2=cols.sigma2[c], speed_rpm=speed, theta=cols.theta[c].copy()))
+    return out

@@ -1,31 +1,35 @@
 """Identification of many windows at once (the worker's drained batch): :func:`identify_many`.
 
-``identify_window`` costs ~1 ms of numpy call overhead per window whatever the channel count: the
-normal-equation solve, the AR roots, the root and (f, zeta) covariances are small batched array
-operations. Here each window still adds its samples to its *own* state (the per-point RLS
-statistics, :func:`service.ident.rls.update`: the exogenous regressors differ between points, the
-shaft angles do), but the solve and everything after it run once over the channels of all windows
-stacked, and only the mode tracking and the Pole objects stay per window.
+``identify_window`` pays ~0.4 ms of numpy and numba call overhead per window whatever the channel
+count. Here the windows of one call that share a sample rate, channel count and length are one
+stack: their states' statistics are gathered into one array, every window's samples are added to
+its own channels in one compiled pass (:func:`service.ident.rls.update_stacked`: each window has its
+own shaft angle, hence its own exogenous regressors), the speeds come from one vectorised phase
+unwrap, and the solve, roots and covariances run once over all channels. Only the mode tracking
+and the Pole objects stay per window (the same code as identify_window's, :func:`core._estimates`).
 
-Results equal ``identify_window(y, fs, angle=angle, config=config, state=state)`` window by window
-(the tests hold them equal to round-off). Configurations the stacked path does not cover (order
-"auto", lagged harmonic regressors, complex channels) go through ``identify_window`` unchanged.
+Results are those of ``identify_window(y, fs, angle=angle, config=config, state=state)`` window by
+window, the same numbers, not just close ones: every channel's sums are formed from the same
+products in the same order (the tests hold them equal bit for bit). Windows whose angle has unknown
+(non-finite) samples, or that are shorter than 2 samples, take the per-window statistics update
+and join the stacked solve; configurations the stacked path does not cover (order "auto", lagged
+harmonic regressors, complex channels) go through ``identify_window`` unchanged.
 The states passed in one call must be distinct objects (they are updated in place): a caller with
-several windows of one point splits them into successive calls, as the worker does.
+several windows of one point splits them into successive calls, as the worker does. After the
+call a state's statistics are views into the stack of that call (the next call gathers them).
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from schemas.poles import Pole
-from service.ident import ChannelEstimate, IdentConfig, IdentState, identify_window
+from service.ident import ChannelEstimate, IdentConfig, identify_window
 from service.ident import core, rls
-from service.ident import poles as pm
 
 __all__ = ["identify_many", "stackable"]
+
+_FIELDS = ("R", "R2", "sw", "sw2", "rows", "tail", "tail_ok")
 
 
 def stackable(config: IdentConfig) -> bool:
@@ -39,7 +43,8 @@ def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, 
 
     y: (C, N) real displacement [m]; fs [Hz]; angle: (N,) shaft angle [rad] or None; state: the
     previous state of that window's channel set, or None. Raises ValueError for malformed
-    arguments as identify_window does, and for a state object passed twice.
+    arguments as identify_window does (before any state is touched), and for a state object
+    passed twice.
     """
     out: list = [None] * len(windows)
     seen: set[int] = set()
@@ -48,127 +53,162 @@ def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, 
             if id(s) in seen:
                 raise ValueError("identify_many: one state object passed for two windows")
             seen.add(id(s))
-    todo = []  # (index, y, fs, angle, st, reasons, good, speed)
+    groups: dict[tuple, list] = {}
+    direct = []
+    ok_config = stackable(config)
     for i, (y, fs, angle, state) in enumerate(windows):
         y = np.asarray(y)
-        if not stackable(config) or np.iscomplexobj(y) or y.ndim != 2 or y.shape[0] == 0:
-            out[i] = identify_window(y, fs, angle=angle, config=config, state=state)
+        if not ok_config or np.iscomplexobj(y) or y.ndim != 2 or y.shape[0] == 0:
+            direct.append(i)
             continue
-        todo.append((i, *_update(y, fs, angle, config, state)))
-    # one stacked solve per sample rate (the pole conversion depends on it)
-    for fs in {t[2] for t in todo}:
-        group = [t for t in todo if t[2] == fs]
-        for (i, *_), res in zip(group, _solve_stacked(group, fs, config)):
+        y, angle, st = core._begin(y, fs, angle, config, state)
+        groups.setdefault((fs, y.shape), []).append((i, y, angle, st))
+    for i in direct:
+        y, fs, angle, state = windows[i]
+        out[i] = identify_window(y, fs, angle=angle, config=config, state=state)
+    for (fs, _), group in groups.items():
+        for i, res in _identify_group(group, fs, config):
             out[i] = res
     return out
 
 
-def _update(y, fs, angle, cfg, state):  # noqa: ANN001, ANN202
-    """The statistics update of :func:`service.ident.core.identify_arrays` (harmonic_lags = 0,
-    contiguous, no restart, no transient reset: the worker's calls)."""
-    if not (np.isfinite(fs) and fs > 0):
-        raise ValueError(f"fs must be a positive number, got {fs}")
-    C, N = y.shape
-    y = y.astype(np.float64, copy=False)
-    if angle is not None:
-        angle = np.asarray(angle, float)
-        if angle.shape != (N,):
-            raise ValueError(f"angle must have shape ({N},), got {angle.shape}")
-    if state is not None and not isinstance(state, IdentState):
-        raise ValueError("state must be the object returned by a previous identify_window call")
-    st = state if state is not None and state.matches(cfg, fs, C, False) else core._new_state(cfg, fs, C, False)
-    reasons: list = [None] * C
-
-    def screen(fin, span, scale):  # noqa: ANN001, ANN202
-        g, r = core._screen(y, fin, span, scale)
-        reasons[:] = r
-        return g
-
-    row_ok = None
-    n_exo = st.ewls.n_exo
-    speed = core._speed_rpm(angle, fs)
-    if angle is not None and not core._rotating(angle):
-        angle = None
-    if cfg.harmonics > 0 and angle is not None:
-        a_ok = np.isfinite(angle)
-        row_ok = a_ok if not a_ok.all() else None
-        x = rls.exogenous(np.where(a_ok, angle, 0.0), N, cfg.harmonics, cfg.intercept)
-        x = np.where(np.isfinite(x), x, 0.0)
-    else:
-        st.angle_tail = None
-        x = np.zeros((N, n_exo))
-        if cfg.intercept:
-            x[:, 0] = 1.0
-    good = rls.update(st.ewls, y, x, row_ok=row_ok, screen=screen)
-    for c in np.flatnonzero(~good):
-        if reasons[c] is None:
-            reasons[c] = "samples too large: statistics overflowed, channel state reset"
-    st.windows += 1
-    return y, fs, angle, st, reasons, good, speed
+def _identify_group(group, fs, cfg):  # noqa: ANN001, ANN202
+    """(index, (estimates, state)) for windows of one sample rate and shape."""
+    C, N = group[0][1].shape
+    stacked, single = [], []   # single: non-finite angle samples or too short: per-window update
+    for t in group:
+        angle = t[2]
+        if N < 2 or (angle is not None and not np.isfinite(angle).all()):
+            single.append(t)
+        else:
+            stacked.append(t)
+    order, reasons, good, speed = [], [], [], []
+    ew = None
+    if stacked:
+        ew, r, g, sp = _update_stacked(stacked, fs, cfg)
+        order += stacked
+        reasons += r
+        good.append(g)
+        speed += sp
+    for t in single:
+        r, g, sp = core._update_window(t[1], fs, t[2], cfg, t[3])
+        order.append(t)
+        reasons += r
+        good.append(g)
+        speed.append(sp)
+    if single:
+        ew = _gather([t[3] for t in order])
+    return _solve(order, ew, np.concatenate(good), reasons, speed, fs, cfg)
 
 
-def _solve_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
+def _gather(states) -> rls.EwlsState:  # noqa: ANN001
+    e0 = states[0].ewls
+    arrs = {f: (None if getattr(e0, f) is None else np.concatenate([getattr(s.ewls, f) for s in states]))
+            for f in _FIELDS}
+    return rls.EwlsState(p=e0.p, n_exo=e0.n_exo, lam=e0.lam, **arrs)
+
+
+def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
+    """The statistics update of :func:`core._update_window` for windows with finite angles (or
+    none), all in one :func:`rls.update_stacked` call; the states' arrays become views of the
+    stack. Returns the stacked statistics, per channel the reasons and the updated mask, and per
+    window the speed [rpm]."""
+    W = len(group)
+    C, N = group[0][1].shape
+    sts = [t[3] for t in group]
+    ew = _gather(sts)
+    E = ew.n_exo
+    speed = np.full(W, np.nan)
+    xt = np.zeros((N, E, W))
+    if cfg.intercept:
+        xt[:, 0, :] = 1.0
+    with_angle = [k for k, t in enumerate(group) if t[2] is not None]
+    rotating = []
+    if with_angle:
+        A = np.stack([group[k][2] for k in with_angle])
+        sp, turning = _speed_rpm_many(A, fs)
+        speed[with_angle] = sp
+        rotating = [k for k, r in zip(with_angle, turning.tolist()) if r]
+    if cfg.harmonics > 0 and rotating:
+        A = A[turning]
+        col = int(cfg.intercept)
+        for h in range(1, cfg.harmonics + 1):   # the columns of rls.exogenous, elementwise alike
+            for fn in (np.cos, np.sin):
+                v = fn(h * A)
+                xt[:, col, rotating] = np.where(np.isfinite(v), v, 0.0).T
+                col += 1
+    for k in set(range(W)) - set(rotating if cfg.harmonics > 0 else ()):
+        sts[k].angle_tail = None   # as core._regressors: no harmonic regressors this window
+    y = np.stack([t[1] for t in group]).reshape(W * C, N)
+    reasons: list = [None] * (W * C)
+    good = rls.update_stacked(ew, y, xt, C, screen=core._screener(y, reasons))
+    core._overflowed(reasons, good)
+    for k, st in enumerate(sts):
+        st.windows += 1
+        e = st.ewls
+        s = slice(k * C, (k + 1) * C)
+        e.R, e.sw, e.sw2, e.rows, e.tail, e.tail_ok = ew.R[s], ew.sw[s], ew.sw2[s], ew.rows[s], ew.tail[s], ew.tail_ok[s]
+        if ew.R2 is not None:
+            e.R2 = ew.R2[s]
+    return ew, reasons, good, speed.tolist()
+
+
+def _speed_rpm_many(A: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`core._speed_rpm` and :func:`core._rotating` of the finite angles ``A (W, N)`` [rad],
+    window by window: the same unwrapped phase difference, elementwise as ``np.unwrap`` computes it
+    (``ua[-1] - ua[0] = a[-1] + cumsum(correction)[-1] - a[0]``), without the unwrapped array."""
+    period = 2 * np.pi
+    lo, hi = -period / 2, period / 2
+    dd = np.diff(A, axis=1)
+    ddmod = np.mod(dd - lo, period) + lo
+    np.copyto(ddmod, hi, where=(ddmod == lo) & (dd > 0))
+    corr = ddmod - dd
+    np.copyto(corr, 0, where=abs(dd) < hi)
+    turn = (A[:, -1] + np.cumsum(corr, axis=1)[:, -1]) - A[:, 0]
+    N = A.shape[1]
+    return turn / ((N - 1) / fs) / (2 * np.pi) * 60.0, np.abs(turn) >= np.pi / 2
+
+
+def _solve_split(ew: rls.EwlsState, q: int, C: int) -> rls.Solution:
+    """rls.solve of the stack, in two parts when only some windows have exogenous columns that
+    were never excited (no angle seen yet): rls.solve treats a batch with such columns on another
+    code path (numpy then sums in another order), so each part is solved as its windows would be
+    alone, and a channel's numbers never depend on the other windows of the call."""
+    W = ew.channels // C
+    p, E = ew.p, ew.n_exo
+    exo = np.arange(p, p + E)
+    dead = (ew.R[:, exo, exo] == 0).reshape(W, C * E).any(axis=1) if E else np.zeros(W, bool)
+    if dead.all() or not dead.any():
+        return rls.solve(ew, order=q)
+    sol = None
+    for part in (~dead, dead):
+        idx = np.flatnonzero(np.repeat(part, C))
+        sub = rls.solve(rls.EwlsState(p=p, n_exo=E, lam=ew.lam, **{f: None if getattr(ew, f) is None else getattr(ew, f)[idx]
+                                                                  for f in _FIELDS}), order=q)
+        if sol is None:
+            G = ew.channels
+            sol = rls.Solution(theta=np.empty((G,) + sub.theta.shape[1:], sub.theta.dtype),
+                               cov=np.empty((G,) + sub.cov.shape[1:], sub.cov.dtype), sigma2=np.empty(G),
+                               dof=np.empty(G), ok=np.empty(G, bool), reason=[None] * G)
+        for name in ("theta", "cov", "sigma2", "dof", "ok"):
+            getattr(sol, name)[idx] = getattr(sub, name)
+        for c, r in zip(idx.tolist(), sub.reason):
+            sol.reason[c] = r
+    return sol
+
+
+def _solve(order, ew, good, reasons, speed, fs, cfg):  # noqa: ANN001, ANN202
     q = int(cfg.order)
-    sts = [t[4] for t in group]
-    e0 = sts[0].ewls
-    R2 = None if e0.R2 is None else np.concatenate([s.ewls.R2 for s in sts])
-    stacked = rls.EwlsState(p=e0.p, n_exo=e0.n_exo, lam=e0.lam, R=np.concatenate([s.ewls.R for s in sts]), R2=R2,
-                            sw=np.concatenate([s.ewls.sw for s in sts]), sw2=np.concatenate([s.ewls.sw2 for s in sts]),
-                            rows=np.concatenate([s.ewls.rows for s in sts]),
-                            tail=np.concatenate([s.ewls.tail for s in sts]),
-                            tail_ok=np.concatenate([s.ewls.tail_ok for s in sts]))
-    good = np.concatenate([t[6] for t in group])
-    sol = rls.solve(stacked, order=q)
+    sol = _solve_split(ew, q, order[0][3].channels)
     okq = sol.ok & good
-    phi = np.where(okq[:, None], sol.theta[:, :q], 0)
-    cphi = np.where(okq[:, None, None], sol.cov[:, :q, :q], 0)
-    z = pm.ar_roots(phi)
-    cz = pm.root_covariance(z, phi, cphi)
-    f, zeta = pm.z_to_fzeta(z, fs)
-    cfz = pm.fzeta_covariance(z, cz, fs)
-    nanc = ~okq
-    z[nanc] = np.nan
-    for a in (cz, f, zeta, cfz):
-        a[nanc] = np.nan
-    report = (z.imag > 0) & okq[:, None]
-    # bulk conversion to Python lists, as identify_window does
-    ok_l, rep_l, f_l, ze_l = okq.tolist(), report.tolist(), f.tolist(), zeta.tolist()
-    zr_l, zi_l, cz_l, cf_l, s2_l = z.real.tolist(), z.imag.tolist(), cz.tolist(), cfz.tolist(), sol.sigma2.tolist()
+    z, cz, f, zeta, cfz = core._pole_arrays(sol.theta, sol.cov, okq, q, fs)
+    for c in np.flatnonzero(good & ~sol.ok).tolist():
+        reasons[c] = sol.reason[c]
+    cols = core._Columns(okq, reasons, np.full(okq.shape, q), (z.imag > 0) & okq[:, None], z, cz, f, zeta, cfz,
+                         sol.sigma2, sol.theta, None)
     out = []
     c0 = 0
-    for _, y, _, _, st, reasons, good_w, speed in group:
-        C = st.channels
-        f_rot = speed / 60.0 if np.isfinite(speed) else np.nan
-        ests = []
-        for k in range(C):
-            c = c0 + k
-            reason = reasons[k]
-            if good_w[k] and not sol.ok[c]:
-                reason = sol.reason[c]
-            if not ok_l[c]:
-                ests.append(ChannelEstimate(ok=False, reason=reason, order=q, poles=[], speed_rpm=speed))
-                continue
-            cand, real = [], []
-            for j in range(q):
-                if not rep_l[c][j]:
-                    if zi_l[c][j] == 0.0:
-                        real.append(complex(zr_l[c][j], 0.0))
-                    continue
-                cfj, czj = cf_l[c][j], cz_l[c][j]
-                if not all(math.isfinite(v) for row in (cfj[0], cfj[1], czj[0], czj[1]) for v in row):
-                    continue
-                cand.append(dict(f_hz=f_l[c][j], zeta=ze_l[c][j], re=zr_l[c][j], im=zi_l[c][j],
-                                 f_sd=math.sqrt(cfj[0][0]) if cfj[0][0] >= 0 else math.nan,
-                                 zeta_sd=math.sqrt(cfj[1][1]) if cfj[1][1] >= 0 else math.nan,
-                                 cov_z=czj, cov_fz=cfj))
-            if cfg.track:
-                modes, harmonic = st.trackers[k].assign(cand, f_rot, cfg.harmonic_tol, cfg.sigma)
-            else:
-                modes, harmonic = list(range(len(cand))), [0] * len(cand)
-            items = sorted(zip(cand, modes, harmonic), key=lambda it: it[0]["f_hz"])
-            ests.append(ChannelEstimate(
-                ok=True, reason=None, order=q, poles=[Pole.model_construct(mode=mo, harmonic=h, **d) for d, mo, h in items],
-                real_poles=real, stable=None, sigma2=s2_l[c], speed_rpm=speed, theta=sol.theta[c].copy()))
-        out.append((ests, st))
-        c0 += C
+    for (i, _, _, st), sp in zip(order, speed):
+        out.append((i, (core._estimates(cols, c0, st, cfg, sp), st)))
+        c0 += st.channels
     return out

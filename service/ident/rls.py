@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EwlsState", "new_state", "exogenous", "update", "solve", "Solution", "reset_channels"]
+__all__ = ["EwlsState", "new_state", "exogenous", "update", "update_stacked", "solve", "Solution", "reset_channels"]
 
 
 @dataclass
@@ -115,6 +115,23 @@ def exogenous(angle: np.ndarray | None, n: int, harmonics: int, intercept: bool,
     return np.stack(cols, axis=1)
 
 
+def _window_weights(lam: float, N: int) -> np.ndarray:
+    """Row weights ``w_j = lam^(N-1-j)`` of an N-sample window (read-only, cached: the worker's
+    windows all have one length)."""
+    key = (lam, N)
+    w = _WEIGHTS.get(key)
+    if w is None:
+        w = lam ** np.arange(N - 1, -1, -1, dtype=float) if lam != 1.0 else np.ones(N)
+        w.flags.writeable = False
+        if len(_WEIGHTS) > 64:
+            _WEIGHTS.clear()
+        _WEIGHTS[key] = w
+    return w
+
+
+_WEIGHTS: dict = {}
+
+
 def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | None = None,
            row_ok: np.ndarray | None = None, use_kernel: bool = True,
            screen=None) -> np.ndarray:
@@ -138,32 +155,20 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
     lam = state.lam
     fast = use_kernel and not np.iscomplexobj(y) and not np.iscomplexobj(state.R)
     # rows j of the window: w_j = lam^(N-1-j); masked rows (no lag history, unknown angle) get 0
-    w = lam ** np.arange(N - 1, -1, -1, dtype=float) if lam != 1.0 else np.ones(N)
+    w = _window_weights(lam, N)
     if row_ok is not None:
         w = w * np.asarray(row_ok, bool)
-    want2 = state.R2 is not None
     if fast:
-        from service.ident._kernels import assemble as k_assemble, fused_gram
-
-        start = np.where(state.tail_ok, 0, p).astype(np.int64)
-        xc = np.ascontiguousarray(x, dtype=float)
-        YY, YX, YY2, YX2, fin, span, scale = fused_gram(
-            y if y.dtype == np.float64 else y.astype(np.float64), np.ascontiguousarray(state.tail),
-            xc, w, start, want2)
-        if screen is not None:
-            good = good & screen(fin, span, scale)
-        else:
-            good = good & fin
-    else:
-        if screen is not None:
-            fin = np.isfinite(y).all(axis=1)
-            with np.errstate(invalid="ignore", over="ignore"):
-                yz = np.where(np.isfinite(y), y, 0)
-                span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
-                scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
-            good = good & screen(fin, span, scale)
-        yy = np.where(good[:, None], y, 0).astype(state.R.dtype, copy=False)
-        ext = np.concatenate([state.tail, yy], axis=1)           # (C, p + N)
+        return _update_kernel(state, y, np.ascontiguousarray(x, dtype=float)[:, :, None], w, C, good, screen)
+    if screen is not None:
+        fin = np.isfinite(y).all(axis=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            yz = np.where(np.isfinite(y), y, 0)
+            span = np.abs(yz - yz[:, :1]).max(axis=1) if N else np.zeros(C)
+            scale = np.abs(yz).max(axis=1) if N else np.zeros(C)
+        good = good & screen(fin, span, scale)
+    yy = np.where(good[:, None], y, 0).astype(state.R.dtype, copy=False)
+    ext = np.concatenate([state.tail, yy], axis=1)           # (C, p + N)
     head = ~state.tail_ok & good                                  # channels without lag history
 
     def channel_weights():
@@ -207,16 +212,55 @@ def update(state: EwlsState, y: np.ndarray, x: np.ndarray, good: np.ndarray | No
             out[:, p:p + E, p:p + E] = XX
         return out
 
+    cw = channel_weights()
+    Rw = assemble(*gram(cw))
+    R2w = assemble(*gram(cw * cw)) if state.R2 is not None else None
+    return _accumulate(state, y, w, good, head, Rw, R2w)
+
+
+def update_stacked(state: EwlsState, y: np.ndarray, xt: np.ndarray, channels: int,
+                   screen=None) -> np.ndarray:
+    """:func:`update` for W windows of ``channels`` channels each, with their own regressors, in one
+    compiled pass (the worker's batch of points): the same numbers as W calls of update.
+
+    state: the W windows' states stacked (``W * channels`` channels, window k owning channels
+    ``k*channels .. (k+1)*channels - 1``), updated in place; y: ``(W * channels, N)`` real samples;
+    xt: ``(N, E, W)`` window k's exogenous regressors ``x (N, E)`` in ``xt[:, :, k]``; every row used
+    (no row_ok: windows with unknown angle rows go through update). Returns the updated channels.
+    """
+    G, N = y.shape
+    if channels < 1 or G % channels or xt.shape != (N, state.n_exo, G // channels):
+        raise ValueError(f"update_stacked: y {y.shape} and xt {xt.shape} do not fit {channels} channels per window")
+    if np.iscomplexobj(y) or np.iscomplexobj(state.R):
+        raise ValueError("update_stacked: real data only")
+    return _update_kernel(state, y, xt, _window_weights(state.lam, N), channels, np.ones(G, bool), screen)
+
+
+def _update_kernel(state, y, xt, w, C, good, screen):
+    """The compiled path of :func:`update` / :func:`update_stacked` (see those)."""
+    from service.ident._kernels import gram_many
+
+    p = state.p
+    start = np.where(state.tail_ok, 0, p).astype(np.int64)
+    Rw, R2w, fin, span, scale = gram_many(
+        y if y.dtype == np.float64 else y.astype(np.float64), np.ascontiguousarray(state.tail),
+        np.ascontiguousarray(xt, dtype=float), w, start, C, state.R2 is not None)
+    good = good & (screen(fin, span, scale) if screen is not None else fin)
+    if not good.all():
+        Rw[~good] = 0.0
+        if state.R2 is not None:
+            R2w[~good] = 0.0
+    head = ~state.tail_ok & good
+    return _accumulate(state, y, w, good, head, Rw, R2w if state.R2 is not None else None)
+
+
+def _accumulate(state, y, w, good, head, Rw, R2w):
+    """``R <- lam^N R + Rw`` (R2 with lam^2N), weight sums, row counts and lag tail for the updated
+    channels ``good`` (``head``: those starting without lag history); returns good less the
+    channels whose statistics overflowed (those are reset)."""
+    N = y.shape[1]
+    p, lam = state.p, state.lam
     dec = np.where(good, lam ** N, 1.0)
-    if fast:
-        start = np.where(head, p, 0).astype(np.int64)
-        start[~good] = N
-        Rw = k_assemble(YY, YX, xc, w, start, good, p)
-        R2w = k_assemble(YY2, YX2, xc, w * w, start, good, p) if want2 else None
-    else:
-        cw = channel_weights()
-        Rw = assemble(*gram(cw))
-        R2w = assemble(*gram(cw * cw)) if state.R2 is not None else None
     with np.errstate(over="ignore", invalid="ignore"):
         state.R *= dec[:, None, None]
         state.R += Rw
