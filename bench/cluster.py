@@ -1,7 +1,9 @@
 """Cluster benchmark: how many machines x channels the multi-process deployment sustains.
 
     .venv/bin/python bench/cluster.py                                   # steps 25,50,100,200,400,1000 machines, 30 s each
+    .venv/bin/python bench/cluster.py --machines 1000 --seconds 300     # the issue #9 target
     .venv/bin/python bench/cluster.py --machines 50,100 --seconds 20 --db postgresql+psycopg://postgres@127.0.0.1:5432/test
+    .venv/bin/python bench/cluster.py --burst --machines 200            # every machine publishes at the same instant
     .venv/bin/python bench/cluster.py --path legacy --machines 10,25,50   # the per-window reference worker path
 
 Processes: a Zenoh router (`polewatch router`), two workers sharded by key expression
@@ -12,11 +14,23 @@ Every 5th window of a machine has a lightly damped pole (zeta 0.005) so a dampin
 (alert 0.02) activates on it and clears on the next: window-to-alarm latency = time the alarm
 event reaches the subscriber minus the time its window was published.
 
-Per step it prints the published and stored counts (stored after a 10 s drain), the worker lag
-(published - stored, sampled each second: its growth over the step says whether the workers keep
-up), and the alarm latency p50/p99. One JSON line at the end:
+Publication is spread over the second by default: machine i publishes at phase i/M of every
+second. A plant's edge agents are not phase-locked: each one's window clock starts when its agent
+starts and drifts with its own crystal, so window completions are spread evenly over the second.
+``--burst`` publishes all M windows at the start of each second instead (the worst case: a burst of
+M windows, whose last alarms wait for the whole burst to be processed).
+
+Per step it prints the published and stored counts (stored after a drain of up to ``--drain`` s),
+the worker lag (published - stored, sampled each second from the window id sequence high-water
+mark, which is exact while no transaction rolls back: its growth over the step says whether the
+workers keep up; lag_per_machine below 1 = less than one window behind), the alarm latency
+p50/p99, how late the load generator ran behind its own schedule, and the CPU each part used
+during the step (cores = CPU-seconds per wall second; this machine has os.cpu_count() cores):
+router, each worker, the step database's PostgreSQL backends, all PostgreSQL processes (other
+users of the server included), and this process (load generator + alarm subscriber, which share
+the cores with everything else). One JSON line at the end:
   {"steps": [...], "sustained_machines": largest M with every window stored and lag not growing,
-   "lag_grows_at": smallest M whose lag grew}
+   "lag_grows_at": smallest M whose lag grew, "load_average": os.getloadavg() at the end}
 Not part of the test suite.
 """
 from __future__ import annotations
@@ -85,6 +99,7 @@ def drop_database(db_url: str, server_url: str) -> None:
 
 
 WORKER_PATH = "fast"  # --path: the workers' processing path (POLEWATCH_WORKER_PATH)
+WORKER_ARGS: list[str] = []  # --batch-size etc., passed on to `polewatch worker`
 
 
 def spawn(args: list[str], log: Path) -> subprocess.Popen:
@@ -107,7 +122,47 @@ def stored_count(engine) -> int:
         return int(c.scalar(text("SELECT COUNT(*) FROM windows")))
 
 
-def run_step(machines: int, seconds: float, server_url: str, tmp: Path) -> dict:
+def stored_high_water(engine) -> int:
+    """Windows stored, from the id sequence's high-water mark (an index probe, not a count: cheap
+    enough to sample every second of a long step; exact while no insert rolled back)."""
+    with engine.connect() as c:
+        return int(c.scalar(text("SELECT COALESCE(MAX(id), 0) FROM windows")))
+
+
+_TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] of a process (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _TICK
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def postgres_pids() -> list[int]:
+    """Every PostgreSQL server process on this machine (backends and background workers)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/comm") as fh:
+                    if fh.read().strip() in ("postgres", "postmaster"):
+                        out.append(int(d))
+            except OSError:
+                pass
+    return out
+
+
+def backend_pids(engine) -> list[int]:
+    with engine.connect() as c:
+        return [int(p) for p in c.scalars(text("SELECT pid FROM pg_stat_activity WHERE datname = current_database()"))]
+
+
+def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst: bool = False,
+             drain_s: float = 10.0) -> dict:
     from service.alarms import create_rule
     from service.store.db import init_db, make_engine, session_factory
     from service.store.repository import ensure_point
@@ -123,11 +178,12 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path) -> dict:
         s.commit()
 
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    procs = [spawn(["router", "--listen", ep], tmp / "router.log")]
+    procs = {"router": spawn(["router", "--listen", ep], tmp / "router.log")}
     assert wait_log(tmp / "router.log", "listening", 30)
     for site in SITES:
         log = tmp / f"worker-{site}.log"
-        procs.append(spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys", f"pw/{site}/**"], log))
+        procs[f"worker_{site}"] = spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys",
+                                         f"pw/{site}/**", *WORKER_ARGS], log)
     for site in SITES:
         assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
 
@@ -148,37 +204,63 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path) -> dict:
     pubs = {(site, m): zs.declare_publisher(keys.window_key(site, m, "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
             for site, m in names}
     time.sleep(1.0)
+    # phases: burst -> all at 0; spread -> machine i at i/M of the second, published in slots of
+    # at most 10 ms (one sleep per slot, not per machine)
+    slots = 1 if burst else max(1, min(machines, 100))
+    slot_of = [0 if burst else i * slots // machines for i in range(machines)]
+    by_slot: list[list[int]] = [[] for _ in range(slots)]
+    for i, k in enumerate(slot_of):
+        by_slot[k].append(i)
     published = 0
     lag_samples = []
+    behind = []  # how late each slot's publication started against its schedule [s]
+    backends = backend_pids(engine)
+    pg_all = postgres_pids()
+    cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+    pg0 = {p: cpu_seconds(p) for p in pg_all}
+    self0 = os.times()
     start = time.monotonic()
     for sec in range(int(seconds)):
         tick = start + sec
-        for i, (site, m) in enumerate(names):
-            data = fault[sec % 2] if sec % 5 == 4 else normal[(sec + i) % 8]
-            h = WindowHeader(site=site, machine=m, point="p1", seq=sec, t0_ns=t_base + sec * 1_000_000_000, fs=FS, n=N,
-                             channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1500.0,
-                             state=TransientState.steady)
-            frame = encode_window(h, data)
-            if sec % 5 == 4:
-                last_fault_sent[m] = time.time()
-            pubs[(site, m)].put(frame)
-            published += 1
-        lag_samples.append(published - stored_count(engine))
-        pause = tick + 1.0 - time.monotonic()
-        if pause > 0:
-            time.sleep(pause)
+        for k, members in enumerate(by_slot):
+            due = tick + k / slots
+            pause = due - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+            behind.append(max(0.0, time.monotonic() - due))
+            for i in members:
+                site, m = names[i]
+                data = fault[sec % 2] if sec % 5 == 4 else normal[(sec + i) % 8]
+                h = WindowHeader(site=site, machine=m, point="p1", seq=sec, t0_ns=t_base + sec * 1_000_000_000, fs=FS,
+                                 n=N, channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1500.0,
+                                 state=TransientState.steady)
+                frame = encode_window(h, data)
+                if sec % 5 == 4:
+                    last_fault_sent[m] = time.time()
+                pubs[(site, m)].put(frame)
+                published += 1
+        lag_samples.append(published - stored_high_water(engine))
+    pause = start + int(seconds) - time.monotonic()
+    if pause > 0:
+        time.sleep(pause)
     offered_s = time.monotonic() - start
-    deadline = time.monotonic() + 10.0
+    self1 = os.times()
+    cpu = {k: round((cpu_seconds(p.pid) - cpu0[k]) / offered_s, 3) for k, p in procs.items()}
+    cpu["postgres_step_db"] = round(sum(cpu_seconds(p) - pg0.get(p, 0.0) for p in backends) / offered_s, 3)
+    cpu["postgres_all"] = round(sum(cpu_seconds(p) - pg0.get(p, 0.0) for p in postgres_pids()) / offered_s, 3)
+    cpu["bench_load_and_subscriber"] = round((self1.user + self1.system - self0.user - self0.system) / offered_s, 3)
+    load = os.getloadavg()
+    deadline = time.monotonic() + drain_s
     while stored_count(engine) < published and time.monotonic() < deadline:
-        time.sleep(0.2)
+        time.sleep(0.5)
     stored = stored_count(engine)
     sub.undeclare()
     for p in pubs.values():
         p.undeclare()
     zs.close()
-    for p in procs:
+    for p in procs.values():
         p.terminate()
-    for p in procs:
+    for p in procs.values():
         try:
             p.wait(20)
         except subprocess.TimeoutExpired:
@@ -189,14 +271,21 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path) -> dict:
     lag_growth = float(np.mean(lag_samples[half:]) - np.mean(lag_samples[:half])) if len(lag_samples) > 1 else 0.0
     lat = np.array(latencies) * 1e3
     return {
-        "machines": machines, "channels": 2 * machines, "seconds": round(offered_s, 1),
+        "machines": machines, "channels": 2 * machines, "publication": "burst" if burst else "spread",
+        "seconds": round(offered_s, 1),
         "windows_published": published, "windows_stored": stored, "not_stored_after_drain": published - stored,
         "offered_windows_per_s": round(published / offered_s, 1),
         "lag_windows_first_half": float(np.mean(lag_samples[:half])), "lag_windows_second_half": float(np.mean(lag_samples[half:])),
+        "lag_windows_max": int(max(lag_samples)) if lag_samples else 0,
+        "lag_per_machine_p99": round(float(np.percentile(lag_samples, 99)) / machines, 3) if lag_samples else 0.0,
         "lag_growing": bool(lag_growth > machines),  # more than one window per machine behind, and rising
         "alarm_latency_ms_p50": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
         "alarm_latency_ms_p99": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
+        "alarm_latency_ms_max": round(float(lat.max()), 1) if lat.size else None,
         "alarms_seen": int(lat.size),
+        "generator_behind_ms_p99": round(float(np.percentile(behind, 99)) * 1e3, 1) if behind else 0.0,
+        "cpu_cores": cpu, "cpu_count": os.cpu_count(),
+        "load_average_1_5_15": [round(v, 2) for v in load],
     }
 
 
@@ -206,24 +295,36 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="length of each step [s]")
     ap.add_argument("--db", default=os.environ.get("POLEWATCH_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"),
                     help="PostgreSQL server URL (a fresh database is created on it per step)")
-    ap.add_argument("--stop-when-lagging", action="store_true", default=True)
+    ap.add_argument("--stop-when-lagging", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--path", choices=("fast", "legacy"), default="fast",
                     help="worker processing path: fast (batched) or legacy (per window, the reference)")
+    ap.add_argument("--burst", action="store_true",
+                    help="all machines publish at the start of each second (default: spread over the second)")
+    ap.add_argument("--drain", type=float, default=10.0, help="wait up to this long for the last windows [s]")
+    ap.add_argument("--batch-size", type=int, default=None, help="passed to `polewatch worker`")
+    ap.add_argument("--min-batch", type=int, default=None, help="passed to `polewatch worker`")
+    ap.add_argument("--batch-ms", type=float, default=None, help="passed to `polewatch worker`")
     args = ap.parse_args()
     global WORKER_PATH
     WORKER_PATH = args.path
+    for opt in ("batch_size", "min_batch", "batch_ms"):
+        if getattr(args, opt) is not None:
+            WORKER_ARGS.extend([f"--{opt.replace('_', '-')}", str(getattr(args, opt))])
     steps = []
     for m in (int(v) for v in args.machines.split(",")):
         with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
-            step = run_step(m, args.seconds, args.db, Path(tmp))
+            step = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain)
         print(json.dumps(step), file=sys.stderr)
         steps.append(step)
         if args.stop_when_lagging and (step["lag_growing"] or step["not_stored_after_drain"]):
             break
     ok = [s["machines"] for s in steps if not s["not_stored_after_drain"] and not s["lag_growing"]]
     bad = [s["machines"] for s in steps if s["not_stored_after_drain"] or s["lag_growing"]]
-    print(json.dumps({"path": args.path, "steps": steps, "sustained_machines": max(ok) if ok else 0,
-                      "lag_grows_at": min(bad) if bad else None, "target": "1000 machines x 2 channels, p99 < 250 ms"}))
+    print(json.dumps({"path": args.path, "publication": "burst" if args.burst else "spread", "worker_args": WORKER_ARGS,
+                      "steps": steps, "sustained_machines": max(ok) if ok else 0,
+                      "lag_grows_at": min(bad) if bad else None,
+                      "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
+                      "target": "1000 machines x 2 channels, 300 s, 0 lost, p99 < 250 ms"}))
 
 
 if __name__ == "__main__":
