@@ -183,3 +183,38 @@ def gram_many(y, tail, xt, w, start, C, want2):
                     if want2:
                         R2[c, p + a, p + b] = XX2[a, b, k] - XXh2[a, b, k] if h else XX2[a, b, k]
     return R, R2, finite, span, scale
+
+
+@njit(cache=True, nogil=True)
+def unwrapped_turn(a):
+    """``u[-1] - u[0]`` of ``u = np.unwrap(a[k])`` [rad] for each row of the finite angles
+    ``a (W, N)``, N >= 2, formed as numpy forms it: the wrapped differences ``dd`` corrected by
+    ``mod(dd + pi, 2 pi) - pi - dd`` where ``|dd| >= pi`` (``+pi`` where that lands on ``-pi`` with
+    dd > 0), the corrections summed in order (np.cumsum), ``u[-1] = a[-1] + sum``. fmod is exact and
+    the rest are the same IEEE operations in the same order: the same numbers as np.unwrap."""
+    W, N = a.shape
+    period = 2 * np.pi
+    hi = period / 2
+    lo = -hi
+    out = np.empty(W)
+    for k in range(W):
+        acc = 0.0
+        first = True
+        for j in range(N - 1):
+            dd = a[k, j + 1] - a[k, j]
+            c = 0.0
+            if not abs(dd) < hi:
+                m = np.fmod(dd - lo, period)   # numpy's float mod: fmod (exact), shifted into [0, period)
+                if m != 0.0:
+                    if m < 0.0:
+                        m += period
+                else:
+                    m = 0.0
+                dm = m + lo
+                if dm == lo and dd > 0:
+                    dm = hi
+                c = dm - dd
+            acc = c if first else acc + c
+            first = False
+        out[k] = (a[k, N - 1] + acc) - a[k, 0]
+    return out

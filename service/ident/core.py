@@ -415,6 +415,47 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     return _estimates(cols, 0, st, config, res.speed_rpm), st
 
 
+def _pole_model_construct(mode: int, harmonic: int, d: dict) -> Pole:
+    return Pole.model_construct(mode=mode, harmonic=harmonic, **d)
+
+
+def _pole_direct(mode: int, harmonic: int, d: dict) -> Pole:
+    """``Pole.model_construct(mode=mode, harmonic=harmonic, **d)`` for the eight other fields in
+    ``d``, without its generic per-field loop (~5x cheaper; the worker makes one per pole): the
+    same instance state, checked against model_construct at import (:func:`_pick_pole`)."""
+    m = _new(Pole)
+    _set(m, "__dict__", {"mode": mode, "f_hz": d["f_hz"], "zeta": d["zeta"], "re": d["re"], "im": d["im"],
+                         "f_sd": d["f_sd"], "zeta_sd": d["zeta_sd"], "harmonic": harmonic, "cov_z": d["cov_z"],
+                         "cov_fz": d["cov_fz"]})
+    _set(m, "__pydantic_fields_set__", set(_POLE_FIELDS))
+    _set(m, "__pydantic_extra__", None)
+    _set(m, "__pydantic_private__", None)
+    return m
+
+
+_new, _set = object.__new__, object.__setattr__
+_POLE_FIELDS = ("mode", "f_hz", "zeta", "re", "im", "f_sd", "zeta_sd", "harmonic", "cov_z", "cov_fz")
+
+
+def _pick_pole():  # noqa: ANN202
+    """_pole_direct when it builds what model_construct builds with this pydantic, else
+    model_construct itself."""
+    d = dict(f_hz=44.0, zeta=0.05, re=0.9, im=0.4, f_sd=0.1, zeta_sd=0.01, cov_z=[[1.0, 0.0], [0.0, 1.0]],
+             cov_fz=[[0.01, 0.0], [0.0, 1e-4]])
+    try:
+        a, b = _pole_direct(3, 1, dict(d)), _pole_model_construct(3, 1, dict(d))
+        same = (tuple(Pole.model_fields) == _POLE_FIELDS and list(a.__dict__.items()) == list(b.__dict__.items())
+                and a.model_fields_set == b.model_fields_set and a == b and a.model_dump() == b.model_dump()
+                and vars(a).keys() == vars(b).keys() and a.__pydantic_extra__ == b.__pydantic_extra__
+                and a.__pydantic_private__ == b.__pydantic_private__ and not Pole.__pydantic_post_init__)
+    except Exception:  # noqa: BLE001  (a pydantic whose internals differ: use the public constructor)
+        same = False
+    return _pole_direct if same else _pole_model_construct
+
+
+_pole = _pick_pole()
+
+
 class _Columns:
     """Per-channel results as Python lists (bulk ``tolist``: the per-channel loop of
     :func:`_estimates` then touches no numpy scalars), for the channels of one window or of many
@@ -473,7 +514,7 @@ def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, spe
         if cplx:
             for d, *_ in items:
                 del d["f_track"]
-        plist = [Pole.model_construct(mode=m, harmonic=h, **d) for d, m, h, _ in items]
+        plist = [_pole(m, h, d) for d, m, h, _ in items]
         out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
                                    stable=[it[3] for it in items] if stab_c is not None else None,
                                    sigma2=cols.sigma2[c], speed_rpm=speed, theta=cols.theta[c].copy()))

@@ -130,12 +130,18 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
         speed[with_angle] = sp
         rotating = [k for k, r in zip(with_angle, turning.tolist()) if r]
     if cfg.harmonics > 0 and rotating:
-        A = A[turning]
+        if len(rotating) < len(with_angle):
+            A = A[turning]
+        at = rotating if len(rotating) < W else slice(None)
+        # the columns of rls.exogenous, elementwise alike; k * angle overflows (then cos is nan,
+        # which core._regressors sets to 0) only for |angle| > 1e307
+        big = not np.abs(A).max() < 1e300
         col = int(cfg.intercept)
-        for h in range(1, cfg.harmonics + 1):   # the columns of rls.exogenous, elementwise alike
+        for h in range(1, cfg.harmonics + 1):
+            hA = h * A
             for fn in (np.cos, np.sin):
-                v = fn(h * A)
-                xt[:, col, rotating] = np.where(np.isfinite(v), v, 0.0).T
+                v = fn(hA)
+                xt[:, col, at] = np.where(np.isfinite(v), v, 0.0).T if big else v.T
                 col += 1
     for k in set(range(W)) - set(rotating if cfg.harmonics > 0 else ()):
         sts[k].angle_tail = None   # as core._regressors: no harmonic regressors this window
@@ -155,16 +161,10 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
 
 def _speed_rpm_many(A: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`core._speed_rpm` and :func:`core._rotating` of the finite angles ``A (W, N)`` [rad],
-    window by window: the same unwrapped phase difference, elementwise as ``np.unwrap`` computes it
-    (``ua[-1] - ua[0] = a[-1] + cumsum(correction)[-1] - a[0]``), without the unwrapped array."""
-    period = 2 * np.pi
-    lo, hi = -period / 2, period / 2
-    dd = np.diff(A, axis=1)
-    ddmod = np.mod(dd - lo, period) + lo
-    np.copyto(ddmod, hi, where=(ddmod == lo) & (dd > 0))
-    corr = ddmod - dd
-    np.copyto(corr, 0, where=abs(dd) < hi)
-    turn = (A[:, -1] + np.cumsum(corr, axis=1)[:, -1]) - A[:, 0]
+    window by window, the same numbers (the unwrapped turn as np.unwrap forms it, compiled)."""
+    from service.ident._kernels import unwrapped_turn
+
+    turn = unwrapped_turn(A)
     N = A.shape[1]
     return turn / ((N - 1) / fs) / (2 * np.pi) * 60.0, np.abs(turn) >= np.pi / 2
 

@@ -98,41 +98,52 @@ class ModeTracker:
                sigma: float = 3.0) -> tuple[list[int], list[int]]:
         """Mode id and harmonic k for each pole, in input order; updates the tracks."""
         n = len(poles)
-        for t in self.tracks:
+        tracks = self.tracks
+        for t in tracks:
             t.missed += 1
         if n == 0:
-            self.tracks = [t for t in self.tracks if t.missed <= self.max_missed]
+            self.tracks = [t for t in tracks if t.missed <= self.max_missed]
             return [], []
         # "f_track" (optional): the frequency to track on, e.g. signed by the whirl direction so
         # that a forward and a backward mode at the same |f| never swap ids
         nx = [(float(p.get("f_track", p["f_hz"])), float(p["zeta"])) for p in poles]
         nc = [_as_cov(p["cov_fz"]) for p in poles]
-        if self.tracks:
-            q = [((self.q_f * abs(t.x[0])) ** 2, self.q_zeta ** 2) for t in self.tracks]
-            pairs = assign([t.x for t in self.tracks], [t.c for t in self.tracks], nx, nc, self.gate, q)
+        if not tracks:
+            pairs = ()
+        elif n == 1 and len(tracks) == 1:   # the common case: one mode, one track (assign's shortcut)
+            t = tracks[0]
+            d2 = _d2(t.x, t.c, nx[0], nc[0], ((self.q_f * abs(t.x[0])) ** 2, self.q_zeta ** 2))
+            pairs = ((0, 0),) if d2 <= self.gate else ()
         else:
-            pairs = []
+            q = [((self.q_f * abs(t.x[0])) ** 2, self.q_zeta ** 2) for t in tracks]
+            pairs = assign([t.x for t in tracks], [t.c for t in tracks], nx, nc, self.gate, q)
+        matched = {pj: tracks[ti] for ti, pj in pairs}
         ids = [-1] * n
         harm = [0] * n
-        matched = {}
-        for ti, pj in pairs:
-            matched[pj] = self.tracks[ti]
-        for j in range(n):
-            k = harmonic_order(float(poles[j]["f_hz"]), float(poles[j].get("f_sd", math.nan)), f_rot, tol, sigma)
+        for j, p in enumerate(poles):
+            k = harmonic_order(float(p["f_hz"]), float(p.get("f_sd", math.nan)), f_rot, tol, sigma)
             t = matched.get(j)
             if t is None:
                 t = _Track(id=self.next_id, x=nx[j], c=nc[j], harmonic=k, missed=0)
                 self.next_id += 1
-                self.tracks.append(t)
+                tracks.append(t)
                 harm[j] = k
             else:
                 harm[j] = k if (k and t.harmonic == k) else 0
                 t.x, t.c, t.harmonic, t.missed = nx[j], nc[j], k, 0
             ids[j] = t.id
-        self.tracks = [t for t in self.tracks if t.missed <= self.max_missed]
+        if any(t.missed > self.max_missed for t in tracks):
+            self.tracks = [t for t in tracks if t.missed <= self.max_missed]
         return ids, harm
 
 
 def _as_cov(c) -> list:
-    c = c.tolist() if hasattr(c, "tolist") else c
-    return [[v if math.isfinite(v) else 0.0 for v in row] for row in c]
+    """A 2x2 covariance (nested lists, tuples or an array) as nested lists of floats, non-finite
+    entries 0."""
+    if isinstance(c, np.ndarray):
+        return np.where(np.isfinite(c), c, 0.0).tolist()
+    isfin = math.isfinite
+    if len(c) == 2 and len(c[0]) == 2 and len(c[1]) == 2:
+        (a, b), (d, e) = c
+        return [[a if isfin(a) else 0.0, b if isfin(b) else 0.0], [d if isfin(d) else 0.0, e if isfin(e) else 0.0]]
+    return [[v if isfin(v) else 0.0 for v in row] for row in c]
