@@ -3,7 +3,7 @@ per-window reference path (save_window + evaluate window by window), on SQLite a
 from __future__ import annotations
 
 import json
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 
 import numpy as np
 from sqlalchemy import delete, select, update
@@ -91,18 +91,23 @@ def dump(sf) -> dict:  # noqa: ANN001
             wid[w.id] = (pt[w.point_id], w.seq)
             windows.append((pt[w.point_id], w.seq, w.t0_ns, w.t1_ns, w.speed_rpm, w.state, tuple(w.quality), w.ok,
                             runs.get(w.run_id)))
+        # in id order: pole ids follow the windows as one-by-one saves hand them out
         poles = [(wid[p.window_id], p.channel, p.mode, p.ok, p.harmonic, round(p.f_hz, 9), round(p.zeta, 9),
-                  round(p.cov_fz_ff, 15)) for p in s.scalars(select(m.Pole))]
+                  round(p.cov_fz_ff, 15)) for p in s.scalars(select(m.Pole).order_by(m.Pole.id))]
+        hourly = sorted((pt[h.point_id], h.hour, h.channel, h.mode, h.ok, h.n, round(h.f_sum, 6), round(h.f_sq, 4),
+                         h.f_min, h.f_max, round(h.zeta_sum, 9), h.zeta_min, h.zeta_max, h.t_max_ns)
+                        for h in s.scalars(select(m.PoleHourly)))
         tracks = [(pt[t.point_id], t.channel, t.mode, t.n, t.first_t_ns, t.last_t_ns, round(t.f_sum, 6))
                   for t in s.scalars(select(m.ModeTrack))]
         run_rows = [(r.run_key, r.state, r.t_start_ns, r.t_end_ns, r.rpm_min, r.rpm_max) for r in s.scalars(select(m.Run))]
         alarms = {a.id: (a.rule_id, pt[a.point_id], a.channel) for a in s.scalars(select(m.Alarm))}
-        alarm_rows = [(alarms[a.id], a.state, a.level, json.dumps(a.condition, sort_keys=True), a.value)
+        alarm_rows = [(alarms[a.id], a.state, a.level, json.dumps(a.condition, sort_keys=True), a.value,
+                       a.class_name, a.acked_by, a.acked_at is not None, a.shelved_until, a.active_since is not None)
                       for a in s.scalars(select(m.Alarm))]
-        events = [(alarms[e.alarm_id], e.event, e.from_state, e.to_state, e.level, e.value, e.message)
+        events = [(alarms[e.alarm_id], e.event, e.from_state, e.to_state, e.level, e.value, e.message, e.user)
                   for e in s.scalars(select(m.AlarmEvent).order_by(m.AlarmEvent.id))]
-    return dict(windows=sorted(windows), poles=sorted(poles), tracks=sorted(tracks), runs=sorted(run_rows),
-                alarms=sorted(alarm_rows), events=events)
+    return dict(windows=sorted(windows), poles=poles, hourly=hourly, tracks=sorted(tracks), runs=sorted(run_rows),
+                alarms=sorted(alarm_rows, key=repr), events=events)
 
 
 def _events(bus: Bus) -> list[tuple]:
@@ -129,6 +134,45 @@ def test_batched_path_stores_and_publishes_what_the_reference_path_does(db_pair)
     assert _events(fast_bus) == _events(ref_bus)
     assert sorted(str(v) for _, v in fast_bus.of("/ack")) == sorted(str(v) for _, v in ref_bus.of("/ack"))
     assert [v for _, v in fast_bus.of("/poles")] == [v for _, v in ref_bus.of("/poles")]
+
+
+def test_operator_actions_between_batches_come_out_as_on_the_reference_path(db_pair):
+    """Acknowledged, shelved (timed, so data arrival expires it) and removed-from-service alarm rows
+    go through the batched path's one-statement lock / update / event insert as through evaluate."""
+    from service.alarms import acknowledge, set_in_service, shelve
+
+    for sf in db_pair:
+        with sf() as s:
+            create_rule(s, AlarmRuleIn(name="floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
+            s.commit()
+    normal, fault = ar2(0.05, 1), ar2(0.004, 2)
+    ref = Worker(Bus(), db_pair[0], ident=IDENT, fast=False)
+    fast = Worker(Bus(), db_pair[1], ident=IDENT, fast=True)
+    t0 = datetime.now(timezone.utc) - timedelta(minutes=2)  # operator time; the workers use the wall clock
+
+    def both(batch) -> None:  # noqa: ANN001
+        assert fast.process_batch(batch) == ref.process_batch(batch)
+
+    def act(fn, machine: str, **kw) -> None:  # noqa: ANN001
+        for sf in db_pair:
+            with sf() as s:
+                aid = s.scalar(select(m.Alarm.id).join(m.Machine, m.Machine.id == m.Alarm.machine_id)
+                               .where(m.Machine.name == machine, m.Alarm.channel == "x"))
+                fn(s, aid, **kw)
+                s.commit()
+
+    both([frame(f"m{i}", 0, fault) for i in range(3)])            # all three activate
+    act(acknowledge, "m0", user="op", now=t0)
+    act(shelve, "m1", user="op", now=t0, until=t0 + timedelta(days=3650))  # still shelved at the next windows
+    act(shelve, "m2", user="op", now=t0, until=t0 + timedelta(minutes=1))  # expired when the next window comes
+    both([frame(f"m{i}", 1, normal) for i in range(3)] + [frame(f"m{i}", 2, fault) for i in range(3)])
+    act(set_in_service, "m0", in_service=False, user="op", now=t0)
+    both([frame(f"m{i}", 3, normal) for i in range(3)])
+    a, b = dump(db_pair[0]), dump(db_pair[1])
+    assert {r[1] for r in a["alarms"]} >= {"shelved", "out_of_service"} and any(r[8] for r in a["alarms"])
+    assert {e[1] for e in a["events"] if e[7] == "op"} >= {"ack", "shelve", "remove"}
+    assert "shelve_expired" in {e[1] for e in a["events"]}
+    assert b == a
 
 
 def test_bulk_ingest_writes_exactly_what_save_window_writes(db_pair):
