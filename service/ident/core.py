@@ -411,7 +411,7 @@ def identify_window(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None
     res, st = identify_arrays(y, fs, angle=angle, config=config, state=state,
                               transient_start=transient_start, contiguous=contiguous, restart=restart)
     cols = _Columns(res.ok, res.reason, res.order, res.report, res.z, res.cov_z, res.f_hz, res.zeta,
-                    res.cov_fz, res.sigma2, res.theta, res.stable)
+                    res.cov_fz, res.sigma2, res.theta, res.stable, st.complex_)
     return _estimates(cols, 0, st, config, res.speed_rpm), st
 
 
@@ -457,24 +457,43 @@ _pole = _pick_pole()
 
 
 class _Columns:
-    """Per-channel results as Python lists (bulk ``tolist``: the per-channel loop of
-    :func:`_estimates` then touches no numpy scalars), for the channels of one window or of many
-    windows stacked."""
+    """The per-channel results that become Python objects, as flat Python lists (bulk ``tolist``
+    of only the roots that are reported: the per-channel loop of :func:`_estimates` then touches
+    no numpy scalars), for the channels of one window or of many windows stacked. Reported roots
+    of channel c are ``start[c] .. start[c+1] - 1`` (ascending root index), its real roots
+    ``rstart[c] .. rstart[c+1] - 1``."""
 
-    __slots__ = ("ok", "reason", "order", "report", "zr", "zi", "cz", "f", "zeta", "cf", "f_sd", "zeta_sd",
-                 "finite", "sigma2", "theta", "stable")
+    __slots__ = ("ok", "reason", "order", "sigma2", "theta", "start", "f", "zeta", "re", "im", "f_sd", "zeta_sd",
+                 "cz", "cf", "stable", "rstart", "real")
 
-    def __init__(self, ok, reason, order, report, z, cov_z, f, zeta, cov_fz, sigma2, theta, stable):  # noqa: ANN001
-        self.ok, self.reason, self.order, self.report = ok.tolist(), reason, order.tolist(), report.tolist()
-        self.zr, self.zi, self.cz, self.f, self.zeta = z.real.tolist(), z.imag.tolist(), cov_z.tolist(), f.tolist(), zeta.tolist()
-        self.cf, self.sigma2, self.theta = cov_fz.tolist(), sigma2.tolist(), theta
-        self.stable = stable.tolist() if stable is not None else None
+    def __init__(self, ok, reason, order, report, z, cov_z, f, zeta, cov_fz, sigma2, theta, stable,  # noqa: ANN001
+                 is_complex=False):  # noqa: ANN001
+        G = ok.shape[0]
+        self.ok, self.reason, self.order, self.sigma2, self.theta = ok.tolist(), reason, order.tolist(), sigma2.tolist(), theta
         # a repeated root has no first-order covariance: such roots are not reported
-        self.finite = (np.isfinite(cov_fz).all(axis=(-2, -1)) & np.isfinite(cov_z).all(axis=(-2, -1))).tolist()
+        fin = np.isfinite(cov_fz).all(axis=(-2, -1)) & np.isfinite(cov_z).all(axis=(-2, -1))
+        ci, ji = np.nonzero(report & fin & ok[:, None])
+        self.start = np.r_[0, np.cumsum(np.bincount(ci, minlength=G))].tolist()
+        zc = z[ci, ji]
+        self.f, self.zeta, self.re, self.im = f[ci, ji].tolist(), zeta[ci, ji].tolist(), zc.real.tolist(), zc.imag.tolist()
+        cf = cov_fz[ci, ji]
+        vf, vz = cf[:, 0, 0], cf[:, 1, 1]
         with np.errstate(invalid="ignore"):
-            vf, vz = cov_fz[..., 0, 0], cov_fz[..., 1, 1]
             self.f_sd = np.where(vf >= 0, np.sqrt(vf), np.nan).tolist()
             self.zeta_sd = np.where(vz >= 0, np.sqrt(vz), np.nan).tolist()
+        self.cz, self.cf = cov_z[ci, ji].tolist(), cf.tolist()
+        self.stable = stable[ci, ji].tolist() if stable is not None else None
+        # real roots are not modes, kept aside (real channels only)
+        if is_complex:
+            self.rstart, self.real = [0] * (G + 1), []
+        else:
+            rc, rj = np.nonzero(~report & (z.imag == 0.0) & ok[:, None])
+            self.rstart = np.r_[0, np.cumsum(np.bincount(rc, minlength=G))].tolist()
+            self.real = [complex(v, 0.0) for v in z.real[rc, rj].tolist()]
+
+
+def _fhz(item) -> float:  # noqa: ANN001
+    return item[0]["f_hz"]
 
 
 def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, speed: float) -> list[ChannelEstimate]:
@@ -483,6 +502,7 @@ def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, spe
     the channels' trackers (updated), real roots kept aside."""
     f_rot = speed / 60.0 if math.isfinite(speed) else math.nan
     cplx = st.complex_
+    stable = cols.stable
     out: list[ChannelEstimate] = []
     for k in range(st.channels):
         c = c0 + k
@@ -490,32 +510,25 @@ def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, spe
         if not cols.ok[c]:
             out.append(ChannelEstimate(ok=False, reason=cols.reason[c], order=q, poles=[], speed_rpm=speed))
             continue
-        rep_c, zr_c, zi_c, fin_c = cols.report[c], cols.zr[c], cols.zi[c], cols.finite[c]
-        stab_c = cols.stable[c] if cols.stable is not None else None
-        cand, stab, real = [], [], []
-        for j in range(q):
-            if not rep_c[j]:
-                if not cplx and zi_c[j] == 0.0:
-                    real.append(complex(zr_c[j], 0.0))
-                continue
-            if not fin_c[j]:
-                continue
-            d = dict(f_hz=cols.f[c][j], zeta=cols.zeta[c][j], re=zr_c[j], im=zi_c[j], f_sd=cols.f_sd[c][j],
-                     zeta_sd=cols.zeta_sd[c][j], cov_z=cols.cz[c][j], cov_fz=cols.cf[c][j])
-            if cplx:
-                d["f_track"] = math.copysign(d["f_hz"], zi_c[j])
-            cand.append(d)
-            stab.append(bool(stab_c[j]) if stab_c is not None else None)
+        a, b = cols.start[c], cols.start[c + 1]
+        cand = [dict(f_hz=cols.f[i], zeta=cols.zeta[i], re=cols.re[i], im=cols.im[i], f_sd=cols.f_sd[i],
+                     zeta_sd=cols.zeta_sd[i], cov_z=cols.cz[i], cov_fz=cols.cf[i]) for i in range(a, b)]
+        if cplx:
+            for d in cand:
+                d["f_track"] = math.copysign(d["f_hz"], d["im"])
+        stab = [bool(v) for v in stable[a:b]] if stable is not None else [None] * (b - a)
         if config.track:
             modes, harmonic = st.trackers[k].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
-            modes, harmonic = list(range(len(cand))), [0] * len(cand)
-        items = sorted(zip(cand, modes, harmonic, stab), key=lambda it: it[0]["f_hz"])
+            modes, harmonic = list(range(b - a)), [0] * (b - a)
+        items = list(zip(cand, modes, harmonic, stab))
+        if len(items) > 1:
+            items.sort(key=_fhz)
         if cplx:
             for d, *_ in items:
                 del d["f_track"]
-        plist = [_pole(m, h, d) for d, m, h, _ in items]
-        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=plist, real_poles=real,
-                                   stable=[it[3] for it in items] if stab_c is not None else None,
+        out.append(ChannelEstimate(ok=True, reason=None, order=q, poles=[_pole(m, h, d) for d, m, h, _ in items],
+                                   real_poles=cols.real[cols.rstart[c]:cols.rstart[c + 1]],
+                                   stable=[it[3] for it in items] if stable is not None else None,
                                    sigma2=cols.sigma2[c], speed_rpm=speed, theta=cols.theta[c].copy()))
     return out
