@@ -31,7 +31,8 @@ from service.alarms.engine import _message, advance_alarm
 from service.alarms.lifecycle import LEVELS
 from service.alarms.rules import Observation, applies_to
 from service.store import models as m
-from service.store.pgbulk import cursor_of
+from service.store import pgarrays
+from service.store.pgbulk import arrays, cursor_of
 from service.store.repository import _insert
 
 __all__ = ["RuleSnapshot", "RuleCache", "evaluate_batch"]
@@ -122,7 +123,8 @@ def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: da
         if pg:  # exactly the keys, one statement of constant text (prepared once per connection)
             ks = sorted(ks)
             with cursor_of(session) as cur:
-                cur.execute(_PG_LOCK, [[k[0] for k in ks], [k[2] for k in ks], [k[3] for k in ks]])
+                cur.execute(_PG_LOCK, [pgarrays.I4([k[0] for k in ks]), pgarrays.I4([k[2] for k in ks]),
+                                       pgarrays.Text([k[3] for k in ks])])
                 names = [d.name for d in cur.description]
                 rows = [_Row(_utc(dict(zip(names, r)))) for r in cur.fetchall()]
         else:
@@ -149,14 +151,13 @@ _PG_LOCK = (f"SELECT {', '.join('a.' + c for c in _ALARM_COLS)} FROM alarms AS a
             "JOIN unnest(%b::int4[], %b::int4[], %b::text[]) AS k(rule_id, point_id, channel) "
             "ON a.rule_id = k.rule_id AND a.point_id = k.point_id AND a.channel = k.channel "
             "ORDER BY a.id FOR UPDATE OF a")
+_UPDATE_COLS = (("id", "int4"), ("state", "text"), ("level", "text"), ("condition", "text"), ("value", "float8"),
+                ("class_name", "text"), ("shelved_until", "timestamptz"), ("active_since", "timestamptz"),
+                ("acked_by", "text"), ("acked_at", "timestamptz"), ("updated_at", "timestamptz"))
 _PG_UPDATE = (
-    "UPDATE alarms AS a SET state = v.state, level = v.level, condition = v.condition::json, value = v.value, "
-    "class_name = v.class_name, shelved_until = v.shelved_until, active_since = v.active_since, "
-    "acked_by = v.acked_by, acked_at = v.acked_at, updated_at = v.updated_at "
-    "FROM unnest(%b::int4[], %b::text[], %b::text[], %b::text[], %b::float8[], %b::text[], %b::timestamptz[], "
-    "%b::timestamptz[], %b::text[], %b::timestamptz[], %b::timestamptz[]) "
-    "AS v(id, state, level, condition, value, class_name, shelved_until, active_since, acked_by, acked_at, "
-    "updated_at) WHERE a.id = v.id")
+    f"UPDATE alarms AS a SET {', '.join(f'{c} = v.{c}' + ('::json' if c == 'condition' else '') for c in _STATE_COLS)} "
+    f"FROM unnest({', '.join(f'%b::{t}[]' for _, t in _UPDATE_COLS)}) AS v({', '.join(c for c, _ in _UPDATE_COLS)}) "
+    "WHERE a.id = v.id")
 _EVENT_COLS = ("alarm_id", "rule_id", "machine_id", "t", "event", "from_state", "to_state", "level", "value",
                "class_name", "user", "comment", "message")
 _EVENT_TYPES = ("int4", "int4", "int4", "timestamptz", "text", "text", "text", "text", "float8", "text", "text",
@@ -180,9 +181,8 @@ def _write_back(session: Session, rows: list[_Row]) -> None:
     """One UPDATE of every evaluated alarm row (in id order)."""
     if session.get_bind().dialect.name == "postgresql":
         with cursor_of(session) as cur:
-            cur.execute(_PG_UPDATE, [[r.id for r in rows]] + [
-                [json.dumps(r.condition) for r in rows] if c == "condition" else [getattr(r, c) for r in rows]
-                for c in _STATE_COLS])
+            cur.execute(_PG_UPDATE, arrays([dict(r.__dict__, condition=json.dumps(r.condition)) for r in rows],
+                                           _UPDATE_COLS))
         return
     session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS}) for r in rows])
 
@@ -191,7 +191,7 @@ def _insert_events(session: Session, values: list[dict]) -> list[int]:
     """Insert audit rows; their ids in ``values`` order (= evaluation order)."""
     if session.get_bind().dialect.name == "postgresql":
         with cursor_of(session) as cur:
-            cur.execute(_PG_EVENTS, [[v[c] for v in values] for c in _EVENT_COLS])
+            cur.execute(_PG_EVENTS, arrays(values, tuple(zip(_EVENT_COLS, _EVENT_TYPES))))
             # inserted in ``ord`` order, and both the commit-order trigger (migration 0003) and
             # the sequence hand out increasing ids in insertion order: ascending ids = values order
             return sorted(r[0] for r in cur.fetchall())

@@ -1,5 +1,5 @@
 """PostgreSQL bulk statements for the worker's ingest: one statement per table and batch, whatever
-the batch size, with the rows passed as arrays and expanded by ``unnest``.
+the batch size, with the rows passed as binary arrays (:mod:`service.store.pgarrays`) and expanded by ``unnest``.
 
 Why: SQLAlchemy's executemany ("insertmanyvalues") renders a new multi-row VALUES text for every
 batch size; psycopg parses each such text anew and the server plans it anew. With arrays the text
@@ -18,16 +18,25 @@ import json
 
 from sqlalchemy.orm import Session
 
-__all__ = ["PgWriter", "cursor_of", "PG_WRITER"]
+from service.store import pgarrays
+
+__all__ = ["PgWriter", "arrays", "cursor_of", "PG_WRITER"]
 
 
 def cursor_of(session: Session):  # noqa: ANN201
     """A psycopg cursor on the session's connection (its current transaction)."""
-    return session.connection().connection.driver_connection.cursor()
+    conn = session.connection().connection.driver_connection
+    pgarrays.register(conn)
+    return conn.cursor()
 
 
-def _arrays(rows: list[dict], cols: tuple[str, ...]) -> list[list]:
-    return [[r[c] for r in rows] for c in cols]
+ARRAY = {"int4": pgarrays.I4, "int8": pgarrays.I8, "float8": pgarrays.F8, "text": pgarrays.Text,
+         "bool": pgarrays.Bool, "timestamptz": pgarrays.Ts}
+
+
+def arrays(rows: list[dict], cols: tuple[tuple[str, str], ...]) -> list:
+    """One typed array parameter per (column, type) of ``cols``, from the dicts ``rows``."""
+    return [ARRAY[t]([r[c] for r in rows]) for c, t in cols]
 
 
 def _unnest(cols: tuple[tuple[str, str], ...]) -> str:
@@ -91,20 +100,20 @@ class PgWriter:
     def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
         rows = [dict(v, quality=json.dumps(v["quality"])) for v in values]
         with cursor_of(session) as cur:
-            cur.execute(_INSERT_WINDOWS, _arrays(rows, tuple(c for c, _ in _WINDOW_COLS)))
+            cur.execute(_INSERT_WINDOWS, arrays(rows, _WINDOW_COLS))
             return {(pid, seq): wid for wid, pid, seq in cur.fetchall()}
 
     def insert_poles(self, session: Session, rows: list[dict]) -> None:
         with cursor_of(session) as cur:
-            cur.execute(_INSERT_POLES, _arrays(rows, _POLE_NAMES))
+            cur.execute(_INSERT_POLES, arrays(rows, _POLE_COLS))
 
     def upsert_tracks(self, session: Session, values: list[dict]) -> None:
         with cursor_of(session) as cur:
-            cur.execute(_UPSERT_TRACKS, _arrays(values, _TRACK_NAMES))
+            cur.execute(_UPSERT_TRACKS, arrays(values, _TRACK_COLS))
 
     def upsert_hourly(self, session: Session, values: list[dict]) -> None:
         with cursor_of(session) as cur:
-            cur.execute(_UPSERT_HOURLY, _arrays(values, _HOURLY_NAMES))
+            cur.execute(_UPSERT_HOURLY, arrays(values, _HOURLY_COLS))
 
 
 PG_WRITER = PgWriter()
