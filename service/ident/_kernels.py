@@ -58,16 +58,18 @@ def gram_many(y, tail, xt, w, start, C, want2):
         for a in range(E):
             for b in range(E):
                 for k in range(W):
-                    t = wj * xt[j, a, k] * xt[j, b, k]
-                    XX[a, b, k] += t
-                    if j < p:
-                        XXh[a, b, k] += t
+                    XX[a, b, k] += wj * xt[j, a, k] * xt[j, b, k]
                 if want2:
                     for k in range(W):
-                        t = w2 * xt[j, a, k] * xt[j, b, k]
-                        XX2[a, b, k] += t
-                        if j < p:
-                            XXh2[a, b, k] += t
+                        XX2[a, b, k] += w2 * xt[j, a, k] * xt[j, b, k]
+        if j < p:   # the same terms again, over the rows a channel without lag history skips
+            for a in range(E):
+                for b in range(E):
+                    for k in range(W):
+                        XXh[a, b, k] += wj * xt[j, a, k] * xt[j, b, k]
+                    if want2:
+                        for k in range(W):
+                            XXh2[a, b, k] += w2 * xt[j, a, k] * xt[j, b, k]
     pos = np.empty(ny, dtype=np.int64)
     for a in range(p):
         pos[a] = a

@@ -92,7 +92,7 @@ class IdentState:
     angle_tail: np.ndarray | None = None   # last harmonic_lags angles (lagged harmonic regressors)
 
     def matches(self, config: IdentConfig, fs: float, channels: int, is_complex: bool) -> bool:
-        return (self.config == config and self.fs == fs and self.channels == channels
+        return ((self.config is config or self.config == config) and self.fs == fs and self.channels == channels
                 and self.complex_ == is_complex)
 
 
@@ -503,6 +503,8 @@ def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, spe
     f_rot = speed / 60.0 if math.isfinite(speed) else math.nan
     cplx = st.complex_
     stable = cols.stable
+    f, zeta, re, im, f_sd, zeta_sd, cz, cf = cols.f, cols.zeta, cols.re, cols.im, cols.f_sd, cols.zeta_sd, cols.cz, cols.cf
+    track = config.track
     out: list[ChannelEstimate] = []
     for k in range(st.channels):
         c = c0 + k
@@ -511,13 +513,13 @@ def _estimates(cols: _Columns, c0: int, st: IdentState, config: IdentConfig, spe
             out.append(ChannelEstimate(ok=False, reason=cols.reason[c], order=q, poles=[], speed_rpm=speed))
             continue
         a, b = cols.start[c], cols.start[c + 1]
-        cand = [dict(f_hz=cols.f[i], zeta=cols.zeta[i], re=cols.re[i], im=cols.im[i], f_sd=cols.f_sd[i],
-                     zeta_sd=cols.zeta_sd[i], cov_z=cols.cz[i], cov_fz=cols.cf[i]) for i in range(a, b)]
+        cand = [{"f_hz": f[i], "zeta": zeta[i], "re": re[i], "im": im[i], "f_sd": f_sd[i], "zeta_sd": zeta_sd[i],
+                 "cov_z": cz[i], "cov_fz": cf[i]} for i in range(a, b)]
         if cplx:
             for d in cand:
                 d["f_track"] = math.copysign(d["f_hz"], d["im"])
         stab = [bool(v) for v in stable[a:b]] if stable is not None else [None] * (b - a)
-        if config.track:
+        if track:
             modes, harmonic = st.trackers[k].assign(cand, f_rot, config.harmonic_tol, config.sigma)
         else:
             modes, harmonic = list(range(b - a)), [0] * (b - a)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -89,6 +90,7 @@ class ModeTracker:
     gate: float = GATE_D2
     tracks: list = field(default_factory=list)
     next_id: int = 0
+    _shortcut: ClassVar[bool] = True   # _assign_one for one pole and at most one track (tests switch it off)
 
     def reset(self) -> None:
         self.tracks = []
@@ -99,6 +101,8 @@ class ModeTracker:
         """Mode id and harmonic k for each pole, in input order; updates the tracks."""
         n = len(poles)
         tracks = self.tracks
+        if n == 1 and len(tracks) <= 1 and self._shortcut:
+            return self._assign_one(poles[0], f_rot, tol, sigma)
         for t in tracks:
             t.missed += 1
         if n == 0:
@@ -135,6 +139,25 @@ class ModeTracker:
         if any(t.missed > self.max_missed for t in tracks):
             self.tracks = [t for t in tracks if t.missed <= self.max_missed]
         return ids, harm
+
+
+    def _assign_one(self, p: dict, f_rot: float, tol: float, sigma: float) -> tuple[list[int], list[int]]:
+        """:meth:`assign` of one pole with at most one live track (a channel's usual window),
+        step for step the same decisions without the general bookkeeping."""
+        x = (float(p.get("f_track", p["f_hz"])), float(p["zeta"]))
+        c = _as_cov(p["cov_fz"])
+        k = harmonic_order(float(p["f_hz"]), float(p.get("f_sd", math.nan)), f_rot, tol, sigma)
+        if self.tracks:
+            t = self.tracks[0]
+            t.missed += 1
+            if _d2(t.x, t.c, x, c, ((self.q_f * abs(t.x[0])) ** 2, self.q_zeta ** 2)) <= self.gate:
+                h = k if (k and t.harmonic == k) else 0
+                t.x, t.c, t.harmonic, t.missed = x, c, k, 0
+                return [t.id], [h]
+        t = _Track(id=self.next_id, x=x, c=c, harmonic=k, missed=0)
+        self.next_id += 1
+        self.tracks = [u for u in self.tracks if u.missed <= self.max_missed] + [t]
+        return [t.id], [k]
 
 
 def _as_cov(c) -> list:

@@ -250,3 +250,29 @@ def test_as_cov_accepts_arrays_and_lists():
     assert _as_cov(c) == [[1.0, 0.0], [0.0, 2.0]]
     assert _as_cov(c.tolist()) == [[1.0, 0.0], [0.0, 2.0]]
     assert _as_cov(((1.0, 2.0), (3.0, 4.0))) == [[1.0, 2.0], [3.0, 4.0]]
+
+
+def test_tracker_shortcut_takes_the_general_paths_decisions():
+    """ModeTracker.assign's one-pole shortcut against its general path on a random walk of poles
+    that sometimes jump out of the gate, vanish, and return."""
+    from service.ident.tracking import ModeTracker
+
+    class General(ModeTracker):
+        _shortcut = False
+
+    rng = np.random.default_rng(7)
+    a, b = ModeTracker(), General()
+    f, z = 44.0, 0.03
+    for step in range(400):
+        r = rng.random()
+        if r < 0.1:
+            f = rng.uniform(10, 100)       # a jump: outside the gate, a new track
+        f += rng.normal(0, 0.05)
+        n = 0 if r > 0.9 else 1
+        sd = rng.uniform(0.01, 0.5)
+        poles = [dict(f_hz=f, zeta=z, f_sd=sd, cov_fz=[[sd * sd, 1e-6], [1e-6, 1e-5]])] * n
+        f_rot = f / 2 if step % 3 else math.nan
+        assert a.assign([dict(p) for p in poles], f_rot) == b.assign([dict(p) for p in poles], f_rot)
+        assert [(t.id, t.x, t.c, t.harmonic, t.missed) for t in a.tracks] == \
+               [(t.id, t.x, t.c, t.harmonic, t.missed) for t in b.tracks]
+    assert a.next_id > 10
