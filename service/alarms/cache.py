@@ -1,7 +1,9 @@
 """Batched alarm evaluation for the worker: the rules of every machine cached across batches, the
-alarm rows of a whole batch of windows locked and created in two statements, written back in one
-executemany UPDATE, the audit rows inserted in one multi-row INSERT ... RETURNING id (Core rows,
-no ORM objects).
+alarm rows of a whole batch of windows locked (in id order) and created in two statements,
+written back in one UPDATE, the audit rows inserted in one INSERT ... RETURNING id (plain rows, no
+ORM objects). On PostgreSQL each of these is one statement of constant text with binary array
+parameters (prepared once per connection), and the write-back and the audit insert are a single
+statement: a batch costs three round trips here (rules, lock, write) whatever its size.
 
 Same results as calling :func:`service.alarms.evaluate` window after window in one transaction
 (the tests hold the two equal): the same pure logic (:func:`service.alarms.rules.step`,
@@ -9,7 +11,7 @@ Same results as calling :func:`service.alarms.evaluate` window after window in o
 loading and storing is grouped.
 
 Rule cache invalidation is exact, not timed: each batch reads ``(id, machine_id, name, kind,
-enabled, spec)`` of ``alarm_rules`` in one Core query (a handful of rows) and re-parses the specs
+enabled, spec)`` of ``alarm_rules`` in one query (a handful of rows) and re-parses the specs
 only when that listing changed, so a rule created, edited, disabled or deleted by the API after the
 worker started is seen by the next batch.
 """
@@ -53,6 +55,10 @@ class RuleSnapshot:
     error: str | None = None
 
 
+_RULE_COLS = ("id", "machine_id", "name", "kind", "enabled", "spec")
+_PG_RULES = f"SELECT {', '.join(_RULE_COLS)} FROM alarm_rules ORDER BY id"
+
+
 class RuleCache:
     """Enabled rules per machine, refreshed when the ``alarm_rules`` listing changes."""
 
@@ -64,9 +70,13 @@ class RuleCache:
 
     def refresh(self, session: Session) -> None:
         """One query; re-parse only if a rule was added, changed or removed since the last call."""
-        t = m.AlarmRule.__table__
-        rows = session.execute(select(t.c.id, t.c.machine_id, t.c.name, t.c.kind, t.c.enabled, t.c.spec)
-                               .order_by(t.c.id)).all()
+        if session.get_bind().dialect.name == "postgresql":  # the same query, prepared once per connection
+            with cursor_of(session) as cur:
+                cur.execute(_PG_RULES)
+                rows = [_Row(dict(zip(_RULE_COLS, r))) for r in cur.fetchall()]
+        else:
+            t = m.AlarmRule.__table__
+            rows = session.execute(select(*(t.c[c] for c in _RULE_COLS)).order_by(t.c.id)).all()
         listing = tuple((r.id, r.machine_id, r.name, r.kind, r.enabled, json.dumps(r.spec, sort_keys=True))
                         for r in rows)
         if listing == self._listing:
@@ -169,6 +179,9 @@ _PG_EVENTS = (
     f"AS v({', '.join(f'{chr(34)}{c}{chr(34)}' for c in _EVENT_COLS)}, ord) ORDER BY v.ord RETURNING id")
 
 
+_PG_UPDATE_EVENTS = f"WITH u AS ({_PG_UPDATE}) {_PG_EVENTS}"
+
+
 def _utc(row: dict) -> dict:
     """psycopg hands timestamptz back in the session's time zone; the models give UTC."""
     for c in _TIMES:
@@ -177,25 +190,25 @@ def _utc(row: dict) -> dict:
     return row
 
 
-def _write_back(session: Session, rows: list[_Row]) -> None:
-    """One UPDATE of every evaluated alarm row (in id order)."""
+def _write_back(session: Session, rows: list[_Row], events: list[dict]) -> list[int]:
+    """Write the evaluated alarm ``rows`` (in id order) back and insert the audit rows ``events``;
+    the events' ids in ``events`` order (= evaluation order)."""
     if session.get_bind().dialect.name == "postgresql":
+        if not rows:
+            return []
+        update = arrays([dict(r.__dict__, condition=json.dumps(r.condition)) for r in rows], _UPDATE_COLS)
         with cursor_of(session) as cur:
-            cur.execute(_PG_UPDATE, arrays([dict(r.__dict__, condition=json.dumps(r.condition)) for r in rows],
-                                           _UPDATE_COLS))
-        return
-    session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS}) for r in rows])
-
-
-def _insert_events(session: Session, values: list[dict]) -> list[int]:
-    """Insert audit rows; their ids in ``values`` order (= evaluation order)."""
-    if session.get_bind().dialect.name == "postgresql":
-        with cursor_of(session) as cur:
-            cur.execute(_PG_EVENTS, arrays(values, tuple(zip(_EVENT_COLS, _EVENT_TYPES))))
+            if not events:
+                cur.execute(_PG_UPDATE, update)
+                return []
+            # both in one statement (one round trip): the UPDATE as a data-modifying CTE
+            cur.execute(_PG_UPDATE_EVENTS, update + arrays(events, tuple(zip(_EVENT_COLS, _EVENT_TYPES))))
             # inserted in ``ord`` order, and both the commit-order trigger (migration 0003) and
-            # the sequence hand out increasing ids in insertion order: ascending ids = values order
+            # the sequence hand out increasing ids in insertion order: ascending ids = events order
             return sorted(r[0] for r in cur.fetchall())
-    return session.execute(_INSERT_EVENTS, values).scalars().all()
+    if rows:
+        session.execute(_UPDATE, [dict(b_id=r.id, **{f"b_{c}": getattr(r, c) for c in _STATE_COLS}) for r in rows])
+    return session.execute(_INSERT_EVENTS, events).scalars().all() if events else []
 
 
 def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame], int, int]], *, now: datetime,
@@ -245,12 +258,12 @@ def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame]
                 except (LookupError, ValueError) as exc:
                     _log.warning("alarm rule %s (%s) skipped for %s/%s/%s: %s", rule.id, rule.name, frame.machine,
                                  frame.point, frame.channel, exc)
-    if touched:  # one UPDATE of every evaluated alarm row (apply_status stamps updated_at)
-        _write_back(session, sorted(touched.values(), key=lambda r: r.id))
+    # one UPDATE of every evaluated alarm row (apply_status stamps updated_at), then one INSERT
+    # of all audit rows (after every alarm row lock: the first event takes the event-id counter
+    # until commit); their ids in evaluation order
+    ids = _write_back(session, sorted(touched.values(), key=lambda r: r.id), [ev for _, ev, _ in pending])
     out: list[list[AlarmEventOut]] = [[] for _ in windows]
     if pending:
-        # one INSERT for all audit rows; ids come back in parameter order, i.e. evaluation order
-        ids = _insert_events(session, [ev for _, ev, _ in pending])
         for (wi, ev, (rule_name, kind, site, machine, point, channel)), eid in zip(pending, ids):
             out[wi].append(st._event_out(_Row(dict(ev, id=eid)), rule_name, kind, site, machine, point, channel))
     return out

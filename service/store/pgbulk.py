@@ -7,7 +7,8 @@ is constant, so psycopg prepares it once per connection (server-side prepared st
 per-batch cost is the row data only. The statements run on the session's own connection, inside
 its transaction.
 
-:class:`PgWriter` is a drop-in for :class:`service.store.repository.CoreWriter`:
+:class:`PgWriter` is a drop-in for :class:`service.store.repository.CoreWriter`, in two
+statements per batch (windows; poles with their rollups):
 :func:`service.store.repository.store_windows` decides what to write, this only writes it.
 Lock order is kept: rows go in sorted by their unique key (``ORDER BY`` the key over the unnest),
 as the Core statements' parameters are.
@@ -94,8 +95,11 @@ _UPSERT_HOURLY = (
     "t_max_ns = GREATEST(h.t_max_ns, excluded.t_max_ns)")
 
 
+_INSERT_POLES_ROLLUPS = (f"WITH p AS ({_INSERT_POLES}), h AS ({_UPSERT_HOURLY}) {_UPSERT_TRACKS}")
+
+
 class PgWriter:
-    """:class:`service.store.repository.CoreWriter`'s four statements as array statements."""
+    """:class:`service.store.repository.CoreWriter`'s statements as array statements."""
 
     def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
         rows = [dict(v, quality=json.dumps(v["quality"])) for v in values]
@@ -103,17 +107,15 @@ class PgWriter:
             cur.execute(_INSERT_WINDOWS, arrays(rows, _WINDOW_COLS))
             return {(pid, seq): wid for wid, pid, seq in cur.fetchall()}
 
-    def insert_poles(self, session: Session, rows: list[dict]) -> None:
+    def insert_poles(self, session: Session, rows: list[dict], hourly: list[dict], tracks: list[dict]) -> None:
+        """Poles, hourly rollup and mode tracks in one statement (one round trip): the three
+        inserts as data-modifying CTEs. They touch three different tables, each in its own key
+        order, so running them together changes no lock order."""
+        if not (hourly and tracks):  # the derived rows exist whenever pole rows do
+            raise ValueError("pole rows without their rollup and track increments")
         with cursor_of(session) as cur:
-            cur.execute(_INSERT_POLES, arrays(rows, _POLE_COLS))
-
-    def upsert_tracks(self, session: Session, values: list[dict]) -> None:
-        with cursor_of(session) as cur:
-            cur.execute(_UPSERT_TRACKS, arrays(values, _TRACK_COLS))
-
-    def upsert_hourly(self, session: Session, values: list[dict]) -> None:
-        with cursor_of(session) as cur:
-            cur.execute(_UPSERT_HOURLY, arrays(values, _HOURLY_COLS))
+            cur.execute(_INSERT_POLES_ROLLUPS, arrays(rows, _POLE_COLS) + arrays(hourly, _HOURLY_COLS)
+                        + arrays(tracks, _TRACK_COLS))
 
 
 PG_WRITER = PgWriter()

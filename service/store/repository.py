@@ -151,7 +151,7 @@ def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence
     (the worker caches them); one bool per item, True where the window was new. The caller has
     checked the frames (:func:`_check_frames`).
 
-    ``writer`` runs the four bulk statements (windows, poles, mode tracks, hourly rollup); the
+    ``writer`` runs the bulk statements (windows; poles with hourly rollup and mode tracks); the
     default :class:`CoreWriter` uses SQLAlchemy Core executemany on any backend,
     :class:`service.store.pgbulk.PgWriter` one array (``unnest``) statement each on PostgreSQL.
     What is written is decided here, once, for both.
@@ -212,25 +212,11 @@ def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int,
 
 
 def insert_pole_rows(session: Session, rows: list[dict], writer=None) -> None:  # noqa: ANN001
-    """Insert new windows' pole rows, with their partitions, mode tracks and hourly rollup."""
+    """Insert new windows' pole rows, with their partitions, mode tracks and hourly rollup. Call it
+    only with the poles of new windows (the (point, seq) rule), as both ingest paths do."""
     if rows:
-        writer = writer or CORE_WRITER
         ensure_pole_partitions(session, {r["t_ns"] for r in rows})
-        writer.insert_poles(session, rows)
-        _update_tracks(session, rows, writer)
-
-
-def _update_tracks(session: Session, rows: list[dict], writer=None) -> None:  # noqa: ANN001
-    """Everything derived from new pole rows: one multi-row upsert of the mode-track summaries
-    touched by ``rows``, and one of the hourly rollup (:func:`hourly_values`). Call it only with
-    the poles of new windows (the (point, seq) rule), as both ingest paths do."""
-    writer = writer or CORE_WRITER
-    hourly = hourly_values(rows)
-    if hourly:
-        writer.upsert_hourly(session, hourly)
-    tracks = track_values(rows)
-    if tracks:
-        writer.upsert_tracks(session, tracks)
+        (writer or CORE_WRITER).insert_poles(session, rows, hourly_values(rows), track_values(rows))
 
 
 def track_values(rows: list[dict]) -> list[dict]:
@@ -290,14 +276,13 @@ class CoreWriter:
                        .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
         return {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
 
-    def insert_poles(self, session: Session, rows: list[dict]) -> None:
+    def insert_poles(self, session: Session, rows: list[dict], hourly: list[dict], tracks: list[dict]) -> None:
+        """The pole rows, and the hourly rollup and mode-track increments derived from them."""
         session.execute(m.Pole.__table__.insert(), rows)
-
-    def upsert_tracks(self, session: Session, values: list[dict]) -> None:
-        session.execute(_cached(session, "track", _track_upsert), values)
-
-    def upsert_hourly(self, session: Session, values: list[dict]) -> None:
-        session.execute(_cached(session, "hourly", _hourly_upsert), values)
+        if hourly:
+            session.execute(_cached(session, "hourly", _hourly_upsert), hourly)
+        if tracks:
+            session.execute(_cached(session, "track", _track_upsert), tracks)
 
 
 CORE_WRITER = CoreWriter()

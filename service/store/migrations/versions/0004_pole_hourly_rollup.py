@@ -6,7 +6,7 @@ Create Date: 2026-12-14
 
 ``pole_hourly`` holds, per (machine, point, channel, mode, ok, UTC hour), the count, sum, sum of
 squares, min and max of f [Hz] and zeta [-] and the last pole time. It is maintained on ingest
-(``repository._update_tracks``, only for the poles of new windows, so the (point, seq) rule keeps
+(``repository.insert_pole_rows``, only for the poles of new windows, so the (point, seq) rule keeps
 it idempotent) and lets ``pole_trend`` and ``fleet_summary`` read whole hours from it instead of
 aggregating every pole: a machine's week is ~1300 rollup rows instead of 10^5 poles. Filled here
 from the poles already stored.
