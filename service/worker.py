@@ -69,6 +69,7 @@ class WorkerStats:
     poles: int = 0
     alarms: int = 0
     failed: int = 0  # windows whose transaction failed (left unacknowledged)
+    batches: int = 0  # batches the processing thread took (received / batches = mean batch size)
     last_error: str | None = None
 
     def as_dict(self) -> dict:
@@ -206,6 +207,7 @@ class Worker:
             frames = [f for f in batch if f is not None]
             if frames:
                 self._idle.clear()
+                self.stats.batches += 1
                 t = time.perf_counter()
                 try:
                     self.process_batch(frames)

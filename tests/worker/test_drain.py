@@ -71,7 +71,8 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
 
     whole = Worker(Bus(), whole_db, ident=IDENT)
     assert whole.process_batch(burst) == [True] * len(burst)
-    assert worker.stats.as_dict() == whole.stats.as_dict() and worker.stats.alarms > 0
+    assert worker.stats.batches == 4
+    assert dict(worker.stats.as_dict(), batches=0) == whole.stats.as_dict() and worker.stats.alarms > 0
     assert dump(split_db) == dump(whole_db)
     with split_db() as s:
         assert s.scalar(select(func.count()).select_from(m.Window)) == len(burst)
