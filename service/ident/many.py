@@ -16,7 +16,8 @@ and join the stacked solve; configurations the stacked path does not cover (orde
 harmonic regressors, complex channels) go through ``identify_window`` unchanged.
 The states passed in one call must be distinct objects (they are updated in place): a caller with
 several windows of one point splits them into successive calls, as the worker does. After the
-call a state's statistics are views into the stack of that call (the next call gathers them).
+call a state's small per-channel vectors (weight sums, lag tail) are views into that call's stack
+(a few hundred bytes per window pinned until the state's next window); its Gram matrices are its own.
 """
 from __future__ import annotations
 
@@ -153,9 +154,11 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
         st.windows += 1
         e = st.ewls
         s = slice(k * C, (k + 1) * C)
-        e.R, e.sw, e.sw2, e.rows, e.tail, e.tail_ok = ew.R[s], ew.sw[s], ew.sw2[s], ew.rows[s], ew.tail[s], ew.tail_ok[s]
-        if ew.R2 is not None:
-            e.R2 = ew.R2[s]
+        # the Gram matrices are copied out (a point that stops sending must not pin its batch's
+        # stack); the small per-channel vectors stay views of the stack's
+        e.R = ew.R[s].copy()
+        e.R2 = ew.R2[s].copy() if ew.R2 is not None else None
+        e.sw, e.sw2, e.rows, e.tail, e.tail_ok = ew.sw[s], ew.sw2[s], ew.rows[s], ew.tail[s], ew.tail_ok[s]
     return ew, reasons, good, speed.tolist()
 
 
