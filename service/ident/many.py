@@ -44,8 +44,8 @@ def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, 
 
     y: (C, N) real displacement [m]; fs [Hz]; angle: (N,) shaft angle [rad] or None; state: the
     previous state of that window's channel set, or None. Raises ValueError for malformed
-    arguments as identify_window does (before any state is touched), and for a state object
-    passed twice.
+    arguments as identify_window does, and for a state object passed twice; the windows of the
+    stacked path are all checked before any state is touched.
     """
     out: list = [None] * len(windows)
     seen: set[int] = set()

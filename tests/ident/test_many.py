@@ -25,7 +25,7 @@ def ar2(rng, zeta: float, f: float, n: int = N, fs: float = FS) -> np.ndarray:
     return y[:, 200:]
 
 
-def load(seed: int = 0, points: int = 10, windows: int = 5):
+def load(seed: int = 0, points: int = 11, windows: int = 5):
     """Per window a list over points of (y, fs, angle): modes, speeds, and every bad case."""
     rng = np.random.default_rng(seed)
     out = []
@@ -52,6 +52,10 @@ def load(seed: int = 0, points: int = 10, windows: int = 5):
                 y[0, 7] = 1e200                              # statistics overflow
             if k == 8:
                 y = np.vstack([y, y[:1] * 0.5 + 1e-7])       # three channels
+            if k == 0 and s == 3:
+                y = y[:1]                                    # the point's channel list changed
+            if k == 10:
+                y, angle = y[:, :1], angle[:1]               # one-sample windows
             row.append((y, fs, angle))
         out.append(row)
     return out
@@ -89,7 +93,7 @@ def same_states(a, b) -> None:  # noqa: ANN001
 ])
 def test_identify_many_equals_identify_window_bit_for_bit(config):
     data = load()
-    ref_states, many_states = [None] * 10, [None] * 10
+    ref_states, many_states = [None] * 11, [None] * 11
     reasons = []
     for row in data:
         ref = []
@@ -113,8 +117,8 @@ def test_batches_of_any_composition_give_the_same_numbers():
     cfg = IdentConfig(order=2, harmonics=2, forgetting=0.99)
     data = load(1, windows=3)
     runs = []
-    for split in ((10,), (1,) * 10, (3, 4, 3), (2, 8)):
-        states, res = [None] * 10, []
+    for split in ((11,), (1,) * 11, (3, 4, 4), (2, 9)):
+        states, res = [None] * 11, []
         for row in data:
             b = 0
             for n in split:
