@@ -1,9 +1,10 @@
 """The worker: subscribe -> identify -> store -> evaluate alarms -> publish.
 
 One worker serves a slice of the key space (``pw/**`` by default, ``pw/site-a/**`` when sharded).
-Zenoh hands samples over on its own threads; the subscriber callback only queues the payload, and a
-single processing thread does the rest, so a slow database pushes back on the network (BLOCK)
-instead of dropping windows.
+Zenoh hands samples over on its own threads; the subscriber callback only queues the payload, and
+two processing threads in series do the rest (one decodes and identifies a batch while the other
+stores, commits and publishes the batch before it), so a slow database pushes back on the network
+(BLOCK) instead of dropping windows.
 
 Per window:
 1. decode the frame; a malformed one is logged and counted, never fatal;
@@ -86,8 +87,8 @@ class _PointState:
 @dataclass
 class DrainPolicy:
     """How many frames the processing thread takes next (slow start after idle, doubling while a
-    backlog lasts, capped by a time budget). Plain arithmetic, no clock: the worker feeds it the
-    measured time of each batch."""
+    backlog lasts, capped by a time budget). Plain arithmetic, no clock: the worker tells it what
+    it took (:meth:`taken`) and how long that took to process (:meth:`measured`)."""
 
     batch_size: int = 64       # most frames per batch (one transaction)
     min_batch: int = 4         # first batch after the queue ran empty
@@ -110,12 +111,15 @@ class DrainPolicy:
             n = min(n, max(self.min_batch, int(self.batch_time_s / self._cost_s)))
         return n
 
-    def done(self, frames: int, seconds: float, backlog: bool) -> None:
-        """A batch of ``frames`` took ``seconds``; ``backlog``: frames were waiting when it ended."""
+    def taken(self, frames: int, backlog: bool) -> None:
+        """A batch of ``frames`` was taken; ``backlog``: frames were still queued behind it."""
+        self._next = min(self.batch_size, 2 * max(frames, 1)) if backlog else self.min_batch
+
+    def measured(self, frames: int, seconds: float) -> None:
+        """A batch of ``frames`` took ``seconds`` to process."""
         if frames > 0 and seconds >= 0:
             c = seconds / frames
             self._cost_s = c if self._cost_s is None else 0.8 * self._cost_s + 0.2 * c
-        self._next = min(self.batch_size, 2 * max(frames, 1)) if backlog else self.min_batch
 
 
 def window_key_of(keys_expr: str) -> str:
@@ -149,8 +153,6 @@ class Worker:
         self._thread: threading.Thread | None = None
         self._subscriber = None
         self._publishers: dict[str, object] = {}
-        self._idle = threading.Event()
-        self._idle.set()
         self._ids = PointIds()      # fast path: site/machine/point ids, kept once committed
         self._rules = RuleCache()   # fast path: enabled rules, re-read when alarm_rules changes
         self.drain = DrainPolicy(self.batch_size, self.min_batch, self.batch_time_s)
@@ -183,45 +185,80 @@ class Worker:
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """True once every queued frame has been processed."""
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self._queue.empty() and self._idle.is_set():
-                return True
+        # every frame put is marked done by the store stage once stored and published
+        while self._queue.unfinished_tasks:
+            if time.monotonic() >= deadline:
+                return False
             time.sleep(0.02)
-        return False
+        return True
 
     def _on_sample(self, sample) -> None:
         # Zenoh thread: hand over and return; blocking here is the back-pressure we want.
         self._queue.put(sample.payload.to_bytes())
 
+    def _take(self) -> tuple[list[bytes], bool]:
+        """The next batch from the queue (blocking for its first frame); (frames, stop seen)."""
+        batch = [self._queue.get()]
+        n = self.drain.size()
+        # drain what has queued up meanwhile: one transaction for many windows
+        while len(batch) < n and batch[-1] is not None:
+            try:
+                batch.append(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        frames = [f for f in batch if f is not None]
+        self.drain.taken(len(frames), backlog=not self._queue.empty())
+        return frames, batch[-1] is None
+
     def _run(self) -> None:
+        """Two stages: this thread decodes and identifies batch k+1 while the store thread stores,
+        commits and publishes batch k (identification is CPU, the store mostly waits on the
+        database: overlapping them shortens each window's way through the worker). Batches keep
+        their order; identification state only ever advances in this thread."""
+        handoff: queue.Queue = queue.Queue(maxsize=1)
+        store = threading.Thread(target=self._store_stage, args=(handoff,), name="polewatch-worker-store",
+                                 daemon=True)
+        store.start()
+        try:
+            while True:
+                frames, stop = self._take()
+                if frames:
+                    t = time.perf_counter()
+                    try:
+                        prepared = self._prepare(frames)
+                    except Exception as exc:  # the last line of defence: a batch never stops the worker
+                        prepared = None
+                        self._batch_failed(frames, exc)
+                    handoff.put((frames, prepared, time.perf_counter() - t))
+                if stop:
+                    return
+        finally:
+            handoff.put(None)
+            store.join()
+            self._queue.task_done()  # the stop sentinel
+
+    def _store_stage(self, handoff: queue.Queue) -> None:
         while True:
-            batch = [self._queue.get()]
-            n = self.drain.size()
-            # drain what has queued up meanwhile: one transaction for many windows
-            while len(batch) < n and batch[-1] is not None:
-                try:
-                    batch.append(self._queue.get_nowait())
-                except queue.Empty:
-                    break
-            stop = batch[-1] is None
-            frames = [f for f in batch if f is not None]
-            if frames:
-                self._idle.clear()
-                self.stats.batches += 1
-                t = time.perf_counter()
-                try:
-                    self.process_batch(frames)
-                except Exception as exc:  # the last line of defence: a batch never stops the worker
-                    self.stats.failed += len(frames)
-                    self.stats.last_error = f"{type(exc).__name__}: {exc}"
-                    log.exception("window batch processing failed")
-                finally:
-                    empty = self._queue.empty()
-                    self.drain.done(len(frames), time.perf_counter() - t, backlog=not empty)
-                    if empty:
-                        self._idle.set()
-            if stop:
+            job = handoff.get()
+            if job is None:
                 return
+            frames, prepared, t_prepare = job
+            t = time.perf_counter()
+            self.stats.batches += 1
+            try:
+                if prepared is not None:
+                    self._finish(prepared)
+            except Exception as exc:  # the last line of defence: a batch never stops the worker
+                self._batch_failed(frames, exc)
+            finally:
+                self.drain.measured(len(frames), t_prepare + time.perf_counter() - t)
+                for _ in frames:
+                    self._queue.task_done()
+
+    def _batch_failed(self, frames: list[bytes], exc: Exception) -> None:
+        self.stats.failed += len(frames)
+        self.stats.last_error = f"{type(exc).__name__}: {exc}"
+        log.error("window batch processing failed", exc_info=exc)
 
     # -- one window ------------------------------------------------------------------------
     def process(self, frame: bytes) -> bool | None:
@@ -234,7 +271,14 @@ class Worker:
         If the transaction fails, each frame is tried in a transaction of its own, so one window
         the store refuses cannot hold back the others.
         """
+        return self._finish(self._prepare(frames))
+
+    def _prepare(self, frames: list[bytes]) -> tuple[list, list[WindowHeader]]:
+        """Decode and identify (the CPU part; runs ahead of the store on the pipelined worker).
+        Returns per frame the (header, pole frames) to store, None (malformed) or False (a
+        resend of a window this process stored), and the headers of those resends."""
         decoded: list[tuple[WindowHeader, list[PoleFrame]] | bool | None] = []  # None malformed, False resend
+        resent: list[WindowHeader] = []
         for frame in frames:
             self.stats.received += 1
             try:
@@ -246,9 +290,7 @@ class Worker:
                 decoded.append(None)
                 continue
             if self._seen_recently(header):
-                # a resend of a window this process stored: acknowledge again, skip the work
-                self.stats.duplicates += 1
-                self._publish(header, [], [])
+                resent.append(header)  # acknowledged again in _finish; the work is skipped
                 decoded.append(False)
                 continue
             decoded.append((header, samples))
@@ -259,6 +301,14 @@ class Worker:
             frames_of = [self._identify(*decoded[i]) for i in todo]
         for i, pole_frames in zip(todo, frames_of):
             decoded[i] = (decoded[i][0], pole_frames)
+        return decoded, resent
+
+    def _finish(self, prepared: tuple[list, list[WindowHeader]]) -> list[bool | None]:
+        """Store, evaluate alarms, commit, publish (the database part)."""
+        decoded, resent = prepared
+        for header in resent:
+            self.stats.duplicates += 1
+            self._publish(header, [], [])
         items = [d for d in decoded if isinstance(d, tuple)]
         try:
             results = self._store(items)

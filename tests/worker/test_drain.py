@@ -20,19 +20,23 @@ def test_slow_start_after_idle_then_doubling_up_to_the_batch_size():
     for _ in range(6):
         n = d.size()
         sizes.append(n)
-        d.done(n, 0.001 * n, backlog=True)
+        d.taken(n, backlog=True)
+        d.measured(n, 0.001 * n)
     assert sizes == [4, 8, 16, 32, 64, 64]
-    d.done(3, 0.003, backlog=False)  # the queue ran empty: the next burst starts small again
+    d.taken(3, backlog=False)  # the queue ran empty: the next burst starts small again
     assert d.size() == 4
 
 
 def test_time_budget_caps_the_batch_by_the_measured_cost_per_window():
     d = DrainPolicy(batch_size=64, min_batch=2, batch_time_s=0.05)
     for _ in range(10):
-        d.done(d.size(), 0.01 * d.size(), backlog=True)  # 10 ms per window: 5 fit the budget
+        n = d.size()
+        d.taken(n, backlog=True)
+        d.measured(n, 0.01 * n)  # 10 ms per window: 5 fit the budget
     assert d.size() == 5
     slow = DrainPolicy(batch_size=64, min_batch=2, batch_time_s=0.05)
-    slow.done(2, 2.0, backlog=True)  # slower than the budget allows: never below min_batch
+    slow.taken(2, backlog=True)
+    slow.measured(2, 2.0)  # slower than the budget allows: never below min_batch
     assert slow.size() == 2
 
 
@@ -53,20 +57,20 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
 
     worker = Worker(Bus(), split_db, ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0)
     sizes: list[int] = []
-    real = worker.process_batch
+    real = worker._prepare
 
     def record(frames):  # noqa: ANN001, ANN202
         sizes.append(len(frames))
         return real(frames)
 
-    worker.process_batch = record
+    worker._prepare = record
     for f in burst:  # the whole burst is waiting before the thread takes the first frame
         worker._queue.put(f)
     worker._queue.put(None)
     t = threading.Thread(target=worker._run)
     t.start()
     t.join(120)
-    assert not t.is_alive()
+    assert not t.is_alive() and worker.wait_idle(0)
     assert sizes == [2, 4, 8, 16]  # 30 frames: 2 + 4 + 8 + the remaining 16
 
     whole = Worker(Bus(), whole_db, ident=IDENT)
