@@ -140,6 +140,7 @@ class Worker:
     batch_size: int = 64       # most frames per batch; see DrainPolicy
     min_batch: int = 4         # first batch after idle
     batch_time_s: float = 0.1  # time budget of one batch [s]
+    stages: int = 2            # 2: identification overlaps the store (pipelined); 1: one thread
     # batched path (cached ids and rules, bulk ingest, batched alarms); False: the per-window
     # reference path (window by window save_window + evaluate), selectable for a deployed worker by
     # POLEWATCH_WORKER_PATH=legacy (bench/cluster.py --path legacy measures the two)
@@ -215,7 +216,9 @@ class Worker:
         commits and publishes batch k (identification is CPU, the store mostly waits on the
         database: overlapping them shortens each window's way through the worker). Batches keep
         their order; identification state only ever advances in this thread."""
-        handoff: queue.Queue = queue.Queue(maxsize=1)
+        handoff: queue.Queue = queue.Queue(maxsize=4)
+        if self.stages < 2:
+            return self._run_serial()
         store = threading.Thread(target=self._store_stage, args=(handoff,), name="polewatch-worker-store",
                                  daemon=True)
         store.start()
@@ -238,22 +241,59 @@ class Worker:
             self._queue.task_done()  # the stop sentinel
 
     def _store_stage(self, handoff: queue.Queue) -> None:
+        carry = None  # a prepared batch that did not fit the previous store round
         while True:
-            job = handoff.get()
-            if job is None:
+            jobs = [carry if carry is not None else handoff.get()]
+            carry = None
+            size = len(jobs[0][0]) if jobs[0] is not None else 0
+            # what the identification stage prepared meanwhile goes into the same transaction:
+            # one store round per group of prepared batches, at most batch_size frames
+            while jobs[-1] is not None:
+                try:
+                    job = handoff.get_nowait()
+                except queue.Empty:
+                    break
+                if job is not None and size + len(job[0]) > self.batch_size:
+                    carry = job
+                    break
+                jobs.append(job)
+                size += len(job[0]) if job is not None else 0
+            stop = jobs[-1] is None
+            jobs = [j for j in jobs if j is not None]
+            if jobs:
+                self._store_jobs(jobs)
+            if stop:
                 return
-            frames, prepared, t_prepare = job
-            t = time.perf_counter()
-            self.stats.batches += 1
-            try:
-                if prepared is not None:
-                    self._finish(prepared)
-            except Exception as exc:  # the last line of defence: a batch never stops the worker
-                self._batch_failed(frames, exc)
-            finally:
-                self.drain.measured(len(frames), t_prepare + time.perf_counter() - t)
-                for _ in frames:
-                    self._queue.task_done()
+
+    def _store_jobs(self, jobs: list[tuple]) -> None:
+        frames = [f for j in jobs for f in j[0]]
+        ready = [j[1] for j in jobs if j[1] is not None]
+        t = time.perf_counter()
+        self.stats.batches += 1
+        try:
+            if ready:
+                self._finish(([d for p in ready for d in p[0]], [h for p in ready for h in p[1]]))
+        except Exception as exc:  # the last line of defence: a batch never stops the worker
+            self._batch_failed(frames, exc)
+        finally:
+            self.drain.measured(len(frames), sum(j[2] for j in jobs) + time.perf_counter() - t)
+            for _ in frames:
+                self._queue.task_done()
+
+    def _run_serial(self) -> None:
+        while True:
+            frames, stop = self._take()
+            if frames:
+                t = time.perf_counter()
+                try:
+                    prepared = self._prepare(frames)
+                except Exception as exc:  # the last line of defence: a batch never stops the worker
+                    prepared = None
+                    self._batch_failed(frames, exc)
+                self._store_jobs([(frames, prepared, time.perf_counter() - t)])
+            if stop:
+                self._queue.task_done()  # the stop sentinel
+                return
 
     def _batch_failed(self, frames: list[bytes], exc: Exception) -> None:
         self.stats.failed += len(frames)

@@ -25,6 +25,8 @@ def register(app: typer.Typer) -> None:
                                       "(then doubling while a backlog lasts)"),
         batch_ms: float = typer.Option(100.0, help="time budget of one batch (ms): caps the batch by the "
                                        "measured cost per window"),
+        stages: int = typer.Option(2, min=1, max=2, help="2: identification of the next batches overlaps the "
+                                   "store of the previous ones (two threads); 1: one thread"),
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
         path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
                                  "default POLEWATCH_WORKER_PATH or fast"),
@@ -51,7 +53,8 @@ def register(app: typer.Typer) -> None:
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         extra = {"fast": path == "fast"} if path else {}
         w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident, queue_size=queue_size,
-                   batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, **extra).start()
+                   batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
+                   **extra).start()
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
         # the process: keep it out of the collector's full passes, which stall whole batches
         gc.collect()

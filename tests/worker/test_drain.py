@@ -46,7 +46,8 @@ def test_bad_settings_are_refused(kw):
         DrainPolicy(**kw)
 
 
-def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batch_stores(db_pair):
+@pytest.mark.parametrize("stages", [1, 2])
+def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batch_stores(db_pair, stages):
     split_db, whole_db = db_pair
     for sf in db_pair:
         with sf() as s:
@@ -55,15 +56,20 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     normal, fault = ar2(0.05, 1), ar2(0.004, 2)
     burst = [frame(f"m{i}", seq, fault if seq == 1 else normal) for seq in range(3) for i in range(10)]
 
-    worker = Worker(Bus(), split_db, ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0)
-    sizes: list[int] = []
-    real = worker._prepare
+    worker = Worker(Bus(), split_db, ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0, stages=stages)
+    sizes: list[int] = []     # identification batches
+    stored: list[int] = []    # store rounds (transactions)
+    prepare, finish = worker._prepare, worker._finish
 
     def record(frames):  # noqa: ANN001, ANN202
         sizes.append(len(frames))
-        return real(frames)
+        return prepare(frames)
 
-    worker._prepare = record
+    def record_store(prepared):  # noqa: ANN001, ANN202
+        stored.append(len(prepared[0]))
+        return finish(prepared)
+
+    worker._prepare, worker._finish = record, record_store
     for f in burst:  # the whole burst is waiting before the thread takes the first frame
         worker._queue.put(f)
     worker._queue.put(None)
@@ -72,10 +78,13 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     t.join(120)
     assert not t.is_alive() and worker.wait_idle(0)
     assert sizes == [2, 4, 8, 16]  # 30 frames: 2 + 4 + 8 + the remaining 16
+    assert sum(stored) == 30 and max(stored) <= 16  # prepared batches merged per store round, within batch_size
+    if stages == 1:
+        assert stored == sizes
 
     whole = Worker(Bus(), whole_db, ident=IDENT)
     assert whole.process_batch(burst) == [True] * len(burst)
-    assert worker.stats.batches == 4
+    assert worker.stats.batches == len(stored)
     assert dict(worker.stats.as_dict(), batches=0) == whole.stats.as_dict() and worker.stats.alarms > 0
     assert dump(split_db) == dump(whole_db)
     with split_db() as s:
