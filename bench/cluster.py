@@ -36,6 +36,7 @@ Not part of the test suite.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import subprocess
@@ -267,6 +268,13 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
             p.kill()
     engine.dispose()
     drop_database(db_url, server_url)
+    worker_stats = {}
+    for site in SITES:  # the last stats line each worker logged (every 5 s): mean batch size
+        lines = [ln for ln in (tmp / f"worker-{site}.log").read_text(errors="replace").splitlines() if " stats {" in ln]
+        if lines:
+            st = ast.literal_eval(lines[-1].split(" stats ", 1)[1])
+            worker_stats[site] = {"received": st["received"], "batches": st.get("batches"), "failed": st["failed"],
+                                  "mean_batch": round(st["received"] / st["batches"], 1) if st.get("batches") else None}
     half = max(1, len(lag_samples) // 2)
     lag_growth = float(np.mean(lag_samples[half:]) - np.mean(lag_samples[:half])) if len(lag_samples) > 1 else 0.0
     lat = np.array(latencies) * 1e3
@@ -284,7 +292,7 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         "alarm_latency_ms_max": round(float(lat.max()), 1) if lat.size else None,
         "alarms_seen": int(lat.size),
         "generator_behind_ms_p99": round(float(np.percentile(behind, 99)) * 1e3, 1) if behind else 0.0,
-        "cpu_cores": cpu, "cpu_count": os.cpu_count(),
+        "cpu_cores": cpu, "cpu_count": os.cpu_count(), "workers": worker_stats,
         "load_average_1_5_15": [round(v, 2) for v in load],
     }
 

@@ -2,9 +2,9 @@
 
 One worker serves a slice of the key space (``pw/**`` by default, ``pw/site-a/**`` when sharded).
 Zenoh hands samples over on its own threads; the subscriber callback only queues the payload, and
-two processing threads in series do the rest (one decodes and identifies a batch while the other
-stores, commits and publishes the batch before it), so a slow database pushes back on the network
-(BLOCK) instead of dropping windows.
+a processing thread does the rest (optionally two in series, ``stages=2``: one identifying while
+the other stores), so a slow database pushes back on the network (BLOCK) instead of dropping
+windows.
 
 Per window:
 1. decode the frame; a malformed one is logged and counted, never fatal;
@@ -140,7 +140,7 @@ class Worker:
     batch_size: int = 64       # most frames per batch; see DrainPolicy
     min_batch: int = 4         # first batch after idle
     batch_time_s: float = 0.1  # time budget of one batch [s]
-    stages: int = 2            # 2: identification overlaps the store (pipelined); 1: one thread
+    stages: int = 1            # 1: one processing thread; 2: identification overlaps the store (pipelined)
     # batched path (cached ids and rules, bulk ingest, batched alarms); False: the per-window
     # reference path (window by window save_window + evaluate), selectable for a deployed worker by
     # POLEWATCH_WORKER_PATH=legacy (bench/cluster.py --path legacy measures the two)
@@ -212,13 +212,15 @@ class Worker:
         return frames, batch[-1] is None
 
     def _run(self) -> None:
-        """Two stages: this thread decodes and identifies batch k+1 while the store thread stores,
-        commits and publishes batch k (identification is CPU, the store mostly waits on the
-        database: overlapping them shortens each window's way through the worker). Batches keep
-        their order; identification state only ever advances in this thread."""
-        handoff: queue.Queue = queue.Queue(maxsize=4)
+        """With ``stages=2`` two threads: this one decodes and identifies the next batches while the
+        store thread stores, commits and publishes the previous ones (merged into one transaction).
+        Batches keep their order; identification state only ever advances in this thread. On the
+        2-core bench machine under load the thread hand-over cost more CPU than the overlap saved
+        (bench/cluster.py --stages: p99 650 vs 350 ms at 1000 machines), so one thread
+        (``stages=1``) is the default; the option is for hosts with cores to spare."""
         if self.stages < 2:
             return self._run_serial()
+        handoff: queue.Queue = queue.Queue(maxsize=4)
         store = threading.Thread(target=self._store_stage, args=(handoff,), name="polewatch-worker-store",
                                  daemon=True)
         store.start()

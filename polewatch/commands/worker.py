@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
                                       "(then doubling while a backlog lasts)"),
         batch_ms: float = typer.Option(100.0, help="time budget of one batch (ms): caps the batch by the "
                                        "measured cost per window"),
-        stages: int = typer.Option(2, min=1, max=2, help="2: identification of the next batches overlaps the "
+        stages: int = typer.Option(1, min=1, max=2, help="2: identification of the next batches overlaps the "
                                    "store of the previous ones (two threads); 1: one thread"),
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
         path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
