@@ -313,10 +313,11 @@ def main() -> None:
     ap.add_argument("--min-batch", type=int, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--batch-ms", type=float, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--stages", type=int, default=None, help="passed to `polewatch worker`")
+    ap.add_argument("--linger-ms", type=float, default=None, help="passed to `polewatch worker`")
     args = ap.parse_args()
     global WORKER_PATH
     WORKER_PATH = args.path
-    for opt in ("batch_size", "min_batch", "batch_ms", "stages"):
+    for opt in ("batch_size", "min_batch", "batch_ms", "stages", "linger_ms"):
         if getattr(args, opt) is not None:
             WORKER_ARGS.extend([f"--{opt.replace('_', '-')}", str(getattr(args, opt))])
     steps = []

@@ -30,7 +30,10 @@ drain is adaptive (:class:`DrainPolicy`). After the queue ran empty the next bat
 (``min_batch``) and each batch taken while frames keep waiting doubles, up to ``batch_size``: the
 first windows of a burst are identified, stored and alarmed on their own, and a backlog is still
 worked off in large, cheap batches. A batch is also capped so that its expected processing time
-(the measured cost per window, averaged) stays under ``batch_time_s``.
+(the measured cost per window, averaged) stays under ``batch_time_s``. A batch waits up to
+``linger_s`` after its first frame to fill: at 1000 machines x 2 channels spread over the second
+(bench/cluster.py) 16 frames / 25 ms gave batches of ~20 instead of ~6, and cut the CPU of workers
+and PostgreSQL by a third (0.95 instead of 1.44 cores) for ~25 ms more p50 and no worse p99.
 """
 from __future__ import annotations
 
@@ -138,8 +141,9 @@ class Worker:
     ident: IdentConfig = field(default_factory=IdentConfig)
     queue_size: int = 4096
     batch_size: int = 64       # most frames per batch; see DrainPolicy
-    min_batch: int = 4         # first batch after idle
+    min_batch: int = 16        # first batch after idle
     batch_time_s: float = 0.1  # time budget of one batch [s]
+    linger_s: float = 0.025    # wait up to this long after a batch's first frame for it to fill [s]
     stages: int = 1            # 1: one processing thread; 2: identification overlaps the store (pipelined)
     # batched path (cached ids and rules, bulk ingest, batched alarms); False: the per-window
     # reference path (window by window save_window + evaluate), selectable for a deployed worker by
@@ -201,12 +205,20 @@ class Worker:
         """The next batch from the queue (blocking for its first frame); (frames, stop seen)."""
         batch = [self._queue.get()]
         n = self.drain.size()
-        # drain what has queued up meanwhile: one transaction for many windows
+        # drain what has queued up meanwhile (one transaction for many windows), waiting up to
+        # linger_s after the first frame for the batch to fill: fewer, larger transactions
+        deadline = time.monotonic() + self.linger_s
         while len(batch) < n and batch[-1] is not None:
             try:
                 batch.append(self._queue.get_nowait())
             except queue.Empty:
-                break
+                wait = deadline - time.monotonic()
+                if wait <= 0:
+                    break
+                try:
+                    batch.append(self._queue.get(timeout=wait))
+                except queue.Empty:
+                    break
         frames = [f for f in batch if f is not None]
         self.drain.taken(len(frames), backlog=not self._queue.empty())
         return frames, batch[-1] is None

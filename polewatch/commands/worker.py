@@ -21,10 +21,12 @@ def register(app: typer.Typer) -> None:
         harmonics: int = typer.Option(2, help="ARX harmonics of running speed (0 = plain AR)"),
         forgetting: float = typer.Option(0.99, help="RLS forgetting factor lambda per sample"),
         batch_size: int = typer.Option(64, min=1, help="most windows per batch (one transaction)"),
-        min_batch: int = typer.Option(4, min=1, help="windows in the first batch after the queue ran empty "
+        min_batch: int = typer.Option(16, min=1, help="windows in the first batch after the queue ran empty "
                                       "(then doubling while a backlog lasts)"),
         batch_ms: float = typer.Option(100.0, help="time budget of one batch (ms): caps the batch by the "
                                        "measured cost per window"),
+        linger_ms: float = typer.Option(25.0, min=0.0, help="wait up to this long (ms) after a batch's first window "
+                                        "for the batch to fill: larger, cheaper transactions for that much latency"),
         stages: int = typer.Option(1, min=1, max=2, help="2: identification of the next batches overlaps the "
                                    "store of the previous ones (two threads); 1: one thread"),
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
@@ -54,12 +56,13 @@ def register(app: typer.Typer) -> None:
         extra = {"fast": path == "fast"} if path else {}
         w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
+                   linger_s=linger_ms / 1e3,
                    **extra).start()
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
         # the process: keep it out of the collector's full passes, which stall whole batches
         gc.collect()
         gc.freeze()
-        typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, {batch_ms:g} ms, "
+        typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, budget {batch_ms:g} ms, "
                    f"{'fast' if w.fast else 'legacy'} path)", err=True)
         try:
             while not stop.wait(5.0):

@@ -89,3 +89,23 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     assert dump(split_db) == dump(whole_db)
     with split_db() as s:
         assert s.scalar(select(func.count()).select_from(m.Window)) == len(burst)
+
+
+def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):  # noqa: ANN001
+    """Frames trickling in within the linger time form one batch; without linger each its own."""
+    data = ar2(0.05, 3)
+    for linger, expected in ((30.0, [3]), (0.0, [1, 1, 1])):
+        worker = Worker(Bus(), db, ident=IDENT, min_batch=3, linger_s=linger)
+        sizes: list[int] = []
+        prepare = worker._prepare
+        worker._prepare = lambda frames, p=prepare: (sizes.append(len(frames)), p(frames))[1]
+        t = threading.Thread(target=worker._run)
+        t.start()
+        for seq in range(3):
+            worker._queue.put(frame(f"lin{linger:g}", seq, data))
+            if not linger:
+                assert worker.wait_idle(60)  # the previous frame is through before the next comes
+        assert worker.wait_idle(120)
+        worker._queue.put(None)
+        t.join(60)
+        assert not t.is_alive() and sizes == expected and worker.stats.stored == 3
