@@ -19,6 +19,23 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _add_exogenous_row(XX, XX2, xt, j, wj, want2):
+    """``XX[:, :, k] += w_j x_{k,j} x_{k,j}^T`` for every window k of ``xt (N, E, W)``, and
+    ``XX2`` likewise with ``w_j^2`` if want2: one row's terms of the exogenous block, window
+    innermost (unit stride, vectorised). Inlined, so gram_many runs the loops it ran before."""
+    E = xt.shape[1]
+    W = xt.shape[2]
+    w2 = wj * wj
+    for a in range(E):
+        for b in range(E):
+            for k in range(W):
+                XX[a, b, k] += wj * xt[j, a, k] * xt[j, b, k]
+            if want2:
+                for k in range(W):
+                    XX2[a, b, k] += w2 * xt[j, a, k] * xt[j, b, k]
+
+
 @njit(cache=True, nogil=True)
 def gram_many(y, tail, xt, w, start, C, want2):
     """Gram matrices of W windows in one pass (see the module docstring).
@@ -54,22 +71,9 @@ def gram_many(y, tail, xt, w, start, C, want2):
         wj = w[j]
         if wj == 0.0:
             continue
-        w2 = wj * wj
-        for a in range(E):
-            for b in range(E):
-                for k in range(W):
-                    XX[a, b, k] += wj * xt[j, a, k] * xt[j, b, k]
-                if want2:
-                    for k in range(W):
-                        XX2[a, b, k] += w2 * xt[j, a, k] * xt[j, b, k]
+        _add_exogenous_row(XX, XX2, xt, j, wj, want2)
         if j < p:   # the same terms again, over the rows a channel without lag history skips
-            for a in range(E):
-                for b in range(E):
-                    for k in range(W):
-                        XXh[a, b, k] += wj * xt[j, a, k] * xt[j, b, k]
-                    if want2:
-                        for k in range(W):
-                            XXh2[a, b, k] += w2 * xt[j, a, k] * xt[j, b, k]
+            _add_exogenous_row(XXh, XXh2, xt, j, wj, want2)
     pos = np.empty(ny, dtype=np.int64)
     for a in range(p):
         pos[a] = a
