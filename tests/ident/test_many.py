@@ -1,5 +1,7 @@
-"""identify_many (the worker's batched path) gives identify_window's numbers bit for bit, and its
-compiled parts (stacked statistics update, unwrapped turn, Pole constructor) equal their references."""
+"""identify_many (the worker's batched path) gives identify_window's numbers bit for bit, hands the
+configurations it cannot stack to identify_window, refuses malformed input before touching a state,
+and its compiled parts (stacked statistics update, unwrapped turn, Pole constructor) equal their
+references."""
 from __future__ import annotations
 
 import math
@@ -10,7 +12,7 @@ import pytest
 from schemas.poles import Pole
 from service.ident import IdentConfig, core, identify_window, rls
 from service.ident._kernels import unwrapped_turn
-from service.ident.many import identify_many
+from service.ident.many import identify_many, stackable
 from service.ident.tracking import _as_cov
 
 FS, N = 512.0, 512
@@ -153,16 +155,32 @@ def test_a_state_moves_between_the_batched_and_the_per_window_path():
             same_estimates(est, want[k])
 
 
-def test_malformed_input_is_refused_before_any_state_is_touched():
+@pytest.mark.parametrize("match", ["angle", "fs", "two windows"])
+def test_malformed_input_or_a_state_passed_twice_is_refused_before_any_state_is_touched(match):
     cfg = IdentConfig(order=2, harmonics=2, forgetting=0.99)
     row = load(3, points=2, windows=1)[0]
     states = [identify_window(y, fs, angle=a, config=cfg)[1] for y, fs, a in row]
     before = [st.ewls.R.copy() for st in states]
-    with pytest.raises(ValueError, match="angle"):
-        identify_many([(row[0][0], FS, row[0][2], states[0]), (row[1][0], FS, np.zeros(5), states[1])], cfg)
+    y, _, a = row[1]
+    second = {"angle": (y, FS, np.zeros(5), states[1]),      # an angle of the wrong length
+              "fs": (y, -1.0, a, states[1]),
+              "two windows": (y, FS, a, states[0])}[match]   # the first window's state again
+    with pytest.raises(ValueError, match=match):
+        identify_many([(row[0][0], FS, row[0][2], states[0]), second], cfg)
     for st, R in zip(states, before):
         np.testing.assert_array_equal(st.ewls.R, R)
         assert st.windows == 1
+
+
+def test_configurations_it_cannot_stack_fall_through_to_identify_window_unchanged():
+    cfg = IdentConfig(order="auto", max_order=6)
+    assert not stackable(cfg) and stackable(IdentConfig(order=2))
+    row = load(1, windows=1)[0]
+    got = identify_many([(y, fs, a, None) for y, fs, a in row], cfg)
+    for (est, st), (y, fs, a) in zip(got, row):
+        ref, ref_state = identify_window(y, fs, angle=a, config=cfg)
+        same_estimates(est, ref)
+        assert st.windows == ref_state.windows == 1
 
 
 @pytest.mark.parametrize("lam", [1.0, 0.99])
