@@ -12,7 +12,9 @@ load: M machines x 2 channels (x, y) plus the shaft angle, one 512-sample window
 each (AR(2) response at 44 Hz), published with BLOCK, and a live subscriber on `pw/**/alarms`.
 Every 5th window of a machine has a lightly damped pole (zeta 0.005) so a damping-floor rule
 (alert 0.02) activates on it and clears on the next: window-to-alarm latency = time the alarm
-event reaches the subscriber minus the time its window was published.
+event reaches the subscriber minus the time its window was published. With spread publication the
+machines' fault windows are spread over the 5-second cycle too (machine i at seconds with
+(sec + i) % 5 == 4); with ``--burst`` all machines' fault windows fall in the same second.
 
 Publication is spread over the second by default: machine i publishes at phase i/M of every
 second. A plant's edge agents are not phase-locked: each one's window clock starts when its agent
@@ -192,6 +194,7 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     fault = ar2_windows(2, 0.005, seed=2)
     zs = open_session("client", connect=[ep])
     latencies: list[float] = []
+    seen_at: list[float] = []  # monotonic arrival time of each latency sample
     last_fault_sent: dict[str, float] = {}  # machine -> publish time of its latest fault window
 
     def on_alarm(sample) -> None:
@@ -199,6 +202,7 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         # only fault windows activate the damping floor, and each is followed by a clearing one
         if ev.get("event") == "activate" and ev["machine"] in last_fault_sent:
             latencies.append(time.time() - last_fault_sent[ev["machine"]])
+            seen_at.append(time.monotonic())
 
     t_base = time.time_ns()
     sub = zs.declare_subscriber(keys.ALL_ALARMS, on_alarm)
@@ -212,6 +216,10 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     by_slot: list[list[int]] = [[] for _ in range(slots)]
     for i, k in enumerate(slot_of):
         by_slot[k].append(i)
+    # which of its windows is a fault: every 5th of each machine; spread: machine i's fault windows
+    # are at seconds where (sec + i) % 5 == 4 (plants do not alarm in lockstep either), burst:
+    # all machines' at the same seconds (the worst case: 2M alarm transitions in one second)
+    phase5 = [0 if burst else i % 5 for i in range(machines)]
     published = 0
     lag_samples = []
     behind = []  # how late each slot's publication started against its schedule [s]
@@ -231,12 +239,13 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
             behind.append(max(0.0, time.monotonic() - due))
             for i in members:
                 site, m = names[i]
-                data = fault[sec % 2] if sec % 5 == 4 else normal[(sec + i) % 8]
+                is_fault = (sec + phase5[i]) % 5 == 4
+                data = fault[sec % 2] if is_fault else normal[(sec + i) % 8]
                 h = WindowHeader(site=site, machine=m, point="p1", seq=sec, t0_ns=t_base + sec * 1_000_000_000, fs=FS,
                                  n=N, channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1500.0,
                                  state=TransientState.steady)
                 frame = encode_window(h, data)
-                if sec % 5 == 4:
+                if is_fault:
                     last_fault_sent[m] = time.time()
                 pubs[(site, m)].put(frame)
                 published += 1
@@ -278,6 +287,10 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     half = max(1, len(lag_samples) // 2)
     lag_growth = float(np.mean(lag_samples[half:]) - np.mean(lag_samples[:half])) if len(lag_samples) > 1 else 0.0
     lat = np.array(latencies) * 1e3
+    at = np.array(seen_at[:lat.size]) - start
+    # p99 per 10 s of the step: a warm-up tail, or periodic stalls (checkpoints, vacuum, GC)?
+    p99_10s = [round(float(np.percentile(lat[(at >= t) & (at < t + 10)], 99)), 1)
+               for t in range(0, int(seconds), 10) if np.any((at >= t) & (at < t + 10))]
     return {
         "machines": machines, "channels": 2 * machines, "publication": "burst" if burst else "spread",
         "seconds": round(offered_s, 1),
@@ -285,12 +298,15 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         "offered_windows_per_s": round(published / offered_s, 1),
         "lag_windows_first_half": float(np.mean(lag_samples[:half])), "lag_windows_second_half": float(np.mean(lag_samples[half:])),
         "lag_windows_max": int(max(lag_samples)) if lag_samples else 0,
+        "lag_windows_first_10s": [int(v) for v in lag_samples[:10]],
         "lag_per_machine_p99": round(float(np.percentile(lag_samples, 99)) / machines, 3) if lag_samples else 0.0,
         "lag_growing": bool(lag_growth > machines),  # more than one window per machine behind, and rising
         "alarm_latency_ms_p50": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
         "alarm_latency_ms_p99": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
         "alarm_latency_ms_max": round(float(lat.max()), 1) if lat.size else None,
         "alarms_seen": int(lat.size),
+        "alarm_latency_ms_p99_per_10s": p99_10s,
+        "alarm_latency_ms_p99_after_10s": round(float(np.percentile(lat[at >= 10], 99)), 1) if np.any(at >= 10) else None,
         "generator_behind_ms_p99": round(float(np.percentile(behind, 99)) * 1e3, 1) if behind else 0.0,
         "cpu_cores": cpu, "cpu_count": os.cpu_count(), "workers": worker_stats,
         "load_average_1_5_15": [round(v, 2) for v in load],

@@ -176,7 +176,11 @@ class Worker:
         rng = np.random.default_rng(0)
         n = 64
         angle = np.mod(np.linspace(0, 8 * np.pi, n), 2 * np.pi) if self.ident.harmonics > 0 else None
-        identify_window(rng.standard_normal((2, n)), 512.0, angle=angle, config=self.ident)
+        _, state = identify_window(rng.standard_normal((2, n)), 512.0, angle=angle, config=self.ident)
+        if self.fast:  # the stacked kernels too, fresh and continuing, so the first batch does not load them
+            y = rng.standard_normal((2, n))
+            first = identify_many([(y, 512.0, angle, None), (y, 512.0, angle, None)], self.ident)
+            identify_many([(y, 512.0, angle, s) for _, s in first], self.ident)
 
     def stop(self, timeout: float = 10.0) -> None:
         if self._subscriber is not None:
