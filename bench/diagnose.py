@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from service.diagnosis.diagnose import diagnose_record  # noqa: E402
+from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record  # noqa: E402
 from service.diagnosis.hidden import draw_case, measure  # noqa: E402
 from service.diagnosis.reduced import FAULTS  # noqa: E402
 
@@ -35,13 +35,13 @@ def one(args):
     from service.diagnosis.score import error, residuals, split
 
     held = split(len(d.meas.omega))[1]
-    harm = {c.cause: round(error(residuals(d.meas, c.features), held, ("H2", "H3", "nl")), 4) for c in d.candidates}
-    harm["calibrated"] = round(error(residuals(d.meas, d.calibrated), held, ("H2", "H3", "nl")), 4)
+    harm = {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4) for c in d.candidates}
+    harm["calibrated"] = round(error(residuals(d.meas, d.calibrated), held, HARMONIC_FAMILIES), 4)
     return {"seed": seed, "hidden": cause, "diagnosed": d.cause, "gain": d.gain, "seconds": sec,
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
             "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
             "before": d.candidates[0].heldout_error_before if d.candidates else None,
-            "harmonic_error": harm}
+            "harmonic_error": harm, "separation": d.info.get("separation_from_linear", {})}
 
 
 def timing(duration: float) -> dict:

@@ -63,9 +63,11 @@ def _median_ratio(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def refit(run: Run, meas: Features, model: Reduced, mask: np.ndarray, *, stiffness: bool = True,
-          iterations: int = 2, tol_f: float = 0.002, tol_alpha: float = 0.03) -> tuple[Reduced, Linear, Features]:
+          iterations: int = 2, tol_f: float = 0.002, tol_alpha: float = 0.03,
+          stiffness_mask: np.ndarray | None = None) -> tuple[Reduced, Linear, Features]:
     """Re-adjust f0 (when ``stiffness``) and the unbalance of ``model`` on ``mask``; linear terms fitted.
 
+    ``stiffness_mask`` restricts the bands the stiffness ratio is taken from (default ``mask``).
     A re-simulation happens only when f0 moves by more than ``tol_f`` or alpha by more than
     ``tol_alpha`` (relative); otherwise alpha stays a linear factor on the model's features.
     """
@@ -73,7 +75,8 @@ def refit(run: Run, meas: Features, model: Reduced, mask: np.ndarray, *, stiffne
     for _ in range(iterations):
         changed = False
         if stiffness:
-            r = _median_ratio(meas.f[:, mask].ravel(), feat.f[:, mask].ravel())
+            sm = mask if stiffness_mask is None else stiffness_mask
+            r = _median_ratio(meas.f[:, sm].ravel(), feat.f[:, sm].ravel())
             if abs(r - 1) > tol_f:
                 model = model.with_(f0=model.f0 * r)
                 changed = True

@@ -1,20 +1,24 @@
 """Candidate extensions of the calibrated model, each fitted on the fit bands, scored on the others.
 
 Catalog (parameters of :class:`service.diagnosis.reduced.Reduced`, searched on a grid scaled to
-the record: A is the measured orbit scale [m] (:func:`orbit_scale`), W_max the top running speed [rad/s]):
+the record: A is the orbit scale [m] (:func:`orbit_scale`) of the calibrated fault-free model
+along the measured speed profile (the measured orbit would be inflated or clipped by the very fault
+a candidate stands for), W_max the top running speed [rad/s]):
 
 support_anisotropy  a in {0.7, 1, 1.35} a0, a0 = (fx^2 - fy^2) / (fx^2 + fy^2) from the pole split
-looseness           s in {1, 1.5} s0, s0 = 1 - fy^2 / fx^2 (clipped 0.1-0.6); gap g / A in {0.05, 0.3}
-preload             p in {0.8, 1.2} p0, p0 = fy^2 / fx^2 - 1 (clipped 0.02-0.3); l_nl / A in {3.5, 6}
-rub                 delta / A in {0.35, 0.6}, kappa in {1.5, 4}
-oil_whirl           W_th / W_max in {0.6, 0.7, 0.8, 0.9, 1.05}; orbit limit r_lim from the
+looseness           s in {1, 1.5} s0, s0 = 1 - fy^2 / fx^2 (clipped 0.1-0.6); gap g / A in {0.02, 0.15, 0.35}
+preload             p in {0.8, 1.2} p0, p0 = fy^2 / fx^2 - 1 (clipped 0.02-0.3); l_nl / A in {2.5, 3.5, 5, 7}
+rub                 delta / A in {0.35, 0.5, 0.65, 0.85, 1.05}, kappa in {1.5, 4} (the contact itself
+                    lowers the calibrated unbalance, so A is an underestimate)
+oil_whirl           W_th / W_max in {0.5, 0.6, 0.7, 0.8, 0.9, 1.05}; orbit limit r_lim from the
                     residual orbit at top speed r_top = r_lim sqrt(W_max / W_th - 1)
 misalignment        complex 2X force a2: linear least squares on the 2X features (unit-force run)
 
 For each grid point the stiffness scale and the unbalance are re-fitted on the fit bands (the
-candidate may shift the frequencies), then the fit-band error picks the parameters; the main
-parameter of the winner can then be refined by x0.85 / x1.15 steps (``refine=True``; off by
-default: on 9 confused cases it changed no decision and costs ~20 % more evaluations). The held-out
+candidate may shift the frequencies; for oil whirl the stiffness comes from the fit bands below
+the candidate's onset, since above it the whirl replaces the free-mode pole), then the fit-band
+error picks the parameters; the parameters of the winner can then be refined by one coordinate
+sweep of x0.8 / x1.25 steps (``refine=True``). The held-out
 error of the winner is compared with the calibrated nominal model's on the held-out bands:
     gain = 1 - E_after / E_before.
 """
@@ -76,18 +80,18 @@ def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray, A: flo
     if cause == "looseness":
         # softening in y: the open joint's share of a cycle makes the apparent loss <= s
         s0 = float(np.clip(1 - fy**2 / fx**2, 0.1, 0.6)) if np.isfinite(fx) and np.isfinite(fy) else 0.3
-        return [{"loose_s": min(0.9, s0 * k), "loose_gap": g * Ay} for k in (1.0, 1.5) for g in (0.05, 0.3)]
+        return [{"loose_s": min(0.9, s0 * k), "loose_gap": g * Ay} for k in (1.0, 1.5) for g in (0.02, 0.15, 0.35)]
     if cause == "preload":
         p0 = float(np.clip(fy**2 / fx**2 - 1, 0.02, 0.3)) if np.isfinite(fx) and np.isfinite(fy) else 0.08
-        return [{"preload_p": p0 * k, "l_nl": ln * A} for k in (0.8, 1.2) for ln in (3.5, 6.0)]
+        return [{"preload_p": p0 * k, "l_nl": ln * A} for k in (0.8, 1.2) for ln in (2.5, 3.5, 5.0, 7.0)]
     if cause == "rub":
-        return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.35, 0.6) for k in (1.5, 4.0)]
+        return [{"rub_delta": d * Ay, "rub_kappa": k} for d in (0.35, 0.5, 0.65, 0.85, 1.05) for k in (1.5, 4.0)]
     if cause == "oil_whirl":
         # the limit cycle r = r_lim sqrt(W / W_th - 1): r_lim from the residual orbit at top speed
         top = meas.omega >= np.percentile(meas.omega, 90)
         r_top = float(np.sqrt(2) * np.nanmedian(meas.rms[:, top]))
         out = []
-        for r in (0.6, 0.7, 0.8, 0.9, 1.05):
+        for r in (0.5, 0.6, 0.7, 0.8, 0.9, 1.05):
             rl = r_top / np.sqrt(1 / r - 1) if r < 0.98 else 4 * A
             out.append({"whirl_onset": r * wmax, "whirl_rlim": float(np.clip(rl, 0.5 * A, 20 * A))})
         return out
@@ -116,7 +120,13 @@ def _public(cause: str, p: dict, cal: Calibration) -> dict:
 
 def _score_point(run, meas, cal, params, fit, held, stiffness=True):
     m = cal.model.with_(**params)
-    m, lin, feat = refit(run, meas, m, fit, stiffness=stiffness, iterations=1, tol_f=0.01, tol_alpha=0.15)
+    sm = None
+    if "whirl_onset" in params:
+        # above its onset the whirl replaces the free-mode pole: the stiffness comes from below it
+        sm = fit & (meas.omega < 0.95 * params["whirl_onset"])
+        stiffness = stiffness and int(sm.sum()) >= 3
+    m, lin, feat = refit(run, meas, m, fit, stiffness=stiffness, iterations=1, tol_f=0.01, tol_alpha=0.15,
+                         stiffness_mask=sm)
     res = residuals(meas, feat)
     return m, feat, error(res, fit), error(res, held)
 
@@ -143,8 +153,11 @@ def _misalignment(run: Run, meas: Features, cal: Calibration, fit, held):
     return params
 
 
-MAIN = {"support_anisotropy": "aniso", "looseness": "loose_s", "preload": "preload_p", "rub": "rub_delta",
-        "oil_whirl": "whirl_onset"}
+# parameters refined after the grid (multiplicative steps, fit bands only)
+FREE = {"support_anisotropy": ("aniso",), "looseness": ("loose_s", "loose_gap"),
+        "preload": ("preload_p", "l_nl"), "rub": ("rub_delta", "rub_kappa"),
+        "oil_whirl": ("whirl_onset", "whirl_rlim")}
+STEPS = (0.8, 1.25)
 
 
 def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, held: np.ndarray,
@@ -159,7 +172,7 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
             stiff = False
         else:
             grid = _grids(cause, cal, meas, fit, A if A else 1e-5)
-            stiff = cause != "oil_whirl"
+            stiff = True
         best = None
         for params in grid:
             m, feat, e_fit, e_held = _score_point(run, meas, cal, params, fit, held, stiffness=stiff)
@@ -167,15 +180,20 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
                 best = (params, feat, e_fit, e_held)
         if best is None:
             continue
-        if refine and cause in MAIN:
-            # local refinement of the main parameter around the best grid point (fit bands only)
-            key = MAIN[cause]
-            for k in (0.85, 1.15):
-                p2 = dict(best[0])
-                p2[key] = best[0][key] * k
-                m, feat, e_fit, e_held = _score_point(run, meas, cal, p2, fit, held, stiffness=stiff)
-                if e_fit < best[2]:
-                    best = (p2, feat, e_fit, e_held)
+        if refine and cause in FREE:
+            # one coordinate sweep around the best grid point (fit bands only): the grid is coarse
+            for key in FREE[cause]:
+                if not best[0].get(key):
+                    continue
+                for k in STEPS:
+                    p2 = dict(best[0])
+                    p2[key] = best[0][key] * k
+                    if key == "whirl_onset" and p2[key] > 1.1 * float(np.max(meas.omega)):
+                        continue
+                    m, feat, e_fit, e_held = _score_point(run, meas, cal, p2, fit, held, stiffness=stiff)
+                    if e_fit < best[2]:
+                        best = (p2, feat, e_fit, e_held)
+                        break
         params, feat, e_fit, e_held = best
         c = Candidate(cause, _public(cause, params, cal), e_fit, before, e_held, feat)
         c.score = c.gain

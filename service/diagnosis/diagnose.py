@@ -7,6 +7,8 @@ the rig. Steps:
 2. features of the measurement and of the nominal model simulated along the same speed profile
    (:mod:`service.diagnosis.features`); residuals of the nominal model ("residuals_nominal");
 3. baseline calibration on the fit bands (stiffness scale, damping, unbalance, runout, noise);
+   a second noise realisation of the calibrated model then sets the yardstick of the
+   noise-driven features (:func:`service.diagnosis.score.realisation_scales`);
 4. every candidate of the catalog fitted on the fit bands, scored on the held-out bands;
 5. the cause is the candidate with the largest held-out gain when that gain is significant
    (``gain >= GAIN_MIN`` and the held-out error drops by at least ``DELTA_MIN``); else ``none``.
@@ -20,7 +22,7 @@ loss) then counts as a discrepancy rather than being absorbed by the stiffness s
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,7 +30,8 @@ from service.diagnosis.calibrate import Calibration, calibrate, refit
 from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbit_scale
 from service.diagnosis.features import Features, angle_from_key, extract, make_bands
 from service.diagnosis.model import Run, nominal_reduced
-from service.diagnosis.score import error, residuals, split, summarise
+from service.diagnosis.reduced import simulate
+from service.diagnosis.score import error, realisation_scales, residuals, split, summarise
 
 __all__ = ["Diagnosis", "diagnose_record", "GAIN_MIN", "DELTA_MIN"]
 
@@ -90,6 +93,14 @@ def _prepare(t, x, y, key, band_s):
     return t, x, y, phi, omega, fs, bands
 
 
+def _model_orbit_scale(run: Run, cal: Calibration) -> float:
+    """A [m] of the calibrated fault-free model on the measured speed profile (no probe runout):
+    the scale a fault's clearance or gap is sized against."""
+    m = cal.model.with_(ecc=cal.model.ecc * cal.linear.alpha, sensor_noise=0.0)
+    x, y = simulate(m, run.phi, run.omega, run.fs, seed=run.seed)
+    return orbit_scale(x, y)
+
+
 def _explain(cause: str, best: Candidate | None, cal: dict, res_nom: dict, cands: list[Candidate]) -> str:
     fam = res_nom.get("families", {})
     lines = []
@@ -118,8 +129,22 @@ def _explain(cause: str, best: Candidate | None, cal: dict, res_nom: dict, cands
     return " ".join(lines)
 
 
+import os
+BAND_S = float(os.environ.get("POLEWATCH_DIAG_BAND_S", "2.0"))  # experiment switch
+REFINE = os.environ.get("POLEWATCH_DIAG_REFINE", "0") == "1"  # experiment switch, see docs
 TIE = 0.12        # gains closer than this are a tie between a linear and a nonlinear explanation
+HARMONIC_FAMILIES = ("H2", "H3", "nl", "dc")  # what only a nonlinear support produces
 HARMONIC_EDGE = 0.0  # relative advantage on the harmonic features that breaks such a tie
+
+
+def separation(linear: Candidate, other: Candidate, meas: Features, held: np.ndarray) -> float:
+    """How far ``other``'s nonlinear signature (2X, 3X, free-mode harmonics, centreline shift) lies
+    from the linear candidate's, in the measurement's noise units (the error of one against the
+    other on the held-out bands): ~0 when the fitted nonlinearity is too weak to show in any record."""
+    if linear.features is None or other.features is None:
+        return float("nan")
+    ref = replace(linear.features, scales=meas.scales)
+    return error(residuals(ref, other.features), held, HARMONIC_FAMILIES)
 
 
 def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
@@ -134,7 +159,7 @@ def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candida
         return best
 
     def harm(c):
-        return error(residuals(meas, c.features), held, ("H2", "H3", "nl"))
+        return error(residuals(meas, c.features), held, HARMONIC_FAMILIES)
 
     h_best = harm(best)
     rivals = [c for c in cands if c.cause in ("looseness", "preload") and c.features is not None
@@ -143,8 +168,9 @@ def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candida
     return max(rivals, key=lambda c: c.gain) if rivals else best
 
 
-def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = 2.0,
-                    seed: int = 12345, causes=CAUSES, keep_features: bool = True) -> Diagnosis:
+def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
+                    seed: int = 12345, causes=CAUSES, keep_features: bool = True,
+                    refine: bool = REFINE) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.
@@ -154,7 +180,6 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     meas = extract(t, x, y, phi, omega, bands, spectra_every=max(1, len(bands) // 6))
     nominal = nominal_reduced(rig)
     nom_feat = run.features(nominal)
-    res_nom = summarise(residuals(meas, nom_feat), meas, nom_feat)
     fit, held = split(len(bands))
     if reference is not None:
         rt, rx, ry, rphi, romega, rfs, rbands = _prepare(reference["t"], reference["x"], reference["y"],
@@ -168,12 +193,22 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                           complex(model.ecc / nominal.ecc) * lin.alpha)
     else:
         cal = calibrate(run, meas, nominal, fit)
+    # how far two runs of the calibrated machine differ by noise alone: the yardstick of the
+    # noise-driven features from here on (see service.diagnosis.score)
+    meas.scales = realisation_scales(run.features(cal.model, seed=seed + 1), cal.features)
+    res_nom = summarise(residuals(meas, nom_feat), meas, nom_feat)
     cal_dict = cal.to_dict()
+    cal_dict["realisation_sd"] = {k: [float(v) for v in a] for k, a in meas.scales.items()}
     cal_dict["heldout_error"] = error(residuals(meas, cal.features), held)
     cal_dict["nominal_heldout_error"] = error(residuals(meas, nom_feat), held)
     cal_dict["reference"] = reference is not None
-    cands = fit_candidates(run, meas, cal, fit, held, causes, A=orbit_scale(x, y))
+    A = _model_orbit_scale(run, cal)
+    cal_dict["orbit_scale_um"] = A * 1e6
+    cands = fit_candidates(run, meas, cal, fit, held, causes, A=A, refine=refine)
     best = _choose(cands, meas, held)
+    lin = next((c for c in cands if c.cause == "support_anisotropy"), None)
+    sep = {c.cause: separation(lin, c, meas, held) for c in cands
+           if lin is not None and c.cause in ("looseness", "preload")}
     significant = best is not None and best.gain >= GAIN_MIN and \
         (best.heldout_error_before - best.heldout_error_after) >= DELTA_MIN
     cause = best.cause if significant else "none"
@@ -183,7 +218,8 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                   calibration=cal_dict, candidates=cands,
                   info={"bands": len(bands), "fs_hz": fs, "model_evaluations": run.evaluations,
                         "split": "alternate 2 s speed bands: even fit, odd held out",
-                        "gain_min": GAIN_MIN, "delta_min": DELTA_MIN})
+                        "gain_min": GAIN_MIN, "delta_min": DELTA_MIN,
+                        "separation_from_linear": sep})
     if keep_features:
         d.meas, d.nominal, d.calibrated = meas, nom_feat, cal.features
         d.extended = best.features if significant else None

@@ -17,6 +17,11 @@ contiguous stretch of ``band_s`` seconds) and per direction d (x = horizontal, y
   power within 3 Hz of f_p (f_p the median pole frequency of the direction). A linear rotor has
   none beyond the noise floor; a one-sided support (looseness, preload, partial rub) bends the
   noise-driven free vibration and puts power there.
+* shaft centreline shift: the band mean c0 of the order fit minus its median over the run
+  (a probe's gap offset drops out), with sd sqrt(S_r(0.5-2 Hz) / T). A linear rotor keeps its
+  centre; a one-sided support (looseness opening, preload's hardening spring, a rub contact)
+  pushes the mean position as the orbit grows, which is what tells it from support anisotropy
+  when both shift the pole frequencies alike.
 * subsynchronous content: the share of the residual power r(t) that lies in [0.38, 0.56] x
   running speed, relative to [0.15, 0.95] x running speed (oil whirl sits at ~0.42-0.49 X).
 
@@ -119,7 +124,12 @@ class Features:
     rms: np.ndarray                   # (2, B) residual rms after harmonics [m]
     floor: np.ndarray                 # (2, B) median residual PSD in the top of the band [m^2/Hz]
     nl: np.ndarray                    # (2, 2, B) log10 residual power at 2 f_p and 3 f_p over f_p
+    dc: np.ndarray                    # (2, B) centreline shift: band mean minus its run median [m]
+    dc_sd: np.ndarray                 # (2, B) its sd [m]
     spectra: dict = field(default_factory=dict)  # band index -> (freq [Hz], |X| x, |X| y) for reports
+    # realisation spread of the noise-driven features, per family and direction (set on the measured
+    # features by :func:`service.diagnosis.score.realisation_scales`; empty: analytic sd only)
+    scales: dict = field(default_factory=dict)
 
     @property
     def f_rot(self) -> np.ndarray:
@@ -182,6 +192,10 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
     tot = (S * rb[None]).sum(-1)
     sub = np.where(tot > 0, (S * sb[None]).sum(-1) / np.where(tot > 0, tot, 1), 0.0)
     rms = resid.std(-1)
+    c0 = coef[..., 0]                                            # (2, B) band mean [m]
+    dc = c0 - np.median(c0, axis=-1, keepdims=True)
+    low = (fq > 0) & (fq <= max(2.0, 4 * df))
+    dc_sd = np.sqrt(S[..., low].mean(-1) / T)
     floor = np.median(S[..., fq >= 0.7 * fs / 2], axis=-1)
     spectra = {}
     if spectra_every:
@@ -201,7 +215,7 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
                 pk = S[d][:, np.abs(fq - k * fp) <= NL_HALF].sum(-1)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     nl[d, j] = np.log10(pk / p1)
-    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, spectra)
+    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, dc, dc_sd, spectra)
 
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):

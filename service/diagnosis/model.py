@@ -69,9 +69,10 @@ class Run:
     seed: int = 12345
     evaluations: int = 0
 
-    def features(self, model: Reduced) -> Features:
+    def features(self, model: Reduced, seed: int | None = None) -> Features:
+        """Features of ``model`` along this run; ``seed`` overrides the common noise seed."""
         self.evaluations += 1
-        x, y = simulate(model, self.phi, self.omega, self.fs, seed=self.seed)
+        x, y = simulate(model, self.phi, self.omega, self.fs, seed=self.seed if seed is None else seed)
         return extract(self.t, x, y, self.phi, self.omega, self.bands)
 
 

@@ -7,12 +7,23 @@ with s combining both estimates' standard deviations and a model-error floor:
     f:               r = (f_meas - f_mod) / sqrt(f_sd_meas^2 + f_sd_mod^2 + 0.25^2)       [Hz]
     zeta:            r = (zeta_meas - zeta_mod) / sqrt(zeta_sd_meas^2 + zeta_sd_mod^2 + 0.003^2)
     noise:           r = ln(rms_meas / rms_mod) / 0.15                                    (residual rms)
+    dc:              r = (dc_meas - dc_mod) / sqrt(sd_meas^2 + sd_mod^2 + (0.05 |dc_meas|)^2 + h0^2)
+                     (centreline shift vs speed)
     nl:              r = mean over k = 2, 3 of (nl_k,meas - nl_k,mod) / 0.2   (free-mode harmonics, decades)
 
 The error of a band set is the mean over families of the mean robust loss
 rho(r) = c^2 ln(1 + r^2 / c^2), c = 3 (Cauchy: a wild band cannot dominate). For a perfect model
 with calibrated standard deviations the error is about 0.8; a model that misses an effect by
 many standard deviations scores tens.
+
+The analytic sd of the noise-driven features (residual rms, free-mode harmonics, pole frequency
+and damping) is too small for a lightly damped rotor: a 2 s band holds only a few decay times of
+the noise-driven free vibration, so two runs of the same machine differ by far more than the
+formulas say, and every model would look wrong by several sd. :func:`realisation_scales` measures
+that spread from two simulations of one model that differ only in their noise seed (robust sd of
+the band-by-band differences, per family and direction); :func:`residuals` then divides by the
+larger of the analytic sd and this spread. The difference of two realisations has the variance of
+measured minus model, so no factor sqrt(2) is needed.
 
 Held-out scoring: the bands are split by alternation (even bands fit, odd bands score), so both
 halves span the whole speed range.
@@ -25,9 +36,9 @@ import numpy as np
 
 from service.diagnosis.features import Features
 
-__all__ = ["FAMILIES", "residuals", "error", "split", "summarise"]
+__all__ = ["FAMILIES", "residuals", "error", "split", "summarise", "realisation_scales"]
 
-FAMILIES = ("H1", "H2", "H3", "f", "zeta", "noise", "nl")
+FAMILIES = ("H1", "H2", "H3", "f", "zeta", "noise", "nl", "dc")
 C_LOSS = 3.0
 H_REL = 0.05
 H_ABS = 0.2e-6  # [m]: below this an order amplitude is not resolved on a proximity probe
@@ -44,15 +55,53 @@ def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
         dh = np.abs(meas.H[:, k] - mod.H[:, k])
         s = np.sqrt(meas.H_sd[:, k] ** 2 + mod.H_sd[:, k] ** 2 + (H_REL * np.abs(meas.H[:, k])) ** 2 + H_ABS**2)
         out[f"H{k + 1}"] = dh / s
+    sc = meas.scales
     fs_ = np.sqrt(np.nan_to_num(meas.f_sd) ** 2 + np.nan_to_num(mod.f_sd) ** 2 + F_FLOOR**2)
-    out["f"] = (meas.f - mod.f) / fs_
+    out["f"] = (meas.f - mod.f) / _widen(fs_, sc.get("f"))
     zs = np.sqrt(np.nan_to_num(meas.zeta_sd) ** 2 + np.nan_to_num(mod.zeta_sd) ** 2 + Z_FLOOR**2)
-    out["zeta"] = (meas.zeta - mod.zeta) / zs
+    out["zeta"] = (meas.zeta - mod.zeta) / _widen(zs, sc.get("zeta"))
+    s = np.sqrt(meas.dc_sd**2 + mod.dc_sd**2 + (H_REL * meas.dc) ** 2 + H_ABS**2)
+    out["dc"] = (meas.dc - mod.dc) / s
     with np.errstate(divide="ignore", invalid="ignore"):
-        out["noise"] = np.log(meas.rms / mod.rms) / LN_RMS_SD
+        out["noise"] = np.log(meas.rms / mod.rms) / _widen(LN_RMS_SD, sc.get("noise"))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-nan slices: no estimate there
-        out["nl"] = np.nanmean((meas.nl - mod.nl) / NL_SD, axis=1)
+        out["nl"] = np.nanmean(meas.nl - mod.nl, axis=1) / _widen(NL_SD, sc.get("nl"))
+    return out
+
+
+def _widen(sd, spread):
+    """The larger of an analytic sd (scalar or (2, B)) and a per-direction spread (2,)."""
+    if spread is None:
+        return sd
+    return np.maximum(sd, np.asarray(spread, float)[:, None])
+
+
+def _robust_sd(d: np.ndarray) -> np.ndarray:
+    """Per direction (axis 0): 1.4826 x the median absolute value of the finite entries, nan if none."""
+    out = np.full(d.shape[0], np.nan)
+    for i in range(d.shape[0]):
+        v = d[i][np.isfinite(d[i])]
+        if v.size >= 4:
+            out[i] = 1.4826 * float(np.median(np.abs(v)))
+    return out
+
+
+def realisation_scales(a: Features, b: Features) -> dict[str, np.ndarray]:
+    """Spread of the noise-driven features between two realisations ``a``, ``b`` of one model.
+
+    Returns per family ("noise", "nl", "f", "zeta") a (2,) robust sd of the band differences
+    [the feature's units: ln rms, decades, Hz, -]; families without estimates are left out.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        diffs = {"noise": np.log(a.rms / b.rms), "nl": np.nanmean(a.nl - b.nl, axis=1),
+                 "f": a.f - b.f, "zeta": a.zeta - b.zeta}
+    out = {}
+    for name, d in diffs.items():
+        s = _robust_sd(d)
+        if np.all(np.isfinite(s)):
+            out[name] = s
     return out
 
 
@@ -105,6 +154,9 @@ def summarise(res: dict[str, np.ndarray], meas: Features, mod: Features, bands: 
             k = int(name[1]) - 1
             fam["measured_max_um"] = {c: _nanmax(np.abs(meas.H[i, k, sel])) * 1e6 for i, c in enumerate("xy")}
             fam["model_max_um"] = {c: _nanmax(np.abs(mod.H[i, k, sel])) * 1e6 for i, c in enumerate("xy")}
+        elif name == "dc":
+            fam["measured_max_shift_um"] = {c: _nanmax(np.abs(meas.dc[i, sel])) * 1e6 for i, c in enumerate("xy")}
+            fam["model_max_shift_um"] = {c: _nanmax(np.abs(mod.dc[i, sel])) * 1e6 for i, c in enumerate("xy")}
         elif name == "noise":
             fam["measured_median_um"] = {c: _nanmedian(meas.rms[i, sel]) * 1e6 for i, c in enumerate("xy")}
             fam["model_median_um"] = {c: _nanmedian(mod.rms[i, sel]) * 1e6 for i, c in enumerate("xy")}

@@ -79,3 +79,41 @@ def test_error_is_small_for_same_model_other_noise_and_large_for_a_fault():
     f_same = error(residuals(feats[0], feats[1]), held, ("f",))
     f_fault = error(residuals(feats[0], feats[2]), held, ("f",))
     assert f_same < 2.0 and f_fault > 5 * f_same
+
+
+def test_centreline_shift_only_for_a_one_sided_support():
+    # a vertical joint that opens at y > 0 pushes the mean position up while the orbit is large
+    # (at the critical speed); the linear rotor, anisotropic or not, keeps its centre
+    t, om, phi = _ramp()
+    base = Reduced(f0=40.0, zeta=0.02, ecc=5e-6, force_noise=0.1, sensor_noise=2e-8)
+    bands = make_bands(t, om)
+    lin = extract(t, *simulate(base.with_(aniso=0.08), phi, om, FS, seed=1), phi, om, bands)
+    loose = extract(t, *simulate(base.with_(loose_s=0.5, loose_gap=0.0), phi, om, FS, seed=1), phi, om, bands)
+    assert np.nanmax(np.abs(lin.dc) / lin.dc_sd) < 4            # within its noise
+    assert np.nanmax(np.abs(loose.dc[1]) / loose.dc_sd[1]) > 5   # beyond it
+    assert np.nanmax(np.abs(loose.dc[1])) > 20 * np.nanmax(np.abs(lin.dc))
+    # up, not down, and in y only
+    assert loose.dc[1, np.nanargmax(np.abs(loose.dc[1]))] > 0
+    assert np.nanmax(np.abs(loose.dc[0]) / loose.dc_sd[0]) < 4
+
+
+def test_realisation_scales_make_a_same_model_residual_unit_sized():
+    # two noise realisations of one lightly damped model: with the measured spread as yardstick the
+    # noise-driven families score like standard normal residuals (rho of N(0, 1) has mean ~0.85),
+    # while the analytic sd alone calls the same model wrong
+    from service.diagnosis.score import realisation_scales
+
+    t, om, phi = _ramp()
+    m = Reduced(f0=40.0, zeta=0.006, ecc=2e-6, force_noise=0.05, sensor_noise=2e-8)
+    bands = make_bands(t, om)
+    a, b, c, d = (extract(t, *simulate(m, phi, om, FS, seed=s), phi, om, bands) for s in (1, 2, 3, 4))
+    fams = ("noise", "nl")
+    plain = error(residuals(a, b), None, fams)
+    a.scales = realisation_scales(c, d)   # the spread is measured on other realisations
+    scaled = error(residuals(a, b), None, fams)
+    assert set(a.scales) >= {"noise", "nl", "f", "zeta"}
+    assert plain > 2.0
+    assert 0.4 < scaled < 1.6
+    # and a real change of the noise-driven response (twice the force noise) still stands out
+    e = extract(t, *simulate(m.with_(force_noise=0.1), phi, om, FS, seed=2), phi, om, bands)
+    assert error(residuals(a, e), None, ("noise",)) > 2.5 * error(residuals(a, b), None, ("noise",))
