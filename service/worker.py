@@ -244,13 +244,7 @@ class Worker:
             while True:
                 frames, stop = self._take()
                 if frames:
-                    t = time.perf_counter()
-                    try:
-                        prepared = self._prepare(frames)
-                    except Exception as exc:  # the last line of defence: a batch never stops the worker
-                        prepared = None
-                        self._batch_failed(frames, exc)
-                    handoff.put((frames, prepared, time.perf_counter() - t))
+                    handoff.put((frames, *self._prepare_guarded(frames)))
                 if stop:
                     return
         finally:
@@ -302,16 +296,20 @@ class Worker:
         while True:
             frames, stop = self._take()
             if frames:
-                t = time.perf_counter()
-                try:
-                    prepared = self._prepare(frames)
-                except Exception as exc:  # the last line of defence: a batch never stops the worker
-                    prepared = None
-                    self._batch_failed(frames, exc)
-                self._store_jobs([(frames, prepared, time.perf_counter() - t)])
+                self._store_jobs([(frames, *self._prepare_guarded(frames))])
             if stop:
                 self._queue.task_done()  # the stop sentinel
                 return
+
+    def _prepare_guarded(self, frames: list[bytes]) -> tuple[object | None, float]:
+        """(prepared batch or None when it failed, seconds spent)."""
+        t = time.perf_counter()
+        try:
+            prepared = self._prepare(frames)
+        except Exception as exc:  # the last line of defence: a batch never stops the worker
+            prepared = None
+            self._batch_failed(frames, exc)
+        return prepared, time.perf_counter() - t
 
     def _batch_failed(self, frames: list[bytes], exc: Exception) -> None:
         self.stats.failed += len(frames)
