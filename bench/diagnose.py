@@ -41,7 +41,7 @@ def one(args):
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
             "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
             "before": d.candidates[0].heldout_error_before if d.candidates else None,
-            "harmonic_error": harm, "separation": d.info.get("separation_from_linear", {})}
+            "harmonic_error": harm}
 
 
 def timing(duration: float) -> dict:

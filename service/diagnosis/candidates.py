@@ -6,7 +6,7 @@ along the measured speed profile (the measured orbit would be inflated or clippe
 a candidate stands for), W_max the top running speed [rad/s]):
 
 support_anisotropy  a in {0.7, 1, 1.35} a0, a0 = (fx^2 - fy^2) / (fx^2 + fy^2) from the pole split
-looseness           s in {1, 1.5} s0, s0 = 1 - fy^2 / fx^2 (clipped 0.1-0.6); gap g / A in {0.02, 0.15, 0.35}
+looseness           s in {1, 1.5, 2.5} s0, s0 = 1 - fy^2 / fx^2 (clipped 0.1-0.6); gap g / A in {0.02, 0.15, 0.35}
 preload             p in {0.8, 1.2} p0, p0 = fy^2 / fx^2 - 1 (clipped 0.02-0.3); l_nl / A in {2.5, 3.5, 5, 7}
 rub                 delta / A in {0.35, 0.5, 0.65, 0.85, 1.05}, kappa in {1.5, 4} (the contact itself
                     lowers the calibrated unbalance, so A is an underestimate)
@@ -18,7 +18,9 @@ For each grid point the stiffness scale and the unbalance are re-fitted on the f
 candidate may shift the frequencies; for oil whirl the stiffness comes from the fit bands below
 the candidate's onset, since above it the whirl replaces the free-mode pole), then the fit-band
 error picks the parameters; the parameters of the winner can then be refined by one coordinate
-sweep of x0.8 / x1.25 steps (``refine=True``). The held-out
+sweep of x0.8 / x1.25 steps (``refine=True``). For the three candidates that split the x and y
+poles (anisotropy, looseness, preload) one secant step on the split parameter first makes the
+candidate's median split match the measured one (kept when the fit error drops). The held-out
 error of the winner is compared with the calibrated nominal model's on the held-out bands:
     gain = 1 - E_after / E_before.
 """
@@ -31,7 +33,7 @@ import numpy as np
 from service.diagnosis.calibrate import Calibration, refit
 from service.diagnosis.features import Features
 from service.diagnosis.model import Run, fit_linear
-from service.diagnosis.score import error, residuals
+from service.diagnosis.score import error, realisation_scales, residuals
 
 __all__ = ["CAUSES", "Candidate", "fit_candidates"]
 
@@ -80,7 +82,8 @@ def _grids(cause: str, cal: Calibration, meas: Features, fit: np.ndarray, A: flo
     if cause == "looseness":
         # softening in y: the open joint's share of a cycle makes the apparent loss <= s
         s0 = float(np.clip(1 - fy**2 / fx**2, 0.1, 0.6)) if np.isfinite(fx) and np.isfinite(fy) else 0.3
-        return [{"loose_s": min(0.9, s0 * k), "loose_gap": g * Ay} for k in (1.0, 1.5) for g in (0.02, 0.15, 0.35)]
+        # a wider gap opens less often, so the same apparent split needs a larger loss
+        return [{"loose_s": min(0.9, s0 * k), "loose_gap": g * Ay} for k in (1.0, 1.5, 2.5) for g in (0.02, 0.15, 0.35)]
     if cause == "preload":
         p0 = float(np.clip(fy**2 / fx**2 - 1, 0.02, 0.3)) if np.isfinite(fx) and np.isfinite(fy) else 0.08
         return [{"preload_p": p0 * k, "l_nl": ln * A} for k in (0.8, 1.2) for ln in (2.5, 3.5, 5.0, 7.0)]
@@ -160,10 +163,38 @@ FREE = {"support_anisotropy": ("aniso",), "looseness": ("loose_s", "loose_gap"),
 STEPS = (0.8, 1.25)
 
 
+# candidates that explain the x/y pole split, with the parameter that sets it and the split it
+# gives as a function of q = median (f_y / f_x)^2 on the fit bands
+SPLIT = {"support_anisotropy": ("aniso", lambda q: (1 - q) / (1 + q)),
+         "looseness": ("loose_s", lambda q: 1 - q),
+         "preload": ("preload_p", lambda q: q - 1)}
+
+
+def _split_q(feat: Features, fit: np.ndarray) -> float:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = (feat.f[1, fit] / feat.f[0, fit]) ** 2
+    q = q[np.isfinite(q)]
+    return float(np.median(q)) if q.size >= 3 else float("nan")
+
+
+def _match_split(run, meas, cal, cause, best, fit, held):
+    """One secant step on the split parameter so that the candidate's median pole split matches the
+    measured one (the grid is coarse, and the split is what these three candidates are about; a
+    better split fit must not be lost to a coarse grid). Kept only when the fit-band error drops."""
+    key, eff = SPLIT[cause]
+    params, feat = best[0], best[1]
+    e_meas, e_mod = eff(_split_q(meas, fit)), eff(_split_q(feat, fit))
+    if not (np.isfinite(e_meas) and np.isfinite(e_mod)) or abs(e_mod) < 1e-4 or e_meas * e_mod <= 0:
+        return best
+    p2 = dict(params)
+    p2[key] = params[key] * float(np.clip(e_meas / e_mod, 0.5, 2.0))
+    m, f2, e_fit, e_held = _score_point(run, meas, cal, p2, fit, held)
+    return (p2, f2, e_fit, e_held, m) if e_fit < best[2] else best
+
+
 def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, held: np.ndarray,
                    causes=CAUSES, A: float | None = None, refine: bool = False) -> list[Candidate]:
     """Fit every candidate on ``fit`` bands and score it on ``held`` bands (see module docstring)."""
-    before = error(residuals(meas, cal.features), held)
     out = []
     for cause in causes:
         if cause == "misalignment":
@@ -177,9 +208,11 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
         for params in grid:
             m, feat, e_fit, e_held = _score_point(run, meas, cal, params, fit, held, stiffness=stiff)
             if best is None or e_fit < best[2]:
-                best = (params, feat, e_fit, e_held)
+                best = (params, feat, e_fit, e_held, m)
         if best is None:
             continue
+        if cause in SPLIT:
+            best = _match_split(run, meas, cal, cause, best, fit, held)
         if refine and cause in FREE:
             # one coordinate sweep around the best grid point (fit bands only): the grid is coarse
             for key in FREE[cause]:
@@ -192,10 +225,16 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
                         continue
                     m, feat, e_fit, e_held = _score_point(run, meas, cal, p2, fit, held, stiffness=stiff)
                     if e_fit < best[2]:
-                        best = (p2, feat, e_fit, e_held)
+                        best = (p2, feat, e_fit, e_held, m)
                         break
-        params, feat, e_fit, e_held = best
-        c = Candidate(cause, _public(cause, params, cal), e_fit, before, e_held, feat)
+        params, feat, e_fit, e_held, m = best
+        # the held-out comparison uses a yardstick that also holds the candidate's own noise
+        # spread band by band: a self-excited or intermittent-contact model scatters where the
+        # calibrated linear one does not, and its bands would otherwise count as misses of both
+        own = realisation_scales(run.features(m, seed=run.seed + 1), feat, per_band=True)
+        e_before = error(residuals(meas, cal.features, own), held)
+        e_after = error(residuals(meas, feat, own), held)
+        c = Candidate(cause, _public(cause, params, cal), e_fit, e_before, e_after, feat)
         c.score = c.gain
         out.append(c)
     return out

@@ -22,7 +22,7 @@ loss) then counts as a discrepancy rather than being absorbed by the stiffness s
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -129,22 +129,11 @@ def _explain(cause: str, best: Candidate | None, cal: dict, res_nom: dict, cands
     return " ".join(lines)
 
 
-import os
-BAND_S = float(os.environ.get("POLEWATCH_DIAG_BAND_S", "2.0"))  # experiment switch
-REFINE = os.environ.get("POLEWATCH_DIAG_REFINE", "0") == "1"  # experiment switch, see docs
+BAND_S = 2.0      # [s] band length (1 s bands: 78.6 % instead of 89.3 % on the tuning set)
+REFINE = False    # coordinate refinement after the grid (90.0 % instead of 90.7 % on the tuning set)
 TIE = 0.12        # gains closer than this are a tie between a linear and a nonlinear explanation
 HARMONIC_FAMILIES = ("H2", "H3", "nl", "dc")  # what only a nonlinear support produces
 HARMONIC_EDGE = 0.0  # relative advantage on the harmonic features that breaks such a tie
-
-
-def separation(linear: Candidate, other: Candidate, meas: Features, held: np.ndarray) -> float:
-    """How far ``other``'s nonlinear signature (2X, 3X, free-mode harmonics, centreline shift) lies
-    from the linear candidate's, in the measurement's noise units (the error of one against the
-    other on the held-out bands): ~0 when the fitted nonlinearity is too weak to show in any record."""
-    if linear.features is None or other.features is None:
-        return float("nan")
-    ref = replace(linear.features, scales=meas.scales)
-    return error(residuals(ref, other.features), held, HARMONIC_FAMILIES)
 
 
 def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
@@ -206,9 +195,6 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     cal_dict["orbit_scale_um"] = A * 1e6
     cands = fit_candidates(run, meas, cal, fit, held, causes, A=A, refine=refine)
     best = _choose(cands, meas, held)
-    lin = next((c for c in cands if c.cause == "support_anisotropy"), None)
-    sep = {c.cause: separation(lin, c, meas, held) for c in cands
-           if lin is not None and c.cause in ("looseness", "preload")}
     significant = best is not None and best.gain >= GAIN_MIN and \
         (best.heldout_error_before - best.heldout_error_after) >= DELTA_MIN
     cause = best.cause if significant else "none"
@@ -218,8 +204,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                   calibration=cal_dict, candidates=cands,
                   info={"bands": len(bands), "fs_hz": fs, "model_evaluations": run.evaluations,
                         "split": "alternate 2 s speed bands: even fit, odd held out",
-                        "gain_min": GAIN_MIN, "delta_min": DELTA_MIN,
-                        "separation_from_linear": sep})
+                        "gain_min": GAIN_MIN, "delta_min": DELTA_MIN})
     if keep_features:
         d.meas, d.nominal, d.calibrated = meas, nom_feat, cal.features
         d.extended = best.features if significant else None

@@ -48,14 +48,20 @@ LN_RMS_SD = 0.15
 NL_SD = 0.2  # [decades] a power ratio summed over ~12 periodogram bins
 
 
-def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
-    """Normalised residuals per family, each (2, B) (nan where either side has no estimate)."""
+def residuals(meas: Features, mod: Features, spread: dict | None = None) -> dict[str, np.ndarray]:
+    """Normalised residuals per family, each (2, B) (nan where either side has no estimate).
+
+    ``spread``: extra realisation spreads per family ((2,) or (2, B)), combined with
+    ``meas.scales`` by the larger of the two.
+    """
     out = {}
     for k in range(meas.H.shape[1]):
         dh = np.abs(meas.H[:, k] - mod.H[:, k])
         s = np.sqrt(meas.H_sd[:, k] ** 2 + mod.H_sd[:, k] ** 2 + (H_REL * np.abs(meas.H[:, k])) ** 2 + H_ABS**2)
         out[f"H{k + 1}"] = dh / s
-    sc = meas.scales
+    sc = dict(meas.scales)
+    for k, v in (spread or {}).items():
+        sc[k] = v if k not in sc else np.fmax(_as_2b(sc[k]), _as_2b(v))
     fs_ = np.sqrt(np.nan_to_num(meas.f_sd) ** 2 + np.nan_to_num(mod.f_sd) ** 2 + F_FLOOR**2)
     out["f"] = (meas.f - mod.f) / _widen(fs_, sc.get("f"))
     zs = np.sqrt(np.nan_to_num(meas.zeta_sd) ** 2 + np.nan_to_num(mod.zeta_sd) ** 2 + Z_FLOOR**2)
@@ -70,11 +76,16 @@ def residuals(meas: Features, mod: Features) -> dict[str, np.ndarray]:
     return out
 
 
+def _as_2b(spread) -> np.ndarray:
+    a = np.asarray(spread, float)
+    return a[:, None] if a.ndim == 1 else a
+
+
 def _widen(sd, spread):
-    """The larger of an analytic sd (scalar or (2, B)) and a per-direction spread (2,)."""
+    """The larger of an analytic sd (scalar or (2, B)) and a spread ((2,) per direction or (2, B))."""
     if spread is None:
         return sd
-    return np.maximum(sd, np.asarray(spread, float)[:, None])
+    return np.fmax(sd, _as_2b(spread))
 
 
 def _robust_sd(d: np.ndarray) -> np.ndarray:
@@ -87,11 +98,24 @@ def _robust_sd(d: np.ndarray) -> np.ndarray:
     return out
 
 
-def realisation_scales(a: Features, b: Features) -> dict[str, np.ndarray]:
+def _local_rms(d: np.ndarray) -> np.ndarray:
+    """(2, B) rms of the finite entries of d over bands b-1, b, b+1 (nan where none)."""
+    sq = np.where(np.isfinite(d), d * d, 0.0)
+    n = np.isfinite(d).astype(float)
+    k = np.ones(3)
+    num = np.stack([np.convolve(r, k, mode="same") for r in sq])
+    cnt = np.stack([np.convolve(r, k, mode="same") for r in n])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, np.sqrt(num / np.maximum(cnt, 1)), np.nan)
+
+
+def realisation_scales(a: Features, b: Features, per_band: bool = False) -> dict[str, np.ndarray]:
     """Spread of the noise-driven features between two realisations ``a``, ``b`` of one model.
 
     Returns per family ("noise", "nl", "f", "zeta") a (2,) robust sd of the band differences
     [the feature's units: ln rms, decades, Hz, -]; families without estimates are left out.
+    ``per_band``: instead a (2, B) local spread, the rms of the differences over each band and its
+    two neighbours (where a model scatters only in part of the run, e.g. a growing whirl).
     """
     with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -99,6 +123,9 @@ def realisation_scales(a: Features, b: Features) -> dict[str, np.ndarray]:
                  "f": a.f - b.f, "zeta": a.zeta - b.zeta}
     out = {}
     for name, d in diffs.items():
+        if per_band:
+            out[name] = _local_rms(d)
+            continue
         s = _robust_sd(d)
         if np.all(np.isfinite(s)):
             out[name] = s

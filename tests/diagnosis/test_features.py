@@ -117,3 +117,29 @@ def test_realisation_scales_make_a_same_model_residual_unit_sized():
     # and a real change of the noise-driven response (twice the force noise) still stands out
     e = extract(t, *simulate(m.with_(force_noise=0.1), phi, om, FS, seed=2), phi, om, bands)
     assert error(residuals(a, e), None, ("noise",)) > 2.5 * error(residuals(a, b), None, ("noise",))
+
+
+def test_per_band_spread_is_local_and_widens_only_there():
+    from dataclasses import replace
+
+    from service.diagnosis.score import realisation_scales
+
+    t, om, phi = _ramp()
+    m = Reduced(f0=40.0, zeta=0.02, ecc=2e-6, force_noise=0.3, sensor_noise=2e-8)
+    bands = make_bands(t, om)
+    a = extract(t, *simulate(m, phi, om, FS, seed=1), phi, om, bands)
+    B = a.f.shape[1]
+    f0 = np.full((2, B), 40.0)
+    f1 = f0.copy()
+    f1[0, 5] += 3.0                                  # one scattered band in x
+    loc = realisation_scales(replace(a, f=f0), replace(a, f=f1), per_band=True)["f"]
+    assert loc.shape == (2, B)
+    np.testing.assert_allclose(loc[0, 4:7], np.sqrt(9.0 / 3))   # rms over the band and its neighbours
+    assert np.all(loc[0, :4] == 0) and np.all(loc[0, 7:] == 0) and np.all(loc[1] == 0)
+    # as a yardstick it shrinks the residual in those bands only
+    meas = replace(a, f=f0 + 2.0)
+    plain = residuals(meas, replace(a, f=f0))["f"]
+    wide = residuals(meas, replace(a, f=f0), {"f": loc})["f"]
+    assert np.all(np.abs(wide[0, 4:7]) < np.abs(plain[0, 4:7]))
+    np.testing.assert_allclose(wide[0, :4], plain[0, :4])
+    np.testing.assert_allclose(wide[1], plain[1])

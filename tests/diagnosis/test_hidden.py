@@ -18,7 +18,7 @@ from service.diagnosis.hidden import draw_case, measure
 from service.diagnosis.reduced import FAULTS
 
 DURATION_FAST = 60.0     # [s] startup 0 -> ~7000 rpm: shorter than the seed's 140 s to stay quick
-DURATION_SLOW = 60.0
+DURATION_SLOW = 140.0    # [s] the seed's startup (design notes section 3): 0 -> 7000 rpm in 140 s
 
 
 def run_case(args):
