@@ -18,10 +18,12 @@ For each grid point the stiffness scale and the unbalance are re-fitted on the f
 candidate may shift the frequencies; for oil whirl the stiffness comes from the fit bands below
 the candidate's onset, since above it the whirl replaces the free-mode pole), then the fit-band
 error picks the parameters; the parameters of the winner can then be refined by one coordinate
-sweep of x0.8 / x1.25 steps (``refine=True``). For the three candidates that split the x and y
-poles (anisotropy, looseness, preload) one secant step on the split parameter first makes the
-candidate's median split match the measured one (kept when the fit error drops). The held-out
-error of the winner is compared with the calibrated nominal model's on the held-out bands:
+sweep of x0.8 / x1.25 steps (``refine=True``; always for rub, whose clearance and contact
+stiffness trade off against each other: on the 140 s tuning cases rub 15 -> 18 of 20). For the
+three candidates that split the x and y poles (anisotropy, looseness, preload) one secant step on
+the split parameter first makes the candidate's median split match the measured one (kept when
+the fit error drops). The held-out error of the winner is compared with the calibrated nominal
+model's on the held-out bands:
     gain = 1 - E_after / E_before.
 """
 from __future__ import annotations
@@ -161,6 +163,7 @@ FREE = {"support_anisotropy": ("aniso",), "looseness": ("loose_s", "loose_gap"),
         "preload": ("preload_p", "l_nl"), "rub": ("rub_delta", "rub_kappa"),
         "oil_whirl": ("whirl_onset", "whirl_rlim")}
 STEPS = (0.8, 1.25)
+ALWAYS_REFINE = ("rub",)  # contact clearance and stiffness trade off: the 2-D grid alone is too coarse
 
 
 # candidates that explain the x/y pole split, with the parameter that sets it and the split it
@@ -213,7 +216,7 @@ def fit_candidates(run: Run, meas: Features, cal: Calibration, fit: np.ndarray, 
             continue
         if cause in SPLIT:
             best = _match_split(run, meas, cal, cause, best, fit, held)
-        if refine and cause in FREE:
+        if (refine or cause in ALWAYS_REFINE) and cause in FREE:
             # one coordinate sweep around the best grid point (fit bands only): the grid is coarse
             for key in FREE[cause]:
                 if not best[0].get(key):
