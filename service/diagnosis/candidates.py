@@ -34,7 +34,7 @@ import numpy as np
 
 from service.diagnosis.calibrate import Calibration, refit
 from service.diagnosis.features import Features
-from service.diagnosis.model import Run, fit_linear
+from service.diagnosis.model import Run, order_weight
 from service.diagnosis.score import error, realisation_scales, residuals
 
 __all__ = ["CAUSES", "Candidate", "fit_candidates"]
@@ -139,10 +139,9 @@ def _score_point(run, meas, cal, params, fit, held, stiffness=True):
 def _misalignment(run: Run, meas: Features, cal: Calibration, fit, held):
     base = run.features(cal.model)
     unit = run.features(cal.model.with_(mis=1.0 + 0j))
-    lin = fit_linear(meas, base, fit)
     dH = unit.H[:, 1] - base.H[:, 1]            # response to a unit 2X force (linear model)
     rows, rhs = [], []
-    w = 1.0 / np.sqrt(meas.H_sd[:, 1] ** 2 + (0.05 * np.abs(meas.H[:, 1])) ** 2 + (0.2e-6) ** 2)
+    w = order_weight(meas, 1)
     for d in range(2):
         ok = fit & np.isfinite(meas.H[d, 1]) & np.isfinite(dH[d])
         for b in np.flatnonzero(ok):

@@ -83,7 +83,8 @@ class Linear:
     R2: tuple = (0j, 0j)
 
 
-def _w(meas: Features, k: int) -> np.ndarray:
+def order_weight(meas: Features, k: int) -> np.ndarray:
+    """1 / sd of the measured kX amplitude (k from 0), with the score's relative and absolute floors."""
     s = np.sqrt(meas.H_sd[:, k] ** 2 + (0.05 * np.abs(meas.H[:, k])) ** 2 + (0.2e-6) ** 2)
     return 1.0 / s
 
@@ -91,7 +92,7 @@ def _w(meas: Features, k: int) -> np.ndarray:
 def fit_linear(meas: Features, mod: Features, mask: np.ndarray, runout: bool = True) -> Linear:
     """Weighted least squares of alpha (complex unbalance scale) and the runout vectors on ``mask``."""
     rows, rhs = [], []
-    w = _w(meas, 0)
+    w = order_weight(meas, 0)
     for d in range(2):
         ok = mask & np.isfinite(meas.H[d, 0]) & np.isfinite(mod.H[d, 0])
         for b in np.flatnonzero(ok):
@@ -111,7 +112,7 @@ def fit_linear(meas: Features, mod: Features, mask: np.ndarray, runout: bool = T
     R1 = (complex(sol[1]), complex(sol[2])) if runout else (0j, 0j)
     R2 = [0j, 0j]
     if runout:
-        w2 = _w(meas, 1)
+        w2 = order_weight(meas, 1)
         for d in range(2):
             ok = mask & np.isfinite(meas.H[d, 1]) & np.isfinite(mod.H[d, 1])
             if ok.any():

@@ -118,7 +118,6 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
     Q = np.zeros((nw, 2 * ne))
     g0 = np.zeros(2 * ne)
     g1 = np.zeros(2 * ne)
-    gp = np.zeros(2 * ne)
     w = np.zeros(nw)
     if ne > 0:
         for k in range(nw):

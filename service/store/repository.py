@@ -655,6 +655,18 @@ def _raw_trend(session: Session, machine_id: int, lo: int, hi: int, t_from: int,
             session.execute(text("SET LOCAL enable_sort = on"))
 
 
+def _summary_filters(q, table, key, lo, hi, mode, ok_only):
+    """The fleet summary's filters, alike for the hourly rollup (key = hour) and raw poles (t_ns)."""
+    q = q.where(key >= lo)
+    if hi is not None:
+        q = q.where(key < hi)
+    if mode is not None:
+        q = q.where(table.mode == mode)
+    if ok_only:
+        q = q.where(table.ok.is_(True))
+    return q
+
+
 def fleet_summary(
     session: Session, *, t_from: datetime | int, t_to: datetime | int | None = None, mode: int | None = None,
     ok_only: bool = True,
@@ -673,14 +685,8 @@ def fleet_summary(
         H = m.PoleHourly
         q = (select(H.machine_id, H.mode, func.sum(H.n), func.sum(H.f_sum), func.min(H.f_min), func.max(H.f_max),
                     func.sum(H.zeta_sum), func.min(H.zeta_min), func.max(H.t_max_ns))
-             .where(H.hour >= h0).group_by(H.machine_id, H.mode))
-        if h1 is not None:
-            q = q.where(H.hour < h1)
-        if mode is not None:
-            q = q.where(H.mode == mode)
-        if ok_only:
-            q = q.where(H.ok.is_(True))
-        for r in session.execute(q):
+             .group_by(H.machine_id, H.mode))
+        for r in session.execute(_summary_filters(q, H, H.hour, h0, h1, mode, ok_only)):
             _merge(acc, (r[0], r[1]), int(r[2]), *r[3:])
         raw = [(t_from, h0 * HOUR_NS)] + ([] if h1 is None else [(h1 * HOUR_NS, t_to)])
     else:
@@ -691,14 +697,8 @@ def fleet_summary(
             continue
         q = (select(P.machine_id, P.mode, func.count(), func.sum(P.f_hz), func.min(P.f_hz), func.max(P.f_hz),
                     func.sum(P.zeta), func.min(P.zeta), func.max(P.t_ns))
-             .where(P.t_ns >= lo).group_by(P.machine_id, P.mode))
-        if hi is not None:
-            q = q.where(P.t_ns < hi)
-        if mode is not None:
-            q = q.where(P.mode == mode)
-        if ok_only:
-            q = q.where(P.ok.is_(True))
-        for r in session.execute(q):
+             .group_by(P.machine_id, P.mode))
+        for r in session.execute(_summary_filters(q, P, P.t_ns, lo, hi, mode, ok_only)):
             _merge(acc, (r[0], r[1]), *r[2:])
     if not acc:
         return []
