@@ -12,7 +12,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 log = logging.getLogger("polewatch.demo")
 
 # Three machines built like the seed's rig A: a healthy one, one with anisotropic supports, and one

@@ -1,19 +1,17 @@
 """PostgreSQL for tests: a server URL, and a fresh uniquely named database per test.
 
 Where the server comes from, in order:
-1. ``POLEWATCH_TEST_PG_URL`` (CI: ``.ci/run`` exports it). Then it must work: an unreachable server
-   fails the tests instead of skipping them.
+1. ``POLEWATCH_TEST_PG_URL``. Then it must work: an unreachable server fails the tests instead of
+   skipping them. ``tests/conftest.py`` sets it to :data:`LOCAL_URL` when that server answers and
+   the variable is unset, so a machine with a local PostgreSQL (CI, a developer's) runs these tests.
 2. A throwaway server started from the installed binaries (``pg_ctl``/``initdb`` on PATH or under
    /usr/lib/postgresql) via pytest-postgresql's executor, in a temporary directory, for the session.
    PostgreSQL refuses to run as root, so as root this step is skipped.
 3. Otherwise the PostgreSQL tests are skipped with a message saying how to run them.
 
-Use from a conftest:
-
-    from pgfixture import fresh_pg_schema, pg_server_url  # noqa: F401  (and fresh_pg_database, migrated_pg_database)
-
-(``tests/`` is on sys.path for any test package with an ``__init__.py``, as pytest inserts the
-parent of the package root.)
+The fixtures are registered for every test area by ``tests/conftest.py`` (``pytest_plugins``): a
+test or conftest just names them. The helper functions are imported as
+``from tests.pgfixture import create_database, drop_database``.
 
 ``fresh_pg_database`` yields a ``postgresql+psycopg://`` URL of an empty database that is dropped
 after the test (WITH (FORCE)), so parallel runs never collide; ``migrated_pg_database`` the same,
@@ -38,6 +36,26 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 
 ENV = "POLEWATCH_TEST_PG_URL"
+LOCAL_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+
+
+def local_server_url(url: str = LOCAL_URL, timeout_s: float = 2.0) -> str | None:
+    """``url`` if a PostgreSQL server accepts it within ``timeout_s``, else None (no server, or
+    it refuses the user): the quick check behind the automatic use of a local server."""
+    u = make_url(url)
+    try:
+        with socket.create_connection((u.host or "127.0.0.1", u.port or 5432), timeout=timeout_s):
+            pass
+    except OSError:
+        return None
+    import psycopg
+
+    try:
+        with psycopg.connect(host=u.host, port=u.port, user=u.username, dbname=u.database,
+                             connect_timeout=max(1, int(timeout_s))):
+            return url
+    except psycopg.Error:
+        return None
 
 
 def _find_pg_ctl() -> str | None:
@@ -54,7 +72,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _admin(url: str):  # noqa: ANN202
+def _admin(url: str):
     return create_engine(url, isolation_level="AUTOCOMMIT", pool_pre_ping=True)
 
 

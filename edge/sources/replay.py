@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from edge.sources.base import Chunk, to_metres
+from schemas.optional import require
 
 FORMATS = ("csv", "npz", "parquet", "wav", "tdms")
 _SUFFIX = {".csv": "csv", ".txt": "csv", ".npz": "npz", ".parquet": "parquet", ".pq": "parquet", ".wav": "wav", ".tdms": "tdms"}
@@ -87,7 +88,7 @@ def _read_npz(path: Path) -> Table:
 
 
 def _read_parquet(path: Path) -> Table:
-    import pyarrow.parquet as pq
+    pq = require("pyarrow.parquet")
 
     table = pq.read_table(path)
     meta = table.schema.metadata or {}
@@ -112,7 +113,7 @@ def _read_wav(path: Path, full_scale: float) -> Table:
 
 
 def _read_tdms(path: Path, group: str | None) -> Table:
-    from nptdms import TdmsFile
+    TdmsFile = require("nptdms").TdmsFile
 
     f = TdmsFile.read(path)
     groups = f.groups()
@@ -179,8 +180,7 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray], fs: float, 
     elif fmt == "npz":
         np.savez(path, fs=np.float64(fs), **cols)
     elif fmt == "parquet":
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        pa, pq = require("pyarrow"), require("pyarrow.parquet")
 
         table = pa.table(cols).replace_schema_metadata({"fs": repr(float(fs))})
         pq.write_table(table, path)
@@ -198,7 +198,8 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray], fs: float, 
             raise ValueError(f"wav_dtype must be float32 or int16, not {wav_dtype!r}")
         wavfile.write(path, int(round(fs)), out)
     else:
-        from nptdms import ChannelObject, TdmsWriter
+        nptdms = require("nptdms")
+        ChannelObject, TdmsWriter = nptdms.ChannelObject, nptdms.TdmsWriter
 
         with TdmsWriter(path) as w:
             w.write_segment([ChannelObject("run", k, v, properties={"wf_increment": 1.0 / fs}) for k, v in cols.items()])

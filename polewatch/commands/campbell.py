@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
             c = campbell(rig, rpm_max=rpm_max, n_speeds=n_speeds, n_modes=n_modes, faults=fault)
         except ValueError as e:
             typer.echo(f"polewatch campbell: {e}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         d = c.to_dict()
         d["rig"] = str(rig)
         text = json.dumps(d)

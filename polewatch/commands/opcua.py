@@ -7,6 +7,8 @@ import signal
 
 import typer
 
+from schemas.optional import missing_extra
+
 
 def register(app: typer.Typer) -> None:
     @app.command("opcua")
@@ -16,7 +18,13 @@ def register(app: typer.Typer) -> None:
         poll: float = typer.Option(0.5, help="store polling period [s]"),
     ) -> None:
         """Serve machine state, poles and alarms to OPC UA clients."""
-        from service.opcua.gateway import Gateway
+        try:
+            from service.opcua.gateway import Gateway
+        except ModuleNotFoundError as exc:
+            if exc.name != "asyncua":
+                raise
+            typer.echo(f"polewatch opcua: {missing_extra('asyncua')}", err=True)
+            raise typer.Exit(2) from None
         from service.store.db import make_engine, session_factory
 
         logging.basicConfig(level=logging.WARNING)

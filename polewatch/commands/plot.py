@@ -8,13 +8,25 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NoReturn
 
 import typer
+
+from schemas.optional import MissingExtra, require
 
 plot_app = typer.Typer(no_args_is_help=True, add_completion=False, help="Static plots (PNG/SVG/PDF) of poles and records.")
 
 
-def _fail(msg: str) -> None:
+@plot_app.callback()
+def _needs_matplotlib() -> None:
+    """Static plots (PNG/SVG/PDF) of poles and records."""
+    try:
+        require("matplotlib")
+    except MissingExtra as exc:
+        _fail(str(exc))
+
+
+def _fail(msg: str) -> NoReturn:
     typer.echo(f"error: {msg}", err=True)
     raise typer.Exit(2)
 
@@ -46,13 +58,15 @@ def _read_record(path: Path, x: str, y: str, speed_col: str | None, fs: float | 
 
 @plot_app.command("poles")
 def poles_cmd(
-    input: list[Path] = typer.Option(..., "--input", "-i", help="pole JSON of `polewatch identify`; repeat to compare conditions"),
+    input: list[Path] = typer.Option(..., "--input", "-i",
+                                     help="pole JSON of `polewatch identify`; repeat to compare conditions"),
     out: Path = typer.Option(..., "--out", "-o", help="output image (.png, .svg, .pdf)"),
     label: list[str] = typer.Option([], help="one label per --input (default: file stem)"),
     sigma: float = typer.Option(3.0, help="ellipse size in standard deviations (3: 98.89 % in 2-D)"),
     group_by: str = typer.Option("channel", help="with one input: group by channel, mode or none"),
     harmonics: bool = typer.Option(False, help="also draw poles locked to k x running speed"),
-    classes: Path | None = typer.Option(None, help="classes.json (reference classes with f_hz and zeta features) to draw at 3 sigma"),
+    classes: Path | None = typer.Option(
+        None, help="classes.json (reference classes with f_hz and zeta features) to draw at 3 sigma"),
     title: str | None = typer.Option(None),
 ) -> None:
     """Pole map: z-plane with the unit circle and the (f, zeta) plane, each pole's own ellipse."""

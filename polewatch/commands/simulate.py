@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
 __all__ = ["register"]
 
 
-def _fail(msg: str) -> None:
+def _fail(msg: str) -> NoReturn:
     typer.echo(f"polewatch simulate: {msg}", err=True)
     raise typer.Exit(2)
 
@@ -49,10 +50,13 @@ def register(app: typer.Typer) -> None:
         if out is None:
             _fail("--out FILE.csv is required")
         try:
-            rec = simulate_run(rig, profile, rpm_max=rpm_max, duration=duration, fs=fs, faults=fault, noise=noise, seed=seed, force_noise=force_noise)
+            rec = simulate_run(rig, profile, rpm_max=rpm_max, duration=duration, fs=fs, faults=fault, noise=noise, seed=seed,
+                               force_noise=force_noise)
         except ValueError as e:
             _fail(str(e))
         data = np.column_stack([rec.t, rec.x, rec.y, rec.key, rec.speed_rpm])
         out.parent.mkdir(parents=True, exist_ok=True)
-        np.savetxt(out, data, delimiter=",", header="t,x,y,key,speed_rpm", comments="", fmt=["%.9g", "%.9e", "%.9e", "%d", "%.6g"])
-        typer.echo(json.dumps({"out": str(out), "rig": rec.rig, "samples": len(rec), "faults": [f"{f.name}:{f.params}" for f in rec.faults]}))
+        np.savetxt(out, data, delimiter=",", header="t,x,y,key,speed_rpm", comments="",
+                   fmt=["%.9g", "%.9e", "%.9e", "%d", "%.6g"])
+        typer.echo(json.dumps({"out": str(out), "rig": rec.rig, "samples": len(rec),
+                               "faults": [f"{f.name}:{f.params}" for f in rec.faults]}))

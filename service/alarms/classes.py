@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from schemas.classes import ClassAssignment, ReferenceClass, parse_feature
+from schemas.optional import require
 from schemas.poles import Pole
 
 # (field) -> (covariance block, index inside it)
@@ -88,7 +89,7 @@ def learn_classes(
     Components are ordered by their weight (largest first), so with ``names=["healthy", ...]`` the
     dominant cluster gets the first name. ``n`` is the number of rows assigned to each component.
     """
-    from sklearn.mixture import GaussianMixture
+    GaussianMixture = require("sklearn.mixture").GaussianMixture
 
     x = np.asarray(x, dtype=float)
     if x.ndim != 2 or x.shape[1] != len(features):

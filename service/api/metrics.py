@@ -60,7 +60,8 @@ class Metrics:
                     "# TYPE polewatch_http_request_duration_seconds histogram"]
             for (m, r), h in sorted(self.hist.items()):
                 for ub, c in zip(BUCKETS, h):
-                    out.append(f"polewatch_http_request_duration_seconds_bucket{_labels(method=m, route=r, le=repr(ub))} {int(c)}")
+                    le = _labels(method=m, route=r, le=repr(ub))
+                    out.append(f"polewatch_http_request_duration_seconds_bucket{le} {int(c)}")
                 out.append(f"polewatch_http_request_duration_seconds_bucket{_labels(method=m, route=r, le='+Inf')} {int(h[-2])}")
                 out.append(f"polewatch_http_request_duration_seconds_count{_labels(method=m, route=r)} {int(h[-2])}")
                 out.append(f"polewatch_http_request_duration_seconds_sum{_labels(method=m, route=r)} {h[-1]:.6f}")

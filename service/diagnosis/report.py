@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.optional import require
+
 __all__ = ["write_report"]
 
 
@@ -25,7 +27,7 @@ def _fmt(v) -> str:
 
 
 def _plots_record(diag, stem: Path) -> list[tuple[str, str]]:
-    import matplotlib
+    matplotlib = require("matplotlib")
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -90,7 +92,7 @@ def _plots_record(diag, stem: Path) -> list[tuple[str, str]]:
 
 
 def _plots_poles(result: dict, stem: Path) -> list[tuple[str, str]]:
-    import matplotlib
+    matplotlib = require("matplotlib")
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

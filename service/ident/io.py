@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.optional import require
+
 __all__ = ["RecordError", "read_record", "record_fs", "to_metres"]
 
 UNIT_SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "micron": 1e-6, "mil": 25.4e-6, "nm": 1e-9}
@@ -58,7 +60,7 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
 
 
 def _read_parquet(path: Path) -> dict[str, np.ndarray]:
-    import pyarrow.parquet as pq
+    pq = require("pyarrow.parquet")
 
     table = pq.read_table(path)
     out = {}

@@ -12,8 +12,9 @@ given axes or a new figure, and return the figure; :func:`save` writes it.
 """
 from __future__ import annotations
 
-import matplotlib
+from schemas.optional import require
 
+matplotlib = require("matplotlib")
 matplotlib.use("Agg")  # the service and CI have no display; must precede pyplot imports
 
 from service.plots.common import save  # noqa: E402

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from schemas.optional import require
 
+matplotlib = require("matplotlib")
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402

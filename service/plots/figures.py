@@ -49,7 +49,8 @@ class Condition:
 
 
 SETUP_A = (Condition("reference", "seed-a", (), 11), Condition("looseness", "seed-a", ("looseness",), 12))
-SETUP_B = (Condition("reference", "seed-b", (), 21), Condition("preload 10 N (y)", "seed-b", ("preload:force=10,direction=y",), 22))
+SETUP_B = (Condition("reference", "seed-b", (), 21),
+           Condition("preload 10 N (y)", "seed-b", ("preload:force=10,direction=y",), 22))
 
 
 def simulate(cond: Condition, duration: float = T_ANALYSE[1]):
@@ -114,7 +115,7 @@ def _pole_map_by_channel(docs: dict[str, dict], title: str):
     return fig
 
 
-def class_region(group) -> "ClassRegion":  # noqa: F821
+def class_region(group) -> ClassRegion:  # noqa: F821
     """The condition's class (seed Fig. 3): one Gaussian over (f, zeta) fitted to its poles by the
     alarm engine's :func:`service.alarms.classes.learn_classes`, drawn at 3 sigma."""
     from service.alarms.classes import learn_classes
@@ -193,9 +194,11 @@ def fig_campbell(out: Path) -> Path:
     return save(fig, out)
 
 
+_METHOD = "ARX (MDL order)+1X/2X, least-damped mode, 2 s windows, 10-90 s"
+
 FIGURES = {
-    "setup_a_looseness": lambda out: fig_setup(SETUP_A, "Setup A (model): reference vs looseness, ARX (MDL order)+1X/2X, least-damped mode, 2 s windows, 10-90 s", out),
-    "setup_b_preload": lambda out: fig_setup(SETUP_B, "Setup B (model): reference vs 10 N vertical preload, ARX (MDL order)+1X/2X, least-damped mode, 2 s windows, 10-90 s", out),
+    "setup_a_looseness": lambda out: fig_setup(SETUP_A, "Setup A (model): reference vs looseness, " + _METHOD, out),
+    "setup_b_preload": lambda out: fig_setup(SETUP_B, "Setup B (model): reference vs 10 N vertical preload, " + _METHOD, out),
     "startup_waterfall": fig_waterfall,
     "campbell": fig_campbell,
 }

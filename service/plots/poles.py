@@ -110,7 +110,7 @@ class ClassRegion:
     extra: dict = field(default_factory=dict)
 
     @classmethod
-    def from_reference_class(cls, rc: Mapping, **kw) -> "ClassRegion":
+    def from_reference_class(cls, rc: Mapping, **kw) -> ClassRegion:
         """From a reference class dict with ``features`` names, ``mean`` and ``cov``: the (f, zeta)
         block of features ``f_hz`` and ``zeta`` (or ``f_hz@k`` and ``zeta@k`` of one mode k)."""
         feats = list(rc.get("features") or [])
@@ -144,7 +144,7 @@ def draw_z_plane(ax, groups: Iterable[PoleGroup], sigma: float = 3.0, zoom: bool
     ax.plot(np.cos(t), np.sin(t), color="k", lw=0.8, label="unit circle")
     pts = []
     for g in groups:
-        for k, p in enumerate(g.poles):
+        for p in g.poles:
             if _finite_cov(p, "cov_z"):
                 e = pole_ellipse(p, "z", sigma)
                 ax.plot(e[:, 0], e[:, 1], color=g.colour, lw=0.6, alpha=0.7)
@@ -190,7 +190,8 @@ def draw_fz_plane(ax, groups: Iterable[PoleGroup], sigma: float = 3.0, classes: 
             m = fz.mean(0)
             ax.plot(m[0], m[1], "X", ms=10, mec="k", mew=0.8, color=g.colour)
             ax.annotate(f"mean {m[0]:.1f} Hz, {m[1]:.3f}", (m[0], m[1]), xytext=(8, 8), textcoords="offset points",
-                        fontsize=8, color=g.colour, bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": g.colour, "alpha": 0.85})
+                        fontsize=8, color=g.colour,
+                        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": g.colour, "alpha": 0.85})
     ax.set_xlabel("natural frequency f [Hz]")
     ax.set_ylabel("damping ratio zeta [-]")
     ax.grid(True, lw=0.3)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
+from schemas.optional import require
+
 CWRU_DE_BEARING = dict(n=9, d=0.3126, D=1.537, angle_rad=0.0)
 
 
@@ -79,7 +81,7 @@ class KnnBaseline:
     k: int = 5
 
     def fit(self, x: np.ndarray, y: list[str]) -> "KnnBaseline":
-        from sklearn.neighbors import KNeighborsClassifier
+        KNeighborsClassifier = require("sklearn.neighbors").KNeighborsClassifier
         from sklearn.pipeline import make_pipeline
         from sklearn.preprocessing import StandardScaler
 

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from schemas.classes import ReferenceClass
+from schemas.optional import require
 from service.alarms.classes import mahalanobis2, nearest_class
 from service.recognition.features import FeatureSpec, WindowFeatures
 
@@ -30,7 +31,7 @@ def gaussian(x: np.ndarray, shrink: bool = True) -> tuple[np.ndarray, np.ndarray
     (sklearn's estimate on the standardised rows); the variances are kept. Eigenvalues of R are
     floored at 1e-6 of the largest so the result is positive definite.
     """
-    from sklearn.covariance import ledoit_wolf_shrinkage
+    ledoit_wolf_shrinkage = require("sklearn.covariance").ledoit_wolf_shrinkage
 
     x = np.asarray(x, dtype=float)
     n, d = x.shape

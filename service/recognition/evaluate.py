@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from schemas.optional import require
 from service.recognition import baseline as bl
 from service.recognition.classifier import predict_record, predict_windows, spec_of
 from service.recognition.data import CWRU_CLASSES, WUHAN_CLASSES, Record
@@ -142,7 +143,7 @@ def evaluate_cwru_cross_size(records: Sequence[Record], max_windows: int | None 
 def evaluate_wuhan(records: Sequence[Record], k: int = 5, repeats: int = 1, seed: int = 0,
                    order: int | None = None) -> list[FoldResult]:
     """Stratified k-fold by record, ``repeats`` shuffles; each fold a :class:`FoldResult`."""
-    from sklearn.model_selection import StratifiedKFold
+    StratifiedKFold = require("sklearn.model_selection").StratifiedKFold
 
     y = np.array([r.label for r in records])
     folds = []

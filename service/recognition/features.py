@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import signal
 
+from schemas.optional import require
 from schemas.poles import Pole
 from service.alarms.classes import observation
 from service.ident.core import IdentConfig, identify_window
@@ -234,7 +235,7 @@ def pole_frequencies(rec: Record, spec: FeatureSpec, max_windows: int | None = N
 def learn_centres(freqs: np.ndarray, n: int, seed: int = 0) -> tuple[float, ...]:
     """``n`` reference frequencies [Hz] from pooled training pole frequencies: sorted 1-D k-means
     centres (deterministic for a given seed)."""
-    from sklearn.cluster import KMeans
+    KMeans = require("sklearn.cluster").KMeans
 
     freqs = np.asarray(freqs, dtype=float)
     freqs = freqs[np.isfinite(freqs)]

@@ -5,7 +5,6 @@ from datetime import datetime, timedelta, timezone
 
 import numpy as np
 import pytest
-from store.conftest import pole, window
 
 from schemas.alarms import AlarmRuleIn, AlarmState, Ellipse, RuleSpec
 from schemas.classes import LearnClassesRequest, ReferenceClass
@@ -13,6 +12,7 @@ from schemas.wire import TransientState
 from service import alarms
 from service.alarms.lifecycle import TransitionError
 from service.store import repository as repo
+from tests.helpers.store import pole, window
 
 NOW = datetime(2027, 1, 15, 9, 0, tzinfo=timezone.utc)
 

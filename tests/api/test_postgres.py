@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import httpx
 import pytest
-from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401  (fixtures)
 from sqlalchemy.engine import make_url
 
 from service.api.settings import Settings

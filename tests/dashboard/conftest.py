@@ -29,7 +29,7 @@ def browser_missing() -> str | None:
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     from service.store.db import init_db, make_engine, session_factory
-    from dashboard.seed import seed_fleet
+    from tests.dashboard.seed import seed_fleet
 
     path = tmp_path_factory.mktemp("dash") / "store.db"
     url = f"sqlite:///{path}"

@@ -11,8 +11,8 @@ import httpx
 import numpy as np
 import pytest
 
-from dashboard.conftest import shot
-from dashboard.seed import REGION, make_pole, save
+from tests.dashboard.conftest import shot
+from tests.dashboard.seed import REGION, make_pole, save
 from schemas.wire import TransientState
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]

@@ -10,8 +10,8 @@ import httpx
 import numpy as np
 import pytest
 
-from dashboard.conftest import CHROMIUM, CHROMIUM_ARGS, browser_missing, shot
-from dashboard.seed import FS, N, SITE, T0_NS
+from tests.dashboard.conftest import CHROMIUM, CHROMIUM_ARGS, browser_missing, shot
+from tests.dashboard.seed import FS, N, SITE, T0_NS
 from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from schemas.wire import TransientState, WindowHeader, encode_window

@@ -1,1 +1,1 @@
-from pgfixture import fresh_pg_database, migrated_pg_database, pg_migrated_template, pg_server_url  # noqa: F401
+"""Deployment tests: the PostgreSQL fixtures come from tests/pgfixture.py (registered in tests/conftest.py)."""

@@ -42,18 +42,43 @@ def test_published_ports_are_loopback_only(compose):
             assert str(port).startswith("127.0.0.1:"), f"{name} publishes {port} beyond loopback"
 
 
+IMAGE_EXTRAS = {"api": {"api"}, "worker": set(), "edge": {"replay"}}
+
+
 def test_dockerfiles_install_the_project_like_make():
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     packages = {p.rstrip("*") for p in pyproject["tool"]["setuptools"]["packages"]["find"]["include"]}
+    extras = set(pyproject["project"]["optional-dependencies"])
     makefile = (ROOT / "Makefile").read_text()
-    assert "pip install -q -e '.[test]'" in makefile
+    assert "pip install -q -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'" in makefile
+    made = set(re.search(r"^EXTRAS\s*:=\s*(\S+)$", makefile, flags=re.M).group(1).split(","))
+    assert made == extras, f"make venv installs {made}, pyproject has {extras}"
     for role in ("api", "worker", "edge"):
         text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
         copied = set(re.findall(r"^COPY (\w+) \./\1$", text, flags=re.M))
         assert copied == packages, f"Dockerfile.{role} copies {copied}, pyproject packages {packages}"
-        assert "pip install --no-cache-dir ." in text
+        assert re.search(r"^COPY .*constraints\.txt", text, flags=re.M), f"Dockerfile.{role} lacks constraints.txt"
+        install = re.search(r"pip install --no-cache-dir -c constraints\.txt '\.(?:\[([\w,]*)\])?'", text)
+        assert install, f"Dockerfile.{role} does not install the project with the constraints"
+        image_extras = set(filter(None, (install.group(1) or "").split(",")))
+        assert image_extras == IMAGE_EXTRAS[role], f"Dockerfile.{role} installs extras {image_extras}"
         entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
         assert entry[0] == "polewatch"
+
+
+def test_optional_packages_are_not_core_dependencies():
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    core = {re.split(r"[\[<>=!~ ;]", d, maxsplit=1)[0].lower() for d in pyproject["project"]["dependencies"]}
+    for pkg in ("asyncua", "matplotlib", "nptdms", "pyarrow", "scikit-learn"):
+        assert pkg not in core, f"{pkg} is a core dependency"
+
+
+def test_constraints_pin_every_package_exactly():
+    lines = [ln for ln in (ROOT / "constraints.txt").read_text().splitlines() if ln and not ln.startswith("#")]
+    assert lines and all(re.fullmatch(r"[A-Za-z0-9_.\-]+==[\w.+!\-]+", ln) for ln in lines), lines[:5]
+    names = {ln.split("==")[0].lower().replace("_", "-") for ln in lines}
+    assert "polewatch" not in names
+    assert {"numpy", "eclipse-zenoh", "sqlalchemy", "pydantic", "asyncua", "ruff"} <= names
 
 
 def test_compose_commands_are_real_cli_commands(compose):

@@ -148,7 +148,7 @@ def test_kill_everything_once_and_restart_postgres(tmp_path, migrated_pg_databas
             time.sleep(outage)
             victim.start()
             n = len(stored())
-            assert _wait(lambda: len(stored()) > n, 60), victim.logs() + edge.logs()
+            assert _wait(lambda n=n: len(stored()) > n, 60), victim.logs() + edge.logs()
 
         api.kill()
         time.sleep(2.0)

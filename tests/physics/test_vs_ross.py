@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ross_peer import import_ross, ross_rotor
+from tests.physics.ross_peer import import_ross, ross_rotor
 from service.physics import campbell
 
 ross = import_ross()

@@ -96,7 +96,8 @@ def test_bad_pole_documents_are_refused_with_the_reason(tmp_path):
     with pytest.raises(PoleFileError, match="'fs'"):
         validate_pole_doc({"windows": []})
     with pytest.raises(PoleFileError, match="lacks cov_fz"):
-        validate_pole_doc({"fs": 512, "windows": [{"poles": [{"f_hz": 1, "zeta": 0.1, "re": 0, "im": 0, "cov_z": [[1, 0], [0, 1]]}]}]})
+        pole = {"f_hz": 1, "zeta": 0.1, "re": 0, "im": 0, "cov_z": [[1, 0], [0, 1]]}
+        validate_pole_doc({"fs": 512, "windows": [{"poles": [pole]}]})
     bad = _pole(40, 0.05, np.eye(2) * 1e-3)
     bad["cov_z"] = [1, 2, 3]
     with pytest.raises(PoleFileError, match="2x2"):
@@ -153,12 +154,13 @@ def test_cli_plot_campbell_and_waterfall(tmp_path):
     x = 1e-5 * np.cos(phi) + 1e-7 * rng.standard_normal(n)
     y = 1e-5 * np.sin(phi) + 1e-7 * rng.standard_normal(n)
     write_table(tmp_path / "run.npz", {"t": t, "x": x, "y": y, "speed_rpm": rpm}, fs)
-    r = CliRunner().invoke(app, ["plot", "waterfall", "-i", str(tmp_path / "run.npz"), "-o", str(tmp_path / "w.png"), "--complex"])
+    run = str(tmp_path / "run.npz")
+    r = CliRunner().invoke(app, ["plot", "waterfall", "-i", run, "-o", str(tmp_path / "w.png"), "--complex"])
     assert r.exit_code == 0, r.output
     _png_is_nontrivial(tmp_path / "w.png")
     r = CliRunner().invoke(app, ["plot", "orbit", "-i", str(tmp_path / "run.npz"), "-o", str(tmp_path / "o.png"), "--start", "5"])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(app, ["plot", "waterfall", "-i", str(tmp_path / "run.npz"), "-o", str(tmp_path / "w.png"), "--x", "nope"])
+    r = CliRunner().invoke(app, ["plot", "waterfall", "-i", run, "-o", str(tmp_path / "w.png"), "--x", "nope"])
     assert r.exit_code == 2 and "no column 'nope'" in r.output
 
 

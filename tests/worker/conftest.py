@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from pgfixture import create_database, drop_database, pg_migrated_template, pg_server_url  # noqa: F401  (fixtures)
 from sqlalchemy.engine import make_url
 
 from service.store.db import init_db, make_engine, session_factory
 from service.store.partitions import forget_partitions
+from tests.pgfixture import create_database, drop_database
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])

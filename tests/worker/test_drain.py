@@ -6,7 +6,7 @@ import threading
 
 import pytest
 from sqlalchemy import func, select
-from worker.test_fast_path import IDENT, Bus, ar2, dump, frame
+from tests.worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from service.alarms import create_rule

@@ -7,7 +7,6 @@ from datetime import datetime, timedelta, timezone
 
 import numpy as np
 from sqlalchemy import delete, select, update
-from store.conftest import pole, window
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from schemas.wire import TransientState, WindowHeader, encode_window
@@ -18,6 +17,7 @@ from service.store import models as m
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
 from service.worker import Worker
+from tests.helpers.store import pole, window
 
 FS, N = 512.0, 512
 IDENT = IdentConfig(order=2, harmonics=2, forgetting=0.99)

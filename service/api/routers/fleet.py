@@ -10,12 +10,11 @@ from datetime import datetime
 from enum import Enum
 from typing import Annotated
 
-import pyarrow as pa
-import pyarrow.parquet as pq
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
 from schemas.api import FleetAggregate, FleetAggregateList, FleetPoleList, FleetPoleRow
+from schemas.optional import require
 from service.api import queries
 from service.api.auth import Viewer
 from service.api.db import get_database
@@ -142,6 +141,7 @@ def export_poles(
             yield buf.getvalue()
 
         return StreamingResponse(lines(), media_type="text/csv", headers=disposition)
+    pa, pq = require("pyarrow", "api"), require("pyarrow.parquet", "api")
     schema = pa.schema([
         ("site", pa.string()), ("machine", pa.string()), ("machine_id", pa.int64()), ("machine_type", pa.string()),
         ("point", pa.string()), ("channel", pa.string()), ("mode", pa.int64()), ("t", pa.timestamp("us", tz="UTC")),

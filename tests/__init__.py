@@ -1,0 +1,1 @@
+"""PoleWatch test suite (a package, so test modules are imported as ``tests.<area>.<module>``)."""
