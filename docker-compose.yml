@@ -1,9 +1,18 @@
 # PoleWatch at plant scale: one Zenoh router, PostgreSQL, the API, two workers sharded by key
 # expression, and simulated edge agents. Host ports are published on 127.0.0.1 only.
 # Validated against the compose specification by tests/deploy/test_compose.py (no daemon runs here).
+# Settings reach the PoleWatch processes as POLEWATCH_* variables (schemas/settings.py), never as
+# command-line arguments: the database password comes from POLEWATCH_PG_PASSWORD in the operator's
+# environment or an untracked .env file beside this one (`docker compose` refuses to start without it).
 name: polewatch
 
-x-db-url: &db_url "postgresql+psycopg://polewatch:polewatch@postgres:5432/polewatch"
+x-edge-env: &edge_env
+  POLEWATCH_ROUTER: "tcp/zenoh:7447"
+  POLEWATCH_LOG_LEVEL: "info"
+
+x-polewatch-env: &polewatch_env
+  <<: *edge_env
+  POLEWATCH_DB_URL: "postgresql+psycopg://polewatch:${POLEWATCH_PG_PASSWORD:?set POLEWATCH_PG_PASSWORD}@postgres:5432/polewatch"
 
 services:
   zenoh:
@@ -17,7 +26,7 @@ services:
     image: postgres:15
     environment:
       POSTGRES_USER: polewatch
-      POSTGRES_PASSWORD: polewatch
+      POSTGRES_PASSWORD: "${POLEWATCH_PG_PASSWORD:?set POLEWATCH_PG_PASSWORD}"
       POSTGRES_DB: polewatch
     volumes:
       - pgdata:/var/lib/postgresql/data
@@ -32,7 +41,7 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.api
-    command: ["--db", *db_url, "--connect", "tcp/zenoh:7447"]
+    environment: *polewatch_env
     ports:
       - "127.0.0.1:8000:8000"
     depends_on:
@@ -46,7 +55,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.worker
-    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-a/**"]
+    environment: *polewatch_env
+    command: ["--mode", "client", "--keys", "pw/site-a/**"]
     depends_on:
       postgres:
         condition: service_healthy
@@ -58,7 +68,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.worker
-    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-b/**"]
+    environment: *polewatch_env
+    command: ["--mode", "client", "--keys", "pw/site-b/**"]
     depends_on:
       postgres:
         condition: service_healthy
@@ -70,7 +81,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.edge
-    command: ["--site", "site-a", "--machine", "fan-1", "--connect", "tcp/zenoh:7447"]
+    environment: *edge_env
+    command: ["--site", "site-a", "--machine", "fan-1"]
     volumes:
       - edge-a1-buffer:/var/lib/polewatch
     depends_on: [zenoh]
@@ -80,7 +92,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.edge
-    command: ["--site", "site-b", "--machine", "pump-1", "--connect", "tcp/zenoh:7447"]
+    environment: *edge_env
+    command: ["--site", "site-b", "--machine", "pump-1"]
     volumes:
       - edge-b1-buffer:/var/lib/polewatch
     depends_on: [zenoh]

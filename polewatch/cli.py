@@ -11,8 +11,17 @@ import pkgutil
 import typer
 
 import polewatch.commands
+from polewatch import options
+from polewatch.logs import setup_logging
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="PoleWatch: rotor poles from startups and coastdowns.")
+
+
+@app.callback()
+def _root(log_level: str = options.log_level("warning")) -> None:
+    """PoleWatch: rotor poles from startups and coastdowns."""
+    # the long-running commands take --log-level themselves (default info) and set it again
+    setup_logging(log_level, zenoh=False)
 
 
 def _register_all() -> None:

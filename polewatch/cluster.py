@@ -17,13 +17,15 @@ from pathlib import Path
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
+from schemas.bus import DEFAULT_ROUTER
+
 SITES = ("site-a", "site-b")
 
 
 @dataclass
 class ClusterConfig:
     db_url: str = "postgresql+psycopg://postgres@127.0.0.1:5432/polewatch_cluster"
-    router: str = "tcp/127.0.0.1:7447"
+    router: str = DEFAULT_ROUTER
     api_port: int = 8000
     machines: int = 50
     rate: float = 1.0

@@ -49,6 +49,7 @@ def train_cmd(
     max_windows: int = typer.Option(None, help="at most this many windows per record (spread evenly)"),
 ) -> None:
     """Train reference classes (one per label) and write them as classes.json."""
+    from polewatch.progress import working
     from service.alarms.classes import dump_classes
     from service.recognition.pipeline import train
 
@@ -61,7 +62,8 @@ def train_cmd(
             if not recs:
                 _fail(f"no records with motor load in {load}")
         note = f"{kind} {len(recs)} records" + (f" loads {sorted(set(load))}" if load else "")
-        classes, feats = train(recs, kind, order=order, max_windows=max_windows, note=note)
+        with working(f"training on {len(recs)} {kind} records"):
+            classes, feats = train(recs, kind, order=order, max_windows=max_windows, note=note)
     except (OSError, ValueError) as exc:
         _fail(str(exc))
     dump_classes(classes, out)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import typer
 
-DB_HELP = "SQLAlchemy URL: sqlite:///var/polewatch.db or postgresql+psycopg://user@host/db"
+from polewatch import options
 
 
 def _machine_id(session, machine: str | None) -> int | None:  # noqa: ANN001
@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
     app.add_typer(db_app, name="db")
 
     @db_app.command("upgrade")
-    def upgrade(db: str = typer.Option("sqlite:///var/polewatch.db", help=DB_HELP)) -> None:
+    def upgrade(db: str = options.db()) -> None:
         """Create or migrate the schema to the newest revision (alembic upgrade head)."""
         from service.store.db import init_db, make_engine
 
@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
     def classes_import(
         path: Path = typer.Argument(..., exists=True, dir_okay=False, help="classes.json (list of ReferenceClass)"),
         machine: str | None = typer.Option(None, help="SITE/MACHINE; default: fleet-wide classes"),
-        db: str = typer.Option("sqlite:///var/polewatch.db", help=DB_HELP),
+        db: str = options.db(),
     ) -> None:
         """Insert or replace reference classes by name."""
         from service.alarms.classes import load_classes
@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
     def classes_export(
         path: Path = typer.Argument(..., dir_okay=False, help="classes.json to write"),
         machine: str | None = typer.Option(None, help="SITE/MACHINE (with the fleet-wide classes); default: fleet-wide"),
-        db: str = typer.Option("sqlite:///var/polewatch.db", help=DB_HELP),
+        db: str = options.db(),
     ) -> None:
         """Write the stored reference classes as classes.json."""
         from service.alarms.classes import dump_classes

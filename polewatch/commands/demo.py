@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import json
-import logging
 from pathlib import Path
 
 import typer
+
+from polewatch import options
+from polewatch.logs import setup_logging
 
 
 def register(app: typer.Typer) -> None:
@@ -17,11 +19,12 @@ def register(app: typer.Typer) -> None:
         port: int = typer.Option(8000, help="API port on 127.0.0.1"),
         var: Path = typer.Option(Path("var"), help="folder for the SQLite file"),
         model: str = typer.Option("fe", help="simulated rotor: fe (FE model of the seed rig) or jeffcott"),
+        log_level: str = options.log_level("warning"),
     ) -> None:
         """Simulated machines -> Zenoh -> RLS worker -> SQLite -> API on http://127.0.0.1:PORT."""
         from polewatch.demo import DemoConfig, run_demo
 
-        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        setup_logging(log_level)
 
         def ready(info: dict) -> None:
             typer.echo(f"PoleWatch demo running (Ctrl-C to stop{'' if duration is None else f', or after {duration:g} s'})")

@@ -33,6 +33,7 @@ def register(app: typer.Typer) -> None:
         """Features of the measurement vs the nominal simulation, baseline calibration, catalog candidates
         fitted on alternate speed bands and scored on the others; names the cause only when the held-out
         gain is significant (else `none`)."""
+        from polewatch.progress import working
         from service.diagnosis.report import write_report
 
         if (measured is None) == (measured_poles is None):
@@ -49,7 +50,8 @@ def register(app: typer.Typer) -> None:
 
                 rec = _record(measured)
                 ref = _record(reference) if reference is not None else None
-                diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref)
+                with working(f"diagnosing {measured.name} against {rig}"):
+                    diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref)
                 result = diag.to_dict()
         except ValueError as e:
             typer.echo(f"error: {e}", err=True)

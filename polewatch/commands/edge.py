@@ -6,7 +6,6 @@ never imports ``service`` beyond the simulator).
 """
 from __future__ import annotations
 
-import logging
 import signal
 import threading
 import time
@@ -14,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import typer
+
+from polewatch import options
+from polewatch.logs import setup_logging
 
 
 def make_identifier(order: int | str = 2, harmonics: int = 2, forgetting: float = 0.99, reset_on_transient: bool = True):
@@ -105,7 +107,7 @@ def register(app: typer.Typer) -> None:
         delta_t: float = typer.Option(0.0, help="steady/stopped trigger: keep a window every DELTA s (0: all)"),
         gap_range_um: str = typer.Option(None, help="probe gap (window mean) 'LOW,HIGH' [um]; outside -> not OK"),
         clip_level_um: float = typer.Option(None, help="|x|,|y| at or above this [um] -> clipping"),
-        connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to"),
+        connect: list[str] = options.connect(),
         listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on (peer mode)"),
         mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
         connect_timeout: float = typer.Option(30.0, help="wait this long for the router at start [s]"),
@@ -117,6 +119,9 @@ def register(app: typer.Typer) -> None:
         poles_only: bool = typer.Option(False, "--poles-only", help="publish only poles (thin link); implies --identify"),
         order: int = typer.Option(2, help="edge identification: AR order"),
         harmonics: int = typer.Option(2, help="edge identification: ARX harmonics of running speed"),
+        log_level: str = options.log_level(),
+        metrics_port: int = typer.Option(0, "--metrics-port", min=0, max=65535,
+                                         help="serve buffer metrics at http://127.0.0.1:PORT/metrics (0: off)"),
     ) -> None:
         """Acquire, window, and publish to pw/SITE/MACHINE/POINT/win with store-and-forward."""
         from edge.agent import Agent, AgentConfig
@@ -126,7 +131,7 @@ def register(app: typer.Typer) -> None:
         from edge.sources.sim import SimSource
         from edge.windowing import QualityConfig
 
-        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        setup_logging(log_level)
         try:
             if source == "sim":
                 src = SimSource(fs or 512.0, duration=duration, chunk=_chunk(window, rate), seed=seed, run_seconds=run_seconds, rpm_max=rpm_max)
@@ -164,10 +169,18 @@ def register(app: typer.Typer) -> None:
         if buf.frames:
             typer.echo(f"{buf.frames} unacknowledged window(s) from a previous run in {path}: replaying them", err=True)
         typer.echo(f"edge {site}/{machine}/{point}: {source} at {src.fs:g} Hz -> {', '.join(connect)} (buffer {path})", err=True)
+        metrics = None
+        if metrics_port:
+            from edge.metrics import EdgeCollector, serve_metrics
+
+            collector = EdgeCollector(buf, lambda: agent.publisher.stats, {"site": site, "machine": machine, "point": point})
+            metrics, _ = serve_metrics(metrics_port, collector)
         try:
             res = agent.run(stop)
             typer.echo(f"done: {res}", err=True)
         finally:
+            if metrics is not None:
+                metrics.shutdown()
             agent.close()
             buf.close()
             zs.close()

@@ -2,20 +2,22 @@
 from __future__ import annotations
 
 import asyncio
-import logging
 import signal
 
 import typer
 
+from polewatch import options
+from polewatch.logs import setup_logging
 from schemas.optional import missing_extra
 
 
 def register(app: typer.Typer) -> None:
     @app.command("opcua")
     def opcua(
-        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
+        db: str = options.db(),
         endpoint: str = typer.Option("opc.tcp://127.0.0.1:4840/polewatch/", help="OPC UA endpoint to serve"),
         poll: float = typer.Option(0.5, help="store polling period [s]"),
+        log_level: str = options.log_level("warning"),
     ) -> None:
         """Serve machine state, poles and alarms to OPC UA clients."""
         try:
@@ -27,7 +29,7 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(2) from None
         from service.store.db import make_engine, session_factory
 
-        logging.basicConfig(level=logging.WARNING)
+        setup_logging(log_level, zenoh=False)
         gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll)
 
         async def main() -> None:

@@ -1,9 +1,10 @@
-"""`polewatch plot poles|campbell|waterfall|orbit`: static pictures (matplotlib) from files.
+"""`polewatch plot poles|campbell|waterfall|orbit|figures`: static pictures (matplotlib).
 
     polewatch plot poles --input ref.json --input loose.json --label reference --label looseness --out fig.png
     polewatch plot campbell --input poles.json --out campbell.png
     polewatch plot waterfall --input run.npz --out waterfall.png [--complex] [--speed-col speed_rpm]
     polewatch plot orbit --input run.npz --out orbit.png --start 50 --duration 0.2
+    polewatch plot figures [--out docs/figures] [--only campbell]     (`make figures`)
 """
 from __future__ import annotations
 
@@ -185,6 +186,23 @@ def orbit_cmd(
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(str(save(fig, out)))
+
+
+@plot_app.command("figures")
+def figures_cmd(
+    out: Path = typer.Option(Path("docs/figures"), "--out", "-o", help="output folder"),
+    only: list[str] = typer.Option([], "--only", help="make only this figure (repeatable); default: all"),
+) -> None:
+    """The seed paper's figures regenerated from the rotor model through the identifier (`make figures`)."""
+    from polewatch.progress import track
+    from service.plots.figures import make_figures
+
+    try:
+        paths = make_figures(out, list(only) or None, each=lambda names: track(names, "figures"))
+    except ValueError as exc:
+        _fail(str(exc))
+    for p in paths:
+        typer.echo(str(p))
 
 
 def register(app: typer.Typer) -> None:

@@ -6,16 +6,22 @@ import threading
 
 import typer
 
+from polewatch import options
+from polewatch.logs import setup_logging
+from schemas.bus import DEFAULT_ROUTER
+
 
 def register(app: typer.Typer) -> None:
     @app.command("router")
     def router(
-        listen: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoints to listen on"),
+        listen: list[str] = typer.Option([DEFAULT_ROUTER], help="endpoints to listen on"),
         connect: list[str] = typer.Option([], help="other routers to connect to (site to site)"),
+        log_level: str = options.log_level(),
     ) -> None:
         """Route between PoleWatch clients and peers (multicast scouting off)."""
         from schemas.bus import open_session
 
+        setup_logging(log_level)
         zs = open_session("router", listen, connect)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -3,19 +3,22 @@ from __future__ import annotations
 
 import typer
 
+from polewatch import options
+from polewatch.logs import setup_logging
+
 
 def register(app: typer.Typer) -> None:
     @app.command("serve")
     def serve(
-        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
-        host: str = typer.Option("127.0.0.1", help="interface to bind; 0.0.0.0 exposes the API to the network"),
-        port: int = typer.Option(8000, min=1, max=65535, help="TCP port"),
-        connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to"),
+        db: str = options.db(),
+        host: str = options.api_host(),
+        port: int = options.api_port(),
+        connect: list[str] = options.connect(),
         listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on"),
         mode: str = typer.Option("peer", help="Zenoh mode: peer or client"),
         no_zenoh: bool = typer.Option(False, "--no-zenoh", help="no Zenoh session: no agent presence, streams poll the DB"),
         max_body: int = typer.Option(1_048_576, help="largest accepted request body [bytes]"),
-        log_level: str = typer.Option("info", help="uvicorn log level"),
+        log_level: str = options.log_level(),
     ) -> None:
         """Serve the PoleWatch API (create a token first: `polewatch token create --role viewer`)."""
         import uvicorn
@@ -23,6 +26,7 @@ def register(app: typer.Typer) -> None:
         from service.api.app import create_app
         from service.api.settings import Settings
 
+        setup_logging(log_level)
         settings = Settings(db_url=db, zenoh_mode=mode, zenoh_connect=connect, zenoh_listen=listen,
                             presence=not no_zenoh, max_body_bytes=max_body)
         # Open SSE streams would hold a shutdown forever; give them a few seconds.

@@ -42,6 +42,7 @@ def register(app: typer.Typer) -> None:
         """Simulate a startup, coastdown or steady run of the FE rotor-bearing model."""
         import numpy as np
 
+        from polewatch.progress import working
         from service.physics import FAULT_DEFAULTS, simulate_run
 
         if list_faults:
@@ -50,8 +51,9 @@ def register(app: typer.Typer) -> None:
         if out is None:
             _fail("--out FILE.csv is required")
         try:
-            rec = simulate_run(rig, profile, rpm_max=rpm_max, duration=duration, fs=fs, faults=fault, noise=noise, seed=seed,
-                               force_noise=force_noise)
+            with working(f"simulating {duration:g} s of {rig} ({profile})"):
+                rec = simulate_run(rig, profile, rpm_max=rpm_max, duration=duration, fs=fs, faults=fault, noise=noise, seed=seed,
+                                   force_noise=force_noise)
         except ValueError as e:
             _fail(str(e))
         data = np.column_stack([rec.t, rec.x, rec.y, rec.key, rec.speed_rpm])

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import typer
 
+from polewatch import options
+
 ROLES_HELP = "viewer (read), operator (ack, shelve), engineer (rules, classes), admin (tokens)"
 
 
@@ -14,7 +16,7 @@ def register(app: typer.Typer) -> None:
     def create(
         role: str = typer.Option(..., help=ROLES_HELP),
         name: str = typer.Option("cli", help="who or what the token is for"),
-        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
+        db: str = options.db(),
     ) -> None:
         """Create a token and print it (only its hash is stored; this is the one chance to copy it)."""
         from service.api.auth import check_role, create_token

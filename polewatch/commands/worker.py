@@ -8,14 +8,17 @@ import threading
 
 import typer
 
+from polewatch import options
+from polewatch.logs import setup_logging
+
 
 def register(app: typer.Typer) -> None:
     @app.command("worker")
     def worker(
-        connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to"),
+        connect: list[str] = options.connect(),
         listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on (peer mode)"),
         mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
-        db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
+        db: str = options.db(),
         keys: str = typer.Option("pw/**", help="key expression of the slice to serve, e.g. 'pw/site-a/**'"),
         order: str = typer.Option("2", help="AR order, or 'auto' (MDL over orders, stabilisation check)"),
         harmonics: int = typer.Option(2, help="ARX harmonics of running speed (0 = plain AR)"),
@@ -32,6 +35,7 @@ def register(app: typer.Typer) -> None:
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
         path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
                                  "default POLEWATCH_WORKER_PATH or fast"),
+        log_level: str = options.log_level(),
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
@@ -46,7 +50,7 @@ def register(app: typer.Typer) -> None:
         if order != "auto" and not order.isdigit():
             raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
         ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
-        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        setup_logging(log_level)
         engine = make_engine(db)
         init_db(engine)
         zs = open_session(mode, listen, connect)

@@ -39,7 +39,7 @@ from service.store.repository import _insert
 
 __all__ = ["RuleSnapshot", "RuleCache", "evaluate_batch"]
 
-_log = logging.getLogger("service.alarms.engine")  # same logger as evaluate: one place to watch skipped rules
+_log = logging.getLogger("polewatch.alarms")  # same logger as evaluate: one place to watch skipped rules
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from service.alarms.rules import LEVEL_NAMES, Condition, Observation, applies_to
 from service.store import models as m
 from service.store.repository import ensure_point
 
-_log = logging.getLogger(__name__)
+_log = logging.getLogger("polewatch.alarms")
 
 
 def _message(spec: RuleSpec, frame: PoleFrame, value: float | None, mode: int | None, level: int,

@@ -1,75 +1,56 @@
-"""Prometheus text exposition (format 0.0.4) of request counts, latencies and live gauges.
+"""Prometheus metrics of one API process (prometheus_client, text exposition format 0.0.4): request
+counts and latencies by route template, plus live gauges registered by the parts that own them.
 
-Hand-written because the API needs three metric families, not a client library.
+Each app has its own registry (several apps live in one test process); ``/metrics`` renders it.
 """
 from __future__ import annotations
 
-import threading
 import time
-from collections import defaultdict
 from collections.abc import Callable
 
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, disable_created_metrics, generate_latest
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+# No *_created series: Prometheus does not need them and they double the exposition.
+disable_created_metrics()
 
 # Latency bucket upper bounds [s].
 BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 
 
-def _labels(**kv: str) -> str:
-    def esc(v: str) -> str:
-        return v.replace("\\", "\\\\").replace("\n", "\\n").replace('"', '\\"')
-
-    return "{" + ",".join(f'{k}="{esc(str(v))}"' for k, v in kv.items()) + "}"
-
-
 class Metrics:
+    """The metric families of one app: ``observe`` (per request), ``gauge`` (read at scrape time),
+    ``inc`` (named counters)."""
+
     def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self.requests: dict[tuple[str, str, str], int] = defaultdict(int)
-        self.hist: dict[tuple[str, str], list[float]] = {}
-        self.gauges: dict[str, tuple[str, Callable[[], float]]] = {}
-        self.counters: dict[str, int] = defaultdict(int)
-        self.counter_help: dict[str, str] = {}
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.requests = Counter("polewatch_http_requests_total", "HTTP requests by method, route and status.",
+                                ["method", "route", "status"], registry=self.registry)
+        self.latency = Histogram("polewatch_http_request_duration_seconds", "Request latency.", ["method", "route"],
+                                 buckets=BUCKETS, registry=self.registry)
+        self.gauges: dict[str, Gauge] = {}
+        self.counters: dict[str, Counter] = {}
 
     def observe(self, method: str, route: str, status: int, seconds: float) -> None:
-        with self._lock:
-            self.requests[(method, route, str(status))] += 1
-            h = self.hist.setdefault((method, route), [0.0] * (len(BUCKETS) + 2))
-            for i, ub in enumerate(BUCKETS):
-                if seconds <= ub:
-                    h[i] += 1
-            h[-2] += 1  # count (+Inf)
-            h[-1] += seconds  # sum
+        self.requests.labels(method, route, str(status)).inc()
+        self.latency.labels(method, route).observe(seconds)
 
     def gauge(self, name: str, help_: str, fn: Callable[[], float]) -> None:
-        self.gauges[name] = (help_, fn)
+        """A gauge whose value is ``fn()`` at scrape time (registering the name again replaces ``fn``)."""
+        g = self.gauges.get(name)
+        if g is None:
+            g = self.gauges[name] = Gauge(name, help_, registry=self.registry)
+        g.set_function(lambda: float(fn()))
 
     def inc(self, name: str, help_: str, by: int = 1) -> None:
-        with self._lock:
-            self.counter_help[name] = help_
-            self.counters[name] += by
+        """Add ``by`` to the counter ``name`` (exposed as ``name`` with the ``_total`` suffix)."""
+        c = self.counters.get(name)
+        if c is None:
+            c = self.counters[name] = Counter(name, help_, registry=self.registry)
+        c.inc(by)
 
     def render(self) -> str:
-        out: list[str] = []
-        with self._lock:
-            out += ["# HELP polewatch_http_requests_total HTTP requests by method, route and status.",
-                    "# TYPE polewatch_http_requests_total counter"]
-            for (m, r, s), n in sorted(self.requests.items()):
-                out.append(f"polewatch_http_requests_total{_labels(method=m, route=r, status=s)} {n}")
-            out += ["# HELP polewatch_http_request_duration_seconds Request latency.",
-                    "# TYPE polewatch_http_request_duration_seconds histogram"]
-            for (m, r), h in sorted(self.hist.items()):
-                for ub, c in zip(BUCKETS, h):
-                    le = _labels(method=m, route=r, le=repr(ub))
-                    out.append(f"polewatch_http_request_duration_seconds_bucket{le} {int(c)}")
-                out.append(f"polewatch_http_request_duration_seconds_bucket{_labels(method=m, route=r, le='+Inf')} {int(h[-2])}")
-                out.append(f"polewatch_http_request_duration_seconds_count{_labels(method=m, route=r)} {int(h[-2])}")
-                out.append(f"polewatch_http_request_duration_seconds_sum{_labels(method=m, route=r)} {h[-1]:.6f}")
-            for name, n in sorted(self.counters.items()):
-                out += [f"# HELP {name} {self.counter_help[name]}", f"# TYPE {name} counter", f"{name} {n}"]
-        for name, (help_, fn) in sorted(self.gauges.items()):
-            out += [f"# HELP {name} {help_}", f"# TYPE {name} gauge", f"{name} {float(fn())}"]
-        return "\n".join(out) + "\n"
+        return generate_latest(self.registry).decode()
 
 
 class MetricsMiddleware:

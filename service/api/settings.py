@@ -1,13 +1,16 @@
-"""Configuration of one API process (pydantic, so the demo and `polewatch serve` build it the same way)."""
+"""Configuration of one API process (pydantic-settings, so the demo and `polewatch serve` build it the same
+way, and every field can come from a ``POLEWATCH_<FIELD>`` variable, e.g. ``POLEWATCH_DB_URL``)."""
 from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import BaseModel, Field
+from pydantic import Field
+
+from schemas.settings import DEFAULT_DB_URL, CommonSettings
 
 
-class Settings(BaseModel):
-    db_url: str = Field("sqlite:///var/polewatch.db", description="SQLAlchemy URL of the store")
+class Settings(CommonSettings):
+    db_url: str = Field(DEFAULT_DB_URL, description="SQLAlchemy URL of the store")
     zenoh_mode: str = Field("peer", description="Zenoh session mode: peer, client or router")
     zenoh_connect: list[str] = Field(default_factory=list, description="Zenoh endpoints to connect to")
     zenoh_listen: list[str] = Field(default_factory=list, description="Zenoh endpoints to listen on")

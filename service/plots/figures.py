@@ -1,6 +1,6 @@
 """The seed paper's figures regenerated from simulation: ``make figures`` -> ``docs/figures/``.
 
-    python -m service.plots.figures [--out docs/figures] [--only NAME ...]
+    polewatch plot figures [--out docs/figures] [--only NAME ...]
 
 Every figure is produced by the project's own chain: the physics engineer's rotor model
 (:func:`service.physics.simulate_run`, :func:`service.physics.campbell`) makes the run, the
@@ -16,8 +16,7 @@ paper's numbers; where the model differs from the seed's measurement the figure 
 """
 from __future__ import annotations
 
-import argparse
-import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,14 +203,16 @@ FIGURES = {
 }
 
 
-def make_figures(out_dir: str | Path = DEFAULT_OUT, only: list[str] | None = None) -> list[Path]:
-    """Write the figures (all, or those named in ``only``) as PNG into ``out_dir``; return the paths."""
+def make_figures(out_dir: str | Path = DEFAULT_OUT, only: list[str] | None = None,
+                 each: Callable[[list[str]], Iterable[str]] = iter) -> list[Path]:
+    """Write the figures (all, or those named in ``only``) as PNG into ``out_dir``; return the paths.
+    ``each`` wraps the list of names being made (the CLI passes a progress display)."""
     names = only or list(FIGURES)
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
     out_dir = Path(out_dir)
-    paths = [FIGURES[n](out_dir / f"{n}.png") for n in names]
+    paths = [FIGURES[n](out_dir / f"{n}.png") for n in each(names)]
     if SUMMARY:
         import json
 
@@ -221,16 +222,3 @@ def make_figures(out_dir: str | Path = DEFAULT_OUT, only: list[str] | None = Non
         summary_path.write_text(json.dumps(old, indent=1) + "\n")
     return paths
 
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default docs/figures)")
-    ap.add_argument("--only", nargs="*", help=f"some of: {', '.join(FIGURES)}")
-    args = ap.parse_args(argv)
-    for p in make_figures(args.out, args.only):
-        print(p)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

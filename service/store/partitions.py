@@ -15,7 +15,7 @@ from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 WEEK_NS = 7 * 86_400 * 1_000_000_000
-_log = logging.getLogger(__name__)
+_log = logging.getLogger("polewatch.store.partitions")
 _known: dict[str, set[int]] = {}  # database url -> weeks that exist (or cannot be made)
 
 

@@ -81,6 +81,25 @@ def test_constraints_pin_every_package_exactly():
     assert {"numpy", "eclipse-zenoh", "sqlalchemy", "pydantic", "asyncua", "ruff"} <= names
 
 
+def test_settings_come_from_the_environment_and_no_secret_is_in_argv(compose):
+    from schemas.settings import CommonSettings, env_name
+
+    known = {env_name(f) for f in CommonSettings.model_fields}
+    for name, svc in compose["services"].items():
+        if "build" not in svc:
+            continue
+        env = svc.get("environment", {})
+        if svc["build"]["dockerfile"] == "docker/Dockerfile.edge":
+            assert "POLEWATCH_DB_URL" not in env, f"{name}: an edge agent has no business with the store"
+        else:
+            assert env.get("POLEWATCH_DB_URL", "").startswith("postgresql+psycopg://"), name
+        assert set(k for k in env if k.startswith("POLEWATCH_")) <= known, f"{name}: unknown setting in {env}"
+        argv = " ".join(svc.get("command", []))
+        assert "--db" not in argv and "postgresql" not in argv and "PASSWORD" not in argv, f"{name} argv: {argv}"
+    pg = compose["services"]["postgres"]["environment"]["POSTGRES_PASSWORD"]
+    assert pg.startswith("${POLEWATCH_PG_PASSWORD:?"), "the database password must come from the operator's environment"
+
+
 def test_compose_commands_are_real_cli_commands(compose):
     from typer.testing import CliRunner
 
@@ -90,9 +109,12 @@ def test_compose_commands_are_real_cli_commands(compose):
     for role in ("api", "worker", "edge"):
         text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
         entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
-        result = runner.invoke(app, entry[1:2] + ["--help"])
+        result = runner.invoke(app, entry[1:2] + ["--help"], terminal_width=200)
         assert result.exit_code == 0, f"`polewatch {entry[1]}` missing: {result.output}"
         for svc in compose["services"].values():
             if svc.get("build", {}).get("dockerfile") == f"docker/Dockerfile.{role}":
-                for opt in (c for c in svc["command"] if c.startswith("--")):
+                for opt in (c for c in svc.get("command", []) if c.startswith("--")):
                     assert opt in result.output, f"`polewatch {entry[1]}` has no option {opt}"
+                for var in svc.get("environment", {}):
+                    if var in ("POLEWATCH_DB_URL", "POLEWATCH_ROUTER", "POLEWATCH_LOG_LEVEL"):
+                        assert var in result.output, f"`polewatch {entry[1]}` does not read {var}"

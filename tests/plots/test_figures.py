@@ -54,3 +54,27 @@ def test_make_figures_regenerates_every_figure(tmp_path):
     assert sorted(p.name for p in paths) == sorted(f"{n}.png" for n in FIGURES)
     for p in paths:
         _check_image(p)
+
+
+def test_plot_figures_command_refuses_an_unknown_name_and_names_the_known(tmp_path):
+    from typer.testing import CliRunner
+
+    from polewatch.cli import app
+
+    r = CliRunner().invoke(app, ["plot", "figures", "--out", str(tmp_path), "--only", "fig99"])
+    assert r.exit_code == 2
+    assert "unknown figure" in r.output and all(n in r.output for n in FIGURES)
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_plot_figures_command_writes_the_named_figure(tmp_path):
+    from typer.testing import CliRunner
+
+    from polewatch.cli import app
+
+    r = CliRunner().invoke(app, ["plot", "figures", "--out", str(tmp_path), "--only", "startup_waterfall"])
+    assert r.exit_code == 0, r.output
+    assert r.output.split() == [str(tmp_path / "startup_waterfall.png")]
+    _check_image(tmp_path / "startup_waterfall.png")
