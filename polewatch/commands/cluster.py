@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     def cluster(
         db: str = typer.Option("postgresql+psycopg://postgres@127.0.0.1:5432/polewatch_cluster", help="PostgreSQL URL"),
         machines: int = typer.Option(50, min=1, help="simulated edge agents (one process each)"),
-        port: int = typer.Option(8000, help="API port on 127.0.0.1"),
+        port: int = options.api_port("API port on 127.0.0.1"),
         router: str = options.router(),
         rate: float = typer.Option(1.0, help="simulation pace (1 = real time)"),
         duration: float = typer.Option(None, help="stop by itself after this many seconds"),

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         duration: float = typer.Option(None, help="stop by itself after this many seconds and print a summary"),
         speedup: float = typer.Option(5.0, help="simulated seconds per wall-clock second (a 310 s cycle in ~60 s at 5)"),
         machines: int = typer.Option(3, min=1, max=3, help="simulated machines"),
-        port: int = typer.Option(8000, help="API port on 127.0.0.1"),
+        port: int = options.api_port("API port on 127.0.0.1"),
         var: Path = typer.Option(Path("var"), help="folder for the SQLite file"),
         model: str = typer.Option("fe", help="simulated rotor: fe (FE model of the seed rig) or jeffcott"),
         log_level: str = options.log_level("warning"),
