@@ -16,7 +16,7 @@ pytest_plugins = ["tests.pgfixture"]
 ENV = "POLEWATCH_TEST_PG_URL"
 
 
-def pytest_configure(config) -> None:  # noqa: ANN001  (pytest's hook signature)
+def pytest_configure(config) -> None:
     if ENV in os.environ:
         return
     from tests.pgfixture import local_server_url  # after pytest_plugins, so assertions are rewritten
@@ -26,6 +26,6 @@ def pytest_configure(config) -> None:  # noqa: ANN001  (pytest's hook signature)
         os.environ[ENV] = url
 
 
-def pytest_report_header(config) -> str:  # noqa: ANN001
+def pytest_report_header(config) -> str:
     url = os.environ.get(ENV)
     return f"PostgreSQL tests: {url}" if url else f"PostgreSQL tests: no server ({ENV} unset, none on 127.0.0.1:5432)"

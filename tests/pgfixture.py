@@ -124,7 +124,7 @@ def pg_server_url() -> Iterator[str]:
     except Exception as exc:  # noqa: BLE001
         try:
             ex.stop()
-        except Exception:  # noqa: BLE001, S110  (it may never have started)
+        except Exception:  # noqa: BLE001  (it may never have started)
             pass
         shutil.rmtree(tmp, ignore_errors=True)
         pytest.skip(f"PostgreSQL tests skipped: could not start a throwaway server with {pg_ctl}: {exc}")

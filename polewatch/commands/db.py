@@ -8,7 +8,7 @@ import typer
 from polewatch import options
 
 
-def _machine_id(session, machine: str | None) -> int | None:  # noqa: ANN001
+def _machine_id(session, machine: str | None) -> int | None:
     if machine is None:
         return None
     from service.store.repository import find_machine

@@ -39,7 +39,7 @@ def engine(db_url: str) -> Iterator[Engine]:
 
 
 @pytest.fixture
-def Session(engine: Engine):  # noqa: N802  (fixture named like the factory it returns)
+def Session(engine: Engine):
     return session_factory(engine)
 
 
