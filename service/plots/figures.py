@@ -19,10 +19,14 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from service.plots.common import GROUP_COLOURS, new_figure, save
+
+if TYPE_CHECKING:
+    from service.plots.poles import ClassRegion
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "docs" / "figures"
@@ -114,7 +118,7 @@ def _pole_map_by_channel(docs: dict[str, dict], title: str):
     return fig
 
 
-def class_region(group) -> ClassRegion:  # noqa: F821
+def class_region(group) -> ClassRegion:
     """The condition's class (seed Fig. 3): one Gaussian over (f, zeta) fitted to its poles by the
     alarm engine's :func:`service.alarms.classes.learn_classes`, drawn at 3 sigma."""
     from service.alarms.classes import learn_classes
