@@ -10,7 +10,7 @@ The published channels are ``x``, ``y`` [m] and ``angle`` [rad], the shaft angle
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -49,7 +49,7 @@ class Draft:
 
 
 def _iso(ns: int) -> str:
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S.%fZ")
 
 
 class Frontend:

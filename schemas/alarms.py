@@ -62,7 +62,7 @@ class Ellipse(BaseModel):
     angle_rad: float = 0.0
 
     @model_validator(mode="after")
-    def _check(self) -> "Ellipse":
+    def _check(self) -> Ellipse:
         if not (self.axes[0] > 0 and self.axes[1] > 0):
             raise ValueError(f"ellipse semi-axes must be > 0, got {self.axes}")
         return self
@@ -109,7 +109,7 @@ class RuleSpec(BaseModel):
     quantity: Literal["f_hz", "zeta"] = "f_hz"
 
     @model_validator(mode="after")
-    def _check(self) -> "RuleSpec":
+    def _check(self) -> RuleSpec:
         if self.rpm_min is not None and self.rpm_max is not None and self.rpm_min > self.rpm_max:
             raise ValueError(f"rpm_min {self.rpm_min} > rpm_max {self.rpm_max}")
         if self.kind is RuleKind.region and self.region is None:

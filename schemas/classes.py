@@ -46,7 +46,7 @@ class ReferenceClass(BaseModel):
     source: str = Field("", max_length=256, description="where it came from: 'gmm:machine=3 ...', 'sim:rub'")
 
     @model_validator(mode="after")
-    def _check(self) -> "ReferenceClass":
+    def _check(self) -> ReferenceClass:
         k = len(self.features)
         for f in self.features:
             parse_feature(f)

@@ -65,7 +65,7 @@ class Reduced:
     runout1: tuple = (0j, 0j)   # probe runout at 1X, (x, y) complex [m] (nuisance, generator only)
     runout2: tuple = (0j, 0j)   # probe runout at 2X
 
-    def with_(self, **kw) -> "Reduced":
+    def with_(self, **kw) -> Reduced:
         return replace(self, **kw)
 
     @property

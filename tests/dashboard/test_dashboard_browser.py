@@ -5,15 +5,15 @@ Screenshots go to test-artifacts/dashboard/. Marked ``browser``: skipped with th
 """
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import httpx
 import numpy as np
 import pytest
 
+from schemas.wire import TransientState
 from tests.dashboard.conftest import shot
 from tests.dashboard.seed import REGION, make_pole, save
-from schemas.wire import TransientState
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
 
@@ -117,8 +117,8 @@ def test_pole_map_draws_seeded_points_and_3_sigma_ellipses(page_for, server, tok
 def _raise_alarm(server, tokens, store) -> int:
     """Rule through the API (engineer), then a window whose pole breaks it, stored and evaluated the
     way the worker does; returns the alarm id."""
-    from service.alarms import evaluate
     from schemas.poles import PoleFrame
+    from service.alarms import evaluate
 
     mid = _machine_id(server, tokens["viewer"], "pump-1")
     r = httpx.post(server + "/api/v1/rules", headers={"Authorization": f"Bearer {tokens['engineer']}"}, timeout=10,
@@ -128,13 +128,14 @@ def _raise_alarm(server, tokens, store) -> int:
     low = make_pole(40.5, 0.008, np.diag([0.04, 1e-6]))
     with store["sessions"]() as s:
         save(s, "pump-1", seq, "pump-1-r2", TransientState.startup, 5000.0, {"x": [low]})
-        from service.store import models as m
         from sqlalchemy import select
+
+        from service.store import models as m
 
         w = s.scalars(select(m.Window).where(m.Window.seq == seq)).first()
         frame = PoleFrame(site="site-a", machine="pump-1", point="brg-right", channel="x", seq=seq, t0_ns=w.t0_ns,
                           t1_ns=w.t1_ns, speed_rpm=5000.0, state=TransientState.startup, order=2, poles=[low])
-        events = evaluate(s, [frame], now=datetime.now(timezone.utc))
+        events = evaluate(s, [frame], now=datetime.now(UTC))
         s.commit()
     mine = [e for e in events if e.rule_id == r.json()["id"]]
     assert mine, f"the damping-floor rule did not fire: {events}"
@@ -196,6 +197,6 @@ def test_operator_shelves_with_the_button(page_for, server, tokens, store):
     assert a["state"] == "shelved"
     from datetime import datetime as dt
 
-    left = (dt.fromisoformat(a["shelved_until"].replace("Z", "+00:00")) - datetime.now(timezone.utc)).total_seconds()
+    left = (dt.fromisoformat(a["shelved_until"].replace("Z", "+00:00")) - datetime.now(UTC)).total_seconds()
     assert 3500 < left <= 3600
     shot(page, "alarm-operator-shelved")

@@ -10,11 +10,11 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.dashboard.conftest import CHROMIUM, CHROMIUM_ARGS, browser_missing, shot
-from tests.dashboard.seed import FS, N, SITE, T0_NS
 from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from schemas.wire import TransientState, WindowHeader, encode_window
+from tests.dashboard.conftest import CHROMIUM, CHROMIUM_ARGS, browser_missing, shot
+from tests.dashboard.seed import FS, SITE, T0_NS, N
 
 F_WHIRL = 30.0  # [Hz], forward
 AMP = 20e-6  # [m]

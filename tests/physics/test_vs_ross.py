@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from tests.physics.ross_peer import import_ross, ross_rotor
 from service.physics import campbell
+from tests.physics.ross_peer import import_ross, ross_rotor
 
 ross = import_ross()
 pytestmark = pytest.mark.skipif(ross is None, reason="ROSS not importable: pip install ross-rotordynamics 'plotly<7'")
