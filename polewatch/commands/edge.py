@@ -58,14 +58,14 @@ def _chunk(window: int, rate: float) -> int:
     return 16 * window if rate <= 0 else max(window // 2, 64)
 
 
-def open_session_retry(mode: str, listen: list[str], connect: list[str], timeout: float):
+def open_session_retry(mode: str, listen: list[str], connect: list[str], timeout: float, config_file: Path | None = None):
     """Open the Zenoh session, retrying while the router is not up yet, for at most ``timeout`` s."""
     from schemas.bus import open_session
 
     deadline = time.monotonic() + timeout
     while True:
         try:
-            return open_session(mode, listen, connect)
+            return open_session(mode, listen, connect, config_file)
         except Exception as exc:  # zenoh raises ZError when no endpoint answers
             if time.monotonic() >= deadline:
                 raise typer.BadParameter(f"cannot reach Zenoh at {', '.join(connect) or '(no endpoint)'}: {exc}") from None
@@ -109,6 +109,7 @@ def register(app: typer.Typer) -> None:
         listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on (peer mode)"),
         mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
         connect_timeout: float = typer.Option(30.0, help="wait this long for the router at start [s]"),
+        zenoh_config: Path = typer.Option(None, help="Zenoh config file of a secured bus (TLS, auth; `polewatch certs`)"),
         buffer: Path = typer.Option(None, help="store-and-forward SQLite file (default var/edge/SITE-MACHINE-POINT.sqlite)"),
         buffer_mb: float = typer.Option(256.0, help="store-and-forward bound [MiB]; full -> oldest evicted, loudly"),
         ack_timeout: float = typer.Option(3.0, help="resend a window not acknowledged after this long [s]"),
@@ -151,7 +152,7 @@ def register(app: typer.Typer) -> None:
         path = buffer or Path("var/edge") / f"{site}-{machine}-{point}.sqlite"
         buf = Buffer(path, max_bytes=int(buffer_mb * 1024 * 1024))
         identifier = make_identifier(order=order, harmonics=harmonics) if (identify or poles_only) else None
-        zs = open_session_retry(mode, listen, connect, connect_timeout)
+        zs = open_session_retry(mode, listen, connect, connect_timeout, zenoh_config)
         stop = threading.Event()
 
         def on_signal(*_):

@@ -5,6 +5,7 @@ import gc
 import logging
 import signal
 import threading
+from pathlib import Path
 
 import typer
 
@@ -15,6 +16,7 @@ def register(app: typer.Typer) -> None:
         connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to"),
         listen: list[str] = typer.Option([], help="Zenoh endpoints to listen on (peer mode)"),
         mode: str = typer.Option("client", help="Zenoh mode: client (through a router) or peer"),
+        zenoh_config: Path = typer.Option(None, help="Zenoh config file of a secured bus (TLS, auth; `polewatch certs`)"),
         db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
         keys: str = typer.Option("pw/**", help="key expression of the slice to serve, e.g. 'pw/site-a/**'"),
         order: str = typer.Option("2", help="AR order, or 'auto' (MDL over orders, stabilisation check)"),
@@ -49,7 +51,7 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
         engine = make_engine(db)
         init_db(engine)
-        zs = open_session(mode, listen, connect)
+        zs = open_session(mode, listen, connect, zenoh_config)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())

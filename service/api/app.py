@@ -121,7 +121,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         gc.freeze()
         notifier.bind(app.state.loop)
         if presence is not None:
-            await asyncio.to_thread(presence.start, settings.zenoh_mode, settings.zenoh_listen, settings.zenoh_connect)
+            await asyncio.to_thread(presence.start, settings.zenoh_mode, settings.zenoh_listen, settings.zenoh_connect,
+                                    settings.zenoh_config)
         expiry = asyncio.create_task(_expire_shelves_forever(app))
         try:
             yield

@@ -79,9 +79,9 @@ class Presence:
         self._subs: list = []
         self.error: str | None = None
 
-    def start(self, mode: str, listen: list[str], connect: list[str]) -> None:
+    def start(self, mode: str, listen: list[str], connect: list[str], config_file: str | None = None) -> None:
         try:
-            self.session = open_session(mode, listen, connect)
+            self.session = open_session(mode, listen, connect, config_file)
             self._subs.append(self.session.liveliness().declare_subscriber(ALIVE_PATTERN, self._on_alive, history=True))
             self._subs.append(self.session.declare_subscriber(keys.ALL_ALARMS, self._on_alarm))
         except Exception as exc:  # a bad endpoint must not keep the API down; /healthz says so

@@ -11,6 +11,7 @@ class Settings(BaseModel):
     zenoh_mode: str = Field("peer", description="Zenoh session mode: peer, client or router")
     zenoh_connect: list[str] = Field(default_factory=list, description="Zenoh endpoints to connect to")
     zenoh_listen: list[str] = Field(default_factory=list, description="Zenoh endpoints to listen on")
+    zenoh_config: str | None = Field(None, description="Zenoh config file of a secured bus (`polewatch certs`)")
     presence: bool = Field(True, description="hold a Zenoh session: agent presence and live alarm wake-ups")
     max_body_bytes: int = Field(1_048_576, gt=0, description="request bodies above this are refused with 413")
     stream_poll_s: float = Field(1.0, gt=0, description="SSE/WebSocket read the event log at least this often [s]")
