@@ -226,6 +226,8 @@ class Role(str, Enum):
 class TokenCreate(_In):
     role: Role
     name: str = Field(min_length=1, max_length=128, pattern=r"^[^\x00-\x1f]+$")
+    expires_in_s: float | None = Field(None, gt=0, le=10 * 365 * 86400, allow_inf_nan=False,
+                                       description="refused this many seconds from now (omitted: until revoked)")
 
 
 class TokenOut(_Out):
@@ -234,6 +236,8 @@ class TokenOut(_Out):
     role: Role
     created_at: datetime
     revoked_at: datetime | None
+    expires_at: datetime | None = None
+    last_used_at: datetime | None = None
 
 
 class TokenCreated(TokenOut):

@@ -24,7 +24,8 @@ const RUN_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c
 const ELLIPSE_LIMIT = 60; // newest poles that get an ellipse drawn (all get a point)
 const PLOT_CFG = { displaylogo: false, responsive: true };
 
-const state = { me: null, view: null, machineId: null, stream: null, lastEventId: null, refreshTimer: null, liveTimer: null };
+const state = { me: null, view: null, machineId: null, stream: null, streamGen: 0, streamTimer: null, lastEventId: null,
+  refreshTimer: null, liveTimer: null };
 
 const fmtTime = (t) => (t ? new Date(t).toISOString().replace("T", " ").slice(0, 19) + "Z" : "–");
 const fmtNum = (v, d = 3) => (v === null || v === undefined || !Number.isFinite(v) ? "–" : Number(v).toFixed(d));
@@ -65,9 +66,27 @@ function showLogin(msg) {
 }
 
 // --------------------------------------------------------------------------------- stream
-function openStream() {
+// The stream URL carries a single-use ticket bought with the token (never the token itself: URLs end
+// up in logs). EventSource's own reconnect would reuse a spent ticket, so on any error the stream is
+// closed and reopened here with a fresh ticket, resuming after the last event id received.
+const STREAM_RETRY_MS = 2000;
+
+async function openStream() {
   closeStream();
-  const q = new URLSearchParams({ access_token: auth.token });
+  const gen = ++state.streamGen;
+  let ticket;
+  try {
+    ticket = (await api("/stream/tickets", { method: "POST" })).ticket;
+  } catch (err) {
+    if (err instanceof ApiError && err.status === 401) {
+      auth.clear(); state.me = null;
+      return showLogin("the token is no longer accepted: log in again");
+    }
+    state.streamTimer = setTimeout(() => { if (gen === state.streamGen) openStream(); }, STREAM_RETRY_MS);
+    return;
+  }
+  if (gen !== state.streamGen) return; // closed or reopened meanwhile
+  const q = new URLSearchParams({ ticket });
   if (state.lastEventId) q.set("last_event_id", state.lastEventId);
   const es = new EventSource(`/api/v1/stream/alarms?${q}`);
   state.stream = es;
@@ -80,11 +99,23 @@ function openStream() {
     refreshCurrent();
   };
   for (const name of ["message", "alarm", "alarm_event"]) es.addEventListener(name, onEvent);
+  es.addEventListener("revoked", () => {
+    closeStream(); auth.clear(); state.me = null;
+    showLogin("the token was revoked or has expired: log in again");
+  });
   es.onopen = () => { $("#live").className = "live on"; $("#live").title = "live: alarm stream connected"; };
-  es.onerror = () => { $("#live").className = "live off"; $("#live").title = "alarm stream reconnecting"; };
+  es.onerror = () => {
+    $("#live").className = "live off"; $("#live").title = "alarm stream reconnecting";
+    if (state.stream !== es) return;
+    es.close();
+    state.stream = null;
+    state.streamTimer = setTimeout(() => { if (gen === state.streamGen) openStream(); }, STREAM_RETRY_MS);
+  };
 }
 
 function closeStream() {
+  state.streamGen++;
+  clearTimeout(state.streamTimer);
   if (state.stream) state.stream.close();
   state.stream = null;
 }

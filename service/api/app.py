@@ -23,7 +23,8 @@ from schemas.api import Health, Problem
 from service.alarms import store as alarm_store
 from service.api.auth import Viewer
 from service.api.db import Database
-from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_error_handlers
+from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_error_handlers, reason
+from service.api.hardening import RequestGuard, SecurityHeaders, install_log_redaction
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
@@ -156,6 +157,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
+    # outermost: no body is read without a live token, within a deadline, and only finite numbers pass
+    app.add_middleware(RequestGuard, max_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s)
+    app.add_middleware(SecurityHeaders)
+    install_log_redaction()
 
     metrics.gauge("polewatch_agents_present", "Edge agents with a live liveliness token.",
                   lambda: presence.count_present() if presence is not None else 0)
@@ -168,7 +173,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             with app.state.db.session() as s:
                 s.execute(text("SELECT 1"))
         except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
-            db_state, db_err = "unavailable", str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+            db_state, db_err = "unavailable", reason(exc)
         if presence is None:
             z_state, z_err = "off", None
         else:

@@ -14,6 +14,7 @@ class Settings(BaseModel):
     zenoh_config: str | None = Field(None, description="Zenoh config file of a secured bus (`polewatch certs`)")
     presence: bool = Field(True, description="hold a Zenoh session: agent presence and live alarm wake-ups")
     max_body_bytes: int = Field(1_048_576, gt=0, description="request bodies above this are refused with 413")
+    body_timeout_s: float = Field(20.0, gt=0, description="a request body must arrive within this long (408) [s]")
     stream_poll_s: float = Field(1.0, gt=0, description="SSE/WebSocket read the event log at least this often [s]")
     stream_ping_s: float = Field(15.0, gt=0, description="SSE keep-alive comment interval [s]")
     db_retry_s: float = Field(2.0, ge=0, description="after a failed schema check, wait this long before trying again [s]")

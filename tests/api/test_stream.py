@@ -95,8 +95,9 @@ def test_sse_auth_and_bad_cursor(db_url, sessions, ruled):
             bad = http.get("/api/v1/stream/alarms", headers={"Authorization": f"Bearer {ruled['viewer']}",
                                                              "Last-Event-ID": "yesterday"})
             assert bad.status_code == 400
-            # browsers: the token in the query string
-            with http.stream("GET", "/api/v1/stream/alarms", params={"access_token": ruled["viewer"],
+            # browsers: a single-use ticket in the query string (never the token: docs/security.md)
+            ticket = http.post("/api/v1/stream/tickets", headers={"Authorization": f"Bearer {ruled['viewer']}"}).json()
+            with http.stream("GET", "/api/v1/stream/alarms", params={"ticket": ticket["ticket"],
                                                                      "last_event_id": 0}) as r:
                 assert r.status_code == 200
                 first = _next_alarms(sse_messages(r), 1)[0]
@@ -139,7 +140,8 @@ def test_websocket_replays_then_follows(api):
     feed(api.sessions, 0, 0.05)
     assert api.post("/api/v1/rules", role="engineer", json=DAMPING_RULE).status_code == 201
     first = feed(api.sessions, 1, 0.02)
-    url = f"/api/v1/stream/alarms/ws?last_event_id=0&access_token={api.tokens['viewer']}"
+    ticket = api.post("/api/v1/stream/tickets", role="viewer").json()["ticket"]
+    url = f"/api/v1/stream/alarms/ws?last_event_id=0&ticket={ticket}"
     with api.client.websocket_connect(url) as ws:
         msg = ws.receive_json()
         assert msg["type"] == "alarm" and msg["event"]["id"] == first[0].id

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 
-from fastapi import APIRouter, status
+from fastapi import APIRouter, Request, status
 from sqlalchemy import select
 
 from schemas.api import TokenCreate, TokenCreated, TokenList, TokenOut
@@ -17,7 +17,7 @@ router = APIRouter(prefix=API_PREFIX, tags=["tokens"])
 @router.post("/tokens", response_model=TokenCreated, status_code=status.HTTP_201_CREATED,
              summary="Create a token; the plaintext is in this response only")
 def post_token(body: TokenCreate, session: SessionDep, _: Admin) -> TokenCreated:
-    plaintext = create_token(session, body.role.value, body.name)
+    plaintext = create_token(session, body.role.value, body.name, body.expires_in_s)
     row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(plaintext)))
     return TokenCreated(**TokenOut.model_validate(row).model_dump(), token=plaintext)
 
@@ -30,11 +30,12 @@ def list_tokens(session: SessionDep, _: Admin) -> TokenList:
 
 @router.delete("/tokens/{token_id}", response_model=TokenOut, summary="Revoke a token (idempotent)",
                responses={404: {"description": "no such token"}})
-def revoke_token(token_id: IdPath, session: SessionDep, _: Admin) -> TokenOut:
+def revoke_token(token_id: IdPath, session: SessionDep, _: Admin, request: Request) -> TokenOut:
     row = session.get(ApiToken, token_id)
     if row is None:
         raise not_found(f"token {token_id}")
     if row.revoked_at is None:
         row.revoked_at = datetime.now(timezone.utc)
         session.commit()
+        request.app.state.notifier.notify()  # open streams of this token end now (they re-check it)
     return TokenOut.model_validate(row)
