@@ -1,9 +1,16 @@
-"""`polewatch opcua`: OPC UA gateway (machine state, latest poles, alarms as A&C events)."""
+"""`polewatch opcua`: OPC UA gateway (machine state, latest poles, alarms as A&C events).
+
+Basic256Sha256 Sign / SignAndEncrypt only; clients log in with user = API token name, password =
+the token (docs/security.md). Without ``--cert``/``--key`` a self-signed application certificate
+is made once under ``var/opcua/`` and reused.
+"""
 from __future__ import annotations
 
 import asyncio
 import logging
 import signal
+from pathlib import Path
+from urllib.parse import urlparse
 
 import typer
 
@@ -14,20 +21,32 @@ def register(app: typer.Typer) -> None:
         db: str = typer.Option("sqlite:///var/polewatch.db", help="SQLAlchemy database URL"),
         endpoint: str = typer.Option("opc.tcp://127.0.0.1:4840/polewatch/", help="OPC UA endpoint to serve"),
         poll: float = typer.Option(0.5, help="store polling period [s]"),
+        cert: Path = typer.Option(None, help="application certificate (DER), e.g. from `polewatch certs`"),
+        key: Path = typer.Option(None, help="its private key (PEM)"),
     ) -> None:
         """Serve machine state, poles and alarms to OPC UA clients."""
+        from polewatch.commands.certs import issue_opcua
         from service.opcua.gateway import Gateway
         from service.store.db import make_engine, session_factory
 
         logging.basicConfig(level=logging.WARNING)
-        gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll)
+        if (cert is None) != (key is None):
+            raise typer.BadParameter("give both --cert and --key, or neither")
+        if cert is None:
+            own = Path("var/opcua")
+            cert, key = own / "opcua.der", own / "opcua-key.pem"
+            if not (cert.is_file() and key.is_file()):
+                own.mkdir(parents=True, exist_ok=True)
+                issue_opcua(own, [urlparse(endpoint).hostname or "127.0.0.1", "localhost"], "urn:polewatch:opcua")
+                typer.echo(f"made an OPC UA application certificate {cert}", err=True)
+        gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll, certificate=cert, private_key=key)
 
         async def main() -> None:
             stop = asyncio.Event()
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, stop.set)
-            typer.echo(f"OPC UA gateway on {endpoint}", err=True)
+            typer.echo(f"OPC UA gateway on {endpoint} (Basic256Sha256 Sign/SignAndEncrypt, API-token users)", err=True)
             await gw.run(stop)
 
         asyncio.run(main())

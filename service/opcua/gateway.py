@@ -12,6 +12,10 @@ object (and therefore seen by subscribers of the Server object too), with Severi
 500 for alert, 100 for a return to normal, ConditionName = the rule name, ActiveState/AckedState set.
 The gateway only reads the store (polling), so it runs beside any number of workers and APIs;
 acknowledging stays with the REST API, where the operator's identity is checked.
+
+Security (:mod:`service.opcua.security`): Basic256Sha256 Sign / SignAndEncrypt only, users are API
+tokens, the address space is read-only for every client. The update loop survives a node that
+is gone anyway (it re-creates the machine's nodes) and one machine's failure never stops the others.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ import asyncio
 import logging
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from pathlib import Path
 
 from asyncua import Server, ua
 
@@ -26,6 +31,7 @@ from schemas.alarms import ACTIVE_STATES, AlarmEventOut
 from service.alarms import list_events
 from service.api import queries
 from service.api.state import machine_states
+from service.opcua.security import SECURITY_POLICIES, ReadOnlyRuleset, TokenUserManager
 
 log = logging.getLogger("polewatch.opcua")
 
@@ -48,7 +54,12 @@ class Gateway:
     session_factory: object
     endpoint: str = DEFAULT_ENDPOINT
     poll_s: float = 0.5
+    certificate: Path | None = None  # DER or PEM application certificate (required)
+    private_key: Path | None = None
     events_fired: int = 0
+    update_errors: int = 0
+
+    application_uri: str = "urn:polewatch:opcua"
 
     def __post_init__(self) -> None:
         self._machines: dict[int, _MachineNodes] = {}
@@ -57,13 +68,20 @@ class Gateway:
         self.ready = asyncio.Event()
 
     async def run(self, stop: asyncio.Event) -> None:
-        server = Server()
+        if self.certificate is None or self.private_key is None:
+            raise ValueError("the OPC UA gateway needs its certificate and private key (polewatch certs)")
+        server = Server(user_manager=TokenUserManager(self.session_factory))
         await server.init()
         server.set_endpoint(self.endpoint)
         server.set_server_name("PoleWatch")
-        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+        await server.set_application_uri(self.application_uri)
+        await server.load_certificate(str(self.certificate))
+        await server.load_private_key(str(self.private_key))
+        server.set_security_policy(SECURITY_POLICIES, permission_ruleset=ReadOnlyRuleset())
+        server.set_identity_tokens([ua.UserNameIdentityToken])
         self._idx = await server.register_namespace(NAMESPACE)
         self._server = server
+        self.server = server  # for tests and embedding; clients never reach this object
         self._root = await server.nodes.objects.add_folder(self._idx, "PoleWatch")
         # Start after the newest stored event: a restarted gateway does not replay history as new alarms.
         with self.session_factory() as s:
@@ -86,22 +104,39 @@ class Gateway:
             states = machine_states(s, queries.machines(s), None)
             events = list_events(s, after_id=self._last_event_id, limit=1000)
         for st in states:
-            nodes = self._machines.get(st.machine_id) or await self._add_machine(st.machine_id, f"{st.site}.{st.machine}")
-            await nodes.vars["Status"].write_value(st.status.value if hasattr(st.status, "value") else str(st.status))
-            await nodes.vars["ActiveAlarms"].write_value(ua.Variant(st.active_alarms, ua.VariantType.Int32))
-            await nodes.vars["UnacknowledgedAlarms"].write_value(ua.Variant(st.unacknowledged_alarms, ua.VariantType.Int32))
-            worst = "" if st.worst_alarm is None else f"{st.worst_alarm.level}:{st.worst_alarm.rule}"
-            await nodes.vars["WorstAlarm"].write_value(worst)
-            if st.last_update is not None:
-                await nodes.vars["LastUpdate"].write_value(ua.Variant(st.last_update, ua.VariantType.DateTime))
-            for mode in st.modes:
-                name = f"{mode.point}.{mode.channel}.mode{mode.mode}"
-                mvars = nodes.modes.get(name) or await self._add_mode(nodes, name)
-                for var, value in (("F_Hz", mode.f_hz), ("Zeta", mode.zeta), ("F_Sd", mode.f_sd), ("Zeta_Sd", mode.zeta_sd)):
-                    await mvars[var].write_value(float(value))
+            try:
+                await self._update_machine(st)
+            except Exception as exc:  # one machine's nodes (gone, broken) must not stop the others
+                self.update_errors += 1
+                log.warning("OPC UA update of %s.%s failed (%s): its nodes are re-created", st.site, st.machine, exc)
+                await self._forget_machine(st.machine_id)
         for ev in events:
             await self._fire(ev)
             self._last_event_id = ev.id
+
+    async def _forget_machine(self, machine_id: int) -> None:
+        nodes = self._machines.pop(machine_id, None)
+        self._generators.pop(machine_id, None)
+        if nodes is not None:
+            try:
+                await self._server.delete_nodes([nodes.obj], recursive=True)
+            except Exception:  # noqa: BLE001 - already (partly) gone: that is why we are here
+                pass
+
+    async def _update_machine(self, st) -> None:  # noqa: ANN001
+        nodes = self._machines.get(st.machine_id) or await self._add_machine(st.machine_id, f"{st.site}.{st.machine}")
+        await nodes.vars["Status"].write_value(st.status.value if hasattr(st.status, "value") else str(st.status))
+        await nodes.vars["ActiveAlarms"].write_value(ua.Variant(st.active_alarms, ua.VariantType.Int32))
+        await nodes.vars["UnacknowledgedAlarms"].write_value(ua.Variant(st.unacknowledged_alarms, ua.VariantType.Int32))
+        worst = "" if st.worst_alarm is None else f"{st.worst_alarm.level}:{st.worst_alarm.rule}"
+        await nodes.vars["WorstAlarm"].write_value(worst)
+        if st.last_update is not None:
+            await nodes.vars["LastUpdate"].write_value(ua.Variant(st.last_update, ua.VariantType.DateTime))
+        for mode in st.modes:
+            name = f"{mode.point}.{mode.channel}.mode{mode.mode}"
+            mvars = nodes.modes.get(name) or await self._add_mode(nodes, name)
+            for var, value in (("F_Hz", mode.f_hz), ("Zeta", mode.zeta), ("F_Sd", mode.f_sd), ("Zeta_Sd", mode.zeta_sd)):
+                await mvars[var].write_value(float(value))
 
     async def _add_machine(self, machine_id: int, name: str) -> _MachineNodes:
         obj = await self._root.add_object(self._idx, name)

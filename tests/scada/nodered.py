@@ -29,7 +29,7 @@ def node_red_bin() -> Path | str:
 def scada_flow(api: str, token: str, out_file: Path) -> list[dict]:
     """A flow a plant integrator would build: poll REST state every 0.5 s, listen to the alarm WebSocket,
     append both as JSON lines to ``out_file``."""
-    ws = api.replace("http://", "ws://") + f"/api/v1/stream/alarms/ws?access_token={token}"
+    ws = api.replace("http://", "ws://") + "/api/v1/stream/alarms/ws"  # token in a header, never in the URL
     return [
         {"id": "tab", "type": "tab", "label": "PoleWatch SCADA"},
         {"id": "tick", "type": "inject", "z": "tab", "repeat": "0.5", "once": True, "onceDelay": "0.1",
@@ -44,7 +44,8 @@ def scada_flow(api: str, token: str, out_file: Path) -> list[dict]:
          "wires": [["out"]]},
         {"id": "alarms", "type": "websocket in", "z": "tab", "server": "", "client": "wscl", "wires": [["fmt_alarm"]]},
         {"id": "wscl", "type": "websocket-client", "path": ws, "tls": "", "wholemsg": "false", "hb": "0",
-         "subprotocol": "", "headers": []},
+         "subprotocol": "",
+         "headers": [{"keyType": "other", "keyValue": "Authorization", "valueType": "other", "valueValue": f"Bearer {token}"}]},
         {"id": "fmt_alarm", "type": "function", "z": "tab", "outputs": 1,
          "func": "msg.payload = JSON.stringify({kind: 'alarm', body: JSON.parse(msg.payload)}) + '\\n'; return msg;",
          "wires": [["out"]]},

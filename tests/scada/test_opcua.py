@@ -5,10 +5,13 @@ import asyncio
 
 import pytest
 from asyncua import Client, ua
+from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from schemas.bus import free_tcp_port
 from service.alarms import create_rule
+from polewatch.commands.certs import issue_opcua
+from service.api.auth import create_token
 from service.opcua.gateway import Gateway
 from service.store.db import init_db, make_engine, session_factory
 from service.store.repository import find_machine
@@ -33,8 +36,14 @@ def test_client_reads_state_and_receives_an_alarm_event(tmp_path):
         create_rule(s, AlarmRuleIn(name="damping floor", machine_id=mid,
                                    spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
+        token = create_token(s, "viewer", "scada")
+    # the gateway serves Basic256Sha256 only, users are API tokens (docs/security.md)
+    for d, uri in ((tmp_path / "server", "urn:polewatch:opcua"), (tmp_path / "client", "urn:polewatch:scada")):
+        d.mkdir()
+        issue_opcua(d, ["127.0.0.1"], uri)
     endpoint = f"opc.tcp://127.0.0.1:{free_tcp_port()}/polewatch/"
-    gw = Gateway(sf, endpoint=endpoint, poll_s=0.1)
+    gw = Gateway(sf, endpoint=endpoint, poll_s=0.1, certificate=tmp_path / "server" / "opcua.der",
+                 private_key=tmp_path / "server" / "opcua-key.pem")
 
     async def scenario() -> None:
         stop = asyncio.Event()
@@ -42,7 +51,14 @@ def test_client_reads_state_and_receives_an_alarm_event(tmp_path):
         try:
             await asyncio.wait_for(gw.ready.wait(), 20)
             await asyncio.sleep(0.5)
-            async with Client(endpoint) as client:
+            client = Client(endpoint)
+            client.application_uri = "urn:polewatch:scada"
+            await client.set_security(SecurityPolicyBasic256Sha256, str(tmp_path / "client" / "opcua.der"),
+                                      str(tmp_path / "client" / "opcua-key.pem"),
+                                      server_certificate=str(tmp_path / "server" / "opcua.der"))
+            client.set_user("scada")
+            client.set_password(token)
+            async with client:
                 idx = await client.get_namespace_index("urn:polewatch")
                 machine = await client.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:s1.pump"])
                 status = await (await machine.get_child(f"{idx}:Status")).read_value()
