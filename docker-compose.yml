@@ -3,7 +3,9 @@
 # Validated against the compose specification by tests/deploy/test_compose.py (no daemon runs here).
 name: polewatch
 
-x-db-url: &db_url "postgresql+psycopg://polewatch:polewatch@postgres:5432/polewatch"
+# The database password comes from the environment (or an .env file beside this one, mode 0600), never
+# from this file: `POLEWATCH_DB_PASSWORD=$(openssl rand -base64 24) docker compose up` (docs/security.md).
+x-db-url: &db_url "postgresql+psycopg://polewatch:${POLEWATCH_DB_PASSWORD:?set POLEWATCH_DB_PASSWORD}@postgres:5432/polewatch"
 
 services:
   zenoh:
@@ -17,7 +19,7 @@ services:
     image: postgres:15
     environment:
       POSTGRES_USER: polewatch
-      POSTGRES_PASSWORD: polewatch
+      POSTGRES_PASSWORD: ${POLEWATCH_DB_PASSWORD:?set POLEWATCH_DB_PASSWORD}
       POSTGRES_DB: polewatch
     volumes:
       - pgdata:/var/lib/postgresql/data
