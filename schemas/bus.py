@@ -102,7 +102,15 @@ def acl_rules(role: str, *, site: str = "", machine: str = "", keys: str = "") -
     * worker serving ``keys`` (e.g. ``pw/site-a/**``): subscribe to and receive the windows under it,
       publish acks, poles and alarms under it;
     * api: receive windows (live view) and alarms, publish alarm events, see liveliness tokens.
+
+    Everyone is told which key expressions are subscribed (egress ``declare_subscriber`` on
+    ``pw/**``): a declared publisher sends only where it knows of a subscriber, so without it an
+    edge's windows would never leave the edge. Knowing a subscription carries no data.
     """
+    return [*_role_rules(role, site, machine, keys), _rule("see-subscribers", "egress", ["declare_subscriber"], ["pw/**"])]
+
+
+def _role_rules(role: str, site: str, machine: str, keys: str) -> list[dict]:
     if role == "edge":
         if not (site and machine):
             raise ValueError("an edge rule needs its site and machine")
