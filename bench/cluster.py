@@ -5,6 +5,12 @@
     .venv/bin/python bench/cluster.py --machines 50,100 --seconds 20 --db postgresql+psycopg://postgres@127.0.0.1:5432/test
     .venv/bin/python bench/cluster.py --burst --machines 200            # every machine publishes at the same instant
     .venv/bin/python bench/cluster.py --path legacy --machines 10,25,50   # the per-window reference worker path
+    .venv/bin/python bench/cluster.py --machines 200 --seconds 30 --tls both   # plain and TLS + mTLS + ACL, alternately
+
+``--tls on`` runs the bus secured as `polewatch certs` makes it (TLS with client certificates,
+user/password, the router's deny-by-default ACL with this load generator allowed to publish every
+machine's windows, i.e. one edge rule set per machine); ``--tls both`` runs each step plain, then
+secured, then plain again, and reports the secured/plain ratios of p50/p99 latency and CPU.
 
 Processes: a Zenoh router (`polewatch router`), two workers sharded by key expression
 (`pw/site-a/**`, `pw/site-b/**`) on PostgreSQL (a fresh database per step), and this process as the
@@ -164,7 +170,29 @@ def backend_pids(engine) -> list[int]:
         return [int(p) for p in c.scalars(text("SELECT pid FROM pg_stat_activity WHERE datname = current_database()"))]
 
 
-def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst: bool = False,
+def secure_bus(tmp: Path, names: list[tuple[str, str]]) -> dict[str, Path]:
+    """PKI + Zenoh configs for the step: two workers, and the load generator as every machine's edge."""
+    from polewatch.commands.certs import Identity, parse_worker, write_bus_files
+    from schemas.bus import acl_rules
+
+    pki = tmp / "pki"
+    idents = [parse_worker(f"w-{site}=pw/{site}/**") for site in SITES] + [Identity("bench", "bench", "api")]
+    write_bus_files(pki, idents, ["localhost"])
+    conf_path = pki / "zenoh" / "router.json5"
+    conf = json.loads(conf_path.read_text())
+    acl = conf["access_control"]
+    policy = next(p for p in acl["policies"] if p["id"] == "policy:bench")
+    for site, m in names:
+        for r in acl_rules("edge", site=site, machine=m):
+            r["id"] = f"bench:{site}:{m}:{r['id']}"
+            acl["rules"].append(r)
+            policy["rules"].append(r["id"])
+    conf_path.write_text(json.dumps(conf))
+    return {"router": conf_path, **{f"w-{site}": pki / "zenoh" / f"worker-w-{site}.json5" for site in SITES},
+            "bench": pki / "zenoh" / "bench.json5"}
+
+
+def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst: bool = False, tls: bool = False,
              drain_s: float = 10.0) -> dict:
     from service.alarms import create_rule
     from service.store.db import init_db, make_engine, session_factory
@@ -180,19 +208,29 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         create_rule(s, AlarmRuleIn(name="damping floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
 
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    procs = {"router": spawn(["router", "--listen", ep], tmp / "router.log")}
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    zconf: dict[str, Path] = {}
+    if tls:
+        zconf = secure_bus(tmp, names)
+        ep = f"tls/localhost:{port}"
+
+    def zopt(name: str) -> list[str]:
+        return ["--zenoh-config", str(zconf[name])] if tls else []
+
+    procs = {"router": spawn(["router", "--listen", ep.replace("localhost", "127.0.0.1"), *zopt("router")],
+                             tmp / "router.log")}
     assert wait_log(tmp / "router.log", "listening", 30)
     for site in SITES:
         log = tmp / f"worker-{site}.log"
         procs[f"worker_{site}"] = spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys",
-                                         f"pw/{site}/**", *WORKER_ARGS], log)
+                                         f"pw/{site}/**", *zopt(f"w-{site}"), *WORKER_ARGS], log)
     for site in SITES:
         assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
 
     normal = ar2_windows(8, 0.05, seed=1)
     fault = ar2_windows(2, 0.005, seed=2)
-    zs = open_session("client", connect=[ep])
+    zs = open_session("client", connect=[ep], config_file=zconf.get("bench"))
     latencies: list[float] = []
     seen_at: list[float] = []  # monotonic arrival time of each latency sample
     last_fault_sent: dict[str, float] = {}  # machine -> publish time of its latest fault window
@@ -313,6 +351,34 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     }
 
 
+TLS_RATIOS = {"alarm_latency_p50": ("alarm_latency_ms_p50",), "alarm_latency_p99": ("alarm_latency_ms_p99",),
+              "router_cpu": ("cpu_cores", "router"), "worker_a_cpu": ("cpu_cores", "worker_site-a"),
+              "worker_b_cpu": ("cpu_cores", "worker_site-b"), "load_generator_cpu": ("cpu_cores", "bench_load_and_subscriber")}
+
+
+def tls_comparison(variants: list[dict]) -> dict:
+    """Plain, TLS, plain of one step: the TLS run against the mean of the plain runs around it."""
+    plain = [v for v in variants if not v["tls"]]
+    secured = next(v for v in variants if v["tls"])
+
+    def ratio(path: tuple[str, ...]) -> float | None:
+        def get(v):  # noqa: ANN001, ANN202
+            for k in path:
+                v = v.get(k) if isinstance(v, dict) else None
+            return v if isinstance(v, (int, float)) else None
+        base = [get(v) for v in plain]
+        if None in base or get(secured) is None or not sum(base):
+            return None
+        return round(get(secured) / (sum(base) / len(base)), 3)
+
+    out = dict(secured)
+    out["plain_runs"] = plain
+    out["tls_over_plain"] = {key: ratio(path) for key, path in TLS_RATIOS.items()}
+    out["not_stored_after_drain"] = max(v["not_stored_after_drain"] for v in variants)
+    out["lag_growing"] = any(v["lag_growing"] for v in variants)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--machines", default="25,50,100,200,400,1000", help="comma-separated steps")
@@ -324,6 +390,8 @@ def main() -> None:
                     help="worker processing path: fast (batched) or legacy (per window, the reference)")
     ap.add_argument("--burst", action="store_true",
                     help="all machines publish at the start of each second (default: spread over the second)")
+    ap.add_argument("--tls", choices=("off", "on", "both"), default="off",
+                    help="secured bus (TLS + mTLS + user/password + ACL); both: plain, TLS, plain per step")
     ap.add_argument("--drain", type=float, default=10.0, help="wait up to this long for the last windows [s]")
     ap.add_argument("--batch-size", type=int, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--min-batch", type=int, default=None, help="passed to `polewatch worker`")
@@ -338,9 +406,15 @@ def main() -> None:
             WORKER_ARGS.extend([f"--{opt.replace('_', '-')}", str(getattr(args, opt))])
     steps = []
     for m in (int(v) for v in args.machines.split(",")):
-        with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
-            step = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain)
-        print(json.dumps(step), file=sys.stderr)
+        runs = {"off": [False], "on": [True], "both": [False, True, False]}[args.tls]
+        variants = []
+        for tls in runs:
+            with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
+                variant = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain, tls=tls)
+            variant["tls"] = tls
+            print(json.dumps(variant), file=sys.stderr)
+            variants.append(variant)
+        step = variants[0] if len(variants) == 1 else tls_comparison(variants)
         steps.append(step)
         if args.stop_when_lagging and (step["lag_growing"] or step["not_stored_after_drain"]):
             break
