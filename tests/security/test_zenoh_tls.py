@@ -162,3 +162,33 @@ def test_rotation_reissues_leaves_from_the_same_ca(pki, tmp_path):
     assert (copy / "edge-site-a-m1.pem").read_bytes() != edge_before
     write_bus_files(copy, [parse_edge("site-a/m1")], ["localhost"], new_ca=True)
     assert (copy / "ca.pem").read_bytes() != ca_before
+
+
+def test_api_sees_edge_presence_and_an_edge_cannot_claim_another_machine(client):
+    api = client("api")
+    alive: list[str] = []
+    api.liveliness().declare_subscriber("pw/*/*/@alive", lambda s: alive.append(str(s.key_expr)), history=True)
+    m1 = client("edge-site-a-m1")
+    m1.liveliness().declare_token("pw/site-a/m2/@alive")  # a lie: refused by the router
+    m1.liveliness().declare_token("pw/site-a/m1/@alive")
+    assert _wait(lambda: "pw/site-a/m1/@alive" in alive), alive
+    assert "pw/site-a/m2/@alive" not in alive
+
+
+def test_the_certs_command_writes_every_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from polewatch.cli import app
+
+    out = tmp_path / "bus"
+    res = CliRunner().invoke(app, ["certs", "--out", str(out), "--edge", "site-a/fan-1", "--worker", "wa=pw/site-a/**"])
+    assert res.exit_code == 0, res.output
+    for name in ("ca.pem", "router.pem", "edge-site-a-fan-1.pem", "worker-wa.pem", "api.pem", "opcua.der",
+                 "zenoh/router.json5", "zenoh/edge-site-a-fan-1.json5", "zenoh/users.txt"):
+        assert (out / name).is_file(), name
+    assert (out / "edge-site-a-fan-1.key").stat().st_mode & 0o077 == 0  # keys readable by the owner only
+    acl = json.loads((out / "zenoh" / "router.json5").read_text())["access_control"]
+    assert acl["default_permission"] == "deny"
+    assert {s["id"] for s in acl["subjects"]} == {"subject:edge:site-a:fan-1", "subject:worker:wa", "subject:api"}
+    bad = CliRunner().invoke(app, ["certs", "--out", str(out), "--edge", "site-a/*"])
+    assert bad.exit_code != 0 and "machine name" in bad.output
