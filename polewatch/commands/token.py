@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
 
         from service.store.models import ApiToken
 
-        def t(v) -> str:  # noqa: ANN001
+        def t(v) -> str:
             return "-" if v is None else v.strftime("%Y-%m-%dT%H:%M:%SZ")
 
         engine, sessions = _sessions(db)

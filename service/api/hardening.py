@@ -125,7 +125,7 @@ def _token_ok(scope: Scope, plaintext: str) -> bool:
     try:
         with db.session() as s:
             return lookup_token(s, plaintext) is not None
-    except Exception:  # noqa: BLE001 - database trouble is the route's to report (503)
+    except Exception:  # database trouble is the route's to report (503)
         return True
 
 
@@ -166,7 +166,7 @@ class RequestGuard:
         while True:
             try:
                 message = await asyncio.wait_for(receive(), max(deadline - loop.time(), 0.001))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 log.warning("request body to %s not complete within %.0f s: refused", scope["path"], self.body_timeout_s)
                 await _send_json(send, 408, {"detail": f"request body not received within {self.body_timeout_s:g} s"})
                 return

@@ -33,24 +33,24 @@ _READS = frozenset(ua.NodeId(t) for t in USER_TYPES if t not in _WRITES)
 class ReadOnlyRuleset(PermissionRuleset):
     """Authenticated users may read, browse and subscribe; no one may write, call, add or delete."""
 
-    def check_validity(self, user, action_type_id, body) -> bool:  # noqa: ANN001 - asyncua's signature
+    def check_validity(self, user, action_type_id, body) -> bool:
         return user is not None and user.role != UserRole.Anonymous and action_type_id in _READS
 
 
 class TokenUserManager(UserManager):
     """User = API token name, password = the API token (checked against the store at each activation)."""
 
-    def __init__(self, session_factory) -> None:  # noqa: ANN001
+    def __init__(self, session_factory) -> None:
         self.session_factory = session_factory
 
-    def get_user(self, iserver, username: str | None = None, password: str | None = None,  # noqa: ANN001
-                 certificate=None) -> User | None:  # noqa: ANN001
+    def get_user(self, iserver, username: str | None = None, password: str | None = None,
+                 certificate=None) -> User | None:
         if not username or not password:
             return None
         try:
             with self.session_factory() as s:
                 row = lookup_token(s, password)
-        except Exception as exc:  # noqa: BLE001 - a store outage refuses the session, it does not crash it
+        except Exception as exc:
             log.warning("OPC UA login of %r refused: store unavailable (%s)", username, type(exc).__name__)
             return None
         if row is None or row.name != username:

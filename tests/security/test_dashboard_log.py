@@ -19,7 +19,7 @@ def _missing() -> str | None:
     if not Path(CHROMIUM).is_file() and shutil.which(CHROMIUM) is None:
         return f"headless Chromium not found at {CHROMIUM}"
     try:
-        import playwright.sync_api  # noqa: F401
+        import playwright.sync_api
     except ImportError:
         return "Python playwright is not installed"
     return None

@@ -58,7 +58,7 @@ def run_with_gateway(setup, scenario) -> None:
 
 
 async def secure_client(setup, user: str | None, password: str | None,
-                        mode=ua.MessageSecurityMode.SignAndEncrypt) -> Client:  # noqa: ANN001
+                        mode=ua.MessageSecurityMode.SignAndEncrypt) -> Client:
     c = Client(setup["endpoint"], timeout=10)
     c.application_uri = CLIENT_URI
     await c.set_security(SecurityPolicyBasic256Sha256, str(setup["client"] / "opcua.der"),
@@ -103,7 +103,7 @@ def test_only_signed_and_encrypted_endpoints_are_offered(setup):
         assert {e.SecurityMode for e in endpoints} == {ua.MessageSecurityMode.Sign, ua.MessageSecurityMode.SignAndEncrypt}
         tokens = {p.TokenType for e in endpoints for p in e.UserIdentityTokens}
         assert tokens == {ua.UserTokenType.UserName}
-        with pytest.raises(Exception):  # noqa: B017 - asyncua raises different errors for a None channel
+        with pytest.raises(Exception):  # asyncua raises different errors for a channel with no security
             async with Client(setup["endpoint"], timeout=5):
                 pass
 
