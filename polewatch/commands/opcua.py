@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import signal
+import socket
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -37,7 +38,8 @@ def register(app: typer.Typer) -> None:
             cert, key = own / "opcua.der", own / "opcua-key.pem"
             if not (cert.is_file() and key.is_file()):
                 own.mkdir(parents=True, exist_ok=True)
-                issue_opcua(own, [urlparse(endpoint).hostname or "127.0.0.1", "localhost"], "urn:polewatch:opcua")
+                hosts = [urlparse(endpoint).hostname or "127.0.0.1", "localhost", socket.gethostname()]
+                issue_opcua(own, list(dict.fromkeys(hosts)), "urn:polewatch:opcua")
                 typer.echo(f"made an OPC UA application certificate {cert}", err=True)
         gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll, certificate=cert, private_key=key)
 

@@ -3,7 +3,8 @@ API tokens as users (no permissive default), a read-only address space, updates 
 from __future__ import annotations
 
 import asyncio
-from pathlib import Path
+import threading
+import time
 
 import pytest
 from asyncua import Client, ua
@@ -20,41 +21,45 @@ CLIENT_URI = "urn:polewatch:test-client"
 
 
 @pytest.fixture(scope="module")
-def pki(tmp_path_factory) -> tuple[Path, Path]:
-    server_dir, client_dir = tmp_path_factory.mktemp("opcua-server"), tmp_path_factory.mktemp("opcua-client")
+def setup(tmp_path_factory):
+    """One gateway for the module (its start-up is most of the cost), in a thread with its own loop;
+    each test uses its own machine and token, so the tests do not depend on each other."""
+    tmp = tmp_path_factory.mktemp("opcua")
+    server_dir, client_dir = tmp / "server", tmp / "client"
+    server_dir.mkdir()
+    client_dir.mkdir()
     issue_opcua(server_dir, ["127.0.0.1", "localhost"], "urn:polewatch:opcua")
     issue_opcua(client_dir, ["127.0.0.1"], CLIENT_URI)
-    return server_dir, client_dir
-
-
-@pytest.fixture
-def setup(tmp_path, pki):
-    engine = make_engine(f"sqlite:///{tmp_path / 'pw.db'}")
+    engine = make_engine(f"sqlite:///{tmp / 'pw.db'}")
     init_db(engine)
     sf = session_factory(engine)
-    store_window(sf, "s1", "pump", 0, zeta=0.05)
+    for machine in MACHINES:
+        store_window(sf, "s1", machine, 0, zeta=0.05)
     with sf() as s:
-        tokens = {role: create_token(s, role, f"{role}-scada") for role in ("viewer", "admin")}
-    server_dir, client_dir = pki
+        tokens = {name: create_token(s, role, f"{name}-scada") for name, role in
+                  (("viewer", "viewer"), ("admin", "admin"), ("revoked", "viewer"))}
     endpoint = f"opc.tcp://127.0.0.1:{free_tcp_port()}/polewatch/"
     gw = Gateway(sf, endpoint=endpoint, poll_s=0.1, certificate=server_dir / "opcua.der",
                  private_key=server_dir / "opcua-key.pem")
+    loop = asyncio.new_event_loop()
+    stop = asyncio.Event()
+    thread = threading.Thread(target=loop.run_until_complete, args=(gw.run(stop),), daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while not gw.ready.is_set() and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert gw.ready.is_set(), "the OPC UA gateway did not start"
     yield {"gw": gw, "sf": sf, "tokens": tokens, "endpoint": endpoint, "server": server_dir, "client": client_dir}
+    loop.call_soon_threadsafe(stop.set)
+    thread.join(30)
     engine.dispose()
 
 
-def run_with_gateway(setup, scenario) -> None:
-    async def main() -> None:
-        stop = asyncio.Event()
-        task = asyncio.create_task(setup["gw"].run(stop))
-        try:
-            await asyncio.wait_for(setup["gw"].ready.wait(), 20)
-            await scenario()
-        finally:
-            stop.set()
-            await asyncio.wait_for(task, 20)
+MACHINES = ("pump", "fan", "mill")
 
-    asyncio.run(main())
+
+def run_with_gateway(setup, scenario) -> None:
+    asyncio.run(scenario())
 
 
 async def secure_client(setup, user: str | None, password: str | None,
@@ -81,15 +86,15 @@ async def _eventually(read, want, timeout: float = 10.0):
     return got
 
 
-async def _status_node(client: Client):
+async def _machine_node(client: Client, machine: str):
     idx = await client.get_namespace_index("urn:polewatch")
-    machine = await _eventually(lambda: _child(client, idx), lambda n: n is not None)
-    return idx, machine
+    node = await _eventually(lambda: _child(client, idx, machine), lambda n: n is not None)
+    return idx, node
 
 
-async def _child(client: Client, idx: int):
+async def _child(client: Client, idx: int, machine: str):
     try:
-        return await client.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:s1.pump"])
+        return await client.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:s1.{machine}"])
     except ua.UaError:
         return None
 
@@ -126,23 +131,23 @@ def test_logins_without_a_live_token_of_that_name_are_refused(setup, user, passw
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("role,mode", [("viewer", ua.MessageSecurityMode.Sign),
-                                       ("admin", ua.MessageSecurityMode.SignAndEncrypt)],
+@pytest.mark.parametrize("role,mode,machine", [("viewer", ua.MessageSecurityMode.Sign, "pump"),
+                                               ("admin", ua.MessageSecurityMode.SignAndEncrypt, "fan")],
                          ids=["viewer-Sign", "admin-SignAndEncrypt"])
-def test_a_token_user_reads_but_cannot_write_or_delete_and_updates_go_on(setup, role, mode):
+def test_a_token_user_reads_but_cannot_write_or_delete_and_updates_go_on(setup, role, mode, machine):
     async def scenario() -> None:
         c = await secure_client(setup, f"{role}-scada", setup["tokens"][role], mode)
         async with c:
-            idx, machine = await _status_node(c)
-            zeta = await machine.get_child([f"{idx}:Modes", f"{idx}:p1.x.mode0", f"{idx}:Zeta"])
+            idx, node = await _machine_node(c, machine)
+            zeta = await node.get_child([f"{idx}:Modes", f"{idx}:p1.x.mode0", f"{idx}:Zeta"])
             assert await _eventually(zeta.read_value, lambda v: v == pytest.approx(0.05)) == pytest.approx(0.05)
             with pytest.raises(ua.UaStatusCodeError):
                 await zeta.write_value(0.5)
             with pytest.raises(ua.UaStatusCodeError):
-                await c.delete_nodes([machine], recursive=True)
+                await c.delete_nodes([node], recursive=True)
             with pytest.raises(ua.UaStatusCodeError):
                 await c.nodes.objects.add_folder(idx, "Intruder")
-            store_window(setup["sf"], "s1", "pump", 1, zeta=0.07)  # the gateway keeps updating
+            store_window(setup["sf"], "s1", machine, 1, zeta=0.07)  # the gateway keeps updating
             assert await _eventually(zeta.read_value, lambda v: v == pytest.approx(0.07)) == pytest.approx(0.07)
 
     run_with_gateway(setup, scenario)
@@ -154,13 +159,14 @@ def test_the_update_loop_recreates_nodes_that_are_gone(setup):
     async def scenario() -> None:
         c = await secure_client(setup, "viewer-scada", setup["tokens"]["viewer"])
         async with c:
-            idx, machine = await _status_node(c)
-            status = await machine.get_child(f"{idx}:Status")
+            idx, node = await _machine_node(c, "mill")
+            errors_before = setup["gw"].update_errors
+            status = await node.get_child(f"{idx}:Status")
             await setup["gw"].server.delete_nodes([setup["gw"].server.get_node(status.nodeid)])
-            store_window(setup["sf"], "s1", "pump", 1, zeta=0.09)
+            store_window(setup["sf"], "s1", "mill", 1, zeta=0.09)
 
             async def zeta_now():
-                m = await _child(c, idx)
+                m = await _child(c, idx, "mill")
                 if m is None:
                     return None
                 try:
@@ -171,7 +177,7 @@ def test_the_update_loop_recreates_nodes_that_are_gone(setup):
                     return None
 
             assert await _eventually(zeta_now, lambda v: v is not None and abs(v - 0.09) < 1e-9) == pytest.approx(0.09)
-        assert setup["gw"].update_errors >= 1
+        assert setup["gw"].update_errors > errors_before
 
     run_with_gateway(setup, scenario)
 
@@ -186,12 +192,12 @@ def test_a_revoked_token_is_refused(setup):
     from service.store.models import ApiToken
 
     with setup["sf"]() as s:
-        s.execute(update(ApiToken).where(ApiToken.token_hash == hash_token(setup["tokens"]["viewer"]))
+        s.execute(update(ApiToken).where(ApiToken.token_hash == hash_token(setup["tokens"]["revoked"]))
                   .values(revoked_at=datetime.now(timezone.utc)))
         s.commit()
 
     async def scenario() -> None:
-        c = await secure_client(setup, "viewer-scada", setup["tokens"]["viewer"])
+        c = await secure_client(setup, "revoked-scada", setup["tokens"]["revoked"])
         with pytest.raises(ua.UaError):
             async with c:
                 pass
