@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         """Serve machine state, poles and alarms to OPC UA clients."""
         from polewatch.commands.certs import issue_opcua
         from service.opcua.gateway import Gateway
-        from service.store.db import make_engine, session_factory
+        from service.store.db import init_db, make_engine, session_factory
 
         logging.basicConfig(level=logging.WARNING)
         if (cert is None) != (key is None):
@@ -41,7 +41,9 @@ def register(app: typer.Typer) -> None:
                 hosts = [urlparse(endpoint).hostname or "127.0.0.1", "localhost", socket.gethostname()]
                 issue_opcua(own, list(dict.fromkeys(hosts)), "urn:polewatch:opcua")
                 typer.echo(f"made an OPC UA application certificate {cert}", err=True)
-        gw = Gateway(session_factory(make_engine(db)), endpoint=endpoint, poll_s=poll, certificate=cert, private_key=key)
+        engine = make_engine(db)
+        init_db(engine)  # a gateway started before any worker or API finds the schema there
+        gw = Gateway(session_factory(engine), endpoint=endpoint, poll_s=poll, certificate=cert, private_key=key)
 
         async def main() -> None:
             stop = asyncio.Event()
