@@ -1,0 +1,128 @@
+"""Gaussian classes over any named feature vector, with a calibrated open-set limit.
+
+A class is the mean m and covariance C of its training windows (C from
+:func:`service.recognition.classifier.gaussian`: Ledoit-Wolf shrunk correlation, variances kept,
+plus an optional variance floor ``sd_floor`` per feature, the resolution below which two windows
+are not told apart). Distance of a window x:
+
+    d^2 = (x - m)^T C^-1 (x - m)
+
+Record decision: the class with the smallest summed d^2 over the record's windows; the record's
+distance is the median window d^2 to that class; ``unknown`` when it exceeds the class limit
+(:mod:`.openset`). Window decision: nearest class, ``unknown`` beyond the limit.
+
+The limit L_c is calibrated out of record: with R >= 2 training records in the class, the windows
+of each record are measured against the class re-estimated from the other records, and L_c is the
+``q`` quantile of those d^2 (with one record, of the in-sample d^2, said in ``calibration``).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from service.recognition.classifier import gaussian
+from service.recognition.openset import UNKNOWN, decide, quantile_limit
+
+
+class RecognitionClass(BaseModel):
+    """One class of a recognition model (JSON exchange format)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=128)
+    features: list[str] = Field(min_length=1)
+    mean: list[float]
+    cov: list[list[float]]
+    n: int = Field(ge=2, description="training windows")
+    records: int = Field(ge=1, description="training records")
+    d2_limit: float = Field(gt=0, description="calibrated open-set limit on d^2")
+    calibration: str = Field("", description="how d2_limit was calibrated")
+
+
+@dataclass
+class Labelled:
+    """Feature windows of one record: x (windows, d)."""
+
+    record: str
+    label: str
+    x: np.ndarray
+
+
+def _fit(x: np.ndarray, sd_floor: np.ndarray | None, diagonal: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    mean, cov = gaussian(x)
+    if diagonal:
+        cov = np.diag(np.diag(cov))
+    if sd_floor is not None:
+        cov = cov + np.diag(np.square(sd_floor))
+    return mean, cov
+
+
+def d2_to(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """d^2 of every row of ``x`` from (mean, cov)."""
+    d = np.atleast_2d(x) - mean
+    return np.einsum("ij,jk,ik->i", d, np.linalg.pinv(cov, hermitian=True), d)
+
+
+def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
+          sd_floor: Sequence[float] | None = None, class_order: Sequence[str] | None = None,
+          diagonal: bool = False) -> list[RecognitionClass]:
+    """One class per label of ``data`` with its out-of-record open-set limit (module doc)."""
+    floor = None if sd_floor is None else np.asarray(sd_floor, dtype=float)
+    labels = list(class_order) if class_order else sorted({d.label for d in data})
+    out = []
+    for lab in labels:
+        recs = [d for d in data if d.label == lab and len(d.x)]
+        if not recs:
+            continue
+        x = np.concatenate([d.x for d in recs])
+        mean, cov = _fit(x, floor, diagonal)
+        if len(recs) >= 2:
+            d2 = np.concatenate([d2_to(r.x, *_fit(np.concatenate([o.x for o in recs if o is not r]), floor, diagonal))
+                                 for r in recs])
+            how = f"q{q:g} of out-of-record d2 over {len(recs)} records"
+        else:
+            d2 = d2_to(x, mean, cov)
+            how = f"q{q:g} of in-sample d2 (one record)"
+        out.append(RecognitionClass(name=lab, features=list(features), mean=mean.tolist(), cov=cov.tolist(),
+                                    n=len(x), records=len(recs), d2_limit=max(quantile_limit(d2, q), 1e-9),
+                                    calibration=how))
+    if len(out) < 2:
+        raise ValueError(f"need windows of at least two classes to train, got {[c.name for c in out]}")
+    return out
+
+
+def distances(x: np.ndarray, classes: Sequence[RecognitionClass]) -> np.ndarray:
+    """d^2 (windows x classes)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    return np.column_stack([d2_to(x, np.asarray(c.mean), np.asarray(c.cov)) for c in classes])
+
+
+def predict_windows(x: np.ndarray, classes: Sequence[RecognitionClass], open_set: bool = True) -> list[str]:
+    """Nearest class of every window, ``unknown`` beyond its limit when ``open_set``."""
+    d2 = distances(x, classes)
+    limits = {c.name: (c.d2_limit if open_set else None) for c in classes}
+    return [decide(dict(zip((c.name for c in classes), row)), limits)[0] for row in d2]
+
+
+@dataclass
+class RecordDecision:
+    predicted: str        # class or "unknown"
+    nearest: str          # nearest class even when unknown
+    d2: float             # median window d^2 to the nearest class
+    d2_limit: float
+    d2_mean: dict[str, float]
+
+
+def predict_record(x: np.ndarray, classes: Sequence[RecognitionClass], open_set: bool = True) -> RecordDecision:
+    """Record decision (module doc): smallest summed d^2, median window d^2 against the limit."""
+    d2 = distances(x, classes)
+    if d2.size == 0:
+        raise ValueError("no window to classify")
+    k = int(np.argmin(d2.sum(0)))
+    c = classes[k]
+    med = float(np.median(d2[:, k]))
+    name = UNKNOWN if (open_set and med > c.d2_limit) else c.name
+    return RecordDecision(name, c.name, med, c.d2_limit, {cl.name: float(v) for cl, v in zip(classes, d2.mean(0))})
