@@ -1,18 +1,25 @@
 """`polewatch classify`: fault recognition from AR-pole patterns on measured records.
 
     polewatch classify train   --data DIR|FILE --out classes.json [--dataset auto|cwru|wuhan]
+                               [--method auto|physics|poles] [--bearing NAME|n=9,d=..mm,D=..mm]
                                [--load 0 --load 1] [--order P] [--max-windows N]
     polewatch classify predict --classes classes.json --input FILE|DIR [--windows]
 
-``train`` identifies each record window by window (AR order per data set, see
-:mod:`service.recognition.pipeline`), turns the dominant poles into (f, zeta) features and writes
-one reference class per label: a JSON list of ``schemas.classes.ReferenceClass``, loadable by the
-alarm engine (``service.alarms.classes.load_classes``). The feature recipe is kept in each class's
-``source``, so ``predict`` needs nothing else.
+``train`` with ``--method physics`` (default for bearing data, CWRU): bearing defect frequencies
+from the geometry (``--bearing``, a catalog name of :mod:`service.recognition.bearing` or a
+geometry) and the record's shaft speed, envelope spectrum of the band the AR poles point to,
+defect-line prominences as features, one Gaussian class per label with a calibrated open-set
+limit (:mod:`service.recognition.physics`); it writes a ``polewatch-recognition/2`` JSON model.
+With ``--method poles`` (default for rotor data, WuHan) it writes one pole-pattern reference class
+per label, a JSON list of ``schemas.classes.ReferenceClass`` loadable by the alarm engine
+(``service.alarms.classes.load_classes``), the open-set limit in each ``source`` (``d2lim=``).
 
-``predict`` prints one JSON object per record: ``{"record", "label", "predicted", "windows",
-"votes", "d2_mean"}`` (``label`` is what the file says, if anything; ``predicted`` is the class with
-the smallest summed d^2 over the record's windows). With ``--windows`` the per-window classes are
+``predict`` prints one JSON object per record: ``record``, ``label`` (what the file says, if
+anything), ``predicted`` (the nearest class, or ``unknown`` when the record's median window d^2
+to it exceeds the class's calibrated limit), ``nearest``, ``distance`` and ``limit`` (sqrt d^2,
+in sigma), ``severity`` (physics: the defect family that stands out, its envelope line
+amplitude, prominence, the analysed pole's damping and band; poles: the least damped slot pole's
+damping), ``windows``, ``votes``, ``d2_mean``. With ``--windows`` the per-window decisions are
 included. Exit status 2 with a message on unusable input.
 """
 from __future__ import annotations
@@ -47,26 +54,51 @@ def train_cmd(
     load: list[int] = typer.Option(None, "--load", help="CWRU: train on these motor loads [hp] only"),
     order: int = typer.Option(None, help="AR order (default per data set)"),
     max_windows: int = typer.Option(None, help="at most this many windows per record (spread evenly)"),
+    method: str = typer.Option("auto", help="auto | physics (bearing envelope) | poles (AR pole pattern)"),
+    bearing: str = typer.Option(None, help="physics: catalog name (cwru-de-6205, cwru-fe-6203) or "
+                                           "n=9,d=7.94mm,D=39.04mm[,angle=0deg]; default by channel"),
 ) -> None:
     """Train reference classes (one per label) and write them as classes.json."""
+    from dataclasses import replace
+
     from service.alarms.classes import dump_classes
+    from service.recognition.bearing import parse_bearing
+    from service.recognition.physics import BearingRecipe, train_bearing
     from service.recognition.pipeline import train
 
+    if method not in ("auto", "physics", "poles"):
+        _fail(f"--method must be auto, physics or poles, got {method!r}")
     try:
         kind, recs = _load(data)
         if dataset != "auto" and dataset != kind:
             _fail(f"{data} holds {kind} records, not {dataset}")
+        use = method if method != "auto" else ("physics" if kind == "cwru" else "poles")
+        if use == "physics" and kind != "cwru":
+            _fail(f"--method physics needs bearing records with a shaft speed (cwru), {data} holds {kind}")
         if load:
             recs = [r for r in recs if r.meta.get("motor_load_hp") in set(load)]
             if not recs:
                 _fail(f"no records with motor load in {load}")
         note = f"{kind} {len(recs)} records" + (f" loads {sorted(set(load))}" if load else "")
-        classes, feats = train(recs, kind, order=order, max_windows=max_windows, note=note)
+        if use == "physics":
+            recipe = BearingRecipe()
+            if bearing:
+                parse_bearing(bearing)  # a clear error now rather than at predict time
+                recipe = replace(recipe, bearing=bearing)
+            if order:
+                recipe = replace(recipe, order=int(order))
+            bm = train_bearing(recs, recipe, max_windows, note)
+            Path(out).write_text(json.dumps(bm.to_json(), indent=1))
+            summary = {c.name: c.n for c in bm.classes}
+            features = recipe.features
+        else:
+            classes, _ = train(recs, kind, order=order, max_windows=max_windows, note=note)
+            dump_classes(classes, out)
+            summary, features = {c.name: c.n for c in classes}, classes[0].features
     except (OSError, ValueError) as exc:
         _fail(str(exc))
-    dump_classes(classes, out)
-    typer.echo(json.dumps({"out": str(out), "dataset": kind, "records": len(recs),
-                           "classes": {c.name: c.n for c in classes}, "features": classes[0].features}))
+    typer.echo(json.dumps({"out": str(out), "dataset": kind, "method": use, "records": len(recs),
+                           "classes": summary, "features": features}))
 
 
 def predict_cmd(
@@ -76,25 +108,38 @@ def predict_cmd(
     max_windows: int = typer.Option(None, help="at most this many windows per record"),
 ) -> None:
     """Classify records with trained classes; one JSON line per record."""
-    from service.alarms.classes import load_classes
     from service.recognition.classifier import spec_of
+    from service.recognition.physics import FORMAT, BearingModel, predict_bearing
     from service.recognition.pipeline import classify
 
     try:
-        cls = load_classes(classes)
-        spec = spec_of(cls)
-        kind, recs = _load(input, spec.channel if spec.dataset == "cwru" else None)
-        if kind != spec.dataset:
-            _fail(f"classes were trained on {spec.dataset} data, {input} holds {kind} records")
-        results, _, per_window = classify(recs, cls, max_windows)
+        doc = json.loads(Path(classes).read_text())
+        if isinstance(doc, dict) and doc.get("format") == FORMAT:
+            bm = BearingModel.from_json(doc)
+            kind, recs = _load(input, bm.recipe.channel)
+            if kind != bm.recipe.dataset:
+                _fail(f"classes were trained on {bm.recipe.dataset} data, {input} holds {kind} records")
+            lines = [predict_bearing(r, bm, max_windows) for r in recs]
+        else:
+            from service.alarms.classes import load_classes
+
+            cls = load_classes(classes)
+            spec = spec_of(cls)
+            kind, recs = _load(input, spec.channel if spec.dataset == "cwru" else None)
+            if kind != spec.dataset:
+                _fail(f"classes were trained on {spec.dataset} data, {input} holds {kind} records")
+            results, _, per_window = classify(recs, cls, max_windows)
+            lines = [{"record": r.record, "label": r.label, "predicted": r.predicted, "nearest": r.nearest,
+                      "distance": round(r.distance, 3), "limit": None if r.limit is None else round(r.limit, 3),
+                      "severity": {k: round(v, 6) for k, v in r.severity.items()}, "windows": r.windows,
+                      "votes": r.votes, "d2_mean": {k: round(v, 3) for k, v in r.d2_mean.items()},
+                      "window_classes": w} for r, w in zip(results, per_window)]
     except (OSError, ValueError) as exc:
         _fail(str(exc))
-    for r, w in zip(results, per_window):
-        doc = {"record": r.record, "label": r.label, "predicted": r.predicted, "windows": r.windows,
-               "votes": r.votes, "d2_mean": {k: round(v, 3) for k, v in r.d2_mean.items()}}
-        if windows:
-            doc["window_classes"] = w
-        typer.echo(json.dumps(doc))
+    for line in lines:
+        if not windows:
+            line.pop("window_classes", None)
+        typer.echo(json.dumps(line))
 
 
 def register(app: typer.Typer) -> None:

@@ -14,6 +14,7 @@ from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
 from schemas.wire import INFORMATIONAL_FLAGS, TransientState
 from service.alarms.classes import mahalanobis2, nearest_class, observation
+from service.recognition.openset import open_set_name
 
 LEVEL_NAMES = {1: "alert", 2: "danger"}
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
@@ -142,8 +143,8 @@ def _measure_one(spec, obs, mode, pole, memory, classes) -> Measurement | None: 
         d = math.sqrt(max(0.0, mahalanobis2(x, cov, cls)))
         name = None
         cands = [classes[c] for c in spec.candidates if c in classes and classes[c].features == cls.features]
-        if cands:
-            name = nearest_class(x, cov, cands).name
+        if cands:  # nearest class, or "unknown" beyond its calibrated limit (the recogniser's rule)
+            name = open_set_name(nearest_class(x, cov, cands).d2_all, {c.name: c.source for c in cands})
         return Measurement(d, mode, name)
     raise ValueError(f"unknown rule kind {spec.kind!r}")
 

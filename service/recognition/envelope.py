@@ -93,21 +93,33 @@ def _interp(freq: np.ndarray, spec: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def comb_rate(freq: np.ndarray, spec: np.ndarray, f0: float, tol: float, harmonics: int) -> float:
-    """Repetition rate [Hz] near ``f0``: the r in [f0 (1 - tol), f0 (1 + tol)] maximising
-    sum_h E(h r) (h = 1..harmonics, E linearly interpolated), refined by a parabola through the
-    best grid point and its neighbours. The grid step is a tenth of a bin of the highest harmonic."""
+    """Repetition rate [Hz] near ``f0``.
+
+    Coarse: the r in [f0 (1 - tol), f0 (1 + tol)] maximising sum_h E(h r) (h = 1..harmonics, E
+    linearly interpolated, grid a tenth of a bin of the highest harmonic). Fine: at every harmonic
+    the peak bin nearest h r is interpolated by a parabola through the log amplitudes of it and its
+    neighbours (the quadratic peak interpolation of a windowed spectrum), giving f_h; the rate is
+    the amplitude-weighted mean of f_h / h over the harmonics whose peak stays within half a bin
+    times h of h r."""
     df = freq[1] - freq[0]
     step = df / (10 * harmonics)
     r = np.arange(f0 * (1 - tol), f0 * (1 + tol) + step, step)
     h = np.arange(1, harmonics + 1)
     s = _interp(freq, spec, r[:, None] * h[None, :]).sum(1)
-    i = int(np.argmax(s))
-    if 0 < i < len(r) - 1:
-        a, b, c = s[i - 1], s[i], s[i + 1]
+    coarse = float(r[int(np.argmax(s))])
+    est, wts = [], []
+    for k in h:
+        i = int(round(k * coarse / df))
+        lo, hi = max(i - 1, 1), min(i + 1, len(spec) - 2)
+        i = lo + int(np.argmax(spec[lo:hi + 1]))
+        a, b, c = np.log(spec[i - 1:i + 2] + 1e-300)
         den = a - 2 * b + c
-        if den < 0:
-            return float(r[i] + 0.5 * step * (a - c) / den)
-    return float(r[i])
+        delta = 0.5 * (a - c) / den if den < 0 else 0.0
+        fk = (i + float(np.clip(delta, -0.5, 0.5))) * df
+        if abs(fk - k * coarse) <= 0.5 * df * k + df:
+            est.append(fk / k)
+            wts.append(spec[i])
+    return float(np.average(est, weights=wts)) if est else coarse
 
 
 def line(freq: np.ndarray, spec: np.ndarray, f: float, floor_hz: float, tol_hz: float) -> tuple[float, float]:

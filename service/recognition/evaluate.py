@@ -90,10 +90,11 @@ def run_fold(name: str, train_recs: Sequence[Record], test_recs: Sequence[Record
     classes, _ = train(train_recs, dataset, order=order, max_windows=max_windows, note=name)
     spec = spec_of(classes)
     test_feats = featurize(test_recs, spec, max_windows)
-    y_true, pole_pred, rec_true, rec_pred = [], [], [], []
+    y_true, pole_pred, open_pred, rec_true, rec_pred = [], [], [], [], []
     for wf in test_feats:
         p = predict_windows(wf, classes)
         pole_pred += p
+        open_pred += predict_windows(wf, classes, open_set=True)
         y_true += [wf.label] * len(p)
         rec_true.append(wf.label)
         rec_pred.append(predict_record(wf, classes)[0])
@@ -104,7 +105,7 @@ def run_fold(name: str, train_recs: Sequence[Record], test_recs: Sequence[Record
     y_te = [r.label for r, s in zip(test_recs, stat_te) for _ in range(len(s))]
     if y_te != y_true:
         raise RuntimeError("baseline and pole windows differ; the comparison would not be fair")
-    pred = {"poles": pole_pred,
+    pred = {"poles": pole_pred, "poles_open": open_pred,
             "stats_knn": bl.KnnBaseline().fit(np.concatenate(stat_tr), y_tr).predict(np.concatenate(stat_te))}
     if env_tr:
         pred["envelope_knn"] = bl.KnnBaseline().fit(np.concatenate(env_tr), y_tr).predict(np.concatenate(env_te))

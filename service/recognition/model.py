@@ -13,7 +13,8 @@ distance is the median window d^2 to that class; ``unknown`` when it exceeds the
 
 The limit L_c is calibrated out of record: with R >= 2 training records in the class, the windows
 of each record are measured against the class re-estimated from the other records, and L_c is the
-``q`` quantile of those d^2 (with one record, of the in-sample d^2, said in ``calibration``).
+``q`` quantile of those d^2 (with one record, its two halves in time stand in for two records;
+said in ``calibration``).
 """
 from __future__ import annotations
 
@@ -79,13 +80,18 @@ def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
             continue
         x = np.concatenate([d.x for d in recs])
         mean, cov = _fit(x, floor, diagonal)
-        if len(recs) >= 2:
-            d2 = np.concatenate([d2_to(r.x, *_fit(np.concatenate([o.x for o in recs if o is not r]), floor, diagonal))
-                                 for r in recs])
-            how = f"q{q:g} of out-of-record d2 over {len(recs)} records"
+        parts = [r.x for r in recs]
+        how = f"q{q:g} of out-of-record d2 over {len(recs)} records"
+        if len(recs) == 1 and len(x) >= 6:
+            # one record: its two halves in time stand in for records (still one recording)
+            parts = [x[: len(x) // 2], x[len(x) // 2:]]
+            how = f"q{q:g} of out-of-half d2 (one record cut in two halves in time)"
+        if len(parts) >= 2:
+            d2 = np.concatenate([d2_to(p, *_fit(np.concatenate([o for j, o in enumerate(parts) if j != i]), floor,
+                                                diagonal)) for i, p in enumerate(parts)])
         else:
             d2 = d2_to(x, mean, cov)
-            how = f"q{q:g} of in-sample d2 (one record)"
+            how = f"q{q:g} of in-sample d2 (one short record)"
         out.append(RecognitionClass(name=lab, features=list(features), mean=mean.tolist(), cov=cov.tolist(),
                                     n=len(x), records=len(recs), d2_limit=max(quantile_limit(d2, q), 1e-9),
                                     calibration=how))

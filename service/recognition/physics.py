@@ -38,12 +38,14 @@ class BearingRecipe:
     order: int = 12
     q: float = 0.99
     sd_floor_db: float = 1.0
-    diagonal: bool = False
+    diagonal: bool = True
+    mode: str = "prominence"
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
     @property
     def features(self) -> list[str]:
-        return [f"env_{k}_db" for k in FAMILIES]
+        names = [f"env_{k}_db" for k in FAMILIES]
+        return names if self.mode == "prominence" else [f"{n}_rel" for n in names] + ["env_median_db"]
 
     def geometry(self) -> Bearing:
         return parse_bearing(self.bearing)
@@ -85,6 +87,9 @@ def analyse_record(rec: Record, recipe: BearingRecipe, max_windows: int | None =
         z = np.array([p.zeta for p in poles])
         res.append(analyse_window(w, rec.fs, defect, f, z, recipe.envelope))
     feats = np.array([r.features(recipe.envelope.cap_db) for r in res]).reshape(-1, len(FAMILIES))
+    if recipe.mode == "relative":
+        med = np.median(feats, axis=1, keepdims=True)
+        feats = np.hstack([feats - med, med])
     return RecordAnalysis(rec.name, rec.label, feats, res)
 
 
@@ -101,3 +106,71 @@ def severity(an: RecordAnalysis) -> dict:
             "prominence_db": prom[k],
             "zeta": float(np.nanmedian([w.pole_zeta for w in an.windows])),
             "band_hz": float(np.median([0.5 * (w.band[0] + w.band[1]) for w in an.windows]))}
+
+
+FORMAT = "polewatch-recognition/2"
+
+
+@dataclass
+class BearingModel:
+    """A trained bearing recogniser: the recipe and its classes (JSON file, :func:`save` / :func:`load`)."""
+
+    recipe: BearingRecipe
+    classes: list  # list[model.RecognitionClass]
+    note: str = ""
+
+    def to_json(self) -> dict:
+        return {"format": FORMAT, "dataset": self.recipe.dataset, "note": self.note,
+                "recipe": self.recipe.to_json(), "classes": [c.model_dump() for c in self.classes]}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "BearingModel":
+        from service.recognition.model import RecognitionClass
+
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            raise ValueError(f"not a {FORMAT} model file")
+        try:
+            recipe = BearingRecipe.from_json(d["recipe"])
+            classes = [RecognitionClass.model_validate(c) for c in d["classes"]]
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{FORMAT} model file lacks {exc}") from None
+        if any(c.features != recipe.features for c in classes):
+            raise ValueError("class features do not match the recipe")
+        return cls(recipe, classes, str(d.get("note", "")))
+
+
+def train_bearing(records, recipe: BearingRecipe = BearingRecipe(), max_windows: int | None = None,
+                  note: str = "") -> BearingModel:
+    """Classes (one per label) over the bearing features of labelled ``records``."""
+    from service.recognition import model
+
+    if not records:
+        raise ValueError("no training records")
+    unlabelled = [r.name for r in records if r.label in ("", "unknown")]
+    if unlabelled:
+        raise ValueError(f"training records without a label: {unlabelled[:5]}")
+    data = [analyse_record(r, recipe, max_windows).labelled() for r in records]
+    classes = model.train(data, recipe.features, q=recipe.q, sd_floor=[recipe.sd_floor_db] * len(recipe.features),
+                          diagonal=recipe.diagonal)
+    return BearingModel(recipe, classes, note)
+
+
+def predict_bearing(rec: Record, bm: BearingModel, max_windows: int | None = None) -> dict:
+    """One record's result: ``predicted`` (class or ``unknown``), ``nearest``, ``distance`` (sqrt of
+    the median window d^2 to the nearest class) and ``limit`` (sqrt of its open-set limit), in
+    sigma; ``severity`` (:func:`severity`); ``windows``, ``votes`` (per-window decisions) and
+    ``d2_mean`` per class; plus the per-window decisions under ``window_classes``."""
+    from collections import Counter
+
+    from service.recognition import model
+
+    an = analyse_record(rec, bm.recipe, max_windows)
+    if len(an.x) == 0:
+        raise ValueError(f"record {rec.name}: no window could be analysed")
+    dec = model.predict_record(an.x, bm.classes)
+    wins = model.predict_windows(an.x, bm.classes)
+    return {"record": rec.name, "label": rec.label, "predicted": dec.predicted, "nearest": dec.nearest,
+            "distance": round(float(np.sqrt(dec.d2)), 3), "limit": round(float(np.sqrt(dec.d2_limit)), 3),
+            "severity": {k: (round(v, 6) if isinstance(v, float) else v) for k, v in severity(an).items()},
+            "windows": len(wins), "votes": dict(Counter(wins)),
+            "d2_mean": {k: round(v, 3) for k, v in dec.d2_mean.items()}, "window_classes": wins}

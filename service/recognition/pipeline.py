@@ -13,13 +13,14 @@ and reported in docs/recognition.md.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from schemas.classes import ReferenceClass
 from service.recognition import classifier
 from service.recognition.data import Record
+from service.recognition.openset import limit_of
 from service.recognition.features import FeatureSpec, WindowFeatures, learn_centres, pole_frequencies, record_features
 
 DEFAULT_SPECS: dict[str, FeatureSpec] = {
@@ -68,10 +69,14 @@ def train(records: Sequence[Record], dataset: str, *, order: int | None = None, 
 class RecordResult:
     record: str
     label: str
-    predicted: str
+    predicted: str            # nearest class, or "unknown" beyond its open-set limit
     windows: int
     votes: dict[str, int]
     d2_mean: dict[str, float]
+    nearest: str = ""
+    distance: float = 0.0     # sqrt of the median window d^2 to the nearest class [sigma]
+    limit: float | None = None
+    severity: dict = field(default_factory=dict)
 
 
 def classify(records: Sequence[Record], classes: Sequence[ReferenceClass], max_windows: int | None = None
@@ -87,11 +92,17 @@ def classify(records: Sequence[Record], classes: Sequence[ReferenceClass], max_w
         wf = record_features(rec, spec, max_windows)
         if len(wf.x) == 0:
             raise ValueError(f"record {rec.name}: no window could be identified")
-        wins = classifier.predict_windows(wf, classes)
-        name, total = classifier.predict_record(wf, classes)
-        votes = {c.name: wins.count(c.name) for c in classes}
+        wins = classifier.predict_windows(wf, classes, open_set=True)
+        name, total, med = classifier.predict_record(wf, classes, open_set=True)
+        nearest = classes[int(np.argmin(total))]
+        votes = {k: wins.count(k) for k in dict.fromkeys([c.name for c in classes] + wins)}
+        lim = limit_of(nearest.source)
+        # severity of a pole pattern: the damping of its least damped slot pole (median over windows)
+        zeta = float(np.median([min(p.zeta for p in bp.values()) for bp in wf.poles]))
         out.append(RecordResult(rec.name, rec.label, name, len(wins), votes,
-                                {c.name: float(t / len(wins)) for c, t in zip(classes, total)}))
+                                {c.name: float(t / len(wins)) for c, t in zip(classes, total)}, nearest.name,
+                                float(np.sqrt(med)), None if lim is None else float(np.sqrt(lim)),
+                                {"zeta": zeta}))
         feats.append(wf)
         per_window.append(wins)
     return out, feats, per_window

@@ -197,3 +197,34 @@ def pooled(folds: Sequence[FoldResult], method: str, unit: str = "record",
     """(right, total) over ``folds``."""
     r = [f.count(method, unit, only) for f in folds]
     return sum(a for a, _ in r), sum(b for _, b in r)
+
+
+def summary(folds: Sequence[FoldResult]) -> dict:
+    """{fold: {method: {"record": [right, total], "window": [right, total]}}} plus, for folds with
+    a left-out type, the same over the left-out records (``unknown``) and the known records, and
+    the physics records that went wrong (name, truth, decision, d^2)."""
+    out = {}
+    for f in folds:
+        d = {m: {u: list(f.count(m, u)) for u in ("record", "window")} for m in f.record_pred}
+        if f.left_out:
+            d["physics_left_out"] = {u: list(f.count("physics", u, [UNKNOWN])) for u in ("record", "window")}
+            d["physics_known"] = {u: list(f.count("physics", u, list(CLASSES))) for u in ("record", "window")}
+        d["wrong"] = [[n, t, p, round(x, 2)] for n, t, p, x in
+                      zip(f.record_names, f.record_true, f.record_pred["physics"], f.distances) if t != p]
+        out[f.name] = d
+    return out
+
+
+def evaluate(cache: Cache) -> dict:
+    """Every split of the module doc on ``cache``: {"cross_load", "cross_size", "lofo"} summaries
+    and their pooled (right, total) per method and unit."""
+    res = {}
+    for key, folds in (("cross_load", cross_load(cache)), ("cross_size", cross_size(cache)),
+                       ("lofo", leave_one_type_out(cache))):
+        s = summary(folds)
+        pool = {m: {u: list(pooled(folds, m, u)) for u in ("record", "window")} for m in folds[0].record_pred}
+        if key == "lofo":
+            pool["physics_left_out"] = {u: list(pooled(folds, "physics", u, [UNKNOWN])) for u in ("record", "window")}
+            pool["physics_known"] = {u: list(pooled(folds, "physics", u, list(CLASSES))) for u in ("record", "window")}
+        res[key] = {"folds": s, "pooled": pool}
+    return res
