@@ -42,9 +42,9 @@ def test_cwru_folds_never_share_windows(cwru_records):
 
 def test_wuhan_kfold_accuracy_and_not_worse_than_baseline(wuhan_folds):
     assert len(wuhan_folds) == 5 and sum(len(f.y_true) for f in wuhan_folds) == 120
-    acc, cm = pooled(wuhan_folds, "poles")
+    acc, cm = pooled(wuhan_folds, "poles_open")  # open set: a record called unknown counts as wrong
     base, _ = pooled(wuhan_folds, "stats_knn")
-    assert acc >= 0.90, f"WuHan pole accuracy {acc:.3f}\n{cm}"
+    assert acc >= 0.97, f"WuHan pole accuracy {acc:.3f}\n{cm}"
     assert acc >= base, f"WuHan poles {acc:.3f} < baseline {base:.3f}"
 
 
@@ -55,5 +55,5 @@ def test_full_protocol_all_windows_and_repeated_folds(cwru_records, wuhan_record
         assert fold.accuracy("poles") >= 0.95
         assert fold.accuracy("poles") >= max(fold.accuracy("stats_knn"), fold.accuracy("envelope_knn"))
     folds = evaluate_wuhan(wuhan_records, k=5, repeats=5)
-    acc, _ = pooled(folds, "poles")
-    assert acc >= 0.90 and acc >= pooled(folds, "stats_knn")[0]
+    acc, _ = pooled(folds, "poles_open")
+    assert acc >= 0.97 and acc >= pooled(folds, "stats_knn")[0]

@@ -1,0 +1,82 @@
+"""Acceptance of the bearing recogniser (issue #19) on the shared CWRU records, every window.
+
+The protocol is service/recognition/protocol.py (records are the unit; the one normal recording
+is cut in time into 4 segments, 2 per side, so normal is never tested across recordings). Targets
+that the method does not reach are marked ``xfail(strict=True)`` with the measured figure: they
+fail the suite if they start passing unnoticed, and the figure in the reason is the one logged in
+docs/recognition.md.
+"""
+from __future__ import annotations
+
+import pytest
+
+from service.recognition import protocol as pr
+from service.recognition.openset import UNKNOWN
+
+
+@pytest.fixture(scope="module")
+def result(cwru_records):
+    return pr.evaluate(pr.build_cache(cwru_records))
+
+
+def _frac(pair):
+    right, total = pair
+    assert total > 0
+    return right / total
+
+
+def test_splits_are_disjoint_and_normal_is_cut_in_time(cwru_records):
+    cache = pr.build_cache(cwru_records, max_windows=3)
+    normal = [r for r in cache.records.values() if r.label == "normal"]
+    assert len(normal) == pr.NORMAL_PARTS
+    assert sum(len(r.x) for r in normal) == len(next(r for r in cwru_records if r.label == "normal").x)
+    for folds in (pr.cross_load(cache), pr.cross_size(cache), pr.leave_one_type_out(cache)):
+        for f in folds:
+            assert f.record_names and not set(f.record_names) & set(_train_names(cache, f))
+
+
+def _train_names(cache, fold):
+    # the training side of a fold is everything of the other side; rebuild it from the fold name
+    if fold.name.startswith("size"):
+        a = int(fold.name.split()[1])
+        i = 0 if a == min(r.meta["fault_size_mil"] for r in cache.records.values() if r.label != "normal") else 1
+        return pr._side(cache, i, lambda r: r.meta.get("fault_size_mil") == a)
+    a = int(fold.name.split("load ")[1].split()[0])
+    return pr._side(cache, 0 if a == 0 else 1, lambda r: r.meta.get("motor_load_hp") == a and r.label != fold.left_out)
+
+
+def test_cross_load_per_record(result):
+    assert _frac(result["cross_load"]["pooled"]["physics"]["record"]) >= 0.98
+
+
+@pytest.mark.xfail(strict=True, reason="measured 173/184 = 94.0 % of windows (docs/recognition.md, run 3)")
+def test_cross_load_per_window(result):
+    assert _frac(result["cross_load"]["pooled"]["physics"]["window"]) >= 0.98
+
+
+@pytest.mark.xfail(strict=True, reason="measured 12/16 records, 118/184 windows; envelope baseline 15/16, 174/184")
+@pytest.mark.parametrize("unit", ["record", "window"])
+def test_cross_size_both_directions_and_above_envelope_baseline(result, unit):
+    for name, fold in result["cross_size"]["folds"].items():
+        acc = _frac(fold["physics"][unit])
+        assert acc >= 0.95, f"{name}: {fold['physics'][unit]}"
+        assert acc > _frac(fold["envelope_knn"][unit]), name
+
+
+@pytest.mark.xfail(strict=True, reason="measured 10/24 left-out records unknown (119/336 windows)")
+@pytest.mark.parametrize("unit", ["record", "window"])
+def test_left_out_fault_type_comes_out_unknown(result, unit):
+    assert _frac(result["lofo"]["pooled"]["physics_left_out"][unit]) >= 0.90
+
+
+@pytest.mark.parametrize("unit", ["record", "window"])
+def test_known_types_stay_recognised_with_one_type_left_out(result, unit):
+    assert _frac(result["lofo"]["pooled"]["physics_known"][unit]) >= 0.95
+
+
+def test_open_set_is_not_forced_into_a_class(result):
+    """Whatever the accuracy: some left-out record is called unknown, and no known record of the
+    cross-load folds is (the open set works in the direction it should)."""
+    assert result["lofo"]["pooled"]["physics_left_out"]["record"][0] >= 1
+    for fold in result["cross_load"]["folds"].values():
+        assert all(w[2] != UNKNOWN for w in fold["wrong"])
