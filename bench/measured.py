@@ -13,7 +13,10 @@ Prints one JSON line:
         confusion matrices (rows true, columns predicted, class order in ``classes``);
   wuhan: pooled accuracy of {poles, stats_knn} over all folds and repeats, min/max over folds,
          confusion matrices;
-  cwru_cross_size: stress test, train on one fault size (both loads) and test on the other;
+  cwru_cross_size: pole classifier, train on one fault size (both loads) and test on the other;
+  cwru_physics: the bearing recogniser (service/recognition/protocol.py): cross-load, cross-size and
+        leave-one-fault-type-out, [right, total] per record and per window, beside the baselines
+        on the same windows, and the records that went wrong;
   sweep: pole accuracy against AR order (CWRU min over the two folds, WuHan pooled) and against
          the AR estimator at the default order -- how much the result depends on these choices;
   seconds: wall time of the run.
@@ -35,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from service.recognition import evaluate as ev  # noqa: E402
 from service.recognition import pipeline  # noqa: E402
+from service.recognition import protocol  # noqa: E402
 from service.recognition.data import load_cwru, load_wuhan  # noqa: E402
 
 METHODS = ("poles", "stats_knn", "envelope_knn")
@@ -62,7 +66,7 @@ def run_cwru(recs, max_windows):
 
 def run_wuhan(recs, repeats):
     folds = ev.evaluate_wuhan(recs, k=5, repeats=repeats)
-    accs = {m: [f.accuracy(m) for f in folds] for m in ("poles", "stats_knn")}
+    accs = {m: [f.accuracy(m) for f in folds] for m in ("poles", "poles_open", "stats_knn")}
     out = {"classes": folds[0].classes, "folds": len(folds), "repeats": repeats,
            "pooled": {m: _cm(folds, m)[0] for m in accs},
            "fold_min": {m: round(min(v), 4) for m, v in accs.items()},
@@ -164,6 +168,7 @@ def main() -> None:
     size_folds = ev.evaluate_cwru_cross_size(cwru, max_windows=mw)
     res["cwru_cross_size"] = {f.name: {m: round(f.accuracy(m), 4) for m in f.pred}
                               | {"poles_record": round(f.record_accuracy(), 4)} for f in size_folds}
+    res["cwru_physics"] = protocol.evaluate(protocol.build_cache(cwru))
     if not (a.quick or a.no_sweep):
         res["sweep"] = sweep(cwru, wuhan, 30)
     if not a.no_figures:
