@@ -3,8 +3,9 @@ depend on the defect's size.
 
 A local bearing defect strikes at a repetition rate (BPFO, BPFI, 2 BSF, see :mod:`.bearing`); each
 strike rings the structure's resonances. The AR poles of a window locate those resonances; the
-band around the pole whose band-passed signal is most impulsive (largest kurtosis) is the one the
-impacts excite. Its squared-envelope spectrum then shows the repetition rate and its harmonics
+bands around them are where the impacts show (the most impulsive one, largest kurtosis, is the
+band reported; the line prominences are taken as the largest over the pole bands, see
+:func:`analyse_window`). A band's squared-envelope spectrum shows the repetition rate and its harmonics
 (Randall & Antoni 2011, "Rolling element bearing diagnostics - a tutorial", sec. 3):
 
     e(t) = |x_b(t) + j H[x_b](t)|^2,   E(f) = |FFT(w (e - mean e))| * 2 / sum(w)
@@ -45,7 +46,8 @@ class EnvelopeConfig:
     floor_hz: half width of the noise-floor neighbourhood [Hz]; cap_db: soft limit c of the
     prominence [dB]; band_min_hz: smallest band width [Hz] (must pass the sidebands of the highest
     harmonic); band_zeta: band half width in units of the pole's half-power bandwidth 2 zeta f;
-    f_min_hz: poles below this are not resonances a defect rings [Hz].
+    f_min_hz: poles below this are not resonances a defect rings [Hz]; band_rule: ``"max"``
+    (prominence = largest over the pole bands) or ``"kurtosis"`` (of the most impulsive band only).
     """
 
     harmonics: int = 3
@@ -58,17 +60,18 @@ class EnvelopeConfig:
     band_rule: str = "max"
 
 
-def candidate_bands(pole_f_hz: np.ndarray, pole_zeta: np.ndarray, fs: float, cfg: EnvelopeConfig) -> list[tuple[float, float]]:
-    """Band [f_lo, f_hi] Hz around every pole above ``f_min_hz``: centre f, half width
+def candidate_bands(pole_f_hz: np.ndarray, pole_zeta: np.ndarray, fs: float, cfg: EnvelopeConfig
+                    ) -> list[tuple[float, float, int]]:
+    """(f_lo, f_hi [Hz], pole index) around every pole above ``f_min_hz``: centre f, half width
     max(band_min/2, band_zeta 2 zeta f), clipped inside (f_min/2, 0.45 fs)."""
     out = []
-    for f, z in zip(np.asarray(pole_f_hz, float), np.asarray(pole_zeta, float)):
+    for j, (f, z) in enumerate(zip(np.asarray(pole_f_hz, float), np.asarray(pole_zeta, float))):
         if not (np.isfinite(f) and np.isfinite(z)) or f < cfg.f_min_hz or f > 0.45 * fs:
             continue
         half = max(cfg.band_min_hz / 2, cfg.band_zeta * 2 * abs(z) * f)
         lo, hi = max(f - half, cfg.f_min_hz / 2), min(f + half, 0.45 * fs)
         if hi - lo >= cfg.band_min_hz / 2:
-            out.append((float(lo), float(hi)))
+            out.append((float(lo), float(hi), j))
     return out
 
 
@@ -186,34 +189,28 @@ def analyse_window(x: np.ndarray, fs: float, defect_hz: dict[str, float], pole_f
                    pole_zeta: np.ndarray, cfg: EnvelopeConfig = EnvelopeConfig()) -> EnvelopeResult:
     """Envelope features of one window ``x`` [signal units] at ``fs`` [Hz].
 
-    The band is the candidate band (:func:`candidate_bands`) of the AR pole whose band-passed
-    signal has the largest excess kurtosis (the resonance the impacts ring); with no usable pole,
-    the band [f_min/2, 0.45 fs]."""
+    Every candidate band of the AR poles (:func:`candidate_bands`) is band-passed and its envelope
+    analysed. The band whose signal has the largest excess kurtosis (the resonance the impacts
+    ring hardest) gives the rates, the line amplitudes, the pole (f, zeta) and the band of the
+    result; the prominences are that band's (``band_rule="kurtosis"``) or, by default
+    (``band_rule="max"``), the largest over all pole bands, since different defects ring different
+    resonances. With no usable pole the band is [f_min/2, 0.45 fs]."""
     x = np.asarray(x, dtype=float)
     x = x - x.mean()
-    bands = candidate_bands(pole_f_hz, pole_zeta, fs, cfg)
-    pf = np.asarray(pole_f_hz, float)
-    pz = np.asarray(pole_zeta, float)
-    best = None
-    for (lo, hi) in bands:
+    bands = candidate_bands(pole_f_hz, pole_zeta, fs, cfg) or [(cfg.f_min_hz / 2, 0.45 * fs, -1)]
+    best, prom_max = None, None
+    for lo, hi, j in bands:
         xb = band_pass(x, fs, (lo, hi))
         k = float(stats.kurtosis(xb))
+        lines = family_lines(*envelope_spectrum(xb, fs), defect_hz, cfg)
+        prom_max = lines[0] if prom_max is None else {q: max(v, lines[0][q]) for q, v in prom_max.items()}
         if best is None or k > best[0]:
-            best = (k, (lo, hi), xb)
-    if best is None:
-        band = (cfg.f_min_hz / 2, 0.45 * fs)
-        xb = band_pass(x, fs, band)
-        best = (float(stats.kurtosis(xb)), band, xb)
-    kurt, band, xb = best
-    centre = 0.5 * (band[0] + band[1])
-    j = int(np.argmin(np.abs(pf - centre))) if pf.size else -1
-    freq, spec = envelope_spectrum(xb, fs)
-    prom, rate, amp = family_lines(freq, spec, defect_hz, cfg)
-    if cfg.band_rule == "max" and len(bands) > 1:
-        for (lo, hi) in bands:
-            if (lo, hi) == band:
-                continue
-            p2, _, _ = family_lines(*envelope_spectrum(band_pass(x, fs, (lo, hi)), fs), defect_hz, cfg)
-            prom = {k: max(v, p2[k]) for k, v in prom.items()}
+            best = (k, (lo, hi), j, lines)
+    kurt, band, j, (prom, rate, amp) = best
+    if cfg.band_rule == "max":
+        prom = prom_max
+    elif cfg.band_rule != "kurtosis":
+        raise ValueError(f"band_rule must be 'max' or 'kurtosis', got {cfg.band_rule!r}")
+    pf, pz = np.asarray(pole_f_hz, float), np.asarray(pole_zeta, float)
     return EnvelopeResult(band, float(pf[j]) if j >= 0 else float("nan"), float(pz[j]) if j >= 0 else float("nan"),
                           kurt, prom, rate, amp)

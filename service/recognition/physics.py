@@ -29,7 +29,15 @@ DEFECT_LINES = ("bpfo", "bpfi", "bsf2")
 
 @dataclass(frozen=True)
 class BearingRecipe:
-    """How a record becomes bearing features; stored with the classes so predict needs nothing else."""
+    """How a record becomes bearing features; stored with the classes so predict needs nothing else.
+
+    bearing: catalog name or geometry text (:func:`.bearing.parse_bearing`); window: samples per
+    window; order: AR order of the pole fit; q: open-set quantile; sd_floor_db: per-feature
+    standard-deviation floor of the classes [dB]; diagonal: diagonal class covariances (chosen on
+    the fan-end development channel, docs/recognition.md); mode: ``"prominence"`` (the six
+    soft-limited prominences) or ``"relative"`` (each minus the window's median, plus the median;
+    tried, not the default).
+    """
 
     dataset: str = "cwru"
     channel: str = "de"
@@ -87,6 +95,8 @@ def analyse_record(rec: Record, recipe: BearingRecipe, max_windows: int | None =
         z = np.array([p.zeta for p in poles])
         res.append(analyse_window(w, rec.fs, defect, f, z, recipe.envelope))
     feats = np.array([r.features(recipe.envelope.cap_db) for r in res]).reshape(-1, len(FAMILIES))
+    if recipe.mode not in ("prominence", "relative"):
+        raise ValueError(f"recipe mode must be 'prominence' or 'relative', got {recipe.mode!r}")
     if recipe.mode == "relative":
         med = np.median(feats, axis=1, keepdims=True)
         feats = np.hstack([feats - med, med])
