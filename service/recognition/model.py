@@ -11,6 +11,13 @@ Record decision: the class with the smallest summed d^2 over the record's window
 distance is the median window d^2 to that class; ``unknown`` when it exceeds the class limit
 (:mod:`.openset`). Window decision: nearest class, ``unknown`` beyond the limit.
 
+Defect-line consistency (optional, ``line_level``): some features are evidence of a defect line
+(the bearing recogniser's BPFO, BPFI, 2 BSF prominences). A class records which of them stand out
+in it (median over its windows above ``line_level``); a record (median over its windows) or a
+window whose standing-out lines are not exactly the nearest class's is ``unknown`` too: a record
+whose outer-race lines stand out is not a member of a class in which they never did, however near
+it is in d^2.
+
 The limit L_c is calibrated out of record: with R >= 2 training records in the class, the windows
 of each record are measured against the class re-estimated from the other records, and L_c is the
 ``q`` quantile of those d^2 (with one record, its two halves in time stand in for two records;
@@ -41,6 +48,20 @@ class RecognitionClass(BaseModel):
     records: int = Field(ge=1, description="training records")
     d2_limit: float = Field(gt=0, description="calibrated open-set limit on d^2")
     calibration: str = Field("", description="how d2_limit was calibrated")
+    line_features: list[str] = Field(default_factory=list, description="features that are defect-line evidence")
+    line_level: float | None = Field(None, description="level above which a line feature stands out")
+    lines: list[str] = Field(default_factory=list, description="line features that stand out in this class")
+
+    def line_set(self, x: np.ndarray) -> set[str]:
+        """The line features of ``x`` (one vector) above ``line_level``."""
+        if self.line_level is None:
+            return set(self.lines)
+        idx = [self.features.index(f) for f in self.line_features]
+        return {f for f, i in zip(self.line_features, idx) if x[i] > self.line_level}
+
+    def lines_match(self, x: np.ndarray) -> bool:
+        """Whether the lines standing out in ``x`` are this class's (always True without a level)."""
+        return self.line_level is None or self.line_set(x) == set(self.lines)
 
 
 @dataclass
@@ -69,8 +90,11 @@ def d2_to(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
           sd_floor: Sequence[float] | None = None, class_order: Sequence[str] | None = None,
-          diagonal: bool = False) -> list[RecognitionClass]:
-    """One class per label of ``data`` with its out-of-record open-set limit (module doc)."""
+          diagonal: bool = False, line_features: Sequence[str] = (), line_level: float | None = None
+          ) -> list[RecognitionClass]:
+    """One class per label of ``data`` with its out-of-record open-set limit (module doc); with
+    ``line_level``, each class also records which ``line_features`` stand out in it (median over
+    its windows above the level)."""
     floor = None if sd_floor is None else np.asarray(sd_floor, dtype=float)
     labels = list(class_order) if class_order else sorted({d.label for d in data})
     out = []
@@ -92,8 +116,11 @@ def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
         else:
             d2 = d2_to(x, mean, cov)
             how = f"q{q:g} of in-sample d2 (one short record)"
+        med = np.median(x, axis=0)
+        lines = [] if line_level is None else [f for f in line_features if med[list(features).index(f)] > line_level]
         out.append(RecognitionClass(name=lab, features=list(features), mean=mean.tolist(), cov=cov.tolist(),
                                     n=len(x), records=len(recs), d2_limit=max(quantile_limit(d2, q), 1e-9),
+                                    line_features=list(line_features), line_level=line_level, lines=lines,
                                     calibration=how))
     if len(out) < 2:
         raise ValueError(f"need windows of at least two classes to train, got {[c.name for c in out]}")
@@ -106,11 +133,19 @@ def distances(x: np.ndarray, classes: Sequence[RecognitionClass]) -> np.ndarray:
     return np.column_stack([d2_to(x, np.asarray(c.mean), np.asarray(c.cov)) for c in classes])
 
 
-def predict_windows(x: np.ndarray, classes: Sequence[RecognitionClass], open_set: bool = True) -> list[str]:
+def predict_windows(x: np.ndarray, classes: Sequence[RecognitionClass], open_set: bool = True,
+                    lines: bool = True) -> list[str]:
     """Nearest class of every window, ``unknown`` beyond its limit when ``open_set``."""
     d2 = distances(x, classes)
     limits = {c.name: (c.d2_limit if open_set else None) for c in classes}
-    return [decide(dict(zip((c.name for c in classes), row)), limits)[0] for row in d2]
+    by_name = {c.name: c for c in classes}
+    out = []
+    for xi, row in zip(np.atleast_2d(x), d2):
+        name = decide(dict(zip(by_name, row)), limits)[0]
+        if open_set and lines and name != UNKNOWN and not by_name[name].lines_match(xi):
+            name = UNKNOWN
+        out.append(name)
+    return out
 
 
 @dataclass
@@ -130,5 +165,6 @@ def predict_record(x: np.ndarray, classes: Sequence[RecognitionClass], open_set:
     k = int(np.argmin(d2.sum(0)))
     c = classes[k]
     med = float(np.median(d2[:, k]))
-    name = UNKNOWN if (open_set and med > c.d2_limit) else c.name
+    beyond = med > c.d2_limit or not c.lines_match(np.median(np.atleast_2d(x), axis=0))
+    name = UNKNOWN if (open_set and beyond) else c.name
     return RecordDecision(name, c.name, med, c.d2_limit, {cl.name: float(v) for cl, v in zip(classes, d2.mean(0))})

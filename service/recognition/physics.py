@@ -36,7 +36,9 @@ class BearingRecipe:
     standard-deviation floor of the classes [dB]; diagonal: diagonal class covariances (chosen on
     the fan-end development channel, docs/recognition.md); mode: ``"prominence"`` (the six
     soft-limited prominences) or ``"relative"`` (each minus the window's median, plus the median;
-    tried, not the default).
+    tried, not the default); line_db: a defect line (BPFO, BPFI, 2 BSF) "stands out" when its raw
+    prominence exceeds this [dB]; a record whose standing-out lines are not its nearest class's is
+    ``unknown`` (:mod:`.model`; 15 dB chosen on the fan-end development channel; None = off).
     """
 
     dataset: str = "cwru"
@@ -48,7 +50,21 @@ class BearingRecipe:
     sd_floor_db: float = 1.0
     diagonal: bool = True
     mode: str = "prominence"
+    line_db: float | None = 15.0
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+
+    @property
+    def line_features(self) -> list[str]:
+        """The features that are defect-line evidence (checked against ``line_db``)."""
+        return [f"env_{k}_db" for k in DEFECT_LINES] if self.mode == "prominence" else []
+
+    @property
+    def line_level(self) -> float | None:
+        """``line_db`` in feature units (the soft limit c tanh(P / c) of the envelope config)."""
+        if self.line_db is None or self.mode != "prominence":
+            return None
+        c = self.envelope.cap_db
+        return float(c * np.tanh(self.line_db / c))
 
     @property
     def features(self) -> list[str]:
@@ -161,7 +177,7 @@ def train_bearing(records, recipe: BearingRecipe = BearingRecipe(), max_windows:
         raise ValueError(f"training records without a label: {unlabelled[:5]}")
     data = [analyse_record(r, recipe, max_windows).labelled() for r in records]
     classes = model.train(data, recipe.features, q=recipe.q, sd_floor=[recipe.sd_floor_db] * len(recipe.features),
-                          diagonal=recipe.diagonal)
+                          diagonal=recipe.diagonal, line_features=recipe.line_features, line_level=recipe.line_level)
     return BearingModel(recipe, classes, note)
 
 

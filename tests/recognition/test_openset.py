@@ -66,3 +66,20 @@ def test_alarm_engine_distance_rule_says_unknown_beyond_the_limit():
     assert name(55.5) == "rub" and name(50.2) == "healthy"
     assert name(70.0) == UNKNOWN  # 15 sigma from rub, beyond its limit of 3 sigma
     assert open_set_name({"healthy": 20.0, "rub": 30.0}, {"healthy": "gmm", "rub": "gmm"}) == "healthy"
+
+
+def test_a_record_whose_lines_are_not_the_class_lines_is_unknown():
+    """Class 'o': line A stands out (10), B does not (2). A record at A 10, B 9 is near 'o' in d^2
+    with a wide class, yet B stands out where the class has none: unknown."""
+    rng = np.random.default_rng(2)
+    o = model.Labelled("o1", "o", np.column_stack([rng.normal(10, 3, 40), rng.normal(2, 3, 40)]))
+    n = model.Labelled("n1", "n", np.column_stack([rng.normal(0, 1, 40), rng.normal(0, 1, 40)]))
+    plain = model.train([o, n], ["A", "B"], q=0.99)
+    lined = model.train([o, n], ["A", "B"], q=0.99, line_features=["A", "B"], line_level=6.0)
+    assert {c.name: c.lines for c in lined} == {"n": [], "o": ["A"]}
+    probe = np.column_stack([rng.normal(10, 0.5, 10), rng.normal(9, 0.5, 10)])
+    assert model.predict_record(probe, plain).predicted == "o"
+    assert model.predict_record(probe, lined).predicted == UNKNOWN
+    assert set(model.predict_windows(probe, lined)) == {UNKNOWN}
+    member = np.column_stack([rng.normal(10, 0.5, 10), rng.normal(2, 0.5, 10)])
+    assert model.predict_record(member, lined).predicted == "o"
