@@ -26,7 +26,12 @@ import numpy as np
 from schemas.classes import ReferenceClass
 from service.alarms.classes import mahalanobis2, nearest_class
 from service.recognition.features import FeatureSpec, WindowFeatures
-from service.recognition.openset import UNKNOWN, limit_of, quantile_limit, source_with_limit
+from service.recognition.openset import (
+    UNKNOWN,
+    limit_of,
+    quantile_limit,
+    source_with_limit,
+)
 
 
 def gaussian(x: np.ndarray, shrink: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -112,7 +112,7 @@ def comb_rate(freq: np.ndarray, spec: np.ndarray, f0: float, tol: float, harmoni
     coarse = float(r[int(np.argmax(s))])
     est, wts = [], []
     for k in h:
-        i = int(round(k * coarse / df))
+        i = round(k * coarse / df)
         lo, hi = max(i - 1, 1), min(i + 1, len(spec) - 2)
         i = lo + int(np.argmax(spec[lo:hi + 1]))
         a, b, c = np.log(spec[i - 1:i + 2] + 1e-300)
@@ -206,6 +206,7 @@ def analyse_window(x: np.ndarray, fs: float, defect_hz: dict[str, float], pole_f
         prom_max = lines[0] if prom_max is None else {q: max(v, lines[0][q]) for q, v in prom_max.items()}
         if best is None or k > best[0]:
             best = (k, (lo, hi), j, lines)
+    assert best is not None and prom_max is not None  # bands is never empty
     kurt, band, j, (prom, rate, amp) = best
     if cfg.band_rule == "max":
         prom = prom_max

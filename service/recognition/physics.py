@@ -18,7 +18,12 @@ import numpy as np
 
 from service.recognition.bearing import Bearing, parse_bearing
 from service.recognition.data import Record, windows
-from service.recognition.envelope import FAMILIES, EnvelopeConfig, EnvelopeResult, analyse_window
+from service.recognition.envelope import (
+    FAMILIES,
+    EnvelopeConfig,
+    EnvelopeResult,
+    analyse_window,
+)
 from service.recognition.features import identify
 from service.recognition.model import Labelled
 
@@ -78,7 +83,7 @@ class BearingRecipe:
         return asdict(self)
 
     @classmethod
-    def from_json(cls, d: dict) -> "BearingRecipe":
+    def from_json(cls, d: dict) -> BearingRecipe:
         d = dict(d)
         env = EnvelopeConfig(**d.pop("envelope", {}))
         return cls(**d, envelope=env)
@@ -150,7 +155,7 @@ class BearingModel:
                 "recipe": self.recipe.to_json(), "classes": [c.model_dump() for c in self.classes]}
 
     @classmethod
-    def from_json(cls, d: dict) -> "BearingModel":
+    def from_json(cls, d: dict) -> BearingModel:
         from service.recognition.model import RecognitionClass
 
         if not isinstance(d, dict) or d.get("format") != FORMAT:

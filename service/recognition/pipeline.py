@@ -20,8 +20,14 @@ import numpy as np
 from schemas.classes import ReferenceClass
 from service.recognition import classifier
 from service.recognition.data import Record
+from service.recognition.features import (
+    FeatureSpec,
+    WindowFeatures,
+    learn_centres,
+    pole_frequencies,
+    record_features,
+)
 from service.recognition.openset import limit_of
-from service.recognition.features import FeatureSpec, WindowFeatures, learn_centres, pole_frequencies, record_features
 
 DEFAULT_SPECS: dict[str, FeatureSpec] = {
     # centres are placeholders until learned from the training data (learn_centres)

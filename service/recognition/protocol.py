@@ -75,9 +75,10 @@ class Cache:
         self.records[rec.name] = rec
 
 
-def build_cache(records: Sequence[Record], recipe: BearingRecipe = BearingRecipe(),
+def build_cache(records: Sequence[Record], recipe: BearingRecipe | None = None,
                 max_windows: int | None = None) -> Cache:
-    c = Cache(recipe)
+    """Features of every record (normal cut by :func:`split_normal`), default recipe unless given."""
+    c = Cache(recipe or BearingRecipe())
     for r in split_normal(records):
         c.add(r, max_windows)
     return c
@@ -121,9 +122,12 @@ def run_fold(cache: Cache, name: str, train: Sequence[str], test: Sequence[str],
     def truth(lab):
         return UNKNOWN if lab == left_out else lab
 
-    rt, wt, names, dist = [], [], [], []
-    rp = {"physics": [], "stats_knn": [], "envelope_knn": []}
-    wp = {k: [] for k in rp}
+    rt: list[str] = []
+    wt: list[str] = []
+    names: list[str] = []
+    dist: list[float] = []
+    rp: dict[str, list[str]] = {"physics": [], "stats_knn": [], "envelope_knn": []}
+    wp: dict[str, list[str]] = {k: [] for k in rp}
     y_tr = [cache.analysis[n].label for n in train for _ in range(len(cache.analysis[n].x))]
     knn = {"stats_knn": bl.KnnBaseline().fit(np.concatenate([cache.stats[n] for n in train]), y_tr),
            "envelope_knn": bl.KnnBaseline().fit(np.concatenate([cache.env[n] for n in train]), y_tr)}
@@ -148,7 +152,7 @@ def _meta(cache: Cache, n: str, key: str):
     return cache.records[n].meta.get(key)
 
 
-def _side(cache: Cache, side_of_normal: int, pick) -> list[str]:
+def side_records(cache: Cache, side_of_normal: int, pick) -> list[str]:
     out = []
     for n, r in cache.records.items():
         if r.label == "normal":
@@ -162,20 +166,20 @@ def _side(cache: Cache, side_of_normal: int, pick) -> list[str]:
 def cross_load(cache: Cache, open_set: bool = True) -> list[FoldResult]:
     folds = []
     for a, b in ((0, 1), (1, 0)):
-        tr = _side(cache, 0 if a == 0 else 1, lambda r, a=a: r.meta.get("motor_load_hp") == a)
-        te = _side(cache, 1 if a == 0 else 0, lambda r, b=b: r.meta.get("motor_load_hp") == b)
+        tr = side_records(cache, 0 if a == 0 else 1, lambda r, a=a: r.meta.get("motor_load_hp") == a)
+        te = side_records(cache, 1 if a == 0 else 0, lambda r, b=b: r.meta.get("motor_load_hp") == b)
         folds.append(run_fold(cache, f"load {a} -> {b}", tr, te, open_set=open_set))
     return folds
 
 
 def cross_size(cache: Cache, open_set: bool = True) -> list[FoldResult]:
-    sizes = sorted({r.meta.get("fault_size_mil") for r in cache.records.values() if r.label != "normal"})
+    sizes = sorted({int(r.meta["fault_size_mil"]) for r in cache.records.values() if r.label != "normal"})
     if len(sizes) != 2:
         raise ValueError(f"cross-size evaluation needs exactly two fault sizes, found {sizes}")
     folds = []
     for i, (a, b) in enumerate(((sizes[0], sizes[1]), (sizes[1], sizes[0]))):
-        tr = _side(cache, i, lambda r, a=a: r.meta.get("fault_size_mil") == a)
-        te = _side(cache, 1 - i, lambda r, b=b: r.meta.get("fault_size_mil") == b)
+        tr = side_records(cache, i, lambda r, a=a: r.meta.get("fault_size_mil") == a)
+        te = side_records(cache, 1 - i, lambda r, b=b: r.meta.get("fault_size_mil") == b)
         folds.append(run_fold(cache, f"size {a} -> {b} mil", tr, te, open_set=open_set))
     return folds
 
@@ -185,9 +189,9 @@ def leave_one_type_out(cache: Cache) -> list[FoldResult]:
     folds = []
     for left in CLASSES[1:]:
         for a, b in ((0, 1), (1, 0)):
-            tr = _side(cache, 0 if a == 0 else 1,
+            tr = side_records(cache, 0 if a == 0 else 1,
                        lambda r, a=a, left=left: r.meta.get("motor_load_hp") == a and r.label != left)
-            te = _side(cache, 1 if a == 0 else 0,
+            te = side_records(cache, 1 if a == 0 else 0,
                        lambda r, b=b, left=left: r.meta.get("motor_load_hp") == b or r.label == left)
             folds.append(run_fold(cache, f"without {left}, load {a} -> {b}", tr, te, left_out=left))
     return folds
@@ -204,9 +208,9 @@ def summary(folds: Sequence[FoldResult]) -> dict:
     """{fold: {method: {"record": [right, total], "window": [right, total]}}} plus, for folds with
     a left-out type, the same over the left-out records (``unknown``) and the known records, and
     the physics records that went wrong (name, truth, decision, d^2)."""
-    out = {}
+    out: dict[str, dict] = {}
     for f in folds:
-        d = {m: {u: list(f.count(m, u)) for u in ("record", "window")} for m in f.record_pred}
+        d: dict[str, object] = {m: {u: list(f.count(m, u)) for u in ("record", "window")} for m in f.record_pred}
         if f.left_out:
             d["physics_left_out"] = {u: list(f.count("physics", u, [UNKNOWN])) for u in ("record", "window")}
             d["physics_known"] = {u: list(f.count("physics", u, list(CLASSES))) for u in ("record", "window")}

@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from service.recognition.bearing import CATALOG
-from service.recognition.envelope import EnvelopeConfig, analyse_window, comb_rate, envelope_spectrum
+from service.recognition.envelope import (
+    EnvelopeConfig,
+    analyse_window,
+    comb_rate,
+    envelope_spectrum,
+)
 from service.recognition.features import identify
 
 FS = 12000.0
@@ -28,7 +33,7 @@ def impact_train(rate_hz: float, seconds: float, *, resonance_hz: float, zeta: f
     pulse = np.exp(-zeta * wn * tk) * np.sin(wn * np.sqrt(1 - zeta**2) * tk)
     x = np.zeros(n + len(tk))
     for ti in t_imp:
-        i = int(round(ti * FS))
+        i = round(ti * FS)
         x[i:i + len(tk)] += (1 + shaft_mod * np.cos(2 * np.pi * SHAFT * ti)) * pulse
     x = x[:n]
     noise = rng.normal(size=n) * np.sqrt(np.mean(x**2) / 10 ** (snr_db / 10))

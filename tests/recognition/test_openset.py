@@ -10,7 +10,13 @@ from schemas.poles import Pole
 from schemas.wire import TransientState
 from service.alarms.rules import Observation, measure
 from service.recognition import model
-from service.recognition.openset import UNKNOWN, decide, limit_of, open_set_name, source_with_limit
+from service.recognition.openset import (
+    UNKNOWN,
+    decide,
+    limit_of,
+    open_set_name,
+    source_with_limit,
+)
 
 
 def test_out_of_record_limit_covers_q_of_new_records():

@@ -40,9 +40,9 @@ def _train_names(cache, fold):
     if fold.name.startswith("size"):
         a = int(fold.name.split()[1])
         i = 0 if a == min(r.meta["fault_size_mil"] for r in cache.records.values() if r.label != "normal") else 1
-        return pr._side(cache, i, lambda r: r.meta.get("fault_size_mil") == a)
+        return pr.side_records(cache, i, lambda r: r.meta.get("fault_size_mil") == a)
     a = int(fold.name.split("load ")[1].split()[0])
-    return pr._side(cache, 0 if a == 0 else 1, lambda r: r.meta.get("motor_load_hp") == a and r.label != fold.left_out)
+    return pr.side_records(cache, 0 if a == 0 else 1, lambda r: r.meta.get("motor_load_hp") == a and r.label != fold.left_out)
 
 
 @pytest.mark.xfail(strict=True, reason="measured 15/16 records = 93.8 % (B021_0 unknown; docs/recognition.md, run 5)")
