@@ -16,7 +16,9 @@ Defect-line consistency (optional, ``line_level``): some features are evidence o
 in it (median over its windows above ``line_level``); a record (median over its windows) or a
 window whose standing-out lines are not exactly the nearest class's is ``unknown`` too: a record
 whose outer-race lines stand out is not a member of a class in which they never did, however near
-it is in d^2.
+it is in d^2. With ``lines_decide``, a class whose lines stand out is judged by them alone (the
+lines do not depend on the defect's size, the d^2 over the other features does); the d^2 limit
+then guards only the classes without a standing-out line (normal, and on CWRU ball).
 
 The limit L_c is calibrated out of record: with R >= 2 training records in the class, the windows
 of each record are measured against the class re-estimated from the other records, and L_c is the
@@ -51,6 +53,16 @@ class RecognitionClass(BaseModel):
     line_features: list[str] = Field(default_factory=list, description="features that are defect-line evidence")
     line_level: float | None = Field(None, description="level above which a line feature stands out")
     lines: list[str] = Field(default_factory=list, description="line features that stand out in this class")
+    lines_decide: bool = Field(False, description="with standing-out lines, they alone decide membership "
+                                                  "(the d^2 limit then does not apply)")
+
+    def beyond(self, d2: float, x: np.ndarray) -> bool:
+        """Whether a sample at ``d2`` with (median) features ``x`` is outside this class."""
+        if not self.lines_match(x):
+            return True
+        if self.lines_decide and self.lines:
+            return False
+        return d2 > self.d2_limit
 
     def line_set(self, x: np.ndarray) -> set[str]:
         """The line features of ``x`` (one vector) above ``line_level``."""
@@ -90,8 +102,8 @@ def d2_to(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
           sd_floor: Sequence[float] | None = None, class_order: Sequence[str] | None = None,
-          diagonal: bool = False, line_features: Sequence[str] = (), line_level: float | None = None
-          ) -> list[RecognitionClass]:
+          diagonal: bool = False, line_features: Sequence[str] = (), line_level: float | None = None,
+          lines_decide: bool = False) -> list[RecognitionClass]:
     """One class per label of ``data`` with its out-of-record open-set limit (module doc); with
     ``line_level``, each class also records which ``line_features`` stand out in it (median over
     its windows above the level)."""
@@ -121,6 +133,7 @@ def train(data: Sequence[Labelled], features: Sequence[str], *, q: float = 0.99,
         out.append(RecognitionClass(name=lab, features=list(features), mean=mean.tolist(), cov=cov.tolist(),
                                     n=len(x), records=len(recs), d2_limit=max(quantile_limit(d2, q), 1e-9),
                                     line_features=list(line_features), line_level=line_level, lines=lines,
+                                    lines_decide=lines_decide,
                                     calibration=how))
     if len(out) < 2:
         raise ValueError(f"need windows of at least two classes to train, got {[c.name for c in out]}")
@@ -137,14 +150,15 @@ def predict_windows(x: np.ndarray, classes: Sequence[RecognitionClass], open_set
                     lines: bool = True) -> list[str]:
     """Nearest class of every window, ``unknown`` beyond its limit when ``open_set``."""
     d2 = distances(x, classes)
-    limits = {c.name: (c.d2_limit if open_set else None) for c in classes}
-    by_name = {c.name: c for c in classes}
     out = []
     for xi, row in zip(np.atleast_2d(x), d2):
-        name = decide(dict(zip(by_name, row)), limits)[0]
-        if open_set and lines and name != UNKNOWN and not by_name[name].lines_match(xi):
-            name = UNKNOWN
-        out.append(name)
+        c = classes[int(np.argmin(row))]
+        if not open_set:
+            out.append(c.name)
+        elif lines:
+            out.append(UNKNOWN if c.beyond(float(row.min()), xi) else c.name)
+        else:
+            out.append(decide(dict(zip((k.name for k in classes), row)), {c.name: c.d2_limit})[0])
     return out
 
 
@@ -165,6 +179,5 @@ def predict_record(x: np.ndarray, classes: Sequence[RecognitionClass], open_set:
     k = int(np.argmin(d2.sum(0)))
     c = classes[k]
     med = float(np.median(d2[:, k]))
-    beyond = med > c.d2_limit or not c.lines_match(np.median(np.atleast_2d(x), axis=0))
-    name = UNKNOWN if (open_set and beyond) else c.name
+    name = UNKNOWN if (open_set and c.beyond(med, np.median(np.atleast_2d(x), axis=0))) else c.name
     return RecordDecision(name, c.name, med, c.d2_limit, {cl.name: float(v) for cl, v in zip(classes, d2.mean(0))})

@@ -43,7 +43,8 @@ class BearingRecipe:
     soft-limited prominences) or ``"relative"`` (each minus the window's median, plus the median;
     tried, not the default); line_db: a defect line (BPFO, BPFI, 2 BSF) "stands out" when its raw
     prominence exceeds this [dB]; a record whose standing-out lines are not its nearest class's is
-    ``unknown`` (:mod:`.model`; 15 dB chosen on the fan-end development channel; None = off).
+    ``unknown`` (:mod:`.model`; 15 dB chosen on the fan-end development channel; None = off);
+    lines_decide: a class with standing-out lines is judged by them alone, no d^2 limit (:mod:`.model`).
     """
 
     dataset: str = "cwru"
@@ -56,6 +57,7 @@ class BearingRecipe:
     diagonal: bool = True
     mode: str = "prominence"
     line_db: float | None = 15.0
+    lines_decide: bool = True
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
     @property
@@ -182,7 +184,8 @@ def train_bearing(records, recipe: BearingRecipe = BearingRecipe(), max_windows:
         raise ValueError(f"training records without a label: {unlabelled[:5]}")
     data = [analyse_record(r, recipe, max_windows).labelled() for r in records]
     classes = model.train(data, recipe.features, q=recipe.q, sd_floor=[recipe.sd_floor_db] * len(recipe.features),
-                          diagonal=recipe.diagonal, line_features=recipe.line_features, line_level=recipe.line_level)
+                          diagonal=recipe.diagonal, line_features=recipe.line_features, line_level=recipe.line_level,
+                          lines_decide=recipe.lines_decide)
     return BearingModel(recipe, classes, note)
 
 

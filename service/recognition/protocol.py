@@ -117,7 +117,7 @@ def run_fold(cache: Cache, name: str, train: Sequence[str], test: Sequence[str],
     data = [cache.analysis[n].labelled() for n in train]
     classes = model.train(data, rc.features, q=rc.q, sd_floor=[rc.sd_floor_db] * len(rc.features),
                           class_order=[c for c in CLASSES if c != left_out], diagonal=rc.diagonal,
-                          line_features=rc.line_features, line_level=rc.line_level)
+                          line_features=rc.line_features, line_level=rc.line_level, lines_decide=rc.lines_decide)
 
     def truth(lab):
         return UNKNOWN if lab == left_out else lab

@@ -89,3 +89,21 @@ def test_a_record_whose_lines_are_not_the_class_lines_is_unknown():
     assert set(model.predict_windows(probe, lined)) == {UNKNOWN}
     member = np.column_stack([rng.normal(10, 0.5, 10), rng.normal(2, 0.5, 10)])
     assert model.predict_record(member, lined).predicted == "o"
+
+
+def test_lines_decide_carries_a_class_across_a_shift_of_the_other_features():
+    """A tight class 'o' with line A standing out: a record with the same line but feature B moved
+    by 8 sigma (what another defect size does) is unknown by d^2, 'o' when the lines decide; the
+    class without standing-out lines ('n') keeps its d^2 limit."""
+    rng = np.random.default_rng(4)
+    o = model.Labelled("o1", "o", np.column_stack([rng.normal(10, 0.5, 40), rng.normal(2, 0.5, 40)]))
+    o2 = model.Labelled("o2", "o", np.column_stack([rng.normal(10, 0.5, 40), rng.normal(2, 0.5, 40)]))
+    n = model.Labelled("n1", "n", np.column_stack([rng.normal(0, 0.5, 40), rng.normal(0, 0.5, 40)]))
+    kw = dict(q=0.99, line_features=["A"], line_level=6.0)
+    strict = model.train([o, o2, n], ["A", "B"], **kw)
+    carried = model.train([o, o2, n], ["A", "B"], lines_decide=True, **kw)
+    shifted = np.column_stack([rng.normal(10, 0.5, 10), rng.normal(2 + 8 * 1.1, 0.5, 10)])
+    assert model.predict_record(shifted, strict).predicted == UNKNOWN
+    assert model.predict_record(shifted, carried).predicted == "o"
+    far_from_n = np.column_stack([rng.normal(0, 0.5, 10), rng.normal(-9, 0.5, 10)])
+    assert model.predict_record(far_from_n, carried).predicted == UNKNOWN

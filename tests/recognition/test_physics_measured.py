@@ -45,17 +45,18 @@ def _train_names(cache, fold):
     return pr.side_records(cache, 0 if a == 0 else 1, lambda r: r.meta.get("motor_load_hp") == a and r.label != fold.left_out)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 15/16 records = 93.8 % (B021_0 unknown; docs/recognition.md, run 5)")
+@pytest.mark.xfail(strict=True, reason="measured 15/16 records = 93.8 % (B021_0 unknown; docs/recognition.md, run 7)")
 def test_cross_load_per_record(result):
     assert _frac(result["cross_load"]["pooled"]["physics"]["record"]) >= 0.98
 
 
-@pytest.mark.xfail(strict=True, reason="measured 138/184 = 75.0 % of windows (run 5)")
+@pytest.mark.xfail(strict=True, reason="measured 138/184 = 75.0 % of windows (run 7)")
 def test_cross_load_per_window(result):
     assert _frac(result["cross_load"]["pooled"]["physics"]["window"]) >= 0.98
 
 
-@pytest.mark.xfail(strict=True, reason="measured 11/16 records, 105/184 windows; envelope baseline 15/16, 174/184 (run 5)")
+@pytest.mark.xfail(strict=True, reason="measured 15/16 records (B021_0 unknown), 135/184 windows; envelope baseline 15/16, "
+                          "174/184 (run 7)")
 @pytest.mark.parametrize("unit", ["record", "window"])
 def test_cross_size_both_directions_and_above_envelope_baseline(result, unit):
     for name, fold in result["cross_size"]["folds"].items():
@@ -69,7 +70,7 @@ def test_left_out_fault_type_comes_out_unknown(result, unit):
     assert _frac(result["lofo"]["pooled"]["physics_left_out"][unit]) >= 0.90
 
 
-@pytest.mark.xfail(strict=True, reason="measured 34/36 records = 94.4 %, 296/384 windows = 77.1 % (run 5)")
+@pytest.mark.xfail(strict=True, reason="measured 34/36 records = 94.4 %, 296/384 windows = 77.1 % (run 7)")
 @pytest.mark.parametrize("unit", ["record", "window"])
 def test_known_types_stay_recognised_with_one_type_left_out(result, unit):
     assert _frac(result["lofo"]["pooled"]["physics_known"][unit]) >= 0.95
