@@ -99,7 +99,7 @@ def test_lines_decide_carries_a_class_across_a_shift_of_the_other_features():
     o = model.Labelled("o1", "o", np.column_stack([rng.normal(10, 0.5, 40), rng.normal(2, 0.5, 40)]))
     o2 = model.Labelled("o2", "o", np.column_stack([rng.normal(10, 0.5, 40), rng.normal(2, 0.5, 40)]))
     n = model.Labelled("n1", "n", np.column_stack([rng.normal(0, 0.5, 40), rng.normal(0, 0.5, 40)]))
-    kw = dict(q=0.99, line_features=["A"], line_level=6.0)
+    kw: dict = {"q": 0.99, "line_features": ["A"], "line_level": 6.0}
     strict = model.train([o, o2, n], ["A", "B"], **kw)
     carried = model.train([o, o2, n], ["A", "B"], lines_decide=True, **kw)
     shifted = np.column_stack([rng.normal(10, 0.5, 10), rng.normal(2 + 8 * 1.1, 0.5, 10)])
