@@ -11,7 +11,9 @@ WuHan: stratified k-fold over records (each record is one 0.5 s window, so a rec
 windows on both sides), repeated with different shuffles.
 
 Accuracy is over windows (the unit that is classified); record-level accuracy (smallest summed
-d^2 over a record's windows) is reported next to it for CWRU.
+d^2 over a record's windows) is reported next to it for CWRU. Method ``poles_open`` is the pole
+classifier with its open-set limits (a window beyond its class's ``d2lim`` is ``unknown`` and
+counts as wrong). The bearing recogniser's protocol is :mod:`.protocol`.
 """
 from __future__ import annotations
 
