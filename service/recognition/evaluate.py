@@ -11,7 +11,9 @@ WuHan: stratified k-fold over records (each record is one 0.5 s window, so a rec
 windows on both sides), repeated with different shuffles.
 
 Accuracy is over windows (the unit that is classified); record-level accuracy (smallest summed
-d^2 over a record's windows) is reported next to it for CWRU.
+d^2 over a record's windows) is reported next to it for CWRU. Method ``poles_open`` is the pole
+classifier with its open-set limits (a window beyond its class's ``d2lim`` is ``unknown`` and
+counts as wrong). The bearing recogniser's protocol is :mod:`.protocol`.
 """
 from __future__ import annotations
 
@@ -91,10 +93,11 @@ def run_fold(name: str, train_recs: Sequence[Record], test_recs: Sequence[Record
     classes, _ = train(train_recs, dataset, order=order, max_windows=max_windows, note=name)
     spec = spec_of(classes)
     test_feats = featurize(test_recs, spec, max_windows)
-    y_true, pole_pred, rec_true, rec_pred = [], [], [], []
+    y_true, pole_pred, open_pred, rec_true, rec_pred = [], [], [], [], []
     for wf in test_feats:
         p = predict_windows(wf, classes)
         pole_pred += p
+        open_pred += predict_windows(wf, classes, open_set=True)
         y_true += [wf.label] * len(p)
         rec_true.append(wf.label)
         rec_pred.append(predict_record(wf, classes)[0])
@@ -105,7 +108,7 @@ def run_fold(name: str, train_recs: Sequence[Record], test_recs: Sequence[Record
     y_te = [r.label for r, s in zip(test_recs, stat_te) for _ in range(len(s))]
     if y_te != y_true:
         raise RuntimeError("baseline and pole windows differ; the comparison would not be fair")
-    pred = {"poles": pole_pred,
+    pred = {"poles": pole_pred, "poles_open": open_pred,
             "stats_knn": bl.KnnBaseline().fit(np.concatenate(stat_tr), y_tr).predict(np.concatenate(stat_te))}
     if env_tr:
         pred["envelope_knn"] = bl.KnnBaseline().fit(np.concatenate(env_tr), y_tr).predict(np.concatenate(env_te))
