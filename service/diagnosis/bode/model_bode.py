@@ -1,0 +1,204 @@
+"""The FE rotor model's 1X influence (Bode) and poles, nominal, calibrated or extended.
+
+The model is reduced once per rig to a Ritz basis (:class:`Basis`) in which every parameter
+below acts linearly, so that hundreds of speeds and parameter trials stay cheap.
+
+Steady unbalance response of the linear model (as :func:`service.physics.unbalance_response`):
+
+    (K + j W (C + W G) - W^2 M) Q = W^2 f_d,   f_d = e_x - j e_y at the disk's node,
+
+for a unit forward unbalance (1 kg m at angle 0) on disk d; a complex unbalance u = m e exp(j a)
+scales it (the force m e W^2 (cos(W t + a), sin(W t + a)) is linear in u). Returned per speed,
+output DOF (x and y of each output node) and disk: h[i, o, d] [m / (kg m)].
+
+Parameters of the model (:class:`ModelParams`), nothing else is changed from the rig file:
+  stiffness_scale  shaft Young's and shear modulus x s (the first bending frequency x ~sqrt(s));
+  zeta             modal damping ratio added to every retained mode, C_r += diag(2 zeta w_i)
+                   (None: the rig's own damping only);
+  extension        one catalog candidate that changes the linear model:
+                   "support_anisotropy": ratio = kxx / kyy of every support and k_scale, the
+                   supports' stiffness level (the rig's bearing stiffness is a nominal guess);
+                   "preload": a directional spring k [N/m] at ``node`` along ``angle`` [rad] (the
+                   preload frame's stiffness; its static force does not change a linear 1X).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from service.physics import build_model, load_rig
+from service.physics.beam import X, Y, dof
+from service.physics.modal import eigen, whirl_forward, x_share
+from service.physics.reduce import reduce_model
+from scipy.linalg import eigh
+
+__all__ = ["ModelParams", "LinearModel", "Basis", "basis_for", "model_for", "influence", "poles", "LINEAR_EXTENSIONS"]
+
+LINEAR_EXTENSIONS = ("support_anisotropy", "preload")
+N_MODES = 16  # retained undamped modes (the 16th is far above 5000 rpm on rk4)
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    stiffness_scale: float = 1.0
+    zeta: float | None = None
+    extension: str = "none"
+    ext: tuple = ()  # sorted (name, value) pairs of the extension's parameters
+
+    @property
+    def ext_params(self) -> dict:
+        return dict(self.ext)
+
+    def with_ext(self, extension: str, **params) -> "ModelParams":
+        return replace(self, extension=extension, ext=tuple(sorted(params.items())))
+
+    def to_dict(self) -> dict:
+        return {"stiffness_scale": self.stiffness_scale, "zeta": self.zeta, "extension": self.extension,
+                "parameters": self.ext_params}
+
+
+@dataclass
+class LinearModel:
+    """Reduced linear model q = T eta (Ritz basis of :class:`Basis`)."""
+    T: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    K: np.ndarray
+    params: ModelParams
+
+
+@dataclass
+class Basis:
+    """Everything of a rig's model that the parameters change linearly, projected once.
+
+    K(p) = s K_shaft + k_scale (sqrt(ratio) K_sx + K_sy / sqrt(ratio)) + k e e^T (spring at a node):
+    the shaft stiffness is linear in E when G scales with it (the shear parameter is unchanged),
+    the supports' in their coefficients. The Ritz basis: the lowest N_MODES undamped modes of the
+    nominal model plus the static deflections under unit forces at the support nodes and at
+    mid-span (so that soft supports and a mid-span spring stay representable), M-orthonormalised.
+    """
+    rig: object
+    T: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    K_shaft: np.ndarray
+    K_sx: np.ndarray
+    K_sy: np.ndarray
+    K_rest: np.ndarray
+    w1: float  # nominal first undamped frequency [rad/s]
+
+
+_BASES: dict = {}
+
+
+def basis_for(rig) -> Basis:
+    """The (cached) :class:`Basis` of ``rig`` (name, path or Rig)."""
+    r = load_rig(rig)
+    key = (r.name, r.source, hash(r))
+    if key in _BASES:
+        return _BASES[key]
+    m1 = build_model(r)
+    m2 = build_model(r.with_(E=2 * r.E, G=2 * r.G))
+    K_shaft = m2.K - m1.K
+    n = m1.n
+    K_sx, K_sy = np.zeros((n, n)), np.zeros((n, n))
+    for sp in r.supports:
+        if sp.kind != "linear":
+            continue
+        ix, iy = dof(sp.node, X), dof(sp.node, Y)
+        K_sx[ix, ix] += sp.kxx
+        K_sy[iy, iy] += sp.kyy
+        K_sx[ix, iy] += sp.kxy
+        K_sy[iy, ix] += sp.kyx
+    K_rest = m1.K - K_shaft - K_sx - K_sy
+    red = reduce_model(m1, n_modes=N_MODES)
+    z = r.node_z()
+    zs = [z[sp.node - 1] for sp in r.supports]
+    mid = int(np.argmin(np.abs(z - 0.5 * (min(zs) + max(zs))))) + 1
+    loads = np.zeros((n, 0))
+    for nd in sorted({sp.node for sp in r.supports} | {mid}):
+        e = np.zeros((n, 2))
+        e[dof(nd, X), 0] = 1.0
+        e[dof(nd, Y), 1] = 1.0
+        loads = np.column_stack([loads, np.linalg.solve(m1.K, e)])
+    V = np.column_stack([red.T, loads])
+    V = V / np.sqrt(np.einsum("ij,ik,kj->j", V, m1.M, V))  # unit modal mass per column first
+    # M-orthonormalise (Cholesky of the Gram matrix; drop near-dependent columns)
+    Gm = V.T @ m1.M @ V
+    w, U = np.linalg.eigh(0.5 * (Gm + Gm.T))
+    keep = w > 1e-10 * w.max()
+    T = V @ (U[:, keep] / np.sqrt(w[keep]))
+    w1 = float(np.sqrt(max(np.min(np.diag(red.K) / np.diag(red.M)), 0.0)))
+
+    def pr(A):
+        return T.T @ A @ T
+
+    b = Basis(rig=r, T=T, M=pr(m1.M), C=pr(m1.C), G=pr(m1.G), K_shaft=pr(K_shaft), K_sx=pr(K_sx),
+              K_sy=pr(K_sy), K_rest=pr(K_rest), w1=w1)
+    _BASES[key] = b
+    return b
+
+
+def model_for(rig, p: ModelParams = ModelParams()) -> LinearModel:
+    """Reduced model of ``rig`` (name, path or Rig) with the parameters ``p`` applied."""
+    b = basis_for(rig)
+    s = float(p.stiffness_scale)
+    if not s > 0:
+        raise ValueError("stiffness_scale must be positive")
+    e = p.ext_params
+    kx = ky = 1.0
+    K = s * b.K_shaft + b.K_rest
+    if p.extension == "support_anisotropy":
+        ks, q = float(e.get("k_scale", 1.0)), float(e["ratio"])
+        if not (ks > 0 and q > 0):
+            raise ValueError("support_anisotropy: ratio and k_scale must be positive")
+        kx, ky = ks * math.sqrt(q), ks / math.sqrt(q)
+    elif p.extension == "preload":
+        k, ang, nd = float(e["k"]), float(e["angle"]), int(e["node"])
+        if not k >= 0:
+            raise ValueError("preload: k must be >= 0")
+        v = math.cos(ang) * b.T[dof(nd, X)] + math.sin(ang) * b.T[dof(nd, Y)]
+        K = K + k * np.outer(v, v)
+    elif p.extension != "none":
+        raise ValueError(f"extension {p.extension!r} is not a linear 1X extension ({', '.join(LINEAR_EXTENSIONS)})")
+    K = K + kx * b.K_sx + ky * b.K_sy
+    C = b.C.copy()
+    if p.zeta is not None:
+        # modal damping zeta on the undamped modes of the reduced (M, K): C += M Phi diag(2 zeta w) Phi^T M
+        w2, Phi = eigh(0.5 * (K + K.T), b.M)
+        w = np.sqrt(np.maximum(w2, 0.0))
+        MP = b.M @ Phi
+        C = C + MP @ np.diag(2 * float(p.zeta) * w) @ MP.T
+    return LinearModel(T=b.T, M=b.M, C=C, G=b.G, K=K, params=p)
+
+
+def influence(model: LinearModel, speeds_rpm, out_nodes, disk_nodes) -> np.ndarray:
+    """h[i, o, d]: complex 1X [m] at output DOF o (x, y of each of ``out_nodes``, in that order) per
+    unit forward unbalance [kg m] at angle 0 on ``disk_nodes[d]``, at speeds_rpm[i] [rpm]."""
+    W = np.atleast_1d(np.asarray(speeds_rpm, float)) * math.pi / 30
+    n = model.T.shape[0]
+    F = np.zeros((n, len(disk_nodes)), complex)
+    for d, nd in enumerate(disk_nodes):
+        F[dof(nd, X), d] = 1.0
+        F[dof(nd, Y), d] = -1j
+    rows = [dof(nd, a) for nd in out_nodes for a in (X, Y)]
+    Fr = model.T.T @ F
+    A = (model.K[None] + 1j * W[:, None, None] * (model.C[None] + W[:, None, None] * model.G[None])
+         - (W**2)[:, None, None] * model.M[None])
+    eta = np.linalg.solve(A, (W**2)[:, None, None] * Fr[None])
+    return model.T[rows] @ eta
+
+
+def poles(model: LinearModel, rpm: float, n_modes: int = 4) -> list[dict]:
+    """Lowest ``n_modes`` poles at ``rpm``: f [Hz] (damped), rpm, zeta, whirl, share of x motion."""
+    om = rpm * math.pi / 30
+    s, V = eigen(model.M, model.C + om * model.G, model.K, n_modes)
+    full = model.T @ V
+    fwd, xs = whirl_forward(full), x_share(full)
+    return [{"f_hz": float(s[k].imag / (2 * np.pi)), "rpm": float(s[k].imag / (2 * np.pi) * 60),
+             "zeta": float(-s[k].real / abs(s[k])), "whirl": "forward" if fwd[k] else "backward",
+             "x_share": float(xs[k])} for k in range(len(s))]
