@@ -22,6 +22,7 @@ def register(app: typer.Typer) -> None:
     def diagnose(
         measured: Path = typer.Option(None, "--measured", help="measured run: CSV/NPZ/Parquet with t [s], x, y [m], key"),
         measured_poles: Path = typer.Option(None, "--measured-poles", help="measured poles CSV (condition, direction, f_hz), e.g. seed_poles.csv"),
+        bode: Path = typer.Option(None, "--bode", help="measured 1X Bode CSV: rpm, amp_1x_um|amp_1x (mil)|amp_1x_m, phase_1x_deg"),
         rig: str = typer.Option("seed-a", "--rig", help="shipped rig name (seed-a, seed-b) or a rig TOML path"),
         reference: Path = typer.Option(None, "--reference", help="healthy run of the same machine (record mode)"),
         condition: str = typer.Option("reference", "--condition", help="poles mode: the condition to diagnose"),
@@ -35,12 +36,19 @@ def register(app: typer.Typer) -> None:
         gain is significant (else `none`)."""
         from service.diagnosis.report import write_report
 
-        if (measured is None) == (measured_poles is None):
-            typer.echo("error: give exactly one of --measured or --measured-poles", err=True)
+        if sum(v is not None for v in (measured, measured_poles, bode)) != 1:
+            typer.echo("error: give exactly one of --measured, --measured-poles or --bode", err=True)
             raise typer.Exit(2)
         diag = None
         try:
-            if measured_poles is not None:
+            if bode is not None:
+                from service.diagnosis.bode.diagnose import diagnose_bode
+                from service.diagnosis.bode.io import read_bode
+
+                b_rpm, b_H, b_info = read_bode(bode)
+                result = diagnose_bode(b_rpm, b_H, rig)
+                result["info"]["input"] = b_info
+            elif measured_poles is not None:
                 from service.diagnosis.poles_mode import diagnose_poles
 
                 result = diagnose_poles(measured_poles, rig, condition=condition, reference=reference_condition, f_sd=f_sd)
@@ -56,7 +64,11 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(2)
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=1, default=_jsonable))
-        if report is not None:
+        if report is not None and bode is not None:
+            from service.diagnosis.bode.report import write_bode_report
+
+            write_bode_report(result, report)
+        elif report is not None:
             write_report(json.loads(json_out.read_text()), report, diag)
         typer.echo(f"cause {result['cause']}  gain {result['gain']:.2f}")
         typer.echo(result["explanation"])

@@ -12,7 +12,6 @@ prediction:
 """
 from __future__ import annotations
 
-
 import numpy as np
 
 from service.balance.data import GMM, Condition

@@ -34,6 +34,7 @@ import numpy as np
 
 from service.balance.data import GMM, Condition
 from service.diagnosis.bode.model_bode import ModelParams, influence, model_for
+from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
 __all__ = ["METHODS", "Influence", "fit_influence", "estimate", "planes_of"]
@@ -79,14 +80,23 @@ def _residual_cov(inf_H, pairs) -> dict:
     return S
 
 
-def _model_H(rig, p: ModelParams, planes, disks):
+def _model_H(rig, p: ModelParams, planes, disks, rpms=()):
+    """XY(rpm) -> (2 planes x (x, y), disks) model 1X; the speeds in ``rpms`` computed in one batch."""
     lm = model_for(rig, p)
     cache: dict = {}
 
+    def fill(speeds):
+        speeds = sorted({round(float(v), 3) for v in speeds} - set(cache))
+        if speeds:
+            for v, h in zip(speeds, influence(lm, speeds, planes, disks)):
+                cache[v] = h
+
+    fill(rpms)
+
     def XY(rpm: float) -> np.ndarray:
-        key = round(rpm, 3)
+        key = round(float(rpm), 3)
         if key not in cache:
-            cache[key] = influence(lm, [rpm], planes, disks)[0]  # (2 * planes, disks): x, y per plane
+            fill([key])
         return cache[key]
     return XY
 
@@ -126,13 +136,13 @@ def _frame_fit(XY, pairs, n_alpha: int = 72):
             ax = np.array([a for a, _, _ in rows])
             ay = np.array([b for _, b, _ in rows])
             y = np.array([c for _, _, c in rows])
-            fb = None
-            for al in np.linspace(0, math.pi, n_alpha, endpoint=False):
-                m = math.cos(al) * ax + math.sin(al) * ay
-                g = np.vdot(m, y) / max(np.vdot(m, m).real, 1e-300)
-                res = float(np.sum(np.abs(y - g * m) ** 2))
-                if fb is None or res < fb[0]:
-                    fb = (res, al, g)
+            al = np.linspace(0, math.pi, n_alpha, endpoint=False)
+            m = np.cos(al)[:, None] * ax[None] + np.sin(al)[:, None] * ay[None]  # (n_alpha, n)
+            mm = np.maximum(np.sum(np.abs(m) ** 2, axis=1), 1e-300)
+            my = m.conj() @ y
+            res = np.sum(np.abs(y) ** 2) - np.abs(my) ** 2 / mm  # residual after the best gain g = my / mm
+            i = int(np.argmin(res))
+            fb = (float(res[i]), float(al[i]), complex(my[i] / mm[i]))
             total += fb[0]
             frame.append((fb[1], fb[2]))
         if best is None or total < best[0]:
@@ -153,6 +163,7 @@ def _framed(XY, conj, frame):
     return H_of
 
 
+@single_blas_thread
 def fit_influence(method: str, train: list[Condition], rig="rk4", *, bode: dict | None = None) -> Influence:
     """Influence coefficients of ``method`` (see module docstring) from the labelled ``train``
     conditions (and, for ``extended``, the Bode diagnosis dict of ``diagnose_bode``)."""
@@ -191,7 +202,7 @@ def fit_influence(method: str, train: list[Condition], rig="rk4", *, bode: dict 
             info["physics_from"] = "training conditions (stiffness x damping grid)"
         best = None
         for p in grid:
-            XY = _model_H(r, p, planes, disks)
+            XY = _model_H(r, p, planes, disks, [q[1] for q in pairs])
             res, conj, frame = _frame_fit(XY, pairs)
             if best is None or res < best[0]:
                 best = (res, p, XY, conj, frame)
@@ -205,6 +216,7 @@ def fit_influence(method: str, train: list[Condition], rig="rk4", *, bode: dict 
     return inf
 
 
+@single_blas_thread
 def estimate(inf: Influence, conditions: list[Condition]) -> list[dict]:
     """GLS unbalance per condition (module docstring): g mm and angle per disk with sd."""
     out = []

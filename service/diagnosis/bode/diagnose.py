@@ -31,6 +31,7 @@ from scipy import optimize
 
 from service.diagnosis.bode.modal_fit import bin_bode, select_modes
 from service.diagnosis.bode.model_bode import ModelParams, influence, model_for, poles
+from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
 __all__ = ["diagnose_bode", "GAIN_MIN", "BodeModelFit", "fit_model", "mid_node"]
@@ -125,6 +126,7 @@ def _region_rms(rpm, r, f1_rpm) -> dict:
     return out
 
 
+@single_blas_thread
 def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: float = BAND_RPM,
                   bin_rpm: float = BIN_RPM, level: float = 0.95, max_modes: int = 3,
                   keep_curves: bool = True) -> dict:
