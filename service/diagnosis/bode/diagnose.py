@@ -149,7 +149,7 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     b_rpm, b_H, b_n = bin_bode(rpm[sel], H[sel], bin_rpm)
     W = b_rpm * math.pi / 30
     best_modal, fits = select_modes(W, b_H, max_modes, level=level)
-    f1 = best_modal.modes[int(np.argmax([abs(m.residue) for m in best_modal.modes]))]
+    f1 = max(best_modal.modes, key=lambda m: m.peak)  # the first critical: the highest resonance
     fit = (np.floor(b_rpm / band_rpm).astype(int) % 2) == 0
     held = ~fit
     allm = np.ones_like(fit)
@@ -185,22 +185,30 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     specs = {
         "support_anisotropy": (lambda x: ModelParams(math.exp(x[0]), math.exp(x[1])).with_ext(
             "support_anisotropy", ratio=math.exp(x[2]), k_scale=math.exp(x[3])),
-            [(q, ks) for q in (0.25, 0.5, 2.0, 4.0) for ks in (0.02, 0.05, 0.1, 0.2)],
+            [(q, 0.1) for q in (0.25, 0.5, 2.0, 4.0)],
             lambda g: [math.log(g[0]), math.log(g[1])]),
         "preload": (lambda x: ModelParams(math.exp(x[0]), math.exp(x[1])).with_ext(
             "preload", k=math.exp(x[2]), angle=float(x[3]), node=node),
-            [(k, a) for k in (1e3, 3e3, 8e3) for a in np.linspace(0, math.pi, 6, endpoint=False)],
+            [(3e3, a) for a in np.linspace(0, math.pi, 6, endpoint=False)],
             lambda g: [math.log(g[0]), g[1]]),
     }
+    # the split the candidates should reproduce: the two highest measured resonances
+    top2 = sorted(sorted(best_modal.modes, key=lambda m: -m.peak)[:2], key=lambda m: m.rpm)
+    fa, fb = (top2[0].rpm, top2[1].rpm) if len(top2) == 2 else (f1.rpm, 1.02 * f1.rpm)
     starts_of = {}
     for cause, (make, grid, enc) in specs.items():
-        # coarse stage: every grid point with the stiffness re-scaled so that the model's lowest
-        # pole sits on the measured first critical; the two best start the least squares
+        # coarse stage: at each grid point the stiffness level and the split parameter (preload
+        # k, support k_scale) are iterated so that the model's two lowest poles sit on fa, fb;
+        # the grid point with the lowest fit-band error starts the least squares
         trial = []
         for g in grid:
             x = [math.log(cal.params.stiffness_scale), math.log(z_c)] + enc(g)
-            lo = poles(model_for(rig, make(x)), f1.rpm, 1)[0]["rpm"]
-            x[0] += 2 * math.log(f1.rpm / lo)
+            for _ in range(6):
+                lo, hi = sorted(q["rpm"] for q in poles(model_for(rig, make(x)), f1.rpm, 2))
+                x[0] += 2 * math.log(fa / lo)
+                ratio = (fb**2 - fa**2) / max(hi**2 - lo**2, 1e-9 * fa**2)
+                x[2] += math.log(ratio) if cause == "preload" else -math.log(ratio)
+                x[2] = float(np.clip(x[2], -12.0, 14.0))
             p = make(x)
             hh = influence(model_for(rig, p), b_rpm, [probe], disks)[:, 0, :]
             _, pred = _linear(hh, b_H, fit)

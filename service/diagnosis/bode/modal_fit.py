@@ -42,8 +42,13 @@ class Mode:
     def rpm(self) -> float:
         return self.f_hz * 60.0
 
+    @property
+    def peak(self) -> float:
+        """|a_k| / (2 zeta_k): the mode's resonant amplitude [unit of H]."""
+        return abs(self.residue) / (2 * self.zeta)
+
     def to_dict(self) -> dict:
-        return {"f_hz": self.f_hz, "rpm": self.rpm, "zeta": self.zeta, "f_ci_hz": list(self.f_ci_hz),
+        return {"f_hz": self.f_hz, "peak": self.peak, "rpm": self.rpm, "zeta": self.zeta, "f_ci_hz": list(self.f_ci_hz),
                 "rpm_ci": [self.f_ci_hz[0] * 60, self.f_ci_hz[1] * 60], "zeta_ci": list(self.zeta_ci),
                 "f_sd_hz": self.f_sd_hz, "zeta_sd": self.zeta_sd,
                 "residue": {"re": self.residue.real, "im": self.residue.imag}}
@@ -234,7 +239,9 @@ def select_modes(omega, H, max_modes: int = 3, *, level: float = 0.95, sweep: Sw
             continue
     if not fits:
         raise ValueError("no modal fit converged")
-    ok = [f for f in fits if all(m.zeta < 0.5 for m in f.modes)] or fits
+    lo, hi = np.min(omega) / (2 * np.pi), np.max(omega) / (2 * np.pi)
+    # a pole outside the measured range or overdamped only mimics the background: not a mode
+    ok = [f for f in fits if all(m.zeta < 0.5 and lo <= m.f_hz <= hi for m in f.modes)] or fits
     return min(ok, key=lambda f: f.bic), fits
 
 

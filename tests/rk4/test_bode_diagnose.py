@@ -1,0 +1,79 @@
+"""Bode diagnosis: a hidden extension in a synthetic Bode is named with a held-out gain; the
+measured run-up's report has the nominal and the extended errors and the record-mode shape."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from service.diagnosis.bode.diagnose import diagnose_bode
+from service.diagnosis.bode.model_bode import ModelParams, influence, model_for
+
+RECORD_KEYS = {"residuals_nominal", "calibration", "candidates", "cause", "gain", "explanation", "info"}
+
+
+@pytest.fixture(scope="module")
+def hidden_preload():
+    """The rk4 model, stiffer and damped, with a mid-span directional spring splitting the first
+    mode into 1640 / 1760 rpm, seen by the x probe; unbalance on both disks, runout, noise."""
+    rng = np.random.default_rng(3)
+    p = ModelParams(1.25, 0.02).with_ext("preload", k=4.5e3, angle=0.7, node=15)
+    rpm = np.sort(rng.uniform(1040, 3500, 700))
+    h = influence(model_for("rk4", p), rpm, [7], [9, 21])[:, 0, :]
+    H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
+    H = H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    return rpm, H
+
+
+def test_hidden_split_is_named_with_heldout_gain(hidden_preload):
+    d = diagnose_bode(*hidden_preload, "rk4")
+    assert d["cause"] in ("preload", "support_anisotropy"), d["explanation"]
+    assert d["gain"] >= 0.10
+    c = next(x for x in d["candidates"] if x["cause"] == d["cause"])
+    assert c["heldout_error_after"] < c["heldout_error_before"]
+    ext = sorted(q["rpm"] for q in d["model_poles"]["extended"][:2])
+    assert abs(ext[0] / 1640 - 1) < 0.02 and abs(ext[1] / 1760 - 1) < 0.02, ext
+
+
+def test_no_extension_on_a_plain_model():
+    rng = np.random.default_rng(4)
+    rpm = np.sort(rng.uniform(1040, 3500, 700))
+    h = influence(model_for("rk4", ModelParams(1.25, 0.02)), rpm, [7], [9, 21])[:, 0, :]
+    H = h @ np.array([12e-6, 3e-6j]) + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    d = diagnose_bode(rpm, H, "rk4")
+    assert d["cause"] == "none", d["explanation"]
+    assert abs(d["calibration"]["stiffness_scale"] / 1.25 - 1) < 0.02
+
+
+def test_measured_reports_errors_and_any_named_cause_gains(measured_bode):
+    d = measured_bode
+    assert RECORD_KEYS <= set(d)
+    cal = d["calibration"]
+    # the calibrated model beats the nominal one on the held-out speed bands
+    assert cal["heldout_error"] < cal["nominal_heldout_error"]
+    assert cal["gain_vs_nominal"] > 0
+    for c in d["candidates"]:
+        if c["applicable"]:
+            assert c["heldout_error_before"] > 0 and c["heldout_error_after"] > 0
+    if d["cause"] not in ("none", "unexplained"):
+        assert d["gain"] > 0
+    assert d["cause"] in ("none", "unexplained", "support_anisotropy", "preload")
+
+
+def test_cli_bode_json_and_report(rk4_data, tmp_path):
+    out, rep = tmp_path / "d.json", tmp_path / "r.html"
+    p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(rk4_data / "runup_1x.csv"),
+                        "--rig", "rk4", "--json", str(out), "--report", str(rep)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(out.read_text())
+    assert RECORD_KEYS <= set(d) and d["mode"] == "bode"
+    assert "<img" in rep.read_text() and (tmp_path / "r_bode.png").stat().st_size > 10_000
+
+
+def test_cli_bode_bad_file(tmp_path):
+    f = tmp_path / "bad.csv"
+    f.write_text("rpm,amp\n1000,1\n")
+    p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(f), "--rig", "rk4",
+                        "--json", str(tmp_path / "o.json")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "amplitude column" in p.stderr
