@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from service.diagnosis.bode.diagnose import diagnose_bode
-from service.diagnosis.bode.model_bode import ModelParams, influence, model_for
+from service.diagnosis.bode.model_bode import ModelParams, influence, model_for, poles
 
 RECORD_KEYS = {"residuals_nominal", "calibration", "candidates", "cause", "gain", "explanation", "info"}
 
@@ -16,24 +16,28 @@ RECORD_KEYS = {"residuals_nominal", "calibration", "candidates", "cause", "gain"
 @pytest.fixture(scope="module")
 def hidden_preload():
     """The rk4 model, stiffer and damped, with a mid-span directional spring splitting the first
-    mode into 1640 / 1760 rpm, seen by the x probe; unbalance on both disks, runout, noise."""
+    mode (1629 / 1732 rpm), seen by the x probe; unbalance on both disks, runout, noise."""
     rng = np.random.default_rng(3)
     p = ModelParams(1.25, 0.02).with_ext("preload", k=4.5e3, angle=0.7, node=15)
     rpm = np.sort(rng.uniform(1040, 3500, 700))
     h = influence(model_for("rk4", p), rpm, [7], [9, 21])[:, 0, :]
     H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
     H = H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
-    return rpm, H
+    return rpm, H, p
 
 
 def test_hidden_split_is_named_with_heldout_gain(hidden_preload):
-    d = diagnose_bode(*hidden_preload, "rk4")
-    assert d["cause"] in ("preload", "support_anisotropy"), d["explanation"]
+    rpm, H, true = hidden_preload
+    d = diagnose_bode(rpm, H, "rk4")
+    assert d["cause"] == "preload", d["explanation"]
     assert d["gain"] >= 0.10
     c = next(x for x in d["candidates"] if x["cause"] == d["cause"])
     assert c["heldout_error_after"] < c["heldout_error_before"]
     ext = sorted(q["rpm"] for q in d["model_poles"]["extended"][:2])
-    assert abs(ext[0] / 1640 - 1) < 0.02 and abs(ext[1] / 1760 - 1) < 0.02, ext
+    want = sorted(q["rpm"] for q in poles(model_for("rk4", true), ext[0], 2))
+    assert np.allclose(ext, want, rtol=5e-3), (ext, want)
+    got = c["parameters"]["parameters"]
+    assert abs(got["k"] / 4.5e3 - 1) < 0.05 and abs(got["angle"] - 0.7) < 0.05, got
 
 
 def test_no_extension_on_a_plain_model():
