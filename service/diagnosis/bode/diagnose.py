@@ -265,7 +265,8 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
             return {"re": (a.real * 1e6).tolist(), "im": (a.imag * 1e6).tolist()}
         out["bode"] = {"rpm": b_rpm.tolist(), "fit_band": fit.tolist(), "units": "um", "measured": c(b_H),
                        "nominal": c(pred_nom_all), "calibrated": c(cal.pred),
-                       "extended": c(ext.pred) if ext else None, "modal_fit": c(best_modal.predict(W))}
+                       "extended": c(ext.pred) if ext else None, "modal_fit": c(best_modal.predict(W)),
+                       "candidates": {k: c(v.pred) for k, v in fitted.items()}}
     return out
 
 

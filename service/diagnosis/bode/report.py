@@ -18,6 +18,11 @@ def _c(d):
     return None if d is None else np.asarray(d["re"]) + 1j * np.asarray(d["im"])
 
 
+def _deg(H):
+    """Phase in [-360, 0) deg: continuous through a resonance that starts near -90 deg."""
+    return np.degrees(np.angle(H)) % 360 - 360
+
+
 def plot_bode(result: dict, path, title: str = "") -> Path:
     """Write the Bode + polar figure of ``result`` to ``path`` (PNG)."""
     import matplotlib
@@ -33,6 +38,11 @@ def plot_bode(result: dict, path, title: str = "") -> Path:
               ("modal fit", _c(b["modal_fit"]), "C3:")]
     if b.get("extended") is not None:
         series.append((f"extended ({result['cause']})", _c(b["extended"]), "C2-"))
+    elif b.get("candidates"):
+        # no cause named: show the best candidate anyway, labelled as not named
+        best = max((c for c in result["candidates"] if c["applicable"]), key=lambda c: c["gain"])
+        series.append((f"best candidate {best['cause']} (not named, gain {best['gain']:+.2f})",
+                       _c(b["candidates"][best["cause"]]), "C2-."))
     fig = plt.figure(figsize=(12, 6.5))
     a1 = fig.add_subplot(2, 2, 1)
     a2 = fig.add_subplot(2, 2, 3, sharex=a1)
@@ -41,15 +51,15 @@ def plot_bode(result: dict, path, title: str = "") -> Path:
         st = "k." if lab.endswith("bands)") else "o"
         kw = {"ms": 3} if st == "k." else {"ms": 3, "mfc": "none", "mec": "0.5"}
         a1.plot(rpm[m], np.abs(meas[m]), st, label=lab, **kw)
-        a2.plot(rpm[m], np.degrees(np.angle(meas[m])), st, **kw)
+        a2.plot(rpm[m], _deg(meas[m]), st, **kw)
         a3.plot(meas[m].real, meas[m].imag, st, **kw)
     for lab, H, st in series:
         a1.plot(rpm, np.abs(H), st, label=lab)
-        a2.plot(rpm, np.degrees(np.angle(H)), st)
+        a2.plot(rpm, _deg(H), st)
         a3.plot(H.real, H.imag, st)
     a1.set_ylabel("1X amplitude [um pk]")
     a1.legend(fontsize=8)
-    a2.set_ylabel("1X phase [deg]")
+    a2.set_ylabel("1X phase [deg], -360..0")
     a2.set_xlabel("speed [rpm]")
     a3.set_aspect("equal", "datalim")
     a3.set_xlabel("Re 1X [um]")
