@@ -25,13 +25,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from service.balance.data import read_conditions  # noqa: E402
-from service.balance.evaluate import STUDY, cross_validate  # noqa: E402
-from service.balance.methods import estimate, fit_influence  # noqa: E402
-from service.diagnosis.bode.diagnose import diagnose_bode  # noqa: E402
-from service.diagnosis.bode.io import read_bode  # noqa: E402
+from service.balance.data import read_conditions
+from service.balance.evaluate import STUDY, cross_validate
+from service.balance.methods import estimate, fit_influence
+from service.diagnosis.bode.diagnose import diagnose_bode
+from service.diagnosis.bode.io import read_bode
 
 DATA = Path("/work/shared/data/measured/rk4")
 

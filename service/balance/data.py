@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PROBES", "MIL", "GMM", "Condition", "read_conditions"]
+__all__ = ["GMM", "MIL", "PROBES", "Condition", "read_conditions"]
 
 PROBES = ("plane1_x", "plane1_y", "plane2_x", "plane2_y")
 MIL = 25.4e-6  # [m]

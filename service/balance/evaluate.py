@@ -17,7 +17,7 @@ import numpy as np
 from service.balance.data import GMM, Condition
 from service.balance.methods import estimate, fit_influence
 
-__all__ = ["metrics", "cross_validate", "STUDY", "PHASE_MIN_GMM"]
+__all__ = ["PHASE_MIN_GMM", "STUDY", "cross_validate", "metrics"]
 
 PHASE_MIN_GMM = 24.0
 # The study's published condition-level figures (rig.md), for comparison only
@@ -42,7 +42,7 @@ def metrics(est: np.ndarray, true: np.ndarray, sd: np.ndarray | None = None) -> 
     big = mt >= PHASE_MIN_GMM
     ph = np.degrees(np.abs(np.angle(e[big] / t[big]))) if big.any() else np.array([np.nan])
     ss = float(np.sum((mt - mt.mean()) ** 2))
-    out = {"n_conditions": int(len(np.asarray(est))), "n_disk_points": int(e.size),
+    out = {"n_conditions": len(np.asarray(est)), "n_disk_points": int(e.size),
            "rmse_gmm": float(np.sqrt(np.mean((me - mt) ** 2))), "mae_gmm": float(np.mean(np.abs(me - mt))),
            "r2": float(1 - np.sum((me - mt) ** 2) / ss) if ss > 0 else float("nan"),
            "vector_rmse_gmm": float(np.sqrt(np.mean(np.abs(e - t) ** 2))),
@@ -69,7 +69,7 @@ def cross_validate(conditions: list[Condition], methods=("nominal", "extended", 
     for m in methods:
         pred = {}
         for part in parts:
-            held = set(int(i) for i in part)
+            held = {int(i) for i in part}
             train = [lab[i] for i in range(len(lab)) if i not in held]
             inf = fit_influence(m, train, rig, bode=bode)
             for e in estimate(inf, [lab[i] for i in sorted(held)]):

@@ -37,7 +37,7 @@ from service.diagnosis.bode.model_bode import ModelParams, influence, model_for
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
-__all__ = ["METHODS", "Influence", "fit_influence", "estimate", "planes_of"]
+__all__ = ["METHODS", "Influence", "estimate", "fit_influence", "planes_of"]
 
 METHODS = ("nominal", "extended", "empirical")
 

@@ -88,7 +88,7 @@ def test_cli_sealed_file_every_condition(rk4_data, measured_bode, tmp_path):
     out = tmp_path / "u.json"
     p = subprocess.run([sys.executable, "-m", "polewatch.cli", "balance", "--rig", "rk4", "--train",
                         str(rk4_data / "features_dev.csv"), "--bode", str(bode_json), "--vectors", str(sealed),
-                        "--json", str(out)], capture_output=True, text=True, timeout=300)
+                        "--json", str(out)], capture_output=True, text=True, check=False, timeout=300)
     assert p.returncode == 0, p.stderr
     d = json.loads(out.read_text())
     assert set(d) == {"method", "conditions"} and d["method"] == "extended"

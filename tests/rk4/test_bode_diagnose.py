@@ -68,7 +68,7 @@ def test_measured_reports_errors_and_any_named_cause_gains(measured_bode):
 def test_cli_bode_json_and_report(rk4_data, tmp_path):
     out, rep = tmp_path / "d.json", tmp_path / "r.html"
     p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(rk4_data / "runup_1x.csv"),
-                        "--rig", "rk4", "--json", str(out), "--report", str(rep)], capture_output=True, text=True, timeout=300)
+                        "--rig", "rk4", "--json", str(out), "--report", str(rep)], capture_output=True, text=True, check=False, timeout=300)
     assert p.returncode == 0, p.stderr
     d = json.loads(out.read_text())
     assert RECORD_KEYS <= set(d) and d["mode"] == "bode"
@@ -79,5 +79,5 @@ def test_cli_bode_bad_file(tmp_path):
     f = tmp_path / "bad.csv"
     f.write_text("rpm,amp\n1000,1\n")
     p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(f), "--rig", "rk4",
-                        "--json", str(tmp_path / "o.json")], capture_output=True, text=True, timeout=120)
+                        "--json", str(tmp_path / "o.json")], capture_output=True, text=True, check=False, timeout=120)
     assert p.returncode == 2 and "amplitude column" in p.stderr

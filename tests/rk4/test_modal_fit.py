@@ -20,7 +20,7 @@ def _synthetic(rng, sd=0.15e-6, n=240):
 
 def test_known_poles_recovered_and_two_modes_chosen():
     W, H = _synthetic(np.random.default_rng(1))
-    best, fits = select_modes(W, H, 3)
+    best, _ = select_modes(W, H, 3)
     assert len(best.modes) == 2
     for m, (f, z) in zip(best.modes, TRUE):
         assert m.f_ci_hz[0] - 0.05 < f < m.f_ci_hz[1] + 0.05

@@ -34,7 +34,7 @@ from service.diagnosis.bode.model_bode import ModelParams, influence, model_for,
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
-__all__ = ["diagnose_bode", "GAIN_MIN", "BodeModelFit", "fit_model", "mid_node"]
+__all__ = ["GAIN_MIN", "BodeModelFit", "diagnose_bode", "fit_model", "mid_node"]
 
 GAIN_MIN = 0.10     # relative held-out error reduction needed to name a cause
 BIN_RPM = 10.0      # [rpm] averaging bin
@@ -146,7 +146,7 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     if not disks:
         raise ValueError(f"rig {r.name}: no disks to carry an unbalance")
     probe = r.probe_node
-    b_rpm, b_H, b_n = bin_bode(rpm[sel], H[sel], bin_rpm)
+    b_rpm, b_H, _ = bin_bode(rpm[sel], H[sel], bin_rpm)
     W = b_rpm * math.pi / 30
     best_modal, fits = select_modes(W, b_H, max_modes, level=level)
     f1 = max(best_modal.modes, key=lambda m: m.peak)  # the first critical: the highest resonance
@@ -276,14 +276,14 @@ def _explain(d: dict, ext) -> str:
     lines = [
         "Measured poles: " + ", ".join(f"{x['rpm']:.0f} rpm (zeta {x['zeta']:.3f}, {100 * d['info']['level']:.0f} % "
                                       f"{x['rpm_ci'][0]:.0f}-{x['rpm_ci'][1]:.0f} rpm)" for x in m) + ".",
-        f"Nominal model: first critical {fc['model']:.0f} rpm vs measured {fc['measured']:.0f} rpm "
-        f"({fc['error_pct']:+.1f} %), damping {rn['zeta']['model']:.5f} vs {rn['zeta']['measured']:.3f}, "
-        f"{rn['modes_below_max_rpm']['model']} model pole(s) vs {rn['modes_below_max_rpm']['measured']} measured below "
-        f"{d['info']['max_rpm']:.0f} rpm; residual {rn['rms_um']:.2f} um RMS of {rn['measured_rms_um']:.2f} um, worst "
-        f"{rn['worst_um']:.1f} um at {rn['worst_speed_rpm']:.0f} rpm.",
-        f"Calibrated (shaft stiffness x{cal['stiffness_scale']:.3f}, modal damping {cal['zeta']:.4f}): held-out error "
-        f"{cal['heldout_error']:.2f} um (nominal {cal['nominal_heldout_error']:.2f} um, held-out gain {cal['gain_vs_nominal']:.2f}; "
-        f"modal fit {cal['modal_fit_heldout_error']:.2f} um).",
+        (f"Nominal model: first critical {fc['model']:.0f} rpm vs measured {fc['measured']:.0f} rpm "
+         f"({fc['error_pct']:+.1f} %), damping {rn['zeta']['model']:.5f} vs {rn['zeta']['measured']:.3f}, "
+         f"{rn['modes_below_max_rpm']['model']} model pole(s) vs {rn['modes_below_max_rpm']['measured']} measured below "
+         f"{d['info']['max_rpm']:.0f} rpm; residual {rn['rms_um']:.2f} um RMS of {rn['measured_rms_um']:.2f} um, worst "
+         f"{rn['worst_um']:.1f} um at {rn['worst_speed_rpm']:.0f} rpm."),
+        (f"Calibrated (shaft stiffness x{cal['stiffness_scale']:.3f}, modal damping {cal['zeta']:.4f}): held-out error "
+         f"{cal['heldout_error']:.2f} um (nominal {cal['nominal_heldout_error']:.2f} um, held-out gain {cal['gain_vs_nominal']:.2f}; "
+         f"modal fit {cal['modal_fit_heldout_error']:.2f} um)."),
         "Held-out gains: " + ", ".join(f"{c['cause']} {c['gain']:+.2f}" for c in d["candidates"] if c["applicable"])
         + "; not applicable to a 1X Bode: " + ", ".join(c["cause"] for c in d["candidates"] if not c["applicable"]) + ".",
     ]

@@ -25,7 +25,7 @@ from scipy import optimize, stats
 
 from service.diagnosis.bode.sweep import SweepGrid, oscillator_1x
 
-__all__ = ["Mode", "ModalFit", "frf", "fit_modes", "select_modes", "bin_bode"]
+__all__ = ["ModalFit", "Mode", "bin_bode", "fit_modes", "frf", "select_modes"]
 
 
 @dataclass
@@ -255,7 +255,7 @@ def bin_bode(rpm, H, width_rpm: float = 10.0) -> tuple[np.ndarray, np.ndarray, n
     ok = np.isfinite(rpm) & np.isfinite(H)
     rpm, H = rpm[ok], H[ok]
     b = np.floor(rpm / width_rpm).astype(int)
-    keys, inv, cnt = np.unique(b, return_inverse=True, return_counts=True)
+    _, inv, cnt = np.unique(b, return_inverse=True, return_counts=True)
     r = np.bincount(inv, rpm) / cnt
     hr = np.bincount(inv, H.real) / cnt
     hi = np.bincount(inv, H.imag) / cnt

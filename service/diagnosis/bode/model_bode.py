@@ -27,14 +27,14 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import eigh
 
 from service.physics import build_model, load_rig
 from service.physics.beam import X, Y, dof
 from service.physics.modal import eigen, whirl_forward, x_share
 from service.physics.reduce import reduce_model
-from scipy.linalg import eigh
 
-__all__ = ["ModelParams", "LinearModel", "Basis", "basis_for", "model_for", "influence", "poles", "LINEAR_EXTENSIONS"]
+__all__ = ["LINEAR_EXTENSIONS", "Basis", "LinearModel", "ModelParams", "basis_for", "influence", "model_for", "poles"]
 
 LINEAR_EXTENSIONS = ("support_anisotropy", "preload")
 N_MODES = 16  # retained undamped modes (the 16th is far above 5000 rpm on rk4)
@@ -51,7 +51,7 @@ class ModelParams:
     def ext_params(self) -> dict:
         return dict(self.ext)
 
-    def with_ext(self, extension: str, **params) -> "ModelParams":
+    def with_ext(self, extension: str, **params) -> ModelParams:
         return replace(self, extension=extension, ext=tuple(sorted(params.items())))
 
     def to_dict(self) -> dict:

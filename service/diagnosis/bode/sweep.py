@@ -23,7 +23,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.signal import lfilter
 
-__all__ = ["SweepGrid", "sweep_grid", "per_rev_1x", "modal_1x", "oscillator_1x"]
+__all__ = ["SweepGrid", "modal_1x", "oscillator_1x", "per_rev_1x", "sweep_grid"]
 
 
 @dataclass
