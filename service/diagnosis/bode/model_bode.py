@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.linalg import eigh
@@ -97,6 +98,8 @@ _BASES: dict = {}
 
 def basis_for(rig) -> Basis:
     """The (cached) :class:`Basis` of ``rig`` (name, path or Rig)."""
+    if isinstance(rig, str) and ("name", rig) in _BASES:  # a shipped rig by name: no TOML re-read
+        return _BASES[("name", rig)]
     r = load_rig(rig)
     key = (r.name, r.source, hash(r))
     if key in _BASES:
@@ -140,6 +143,8 @@ def basis_for(rig) -> Basis:
     b = Basis(rig=r, T=T, M=pr(m1.M), C=pr(m1.C), G=pr(m1.G), K_shaft=pr(K_shaft), K_sx=pr(K_sx),
               K_sy=pr(K_sy), K_rest=pr(K_rest), w1=w1)
     _BASES[key] = b
+    if isinstance(rig, str) and not Path(rig).suffix:
+        _BASES[("name", rig)] = b
     return b
 
 
