@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from service.balance.data import GMM, Condition
-from service.diagnosis.bode.model_bode import ModelParams, influence, model_for
+from service.diagnosis.bode.model_bode import LINEAR_EXTENSIONS, ModelParams, influence, model_for
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
@@ -191,10 +191,12 @@ def fit_influence(method: str, train: list[Condition], rig="rk4", *, bode: dict 
         if bode is not None:
             c = bode["calibration"]
             p = ModelParams(float(c["stiffness_scale"]), float(c["zeta"]))
-            if bode.get("cause") in ("support_anisotropy", "preload"):
-                cand = next(x for x in bode["candidates"] if x["cause"] == bode["cause"])
-                p = ModelParams(cand["parameters"]["stiffness_scale"], cand["parameters"]["zeta"]).with_ext(
-                    bode["cause"], **cand["parameters"]["parameters"])
+            cand = next((x for x in bode["candidates"] if x["cause"] == bode.get("cause")), None)
+            if cand is not None:  # a named cause: its refitted stiffness and damping (and extension)
+                cp = cand["parameters"]
+                p = ModelParams(float(cp["stiffness_scale"]), float(cp["zeta"]))
+                if bode["cause"] in LINEAR_EXTENSIONS:
+                    p = p.with_ext(bode["cause"], **cp["parameters"])
             grid = [p]
             info["physics_from"] = "bode diagnosis"
         else:

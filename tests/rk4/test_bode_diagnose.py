@@ -81,3 +81,26 @@ def test_cli_bode_bad_file(tmp_path):
     p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(f), "--rig", "rk4",
                         "--json", str(tmp_path / "o.json")], capture_output=True, text=True, check=False, timeout=120)
     assert p.returncode == 2 and "amplitude column" in p.stderr
+
+
+def test_fast_sweep_is_named_transient_passage():
+    """A run-up at 600 rpm/s through a lightly damped critical: the steady-state model cannot follow
+    the ringing after the critical, the swept one can."""
+    from service.diagnosis.bode.model_bode import swept_influence
+    from service.diagnosis.bode.sweep import sweep_grid
+
+    rng = np.random.default_rng(8)
+    rev, rpm = 0, [1040.0]
+    while rpm[-1] < 3500:  # one row per revolution, 600 rpm/s
+        rpm.append(rpm[-1] + 600.0 * 60.0 / rpm[-1])
+        rev += 1
+    rpm = np.array(rpm)
+    lm = model_for("rk4", ModelParams(1.25, 0.01))
+    B = swept_influence(lm, sweep_grid(rpm), 7, [9, 21], 1640.0)
+    H = B @ np.array([12e-6, 2e-6, 3e-6, -1e-6]) + (0.5e-6 + 0.2e-6j)
+    H = H + 0.1e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    d = diagnose_bode(rpm, H, "rk4")
+    c = next(x for x in d["candidates"] if x["cause"] == "transient_passage")
+    assert c["applicable"] and c["gain"] >= 0.10, d["explanation"]
+    assert d["cause"] == "transient_passage"
+    assert abs(c["parameters"]["stiffness_scale"] / 1.25 - 1) < 0.03

@@ -40,3 +40,14 @@ def test_influence_matches_unbalance_response():
     u = sum(x.mass * x.radius * np.exp(1j * x.phase) for x in r.unbalances)
     h = influence(model_for("rk4"), sp, [7], [9])[:, :, 0] * u
     assert np.allclose(h[:, 0], X, rtol=2e-3) and np.allclose(h[:, 1], Y, rtol=2e-3)
+
+
+def test_swept_influence_at_constant_speed_is_the_steady_influence():
+    from service.diagnosis.bode.model_bode import swept_influence
+
+    lm = model_for("rk4", ModelParams(1.25, 0.02))
+    g = sweep_grid(np.full(400, 1500.0))
+    B = swept_influence(lm, g, 7, [9, 21], 1500.0)
+    h = influence(lm, [1500.0], [7], [9, 21])[0, 0]
+    assert abs(B[350, 0] / h[0] - 1) < 0.01 and abs(B[350, 1] / (1j * h[0]) - 1) < 0.01
+    assert abs(B[350, 2] / h[1] - 1) < 0.01

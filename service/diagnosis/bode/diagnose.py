@@ -30,7 +30,8 @@ import numpy as np
 from scipy import optimize
 
 from service.diagnosis.bode.modal_fit import bin_bode, select_modes
-from service.diagnosis.bode.model_bode import ModelParams, influence, model_for, poles
+from service.diagnosis.bode.model_bode import ModelParams, influence, model_for, poles, swept_influence
+from service.diagnosis.bode.sweep import sweep_grid
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 
@@ -111,6 +112,55 @@ def fit_model(rig, rpm: np.ndarray, H: np.ndarray, fit: np.ndarray, make, starts
         if best is None or fr < best.fit_rms:
             best = BodeModelFit(p, coef[:-1], complex(coef[-1]), pred, fr, _rms(H[held] - pred[held]))
     return best
+
+
+def _transient_candidate(rig, rpm, H, sel, cal: BodeModelFit, band_rpm, f1_rpm, disks, probe) -> dict:
+    """The run-up's speed of passage: the calibrated model simulated along the measured profile
+    (one row per revolution, :func:`model_bode.swept_influence`) instead of its steady-state 1X.
+    Scored on the raw rows (not the bins), against the steady calibrated model on the same rows."""
+    idx = np.flatnonzero(sel)
+    d = np.diff(rpm[idx])
+    base = {"cause": "transient_passage", "parameters": {}, "heldout_error_before": cal.held_rms * 1e6,
+            "heldout_error_after": None, "gain": 0.0, "score": 0.0, "fit_error": None}
+    if idx.size < 30 or not np.all(np.diff(idx) == 1) or not (np.all(d > 0) or np.all(d < 0)):
+        return dict(base, applicable=False, reason="the rows are not one monotone sweep, one row per revolution")
+    r_rpm, r_H = rpm[idx], H[idx]
+    fit = (np.floor(r_rpm / band_rpm).astype(int) % 2) == 0
+    held = ~fit
+    grid = sweep_grid(r_rpm, samples_per_rev=32)
+
+    def cols_steady(p):
+        h = influence(model_for(rig, p), r_rpm, [probe], disks)[:, 0, :]
+        return np.column_stack([h[:, 0], 1j * h[:, 0], h[:, 1], 1j * h[:, 1]])
+
+    def cols_swept(p):
+        return swept_influence(model_for(rig, p), grid, probe, disks, f1_rpm)
+
+    def solve(B):
+        A = np.column_stack([B, np.ones(len(r_H)), 1j * np.ones(len(r_H))])
+        Ar = np.vstack([A[fit].real, A[fit].imag])
+        c, *_ = np.linalg.lstsq(Ar, np.concatenate([r_H[fit].real, r_H[fit].imag]), rcond=None)
+        return A @ c
+
+    before = _rms((r_H - solve(cols_steady(cal.params)))[held])
+    scale = float(np.max(np.abs(r_H[fit])))
+
+    def resid(x):
+        e = (r_H - solve(cols_swept(ModelParams(math.exp(x[0]), math.exp(x[1])))))[fit] / scale
+        return np.concatenate([e.real, e.imag])
+
+    x0 = [math.log(cal.params.stiffness_scale), math.log(cal.params.zeta)]
+    sol = optimize.least_squares(resid, x0, method="trf", diff_step=1e-3, max_nfev=12)
+    p = ModelParams(math.exp(sol.x[0]), math.exp(sol.x[1]))
+    pred = solve(cols_swept(p))
+    after = _rms((r_H - pred)[held])
+    i1 = int(np.argmin(np.abs(r_rpm - f1_rpm)))
+    rate = float(np.gradient(r_rpm)[i1] * r_rpm[i1] / 60.0)  # [rpm/s]: rpm change per revolution x revolutions/s
+    gain = float(1 - after / before) if before > 0 else 0.0
+    return dict(base, applicable=True, parameters=dict(p.to_dict(), sweep_rate_rpm_per_s=rate),
+                heldout_error_before=before * 1e6, heldout_error_after=after * 1e6, gain=gain, score=gain,
+                fit_error=_rms((r_H - pred)[fit]) * 1e6, poles=poles(model_for(rig, p), f1_rpm, 3),
+                scored_on="raw rows (one per revolution), alternate bands, against the steady calibrated model")
 
 
 def _unb_dict(u: np.ndarray) -> list[dict]:
@@ -225,6 +275,7 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
              "gain": gain, "score": gain, "fit_error": bf.fit_rms * 1e6,
              "poles": poles(model_for(rig, bf.params), f1.rpm, 3)}
         cands.append(d)
+    cands.append(_transient_candidate(rig, rpm, H, sel, cal, band_rpm, f1.rpm, disks, probe))
     for cause, why in NOT_LINEAR.items():
         cands.append({"cause": cause, "applicable": False, "reason": why, "parameters": {},
                       "heldout_error_before": cal.held_rms * 1e6, "heldout_error_after": None,
@@ -233,7 +284,7 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     top = ranked[0] if ranked else None
     modal_held = _rms(b_H[held] - best_modal.predict(W)[held])
     if top is not None and top["gain"] >= GAIN_MIN:
-        cause, gain, ext = top["cause"], top["gain"], fitted[top["cause"]]
+        cause, gain, ext = top["cause"], top["gain"], fitted.get(top["cause"])
     else:
         cause = "none" if cal.held_rms <= UNEXPLAINED * modal_held else "unexplained"
         gain, ext = (max(0.0, top["gain"]) if top else 0.0), None
@@ -259,6 +310,8 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
                  "split": f"alternate {band_rpm:.0f} rpm speed bands: even fitted, odd held out",
                  "gain_min": GAIN_MIN, "points_used": int(sel.sum())},
     }
+    if ext is None and cause not in ("none", "unexplained"):
+        out["model_poles"]["extended"] = next(c for c in cands if c["cause"] == cause)["poles"]
     out["explanation"] = _explain(out, ext)
     if keep_curves:
         def c(a):
@@ -287,12 +340,14 @@ def _explain(d: dict, ext) -> str:
         "Held-out gains: " + ", ".join(f"{c['cause']} {c['gain']:+.2f}" for c in d["candidates"] if c["applicable"])
         + "; not applicable to a 1X Bode: " + ", ".join(c["cause"] for c in d["candidates"] if not c["applicable"]) + ".",
     ]
-    if ext is not None:
-        ps = ", ".join(f"{k} = {v:.4g}" for k, v in ext.params.ext_params.items())
-        lines.append(f"Cause {d['cause']}: fitted {ps}; held-out error {cal['heldout_error']:.2f} -> "
-                     f"{ext.held_rms * 1e6:.2f} um (gain {d['gain']:.2f}).")
+    named = next((c for c in d["candidates"] if c["cause"] == d["cause"]), None)
+    if named is not None:
+        ps = ", ".join(f"{k} = {v:.4g}" for k, v in (named["parameters"].get("parameters") or named["parameters"]).items()
+                       if isinstance(v, (int, float)) and v is not None)
+        lines.append(f"Cause {d['cause']}: fitted {ps}; held-out error {named['heldout_error_before']:.2f} -> "
+                     f"{named['heldout_error_after']:.2f} um (gain {d['gain']:.2f}).")
     else:
-        lines.append(f"No linear extension reduces the held-out error by {GAIN_MIN:.0%}: cause {d['cause']}"
+        lines.append(f"No extension reduces the held-out error by {GAIN_MIN:.0%}: cause {d['cause']}"
                      + (f" (the calibrated model's held-out error is {cal['heldout_error'] / cal['modal_fit_heldout_error']:.2f}"
                         " times the modal fit's: structure the model does not reproduce)." if d["cause"] == "unexplained" else "."))
     return " ".join(lines)

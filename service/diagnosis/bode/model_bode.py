@@ -35,7 +35,7 @@ from service.physics.beam import X, Y, dof
 from service.physics.modal import eigen, whirl_forward, x_share
 from service.physics.reduce import reduce_model
 
-__all__ = ["LINEAR_EXTENSIONS", "Basis", "LinearModel", "ModelParams", "basis_for", "influence", "model_for", "poles"]
+__all__ = ["LINEAR_EXTENSIONS", "Basis", "LinearModel", "ModelParams", "basis_for", "influence", "model_for", "poles", "swept_influence"]
 
 LINEAR_EXTENSIONS = ("support_anisotropy", "preload")
 N_MODES = 16  # retained undamped modes (the 16th is far above 5000 rpm on rk4)
@@ -207,3 +207,38 @@ def poles(model: LinearModel, rpm: float, n_modes: int = 4) -> list[dict]:
     return [{"f_hz": float(s[k].imag / (2 * np.pi)), "rpm": float(s[k].imag / (2 * np.pi) * 60),
              "zeta": float(-s[k].real / abs(s[k])), "whirl": "forward" if fwd[k] else "backward",
              "x_share": float(xs[k])} for k in range(len(s))]
+
+
+def swept_influence(model: LinearModel, grid, out_node: int, disk_nodes, rpm_ref: float,
+                    f_cut_hz: float | None = None) -> np.ndarray:
+    """Per-revolution 1X at the x DOF of ``out_node`` along a measured sweep (:mod:`sweep`).
+
+    State form z' = A z + B f(t) of the model at ``rpm_ref`` (gyroscopic matrix frozen there),
+    diagonalised, A = V diag(lambda) V^-1; modes with |Im lambda| below ``f_cut_hz`` (default:
+    twice the sweep's top speed) are integrated exactly, the others enter quasi-statically
+    (their steady gain -c_k b_k / lambda_k times the force). The force of a unit unbalance on
+    disk d is f(t) (e_x - j e_y) with f = (W^2 - j W') exp(j phi); the physical response is the real
+    part. Returns (n_rev, 2 len(disks)) columns: the 1X per unit Re u_d and per unit Im u_d.
+    """
+    from service.diagnosis.bode.sweep import first_order, per_rev_1x
+
+    om = rpm_ref * math.pi / 30
+    M, C, K = model.M, model.C + om * model.G, model.K
+    m = M.shape[0]
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((m, m)), np.eye(m)], [-Mi @ K, -Mi @ C]])
+    lam, V = np.linalg.eig(A)
+    Vi = np.linalg.inv(V)
+    out = model.T[dof(out_node, X)] @ V[:m]
+    cut = 2 * np.pi * (f_cut_hz if f_cut_hz is not None else 2 * float(np.max(grid.omega)) / (2 * np.pi))
+    keep = np.abs(lam.imag) < cut
+    f = grid.force()
+    cols = []
+    for nd in disk_nodes:
+        b = Vi @ np.concatenate([np.zeros(m), Mi @ (model.T[dof(nd, X)] - 1j * model.T[dof(nd, Y)])])
+        z = np.sum((out * b / -lam)[~keep]) * f
+        for k in np.flatnonzero(keep):
+            z = z + out[k] * first_order(lam[k], b[k] * f, grid.h)
+        B = per_rev_1x(grid, np.array([z.real, -z.imag]))
+        cols += [B[0], B[1]]
+    return np.column_stack(cols)

@@ -40,7 +40,8 @@ def plot_bode(result: dict, path, title: str = "") -> Path:
         series.append((f"extended ({result['cause']})", _c(b["extended"]), "C2-"))
     elif b.get("candidates"):
         # no cause named: show the best candidate anyway, labelled as not named
-        best = max((c for c in result["candidates"] if c["applicable"]), key=lambda c: c["gain"])
+        best = max((c for c in result["candidates"] if c["applicable"] and c["cause"] in b["candidates"]),
+                   key=lambda c: c["gain"])
         series.append((f"best candidate {best['cause']} (not named, gain {best['gain']:+.2f})",
                        _c(b["candidates"][best["cause"]]), "C2-."))
     fig = plt.figure(figsize=(12, 6.5))

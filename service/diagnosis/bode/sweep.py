@@ -23,7 +23,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.signal import lfilter
 
-__all__ = ["SweepGrid", "modal_1x", "oscillator_1x", "per_rev_1x", "sweep_grid"]
+__all__ = ["SweepGrid", "first_order", "oscillator_1x", "per_rev_1x", "sweep_grid"]
 
 
 @dataclass
@@ -75,7 +75,7 @@ def per_rev_1x(grid: SweepGrid, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _first_order(lam: complex, u: np.ndarray, h: float) -> np.ndarray:
+def first_order(lam: complex, u: np.ndarray, h: float) -> np.ndarray:
     """eta' = lam eta + u(t), u linear between samples, eta(t0) = 0: exact samples of eta."""
     e = np.exp(lam * h)
     # for u linear over [0, h]: eta1 = e eta0 + b0 u0 + b1 u1
@@ -102,25 +102,6 @@ def oscillator_1x(grid: SweepGrid, wn, zeta) -> np.ndarray:
         wd = w * np.sqrt(max(1 - z * z, 1e-12))
         lp, lm = complex(-z * w, wd), complex(-z * w, -wd)
         # 1 / ((s - lp)(s - lm)) = (1 / (lp - lm)) (1/(s - lp) - 1/(s - lm))
-        q = (_first_order(lp, f, grid.h) - _first_order(lm, f, grid.h)) / (lp - lm)
+        q = (first_order(lp, f, grid.h) - first_order(lm, f, grid.h)) / (lp - lm)
         rows += [q.real, -q.imag]
     return per_rev_1x(grid, np.array(rows))
-
-
-def modal_1x(grid: SweepGrid, lam: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Per-revolution 1X of a state-space model in modal form along the sweep.
-
-    lam (m,) eigenvalues; left (m, n_in) = rows of V^-1 B for the complex force inputs; right
-    (n_out, m) = C V. Inputs are unit m e forces f(t) (complex x + j y form) applied as the real
-    pair (Re f, Im f) on the (x, y) DOFs by the caller's B. Returns (n_out, n_in, n_rev) complex
-    1X of the real outputs for each input taken alone, real part of the force only in x and y.
-    """
-    f = grid.force()
-    n_out, m = right.shape
-    n_in = left.shape[1]
-    out = np.zeros((n_out, n_in, grid.n_rev), complex)
-    for j in range(n_in):
-        eta = np.array([_first_order(lam[k], left[k, j] * f, grid.h) for k in range(m)])
-        y = right @ eta
-        out[:, j] = per_rev_1x(grid, y.real)
-    return out
