@@ -33,7 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from service.balance.data import GMM, Condition
-from service.diagnosis.bode.model_bode import LINEAR_EXTENSIONS, ModelParams, influence, model_for
+from service.diagnosis.bode.model_bode import (
+    LINEAR_EXTENSIONS,
+    ModelParams,
+    influence,
+    model_for,
+)
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
 

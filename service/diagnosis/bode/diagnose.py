@@ -30,7 +30,13 @@ import numpy as np
 from scipy import optimize
 
 from service.diagnosis.bode.modal_fit import bin_bode, select_modes
-from service.diagnosis.bode.model_bode import ModelParams, influence, model_for, poles, swept_influence
+from service.diagnosis.bode.model_bode import (
+    ModelParams,
+    influence,
+    model_for,
+    poles,
+    swept_influence,
+)
 from service.diagnosis.bode.sweep import sweep_grid
 from service.diagnosis.bode.threads import single_blas_thread
 from service.physics import load_rig
