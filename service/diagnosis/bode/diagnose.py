@@ -15,7 +15,10 @@ node) and the rig. Steps:
 5. each linear catalog candidate (support_anisotropy with the support stiffness level, preload as
    a directional spring at mid-span) fitted on the fit bands; its held-out gain
    ``gain = 1 - E_after / E_before``, E the RMS complex residual [m] on the held-out bands,
-   before = the calibrated nominal model. The nonlinear candidates (looseness, rub, oil whirl) and
+   before = the calibrated nominal model. ``transient_passage`` (not a fault: the run-up's speed of
+   passage) refits the calibrated model simulated along the measured profile, one row per
+   revolution (:func:`model_bode.swept_influence`), scored on the raw rows against the steady
+   calibrated model on the same rows. The nonlinear candidates (looseness, rub, oil whirl) and
    misalignment (2X) leave no mark a linear 1X Bode can score: reported as not applicable;
 6. cause = the best candidate if its gain >= GAIN_MIN; else ``none`` when the calibrated model
    explains the held-out bands about as well as the data-driven modal fit (within UNEXPLAINED
