@@ -71,3 +71,21 @@ def test_measured_first_critical_and_split(measured_bode):
     others = [m for m in modes if 1700 <= m["rpm"] <= 1850]
     assert others, modes
     assert all(m["rpm_ci"][0] > first["rpm_ci"][1] for m in others)
+
+
+def test_interval_coverage_with_correlated_residuals():
+    """AR(1) noise along speed (rho 0.6, like a measured run-up's residuals): the lag-1 inflation
+    keeps the 95 % intervals at their level (>= 51 of 60; without it they would cover ~68 %)."""
+    rng = np.random.default_rng(2)
+    n, rho, hits = 240, 0.6, []
+    for _ in range(60):
+        W, H0 = _synthetic(rng, sd=0.0)
+        w = (rng.standard_normal(n) + 1j * rng.standard_normal(n)) / np.sqrt(2) * 0.15e-6 * np.sqrt(1 - rho**2)
+        e = np.zeros(n, complex)
+        e[0] = w[0] / np.sqrt(1 - rho**2)
+        for i in range(1, n):
+            e[i] = rho * e[i - 1] + w[i]
+        f = fit_modes(W, H0 + e, 2)
+        hits.append([lo <= z <= hi for m, (_, z) in zip(f.modes, TRUE) for lo, hi in [m.zeta_ci]]
+                    + [lo <= fq <= hi for m, (fq, _) in zip(f.modes, TRUE) for lo, hi in [m.f_ci_hz]])
+    assert np.all(np.mean(hits, axis=0) >= 51 / 60), np.mean(hits, axis=0)
