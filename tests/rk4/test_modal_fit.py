@@ -89,3 +89,24 @@ def test_interval_coverage_with_correlated_residuals():
         hits.append([lo <= z <= hi for m, (_, z) in zip(f.modes, TRUE) for lo, hi in [m.zeta_ci]]
                     + [lo <= fq <= hi for m, (fq, _) in zip(f.modes, TRUE) for lo, hi in [m.f_ci_hz]])
     assert np.all(np.mean(hits, axis=0) >= 51 / 60), np.mean(hits, axis=0)
+
+
+def test_modal_fit_along_a_sweep_recovers_the_pole():
+    """A fast sweep (600 rpm/s) through one mode: the swept fit finds the mode, the steady one
+    is biased upward by the passage."""
+    from service.diagnosis.bode.sweep import oscillator_1x, sweep_grid
+
+    rpm = [1040.0]
+    while rpm[-1] < 2600:
+        rpm.append(rpm[-1] + 600.0 * 60.0 / rpm[-1])
+    rpm = np.array(rpm)
+    g = sweep_grid(rpm)
+    w, z = 2 * np.pi * 26.0, 0.012
+    B = oscillator_1x(g, [w], [z])
+    rng = np.random.default_rng(9)
+    H = 1e-6 * (0.8 * B[0] + 0.3 * B[1]) + 0.3e-6 + 0.02e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    W = rpm * np.pi / 30
+    swept = fit_modes(W, H, 1, sweep=g).modes[0]
+    steady = fit_modes(W, H, 1).modes[0]
+    assert swept.f_ci_hz[0] <= 26.0 <= swept.f_ci_hz[1] and swept.zeta_ci[0] <= z <= swept.zeta_ci[1]
+    assert steady.f_hz > swept.f_hz
