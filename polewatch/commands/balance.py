@@ -28,6 +28,8 @@ def register(app: typer.Typer) -> None:
         t0 = time.perf_counter()
         try:
             diag = None
+            if bode is not None and method != "extended":
+                typer.echo(f"note: --bode only calibrates the extended model; ignored for {method}", err=True)
             if bode is not None and method == "extended":
                 if bode.suffix.lower() == ".json":
                     diag = json.loads(bode.read_text())
