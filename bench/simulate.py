@@ -22,7 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "physics")]
 
-from service.physics import RotorStream, SpeedProfile, build_model, campbell, simulate_run  # noqa: E402
+from service.physics import OilWhirl, RotorStream, SpeedProfile, build_model, campbell, simulate_run  # noqa: E402
 
 FS, T_RUN, RPM_MAX = 512.0, 140.0, 7000.0
 PROFILE = SpeedProfile.named("startup", RPM_MAX, T_RUN)
@@ -86,9 +86,9 @@ def main(quick: bool = False) -> dict:
     w0, w1 = np.round((t_res - 2.0) * FS) / FS, np.round((t_res + 2.0) * FS) / FS
     start = w0 - 5.0  # from rest: 7.8 time constants of the first mode before the window
     simulate_run("seed-a", duration=0.1)  # numba compile outside the timing
-    simulate_run("seed-a", duration=0.1, faults=["oil_whirl:model=short"])
+    simulate_run("seed-a", duration=0.1, faults=[OilWhirl(model="short")])
     lin, c_lin, wall_lin = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0), "ours linear")
-    nl, c_nl, wall_nl = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0, faults=["oil_whirl:model=short"]), "ours nonlinear")
+    nl, c_nl, wall_nl = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0, faults=[OilWhirl(model="short")]), "ours nonlinear")
     i0, i1 = int(round(w0 * FS)), int(round(w1 * FS))
     ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=30, substeps=64, refresh=1), "reference linear")[0][-(i1 - i0):]
     out = {
@@ -97,8 +97,8 @@ def main(quick: bool = False) -> dict:
         "linear": {"cpu_s": round(c_lin, 3), "wall_s": round(wall_lin, 3), "err_rms": rel_err(lin.x[i0:i1], ref_lin), "err_peak": peak_err(lin.x[i0:i1], ref_lin)},
     }
     # nonlinear: same model and window, fine step (the unloaded short bearing whirls: compare on the window)
-    nl_win = window_run("seed-a", ["oil_whirl:model=short"], start, w1)[-(i1 - i0):]
-    ref_nl = cpu(lambda: window_run("seed-a", ["oil_whirl:model=short"], start, w1, substeps=64, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
+    nl_win = window_run("seed-a", [OilWhirl(model="short")], start, w1)[-(i1 - i0):]
+    ref_nl = cpu(lambda: window_run("seed-a", [OilWhirl(model="short")], start, w1, substeps=64, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
     out["nonlinear_short"] = {"cpu_s": round(c_nl, 3), "wall_s": round(wall_nl, 3), "err_rms": rel_err(nl_win, ref_nl), "err_peak": peak_err(nl_win, ref_nl)}
     r = ross_run(60.0 if quick else T_RUN)
     if r is None:

@@ -12,6 +12,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from service.physics.faults import Preload, SupportAnisotropy
+
 
 log = logging.getLogger("polewatch.demo")
 
@@ -21,8 +23,8 @@ log = logging.getLogger("polewatch.demo")
 # (name, FE-model faults, Jeffcott natural frequency [Hz] for the light-weight model)
 DEMO_MACHINES = (
     ("fan-1", (), 37.4),
-    ("pump-2", ("support_anisotropy:ratio=1.2",), 37.4),
-    ("mill-3", ("preload:force=40,direction=y",), 44.0),
+    ("pump-2", (SupportAnisotropy(ratio=1.2),), 37.4),
+    ("mill-3", (Preload(force=40.0, direction="y"),), 44.0),
 )
 POINT = "brg-right"
 
@@ -185,7 +187,7 @@ def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
     return server, token
 
 
-def _rotor(cfg: DemoConfig, faults: tuple[str, ...], f_n: float, seed: int):
+def _rotor(cfg: DemoConfig, faults: tuple, f_n: float, seed: int):
     """The simulated machine: startup 0 -> 7000 rpm in 140 s, hold 20 s, coastdown, rest 10 s, repeated."""
     if cfg.model == "jeffcott":
         from service.physics.jeffcott import Jeffcott, JeffcottStream, cycle_speed

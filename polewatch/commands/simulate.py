@@ -41,10 +41,10 @@ def register(app: typer.Typer) -> None:
         """Simulate a startup, coastdown or steady run of the FE rotor-bearing model."""
         import numpy as np
 
-        from service.physics import FAULT_DEFAULTS, simulate_run
+        from service.physics import FAULT_DEFAULTS, fault_text, simulate_run
 
         if list_faults:
-            typer.echo(json.dumps(FAULT_DEFAULTS, indent=1))
+            typer.echo(json.dumps(FAULT_DEFAULTS, indent=1))  # None: derived (see service.physics.faults)
             return
         if out is None:
             _fail("--out FILE.csv is required")
@@ -55,4 +55,4 @@ def register(app: typer.Typer) -> None:
         data = np.column_stack([rec.t, rec.x, rec.y, rec.key, rec.speed_rpm])
         out.parent.mkdir(parents=True, exist_ok=True)
         np.savetxt(out, data, delimiter=",", header="t,x,y,key,speed_rpm", comments="", fmt=["%.9g", "%.9e", "%.9e", "%d", "%.6g"])
-        typer.echo(json.dumps({"out": str(out), "rig": rec.rig, "samples": len(rec), "faults": [f"{f.name}:{f.params}" for f in rec.faults]}))
+        typer.echo(json.dumps({"out": str(out), "rig": rec.rig, "samples": len(rec), "faults": [fault_text(f) for f in rec.faults]}))

@@ -70,14 +70,12 @@ def fe_direction_freqs(rig, faults=(), *, stiffness_scale: float = 1.0, loose_fa
     """
     from service.physics.faults import as_faults
 
-    key = tuple((f.name, tuple(sorted(f.params.items()))) for f in as_faults(faults))
-    return _fe_cached(str(rig), key, float(stiffness_scale), float(loose_factor), int(loose_node))
+    return _fe_cached(str(rig), as_faults(faults), float(stiffness_scale), float(loose_factor), int(loose_node))
 
 
 @lru_cache(maxsize=512)
-def _fe_cached(rig: str, fkey: tuple, stiffness_scale: float, loose_factor: float,
+def _fe_cached(rig: str, faults: tuple, stiffness_scale: float, loose_factor: float,
                loose_node: int) -> tuple[float, float]:
-    from service.physics.faults import Fault
     from service.physics.beam import X, Y, dof
     from service.physics.modal import eigen
     from service.physics.model import build_model, linearised_matrices
@@ -88,7 +86,7 @@ def _fe_cached(rig: str, fkey: tuple, stiffness_scale: float, loose_factor: floa
         sups = tuple(replace(s, kxx=s.kxx * loose_factor, kyy=s.kyy * loose_factor) if loose_node in (0, s.node) else s
                      for s in rig.supports)
         rig = rig.with_(supports=sups)
-    model = build_model(rig, tuple(Fault(n, dict(p)) for n, p in fkey))
+    model = build_model(rig, faults)
     M, C, K = linearised_matrices(model, 0.0)
     s, V = eigen(M, C, K * stiffness_scale, n_modes=2)
     f = s.imag / (2 * np.pi)
@@ -112,12 +110,12 @@ def _rms(a) -> float:
 
 
 def _ratio_grid(rig, base_faults=(), values=None):
-    from service.physics.faults import Fault
+    from service.physics.faults import SupportAnisotropy
 
     values = np.linspace(0.5, 2.0, 13) if values is None else values
     out = []
     for r in values:
-        fh, fv = fe_direction_freqs(rig, tuple(base_faults) + (Fault("support_anisotropy", {"ratio": float(r)}),))
+        fh, fv = fe_direction_freqs(rig, tuple(base_faults) + (SupportAnisotropy(ratio=float(r)),))
         out.append((float(r), fh, fv))
     return out
 
@@ -129,9 +127,9 @@ def _solve_anisotropy(rig, fh, fv):
     q = np.array([x[1] / x[2] for x in g])
     o = np.argsort(q)
     ratio = float(np.interp(fh / fv, q[o], r[o]))
-    from service.physics.faults import Fault
+    from service.physics.faults import SupportAnisotropy
 
-    f1 = fe_direction_freqs(rig, (Fault("support_anisotropy", {"ratio": ratio}),))
+    f1 = fe_direction_freqs(rig, (SupportAnisotropy(ratio=ratio),))
     return ratio, _fit_scale([fh, fv], f1), f1
 
 
@@ -151,7 +149,7 @@ def _invert(grid: np.ndarray, pred: np.ndarray, target: float) -> float:
 def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", reference: str | None = None,
                    setup: str | None = None, f_sd: float = 0.1) -> dict:
     """Diagnose a measured pole pair against the FE rig (see module docstring); the JSON contract."""
-    from service.physics.faults import Fault
+    from service.physics.faults import Preload, SupportAnisotropy
 
     rows = read_poles_csv(path)
     if setup is None:
@@ -187,7 +185,7 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
         cands.append(("looseness", {"loose_stiffness_factor": best_l[1], "stiffness_scale": best_l[2]}, best_l[3]))
         best_p = None
         for F in np.linspace(0.0, 100.0, 6):
-            f1 = np.array(fe_direction_freqs(rig, (Fault("preload", {"force": float(F)}),)))
+            f1 = np.array(fe_direction_freqs(rig, (Preload(force=float(F)),)))
             sp = _fit_scale(meas, f1)
             e = _rms(meas - np.sqrt(sp) * f1)
             if best_p is None or e < best_p[0]:
@@ -207,7 +205,7 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
     else:
         rh, rv = _pair(rows, reference, setup)
         ratio, s_ref, f1 = _solve_anisotropy(rig, rh, rv)
-        base_faults = (Fault("support_anisotropy", {"ratio": ratio}),)
+        base_faults = (SupportAnisotropy(ratio=ratio),)
         ref_f = np.sqrt(s_ref) * np.array(f1)
         e0 = _rms(meas - ref_f)
         calib = {"reference_condition": reference, "stiffness_scale": s_ref, "stiffness_ratio_kxx_kyy": ratio,
@@ -223,10 +221,10 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
                 return grid, fn, "loose_stiffness_factor"
             if name == "support_anisotropy":
                 grid = ratio * np.linspace(0.6, 1.6, 11)
-                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (Fault("support_anisotropy", {"ratio": float(v)}),)))  # noqa: E731
+                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (SupportAnisotropy(ratio=float(v)),)))  # noqa: E731
                 return grid, fn, "stiffness_ratio_kxx_kyy"
             grid = np.linspace(-100.0, 100.0, 11)
-            fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Fault("preload", {"force": float(v)}),)))  # noqa: E731
+            fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Preload(force=float(v)),)))  # noqa: E731
             return grid, fn, "force_n"
 
         out_c = []

@@ -10,7 +10,8 @@ Public API (SI units; rpm only where named so):
                  faults=(), noise=0.0, seed=None, force_noise=None, substeps=8, n_modes=12,
                  refresh=8, outputs=()) -> Record
         profile: "startup" | "coastdown" | "steady" | SpeedProfile | callable t[s] -> Omega[rad/s].
-        faults: Fault objects, "name:param=value,..." strings or dicts (see service.physics.faults).
+        faults: typed faults (Unbalance(...), Looseness(...), ...), "name:param=value,..." strings or
+        dicts (see service.physics.faults).
         noise: measurement noise sd relative to each channel's RMS; force_noise [N] broadband force.
         Record: dataclass with arrays t [s], x, y [m] (probe, right bearing), key (0/1 once-per-turn),
         speed_rpm [rpm], angle [rad]; fs, rig, faults, extra. Unpacks as t, x, y, key, speed_rpm.
@@ -30,8 +31,11 @@ Public API (SI units; rpm only where named so):
     unbalance_response(rig, speeds_rpm=None, *, node=None, faults=(), rpm_max=7000, n_speeds=141)
         -> (speed_rpm, X, Y) complex 1X amplitudes [m] (Bode).
 
-    build_model(rig, faults) -> SystemModel (full-order M, K, C, G, forces, nonlinear elements);
-    parse_fault("name:k=v,...") -> Fault; FAULT_DEFAULTS: names, parameters and defaults.
+    build_model(rig, faults) -> SystemModel (full-order M, K, C, G, forces, nonlinear elements): each
+    fault stamps itself on the model draft (service.physics.assembly).
+    Faults (frozen dataclasses, SI fields, validated): Unbalance, SupportAnisotropy, Looseness, Preload,
+    Rub, OilWhirl, Misalignment; Fault is their union. parse_fault("name:k=v,...") -> the instance;
+    fault_text(f) the inverse; FAULTS name -> class; FAULT_DEFAULTS: names, fields and defaults.
 
     service.physics.bearings.force(kind, params, x, y, vx, vy, omega) -> (Fx, Fy): the force laws
     (short, long, heuristic, loose, rub) vectorised; bearings.linearised(...) -> (K, C) 2x2.
@@ -39,13 +43,15 @@ Public API (SI units; rpm only where named so):
     anisotropy_ratio_for_split(), moment_stiffness_for(f_hz) (docs/model_vs_seed.md).
 """
 from service.physics.faults import DEFAULTS as FAULT_DEFAULTS
-from service.physics.faults import Fault, parse_fault
+from service.physics.faults import (FAULTS, Fault, Looseness, Misalignment, OilWhirl, Preload, Rub, SupportAnisotropy, Unbalance,
+                                    fault_text, parse_fault)
 from service.physics.modal import Campbell, campbell, unbalance_response
 from service.physics.model import SystemModel, build_model
 from service.physics.rig import Rig, load_rig, shipped_rigs
 from service.physics.transient import Record, RotorStream, SpeedProfile, simulate_run
 
 __all__ = [
-    "Campbell", "FAULT_DEFAULTS", "Fault", "Record", "Rig", "RotorStream", "SpeedProfile", "SystemModel",
-    "build_model", "campbell", "load_rig", "parse_fault", "shipped_rigs", "simulate_run", "unbalance_response",
+    "Campbell", "FAULTS", "FAULT_DEFAULTS", "Fault", "Looseness", "Misalignment", "OilWhirl", "Preload", "Record", "Rig", "RotorStream",
+    "Rub", "SpeedProfile", "SupportAnisotropy", "SystemModel", "Unbalance", "build_model", "campbell", "fault_text", "load_rig",
+    "parse_fault", "shipped_rigs", "simulate_run", "unbalance_response",
 ]

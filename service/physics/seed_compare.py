@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from service.physics.beam import AX, AY, dof
+from service.physics.faults import SupportAnisotropy
 from service.physics.model import build_model
 from service.physics.modal import campbell, eigen
 
@@ -55,7 +56,7 @@ def _bisect(fun, lo, hi, target, n=30, log=True):
 
 def anisotropy_ratio_for_split(rig="seed-a", ratio_hv: float = 44.0 / 42.7) -> float:
     """support_anisotropy ratio (kxx/kyy) whose first-mode f_h/f_v equals ``ratio_hv``."""
-    return float(_bisect(lambda r: np.divide(*first_mode_hv(rig, [f"support_anisotropy:ratio={r}"])), 1.0, 10.0, ratio_hv))
+    return float(_bisect(lambda r: np.divide(*first_mode_hv(rig, [SupportAnisotropy(ratio=r)])), 1.0, 10.0, ratio_hv))
 
 
 def moment_stiffness_for(f_target: float, rig="seed-a") -> float:

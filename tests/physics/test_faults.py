@@ -4,7 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from service.physics import campbell, load_rig, parse_fault, simulate_run
+from service.physics import Looseness, Preload, campbell, fault_text, load_rig, parse_fault, simulate_run
 from service.physics.faults import LOOSENESS_SUBHARMONIC
 
 U = "unbalance:mass=2e-3"  # the seed's added 2 g at 35 mm: orbits large enough to reach gaps
@@ -72,7 +72,7 @@ def test_looseness_subharmonic_in_its_documented_regime():
     p = LOOSENESS_SUBHARMONIC
     rig = dataclasses.replace(load_rig(p["rig"]), gravity=p["gravity"])
     rpm, faults = p["rpm"], list(p["faults"])
-    healthy = [f for f in faults if not f.startswith("looseness")]
+    healthy = [f for f in faults if not isinstance(f, Looseness)]
     kw = dict(profile="steady", rpm_max=rpm, duration=8.0, fs=512.0, seed=7)  # the rig's broadband force noise
     loose = simulate_run(rig, faults=faults, **kw)
     base = simulate_run(rig, faults=healthy, **kw)
@@ -86,7 +86,7 @@ def test_looseness_subharmonic_in_its_documented_regime():
     half, _ = line_and_floor(loose.y, rpm, 512.0, 0.5)
     assert half > 0.3 * one  # a subharmonic of the size of 1X, not a trace
     assert two > 0.02 * one and two > 10 * two0
-    loose_fault = [f for f in faults if f.startswith("looseness")]
+    loose_fault = [f for f in faults if isinstance(f, Looseness)]
     fh0, fv0 = first_pair([])
     fh, fv = first_pair(loose_fault)
     assert fv < fv0 - 1.0 and abs(fh - fh0) < 0.1  # axes = 2: only the vertical mode softens
@@ -113,7 +113,8 @@ def test_rub_adds_harmonics_and_stiffens():
 
 def test_fault_parsing_names_units_and_errors():
     f = parse_fault("preload:force=10,direction=y")
-    assert f.get("force") == 10 and f.get("direction") == "y" and f.get("k") == pytest.approx(5e3)
+    assert f == Preload(force=10.0, direction=np.pi / 2, k=10.0 / 2e-3) and f.k == pytest.approx(5e3)
+    assert parse_fault(fault_text(f)) == f
     with pytest.raises(ValueError, match="unknown fault"):
         parse_fault("wobble:x=1")
     with pytest.raises(ValueError, match="unknown parameter"):
