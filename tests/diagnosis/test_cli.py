@@ -8,7 +8,9 @@ import pytest
 from typer.testing import CliRunner
 
 from polewatch.cli import app
+from service.diagnosis.diagnose import diagnose_record
 from service.diagnosis.hidden import draw_case, measure
+from service.diagnosis.score import split
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("POLEWATCH_SHARED", ROOT.parent / "shared"))
@@ -17,8 +19,12 @@ KEYS = {"residuals_nominal", "calibration", "candidates", "cause", "gain", "expl
 CAND_KEYS = {"cause", "parameters", "heldout_error_before", "heldout_error_after", "gain", "score"}
 
 
+CASE = draw_case(7, "support_anisotropy", duration=50.0)  # hidden kx/ky 0.866 on a 46.5 s startup
+GAIN_MIN, DELTA_MIN = 0.10, 0.08  # the significance rule as docs/diagnosis.md states it (step 7)
+
+
 def test_record_mode_contract(tmp_path):
-    rec = measure(draw_case(7, "support_anisotropy", duration=50.0))
+    rec = measure(CASE)
     f = tmp_path / "run.npz"
     np.savez(f, **rec)
     out, rep = tmp_path / "out.json", tmp_path / "rep.md"
@@ -27,11 +33,35 @@ def test_record_mode_contract(tmp_path):
     d = json.loads(out.read_text())
     assert KEYS <= set(d)
     assert d["candidates"] and all(CAND_KEYS <= set(c) for c in d["candidates"])
-    for c in d["candidates"]:
-        assert c["gain"] == pytest.approx(1 - c["heldout_error_after"] / c["heldout_error_before"])
-    assert d["cause"] in {"none", "support_anisotropy", "looseness", "preload", "rub", "oil_whirl", "misalignment"}
+    assert d["cause"] == "support_anisotropy"
+    named = max(d["candidates"], key=lambda c: c["gain"])
+    assert named["cause"] == d["cause"] and d["gain"] == named["gain"]
+    assert d["gain"] >= GAIN_MIN and named["heldout_error_before"] - named["heldout_error_after"] >= DELTA_MIN
     text = rep.read_text()
     assert "Bode" in text and (tmp_path / "rep_poles.png").is_file() and (tmp_path / "rep_bode.png").is_file()
+
+
+def test_record_mode_gain_and_parameter_against_the_hidden_truth():
+    """Independent of the code's loss: the extended model's held-out pole frequencies [Hz] (bands
+    it was not fitted on) against the calibrated model's, and the fitted kx/ky against the hidden
+    one within 3 sigma, sigma from the pole estimator's own f_sd on the fit bands:
+    r = (fx / fy)^2, sd_r = 2 r sqrt((sd_fx / fx)^2 + (sd_fy / fy)^2), inverse-variance mean."""
+    rec = measure(CASE)
+    d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a")
+    assert d.cause == "support_anisotropy"
+    fit, held = split(d.meas.omega.size)
+    m, cal, ext = d.meas.f, d.calibrated.f, d.extended.f
+    ok = np.isfinite(m) & np.isfinite(cal) & np.isfinite(ext) & held[None, :]
+    before, after = np.sqrt(np.mean((m - cal)[ok] ** 2)), np.sqrt(np.mean((m - ext)[ok] ** 2))
+    assert before > 0.5  # the hidden split is there to explain (1.36 Hz rms)
+    assert 1 - after / before >= 0.5  # measured 0.80 (the code's gain 0.80)
+    both = fit & np.isfinite(d.meas.f).all(axis=0)
+    fx, fy, sx, sy = d.meas.f[0, both], d.meas.f[1, both], d.meas.f_sd[0, both], d.meas.f_sd[1, both]
+    r = (fx / fy) ** 2
+    w = 1 / (2 * r * np.hypot(sx / fx, sy / fy)) ** 2
+    sigma = 1 / np.sqrt(w.sum())
+    fitted = next(c for c in d.candidates if c.cause == "support_anisotropy").parameters["stiffness_ratio_kx_ky"]
+    assert abs(fitted - CASE.magnitude["ratio"]) < 3 * sigma, (fitted, CASE.magnitude["ratio"], sigma)
 
 
 @pytest.mark.skipif(not CSV.is_file(), reason="shared seed data not present")

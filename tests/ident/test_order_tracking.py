@@ -50,7 +50,8 @@ def test_auto_order_reports_both_modes_stable():
         assert e.ok and e.order >= 4
         stable = [p for p, s in zip(e.poles, e.stable) if s]
         for f0, z0 in MODES:
-            assert any(abs(p.f_hz - f0) < 1.5 and abs(p.zeta - z0) < 0.02 for p in stable)
+            # within 4 of the estimator's own sd (seeds 1-5: normalised errors look N(0, 1), max 2.5)
+            assert any(abs(p.f_hz - f0) < 4 * p.f_sd and abs(p.zeta - z0) < 4 * p.zeta_sd for p in stable)
 
 
 def test_stabilisation_check():

@@ -1,20 +1,34 @@
 """The same rotor in ROSS (ross-rotordynamics), the peer implementation the tests compare against."""
 from __future__ import annotations
 
+import os
 import warnings
 
 from service.physics.rig import Rig, load_rig
 
+INSTALL = "pip install ross-rotordynamics==2.3.0 'plotly<7' (the [test] extra)"
+
+
+def in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
 
 def import_ross():
-    """ROSS module, or None if it cannot be imported (ROSS 2.3 needs plotly<7)."""
+    """The ROSS module; None only when the ``ross`` package is not installed and not in CI.
+
+    Anything else is an error, not a skip: a ROSS that is installed but fails to import (ROSS 2.3
+    breaks with plotly >= 7) is a broken environment, and in CI (env CI=true) a missing ROSS must
+    fail the run loudly, since the peer check is the only one of the FE model against other code.
+    """
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             import ross  # noqa: F401
-        return ross
-    except Exception:  # any import failure means: no peer here
-        return None
+    except ModuleNotFoundError as e:
+        if e.name == "ross" and not in_ci():
+            return None
+        raise ImportError(f"ROSS peer not importable ({e}); {INSTALL}") from e
+    return ross
 
 
 def ross_rotor(rig: Rig | str):

@@ -5,6 +5,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from polewatch.cli import app
+from service.physics import campbell
 
 
 def test_simulate_writes_t_x_y_key_csv(tmp_path):
@@ -30,5 +31,7 @@ def test_campbell_json(tmp_path):
     d = json.loads(out.read_text())
     assert d["speed_rpm"] == [0.0, 2000.0, 4000.0, 6000.0]
     f = np.array(d["freq_hz"])
-    assert f.shape == (4, 8) and 30 < f[0, 0] < 45
+    # the CLI writes the library's eigenvalues (checked against ROSS to 1e-5 in test_vs_ross.py), not a rounding of them
+    assert f.shape == (4, 8)
+    np.testing.assert_allclose(f, campbell("seed-a", [0.0, 2000.0, 4000.0, 6000.0], n_modes=8).freq_hz, rtol=1e-12)
     assert set(sum(d["whirl"], [])) <= {"forward", "backward"}
