@@ -8,7 +8,7 @@ resonance window against a fine-step reference (30 modes instead of 12, 64 trape
 sample, speed refreshed every sample, started from rest 5 s before the window); for the nonlinear case
 the reference is the same model at 64 steps per sample.
 
-    .venv/bin/python bench/simulate.py [--quick]   (--quick: ROSS over the first 60 s only)
+    .venv/bin/python bench/simulate.py [--quick]   (--quick: a 10 s startup instead of 140 s, a smoke run)
 """
 from __future__ import annotations
 
@@ -79,12 +79,16 @@ def ross_run(t_end):
 
 
 def main(quick: bool = False) -> dict:
+    global T_RUN, PROFILE
+    if quick:  # smoke run: the same steps on a 10 s startup (resonance at 3.2 s)
+        T_RUN = 10.0
+        PROFILE = SpeedProfile.named("startup", RPM_MAX, T_RUN)
     f1 = campbell("seed-a", [0.0], n_modes=1).freq_hz[0, 0]
     t_res = f1 * 60 / RPM_MAX * T_RUN
     # comparison window around the 1X resonance, on the output sample grid (a fraction of a sample
     # of misalignment at 38 Hz would read as a few per cent of waveform error)
     w0, w1 = np.round((t_res - 2.0) * FS) / FS, np.round((t_res + 2.0) * FS) / FS
-    start = w0 - 5.0  # from rest: 7.8 time constants of the first mode before the window
+    start = max(0.0, w0 - 5.0)  # from rest: 7.8 time constants of the first mode before the window (quick: from t = 0)
     simulate_run("seed-a", duration=0.1)  # numba compile outside the timing
     simulate_run("seed-a", duration=0.1, faults=[OilWhirl(model="short")])
     lin, c_lin, wall_lin = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0), "ours linear")
@@ -92,7 +96,7 @@ def main(quick: bool = False) -> dict:
     i0, i1 = int(round(w0 * FS)), int(round(w1 * FS))
     ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=30, substeps=64, refresh=1), "reference linear")[0][-(i1 - i0):]
     out = {
-        "bench": "simulate seed-a startup 140 s fs 512",
+        "bench": f"simulate seed-a startup {T_RUN:g} s fs 512",
         "resonance_s": round(float(t_res), 2), "window_s": [round(float(w0), 3), round(float(w1), 3)],
         "linear": {"cpu_s": round(c_lin, 3), "wall_s": round(wall_lin, 3), "err_rms": rel_err(lin.x[i0:i1], ref_lin), "err_peak": peak_err(lin.x[i0:i1], ref_lin)},
     }
@@ -100,14 +104,13 @@ def main(quick: bool = False) -> dict:
     nl_win = window_run("seed-a", [OilWhirl(model="short")], start, w1)[-(i1 - i0):]
     ref_nl = cpu(lambda: window_run("seed-a", [OilWhirl(model="short")], start, w1, substeps=64, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
     out["nonlinear_short"] = {"cpu_s": round(c_nl, 3), "wall_s": round(wall_nl, 3), "err_rms": rel_err(nl_win, ref_nl), "err_peak": peak_err(nl_win, ref_nl)}
-    r = ross_run(60.0 if quick else T_RUN)
+    r = None if quick else ross_run(T_RUN)  # ROSS's fixed cost (~8 s CPU) is more than a smoke run may take
     if r is None:
-        out["ross"] = "not importable"
+        out["ross"] = "skipped (--quick)" if quick else "not importable"
     else:
         t, xr, c, w = r
-        t_end_short = quick
-        scale = T_RUN / (t[-1] + 1 / FS)  # quick mode: extrapolate the ROSS time to the whole run
-        out["ross"] = {"cpu_s": round(c * scale, 3), "wall_s": round(w * scale, 3), "extrapolated": bool(t_end_short),
+        scale = T_RUN / (t[-1] + 1 / FS)  # 1 unless ROSS ran a part of the run
+        out["ross"] = {"cpu_s": round(c * scale, 3), "wall_s": round(w * scale, 3), "extrapolated": bool(scale != 1.0),
                        "err_rms": rel_err(xr[i0:i1], ref_lin), "err_peak": peak_err(xr[i0:i1], ref_lin)}
         out["speedup_linear_vs_ross_cpu"] = round(c * scale / c_lin, 2)
         out["speedup_nonlinear_vs_ross_cpu"] = round(c * scale / c_nl, 2)
@@ -115,4 +118,8 @@ def main(quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(quick="--quick" in sys.argv)))
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="10 s startup (smoke run, seconds)")
+    print(json.dumps(main(quick=ap.parse_args().quick)))

@@ -16,6 +16,7 @@ from service.physics.jeffcott import Jeffcott, JeffcottStream
 from service.store import models
 from service.store.db import init_db, make_engine, session_factory
 from service.worker import Worker
+from tests.edge.conftest import wait_matched
 
 FS, N = 512.0, 512
 
@@ -70,8 +71,10 @@ def test_windows_flow_to_store_with_the_simulated_natural_frequency(bus, store):
     ack_sub = edge.declare_subscriber(keys.ack_key("t", "m1", "p1"), lambda s: acks.extend(
         __import__("json").loads(s.payload.to_bytes())["seqs"]))
     try:
-        time.sleep(0.5)  # let the peers connect and the subscription propagate
         pub = edge.declare_publisher(keys.window_key("t", "m1", "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
+        # the peers are connected and the worker's subscription has propagated (both ways: acks too)
+        assert _wait(lambda: pub.matching_status.matching, 60), "the worker's window subscription never arrived"
+        wait_matched(hub, keys.ack_key("t", "m1", "p1"))
         count = 40
         for frame in _windows(44.0, rpm=1500.0, count=count):
             pub.put(frame)
@@ -94,8 +97,8 @@ def test_malformed_window_is_counted_and_the_worker_keeps_running(bus, store):
     hub, edge = bus
     worker = Worker(hub, store, ident=IdentConfig(order=2)).start()
     try:
-        time.sleep(0.5)
         pub = edge.declare_publisher(keys.window_key("t", "m1", "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
+        assert _wait(lambda: pub.matching_status.matching, 60), "the worker's window subscription never arrived"
         pub.put(b"not a window")
         pub.put(b"PWW1\xff\xff\xff\xff")
         good = list(_windows(44.0, rpm=1500.0, count=3))

@@ -34,6 +34,22 @@ def wait_until(cond, timeout: float, step: float = 0.02) -> bool:
     return bool(cond())
 
 
+def wait_matched(session, key: str, timeout: float = 60.0) -> None:
+    """Block until ``session`` sees a subscriber matching the concrete ``key`` (Zenoh matching
+    status): the condition a fixed "let the subscription propagate" sleep only hoped for."""
+    pub = session.declare_publisher(key)
+    try:
+        assert wait_until(lambda: pub.matching_status.matching, timeout), f"no subscriber on {key} within {timeout} s"
+    finally:
+        pub.undeclare()
+
+
+def wait_acker_linked(agent_session, acker_session, site="s1", machine="m1", point="p1") -> None:
+    """The agent's windows reach the acker's subscriber and the acker's acks reach the agent's."""
+    wait_matched(agent_session, keys.window_key(site, machine, point))
+    wait_matched(acker_session, keys.ack_key(site, machine, point))
+
+
 class Acker:
     """Subscribes to windows, keeps them by (point, seq), acks each; ``enabled=False`` is an outage."""
 

@@ -18,7 +18,7 @@ def test_sim_agent_through_a_router(tmp_path):
         acker = Acker(session)
         edge.start()
         assert edge.wait(240) == 0, edge.logs()
-        assert wait_until(lambda: len(acker.stored) == 8, 5.0), edge.logs()
+        assert wait_until(lambda: len(acker.stored) == 8, 60.0), edge.logs()
     finally:
         edge.kill()
         if acker is not None:

@@ -8,7 +8,7 @@ from polewatch.commands.edge import make_identifier
 from schemas import keys
 from schemas.poles import PoleFrame
 from service.physics.jeffcott import Jeffcott, JeffcottStream
-from tests.edge.conftest import wait_until
+from tests.edge.conftest import wait_matched, wait_until
 
 F_N = 44.0  # Hz, the Jeffcott rotor's natural frequency
 
@@ -23,9 +23,9 @@ def test_poles_only_agent_finds_the_jeffcott_mode(zenoh_pair):
     cfg = AgentConfig(site="s1", machine="m1", point="p1", rate=0, poles_only=True)
     agent = Agent(src, a, cfg, Buffer(), identifier=make_identifier(order=2, harmonics=2))
     try:
-        wait_until(lambda: False, 0.3)
+        wait_matched(a, keys.poles_key("s1", "m1", "p1"))
         res = agent.run()
-        assert wait_until(lambda: len(frames) == 2 * res.kept, 5.0)
+        assert wait_until(lambda: len(frames) == 2 * res.kept, 60.0)
     finally:
         s1.undeclare()
         s2.undeclare()

@@ -6,8 +6,9 @@ import time
 import pytest
 
 from edge.sources.replay import write_table
-from schemas.bus import free_tcp_port
-from tests.edge.conftest import startup_arrays
+from schemas import keys
+from schemas.bus import free_tcp_port, open_session
+from tests.edge.conftest import startup_arrays, wait_matched
 from tests.edge.procs import Proc, wait_for_log
 
 OUTAGE_S = 10.0
@@ -43,7 +44,11 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
         assert wait_for_log(router, "listening", 60), router.logs()
         worker.start()
         assert wait_for_log(worker, "worker serving", 180), worker.logs()
-        time.sleep(1.0)  # subscription reaches the router
+        probe = open_session("client", connect=[ep])
+        try:  # the worker's window subscription has reached the router
+            wait_matched(probe, keys.window_key("s1", "m1", "p1"))
+        finally:
+            probe.close()
         edge.start()
         # 60 s of data at 3x: ~20 s of replay; the outage covers the middle of the startup
         deadline = time.monotonic() + 180  # generous: the test machine may be heavily shared
@@ -52,7 +57,7 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
         assert len(stored(db)) >= 8, edge.logs() + worker.logs()
         victim_proc = worker if victim == "worker" else router
         victim_proc.kill()
-        time.sleep(OUTAGE_S)
+        time.sleep(OUTAGE_S)  # the scenario: an outage of this length (not a synchronisation)
         assert edge.alive, edge.logs()
         victim_proc.start()
         rc = edge.wait(300)

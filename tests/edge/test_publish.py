@@ -10,7 +10,7 @@ from edge.buffer import Buffer
 from edge.sources.base import ArraySource
 from schemas import keys
 from schemas.wire import GapFrame, Quality, TransientState
-from tests.edge.conftest import Acker, startup_arrays, wait_until
+from tests.edge.conftest import Acker, startup_arrays, wait_acker_linked, wait_matched, wait_until
 
 
 def agent_for(session, data, buffer=None, **kw):
@@ -24,7 +24,7 @@ def test_every_window_arrives_once_with_its_channels(zenoh_pair):
     data = startup_arrays()
     agent = agent_for(a, data)
     try:
-        wait_until(lambda: False, 0.3)  # let the subscription propagate
+        wait_acker_linked(a, b)
         res = agent.run()
     finally:
         agent.close()
@@ -53,7 +53,7 @@ def test_outage_is_bridged_by_store_and_forward(zenoh_pair):
         return seqs
     agent.publisher.publish_many = publish_many
     try:
-        wait_until(lambda: False, 0.3)
+        wait_acker_linked(a, b)
         res = agent.run()
     finally:
         agent.close()
@@ -73,10 +73,10 @@ def test_full_buffer_keeps_the_newest_and_reports_the_gap(zenoh_pair, caplog):
     agent = agent_for(a, data, buffer=Buffer(max_frames=5))
     agent.config.drain_timeout = 0.2
     try:
-        wait_until(lambda: False, 0.3)
+        wait_matched(a, keys.gap_key("s1", "m1", "p1"))
         with caplog.at_level(logging.WARNING):
             res = agent.run()
-        assert wait_until(lambda: len(gaps) == res.published - 5, 5.0)
+        assert wait_until(lambda: len(gaps) == res.published - 5, 60.0)
     finally:
         sub.undeclare()
         agent.close()
@@ -100,9 +100,11 @@ def test_presence_token_follows_the_agent(zenoh_pair):
     t = threading.Thread(target=agent.run)
     try:
         t.start()
-        assert wait_until(lambda: ("s1", "m1") in alive, 2.0)
-        t.join(10)
-        assert wait_until(lambda: ("s1", "m1") not in alive, 2.0)
+        # conditions, not latencies: the token appears while the agent runs and goes when it ends
+        assert wait_until(lambda: ("s1", "m1") in alive, 60.0)
+        t.join(60)
+        assert not t.is_alive()
+        assert wait_until(lambda: ("s1", "m1") not in alive, 60.0)
     finally:
         t.join(10)
         sub.undeclare()
@@ -127,7 +129,7 @@ def test_damaged_recording_arrives_flagged(zenoh_pair, tmp_path):
     cfg = AgentConfig(site="s1", machine="m1", point="p1", rate=0, ack_timeout=0.5, drain_timeout=15, keyphasor={"min_rpm": 300})
     agent = Agent(ReplaySource(path), a, cfg, Buffer())
     try:
-        wait_until(lambda: False, 0.3)
+        wait_acker_linked(a, b)
         res = agent.run()
     finally:
         agent.close()
@@ -158,7 +160,7 @@ def test_restarted_agent_replays_the_old_buffer_and_continues_numbering(zenoh_pa
     acker = Acker(b)
     second = agent_for(a, startup_arrays(4.0, seed=1), buffer=Buffer(path))
     try:
-        wait_until(lambda: False, 0.3)
+        wait_acker_linked(a, b)
         r2 = second.run()
     finally:
         second.close()

@@ -10,12 +10,23 @@ NODE_RED_SPEC = "node-red@4.1.x"  # 5.x needs Node 22; this machine has Node 20
 CACHE = Path(os.environ.get("POLEWATCH_NODE_RED_DIR", Path.home() / ".cache" / "polewatch" / "node-red"))
 
 
+def _registry_reachable() -> bool:
+    try:
+        return subprocess.run(["npm", "ping"], capture_output=True, text=True, timeout=60).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
 def node_red_bin() -> Path | str:
-    """Path of the node-red launcher, installing it into the cache once; or a reason it cannot be."""
+    """Path of the node-red launcher, installing it into the cache once; or the reason it cannot be
+    installed here (no node/npm, or no cache and no npm registry to install from). Where it can be
+    installed, a failing install is an error, not a skip."""
     if shutil.which("npm") is None or shutil.which("node") is None:
-        return "npm/node are not installed: Node-RED SCADA client test skipped"
+        return "npm/node are not installed: Node-RED cannot be installed here"
     launcher = CACHE / "node_modules" / ".bin" / "node-red"
     if not launcher.exists():
+        if not _registry_reachable():
+            return f"no Node-RED in {CACHE} and the npm registry is unreachable (`npm ping` failed): cannot install {NODE_RED_SPEC}"
         CACHE.mkdir(parents=True, exist_ok=True)
         proc = subprocess.run(
             ["npm", "install", "--no-audit", "--no-fund", "--loglevel=error", "--prefix", str(CACHE), NODE_RED_SPEC],
@@ -29,7 +40,9 @@ def node_red_bin() -> Path | str:
 def scada_flow(api: str, token: str, out_file: Path) -> list[dict]:
     """A flow a plant integrator would build: poll REST state every 0.5 s, listen to the alarm WebSocket,
     append both as JSON lines to ``out_file``."""
-    ws = api.replace("http://", "ws://") + f"/api/v1/stream/alarms/ws?access_token={token}"
+    # last_event_id=0: the stream starts at the first event, so an alarm raised before the client has
+    # connected still reaches it (no race between the connection and the alarm)
+    ws = api.replace("http://", "ws://") + f"/api/v1/stream/alarms/ws?last_event_id=0&access_token={token}"
     return [
         {"id": "tab", "type": "tab", "label": "PoleWatch SCADA"},
         {"id": "tick", "type": "inject", "z": "tab", "repeat": "0.5", "once": True, "onceDelay": "0.1",

@@ -72,13 +72,15 @@ def test_node_red_polls_state_and_receives_alarms(tmp_path):
         assert state["status"] == 200
         assert state["body"]["items"][0]["machine"] == "fan"
         assert state["body"]["items"][0]["status"] == "ok"
-        time.sleep(2.0)  # let the WebSocket client connect before the alarm
         store_window(sf, 's1', 'fan', 1, zeta=0.005)
-        assert _wait(lambda: any(l["kind"] == "alarm" for l in _lines(out)), 30), "no alarm reached Node-RED"
-        events = [l["body"]["event"] for l in _lines(out) if l["kind"] == "alarm" and l["body"]["type"] == "alarm"]
-        assert any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events), events
+
+        def events():
+            return [l["body"]["event"] for l in _lines(out) if l["kind"] == "alarm" and l["body"]["type"] == "alarm"]
+
+        assert _wait(lambda: any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events()), 120), \
+            f"the damping-floor alarm never reached Node-RED: {events()}"
         assert _wait(lambda: any(l["kind"] == "state" and l["body"]["items"][0]["status"] == "alert"
-                                 for l in _lines(out)), 10)
+                                 for l in _lines(out)), 60)
     finally:
         proc.terminate()
         try:
