@@ -144,7 +144,9 @@ def bench(repeats: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
-    print(json.dumps(bench(ap.parse_args().repeats)))
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 repeats")
+    args = ap.parse_args()
+    print(json.dumps(bench(2 if args.quick else args.repeats)))
 
 
 if __name__ == "__main__":

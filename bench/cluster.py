@@ -5,6 +5,7 @@
     .venv/bin/python bench/cluster.py --machines 50,100 --seconds 20 --db postgresql+psycopg://postgres@127.0.0.1:5432/test
     .venv/bin/python bench/cluster.py --burst --machines 200            # every machine publishes at the same instant
     .venv/bin/python bench/cluster.py --path legacy --machines 10,25,50   # the per-window reference worker path
+    .venv/bin/python bench/cluster.py --quick                           # smoke run: 2 machines, 5 s, SQLite
 
 Processes: a Zenoh router (`polewatch router`), two workers sharded by key expression
 (`pw/site-a/**`, `pw/site-b/**`) on PostgreSQL (a fresh database per step), and this process as the
@@ -170,7 +171,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     from service.store.db import init_db, make_engine, session_factory
     from service.store.repository import ensure_point
 
-    db_url = fresh_database(server_url)
+    sqlite = server_url.startswith("sqlite")  # --quick: one SQLite file in the step's directory
+    db_url = f"sqlite:///{tmp / 'cluster.db'}" if sqlite else fresh_database(server_url)
     engine = make_engine(db_url)
     init_db(engine)
     names = [(SITES[i % 2], f"m{i:04d}") for i in range(machines)]
@@ -208,7 +210,9 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     sub = zs.declare_subscriber(keys.ALL_ALARMS, on_alarm)
     pubs = {(site, m): zs.declare_publisher(keys.window_key(site, m, "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
             for site, m in names}
-    time.sleep(1.0)
+    deadline = time.monotonic() + 60  # the workers' subscriptions have reached the router
+    while not all(p.matching_status.matching for p in pubs.values()) and time.monotonic() < deadline:
+        time.sleep(0.05)
     # phases: burst -> all at 0; spread -> machine i at i/M of the second, published in slots of
     # at most 10 ms (one sleep per slot, not per machine)
     slots = 1 if burst else max(1, min(machines, 100))
@@ -223,7 +227,7 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     published = 0
     lag_samples = []
     behind = []  # how late each slot's publication started against its schedule [s]
-    backends = backend_pids(engine)
+    backends = [] if sqlite else backend_pids(engine)
     pg_all = postgres_pids()
     cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
     pg0 = {p: cpu_seconds(p) for p in pg_all}
@@ -276,7 +280,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         except subprocess.TimeoutExpired:
             p.kill()
     engine.dispose()
-    drop_database(db_url, server_url)
+    if not sqlite:
+        drop_database(db_url, server_url)
     worker_stats = {}
     for site in SITES:  # the last stats line each worker logged (every 5 s): mean batch size
         lines = [ln for ln in (tmp / f"worker-{site}.log").read_text(errors="replace").splitlines() if " stats {" in ln]
@@ -330,7 +335,10 @@ def main() -> None:
     ap.add_argument("--batch-ms", type=float, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--stages", type=int, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--linger-ms", type=float, default=None, help="passed to `polewatch worker`")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 machines for 5 s on SQLite (overrides --machines, --seconds, --db)")
     args = ap.parse_args()
+    if args.quick:
+        args.machines, args.seconds, args.db, args.drain = "2", 5.0, "sqlite", 30.0
     global WORKER_PATH
     WORKER_PATH = args.path
     for opt in ("batch_size", "min_batch", "batch_ms", "stages", "linger_ms"):

@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/edge.py                  # defaults: 20000 windows, 10 s at 1000 windows/s
     .venv/bin/python bench/edge.py --windows 5000 --seconds 5
+    .venv/bin/python bench/edge.py --quick          # smoke run: 300 windows, 2 s at 50 windows/s
 
 Prints one JSON line:
   publish: windows/s of 512 samples x 2 channels (x, y; 4 KiB of float32) through the edge
@@ -244,12 +245,15 @@ def main() -> None:
     ap.add_argument("--windows", type=int, default=20000, help="windows for the publish rate")
     ap.add_argument("--rate", type=float, action="append", help="offered windows/s for a latency run (repeatable; default 1000 and 50)")
     ap.add_argument("--seconds", type=float, default=10.0, help="length of the latency run [s]")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 300 windows, one 2 s latency run at 50/s, 10 s pipeline")
     args = ap.parse_args()
+    if args.quick:
+        args.windows, args.seconds, args.rate = 300, 2.0, [50.0]
     with tempfile.TemporaryDirectory(prefix="pw-bench-edge-") as tmp:
         tmp = Path(tmp)
         out = {"bench": "edge", "cpus": os.cpu_count()}
         out["publish"] = bench_publish(args.windows, tmp)
-        out["pipeline"] = bench_pipeline()
+        out["pipeline"] = bench_pipeline(10.0 if args.quick else 60.0)
         for rate in args.rate or [1000.0, 50.0]:
             run = tmp / f"lat-{rate:g}"
             run.mkdir()

@@ -103,7 +103,10 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=64, help="windows per identify_many call (the worker's drain size)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="cProfile the batched path to stderr")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 4 points x 2 windows, 1 repeat")
     args = ap.parse_args()
+    if args.quick:
+        args.points, args.windows, args.repeats = 4, 2, 1
     data = load(args.points, args.windows)
     n = args.points * args.windows
     run_many(data[:1], args.batch)   # warm-up: numba load, first-call costs

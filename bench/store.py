@@ -337,6 +337,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--keep", action="store_true", help="keep the bench databases")
     ap.add_argument("--queries-only", metavar="DB_URL", default=None,
                     help="only time the queries on a database loaded by an earlier --keep run")
+    ap.add_argument("--quick", action="store_true", help="smoke run: SQLite ingest of 10 windows only, no PostgreSQL")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     server = admin_url(args.pg_url)
@@ -350,7 +351,14 @@ def main(argv: list[str] | None = None) -> None:
         result["loadavg_end"] = round(os.getloadavg()[0], 1)
         print(json.dumps(result))
         return
-    windows = make_windows(args.ingest_windows, "m1", rng)
+    windows = make_windows(10 if args.quick else args.ingest_windows, "m1", rng)
+    if args.quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            for batch in (1, 50):
+                name = "save_window_rows_s" if batch == 1 else f"save_windows_rows_s_batch{batch}"
+                result[f"sqlite_{name}"] = round(ingest_rate(f"sqlite:///{tmp}/bench{batch}.db", windows, batch))
+        print(json.dumps(result | {"quick": True}))
+        return
     urls = []
     try:
         with tempfile.TemporaryDirectory() as tmp:

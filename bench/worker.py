@@ -115,7 +115,10 @@ def main() -> None:
     ap.add_argument("--pg-url", default=os.environ.get("POLEWATCH_TEST_PG_URL",
                                                        "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"))
     ap.add_argument("--profile", default=None, help="cProfile this path (legacy or fast) to stderr")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 4 machines x 2 windows, SQLite only")
     args = ap.parse_args()
+    if args.quick:
+        args.machines, args.seconds, args.db = 4, 2, "sqlite"
     data = frames(args.machines, args.seconds)
     out: dict = {"machines": args.machines, "windows": len(data), "batch": args.batch}
     for db in args.db.split(","):

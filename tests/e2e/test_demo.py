@@ -49,12 +49,24 @@ def test_demo_api_lists_three_machines_with_poles_at_the_model_natural_frequency
             time.sleep(0.1)
         auth = {"Authorization": f"Bearer {info['token']}"}
         api = info["api"]
-        time.sleep(20.0)  # ~100 s of simulated startup
-        machines = httpx.get(f"{api}/api/v1/machines", headers=auth, timeout=10).json()["items"]
+
+        def fan_poles():
+            machines = httpx.get(f"{api}/api/v1/machines", headers=auth, timeout=10).json()["items"]
+            fan = next((m for m in machines if m["name"] == "fan-1"), None)
+            if fan is None:
+                return machines, []
+            return machines, httpx.get(f"{api}/api/v1/machines/{fan['id']}/poles", params={"mode": 0, "limit": 1000},
+                                       headers=auth, timeout=10).json()["items"]
+
+        # wait on the simulated state, not the clock: the fan's startup is past 5000 rpm (~100 s of
+        # the 140 s ramp), whatever the wall time this takes on a shared machine
+        deadline = time.monotonic() + 300
+        machines, poles = fan_poles()
+        while not any(p["speed_rpm"] >= 5000 for p in poles) and time.monotonic() < deadline:
+            time.sleep(0.5)
+            machines, poles = fan_poles()
+        assert any(p["speed_rpm"] >= 5000 for p in poles), "the fan's startup never passed 5000 rpm"
         assert sorted(m["name"] for m in machines) == ["fan-1", "mill-3", "pump-2"]
-        fan = next(m for m in machines if m["name"] == "fan-1")
-        poles = httpx.get(f"{api}/api/v1/machines/{fan['id']}/poles", params={"mode": 0, "limit": 1000},
-                          headers=auth, timeout=10).json()["items"]
         f = np.array([p["f_hz"] for p in poles])
         assert f.size >= 20
         assert abs(np.median(f) - f1) / f1 < 0.05, (np.median(f), f1)
