@@ -57,6 +57,7 @@ class SseClient(threading.Thread):
         self.ids: list[int] = []
         self.reconnects = 0
         self.stop = threading.Event()
+        self.connected = threading.Event()  # set once the stream answered 200
 
     def run(self) -> None:
         while not self.stop.is_set():
@@ -65,6 +66,7 @@ class SseClient(threading.Thread):
                 with httpx.stream("GET", self.url, headers=headers, timeout=httpx.Timeout(5.0, read=3.0)) as r:
                     if r.status_code != 200:
                         raise httpx.HTTPError(f"status {r.status_code}")
+                    self.connected.set()
                     event_id = None
                     for line in r.iter_lines():
                         if line.startswith("id:"):
@@ -139,19 +141,19 @@ def test_kill_everything_once_and_restart_postgres(tmp_path, migrated_pg_databas
         api.start()
         assert _wait(lambda: api_status()[0] == 200, 60), api.logs()
         sse.start()
-        time.sleep(1.0)
+        assert sse.connected.wait(60), "the SSE client never connected"
         edge.start()
         assert _wait(lambda: len(stored()) >= 5, 60), edge.logs() + worker.logs()
 
         for victim, outage in ((worker, 4.0), (router, 4.0)):
             victim.kill()
-            time.sleep(outage)
+            time.sleep(outage)  # the scenario: an outage of this length (not a synchronisation)
             victim.start()
             n = len(stored())
             assert _wait(lambda: len(stored()) > n, 60), victim.logs() + edge.logs()
 
         api.kill()
-        time.sleep(2.0)
+        time.sleep(2.0)  # the scenario: the API is down for 2 s
         api.start()
         assert _wait(lambda: api_status()[0] == 200, 60), api.logs()
 
