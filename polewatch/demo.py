@@ -12,8 +12,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from service.physics.faults import Preload, SupportAnisotropy
-
 
 log = logging.getLogger("polewatch.demo")
 
@@ -21,11 +19,15 @@ log = logging.getLogger("polewatch.demo")
 # with a 40 N vertical preload that stiffens its first mode in y (37.4 -> ~44 Hz), so the
 # healthy-region rule raises an alarm on it.
 # (name, FE-model faults, Jeffcott natural frequency [Hz] for the light-weight model)
-DEMO_MACHINES = (
-    ("fan-1", (), 37.4),
-    ("pump-2", (SupportAnisotropy(ratio=1.2),), 37.4),
-    ("mill-3", (Preload(force=40.0, direction="y"),), 44.0),
-)
+def demo_machines() -> tuple:
+    # imported here, not at module level: importing polewatch.demo does not load the FE model (numba)
+    from service.physics.faults import Preload, SupportAnisotropy
+
+    return (
+        ("fan-1", (), 37.4),
+        ("pump-2", (SupportAnisotropy(ratio=1.2),), 37.4),
+        ("mill-3", (Preload(force=40.0, direction="y"),), 44.0),
+    )
 POINT = "brg-right"
 
 
@@ -102,7 +104,7 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     agents: list[tuple[str, threading.Thread, dict]] = []
     if cfg.model not in ("fe", "jeffcott"):
         raise ValueError(f"demo model must be 'fe' or 'jeffcott', not {cfg.model!r}")
-    for i, (name, faults, f_n) in enumerate(DEMO_MACHINES[: cfg.machines]):
+    for i, (name, faults, f_n) in enumerate(demo_machines()[: cfg.machines]):
         counters: dict = {}
         rotor = _rotor(cfg, faults, f_n, cfg.seed + i)
         rotor.next(8)  # compile the model's kernels now, so --duration counts flowing time
