@@ -43,10 +43,10 @@ def register(app: typer.Typer) -> None:
         import numpy as np
 
         from polewatch.progress import working
-        from service.physics import FAULT_DEFAULTS, simulate_run
+        from service.physics import FAULT_DEFAULTS, fault_text, simulate_run
 
         if list_faults:
-            typer.echo(json.dumps(FAULT_DEFAULTS, indent=1))
+            typer.echo(json.dumps(FAULT_DEFAULTS, indent=1))  # None: derived (see service.physics.faults)
             return
         if out is None:
             _fail("--out FILE.csv is required")
@@ -61,4 +61,4 @@ def register(app: typer.Typer) -> None:
         np.savetxt(out, data, delimiter=",", header="t,x,y,key,speed_rpm", comments="",
                    fmt=["%.9g", "%.9e", "%.9e", "%d", "%.6g"])
         typer.echo(json.dumps({"out": str(out), "rig": rec.rig, "samples": len(rec),
-                               "faults": [f"{f.name}:{f.params}" for f in rec.faults]}))
+                               "faults": [fault_text(f) for f in rec.faults]}))
