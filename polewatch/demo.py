@@ -133,12 +133,15 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
             malformed=worker.stats.malformed,
             per_machine={name: _issued(c) for name, _, c in agents},
         )
-        worker.stop()
         if server is not None:
             from service.api.app import stop_streams
 
             stop_streams(server.config.app)  # open SSE streams would hold the server otherwise
             server.should_exit = True
+            # Wait for the API's shutdown (its Zenoh session, its threads): a native library still
+            # tearing down while the interpreter finalises is what crashed the demo at exit.
+            server.thread.join(15)
+        worker.stop()
         hub.close()
         engine.dispose()
     return summary
@@ -179,7 +182,9 @@ def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
     # agents' liveliness tokens nor their window frames (dashboard live panel); a client is routed.
     app = create_app(Settings(db_url=db_url, zenoh_mode="client", zenoh_connect=[endpoint]))
     server = uvicorn.Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning"))
-    threading.Thread(target=server.run, name="api", daemon=True).start()
+    thread = threading.Thread(target=server.run, name="api", daemon=True)
+    thread.start()
+    server.thread = thread  # joined at the end: a server still closing its Zenoh session at exit crashes the interpreter
     deadline = time.monotonic() + 10
     while not server.started and time.monotonic() < deadline:
         time.sleep(0.05)
