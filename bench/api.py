@@ -13,7 +13,15 @@ Prints one JSON line:
             ``pw/<site>/<machine>/alarms``; ``sse_ms`` is until the SSE client receives it (poll
             period set to 60 s, so only the Zenoh wake-up can deliver it early), ``zenoh_ms`` until
             a bare subscriber of the alarm key sees the announcement; ``sse_ratio`` = sse/zenoh.
-p50 and max over the repeats, in ms. Not part of the test suite.
+p50 and max over the repeats, in ms.
+
+    .venv/bin/python bench/api.py --fleet DB_URL  # on a database loaded by bench/store.py --keep
+
+prints the REST read endpoints' latency instead (``fleet``: p50/p95 wall in ms over ``--repeats``
+requests through the ASGI app in-process, no network): ``/fleet/aggregates`` over the last 1 h,
+24 h and 7 d of the bench data, the first 1000-row pages of ``/fleet/poles`` (last hour) and of
+``/machines/{id}/poles`` (7 days, mode 1). It only calls the HTTP API, so the same script times
+any version of the code. Not part of the test suite.
 """
 from __future__ import annotations
 
@@ -23,7 +31,7 @@ import statistics
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,10 +149,59 @@ def bench(repeats: int) -> dict:
     return out
 
 
+def bench_fleet(url: str, repeats: int) -> dict:
+    """The read endpoints on a bench/store.py database (data ends at 2027-01-15T08:00Z)."""
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+    from service.api.auth import create_token
+
+    engine = make_engine(url)
+    with session_factory(engine)() as s:
+        token = create_token(s, "viewer", f"bench-{time.time_ns()}")
+    engine.dispose()
+    end = datetime(2027, 1, 15, 8, 0, tzinfo=timezone.utc)
+
+    def ago(hours: float) -> str:
+        return (end - timedelta(hours=hours)).isoformat()
+
+    out: dict = {"repeats": repeats}
+    with TestClient(create_app(Settings(db_url=url, presence=False))) as http:
+        http.headers["Authorization"] = f"Bearer {token}"
+        mid = http.get("/api/v1/machines", params={"site": "fleet"}).json()["items"][0]["id"]
+        calls = {
+            "fleet_aggregates_1h": ("/api/v1/fleet/aggregates", {"start": ago(1)}),
+            "fleet_aggregates_24h": ("/api/v1/fleet/aggregates", {"start": ago(24)}),
+            "fleet_aggregates_7d": ("/api/v1/fleet/aggregates", {"start": ago(24 * 7)}),
+            "fleet_poles_1h_first_page": ("/api/v1/fleet/poles", {"start": ago(1), "limit": 1000}),
+            "machine_poles_7d_first_page": (f"/api/v1/machines/{mid}/poles", {"start": ago(24 * 7), "mode": 1,
+                                                                              "limit": 1000}),
+        }
+        for name, (path, params) in calls.items():
+            r = http.get(path, params=params)  # warm the connection and plan cache
+            r.raise_for_status()
+            times = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                http.get(path, params=params).raise_for_status()
+                times.append((time.perf_counter() - t) * 1e3)
+            times.sort()
+            out[name] = {"p50_ms": round(statistics.median(times), 1),
+                         "p95_ms": round(times[min(len(times) - 1, int(0.95 * len(times)))], 1),
+                         "items": len(r.json()["items"])}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
-    print(json.dumps(bench(ap.parse_args().repeats)))
+    ap.add_argument("--fleet", metavar="DB_URL", default=None,
+                    help="time the REST read endpoints on a bench/store.py --keep database instead")
+    args = ap.parse_args()
+    if args.fleet:
+        print(json.dumps({"fleet": bench_fleet(args.fleet, args.repeats)}))
+    else:
+        print(json.dumps(bench(args.repeats)))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ Prints one JSON line:
           ``save_windows`` (50 windows per call and transaction) into SQLite and PostgreSQL; rows/s of a binary COPY
           bulk load into the indexed, partitioned PostgreSQL pole table (wall clock, and per CPU-second
           of the server backend: the machine is shared, that figure is what one free core sustains),
-          also counting the set-based build of the hourly rollup (``repository.rebuild_hourly``) that
+          also counting the set-based build of the hourly rollup (``service.store.rollup.rebuild_hourly``) that
           a COPY needs afterwards; and, as a peer measured in the same run, a plain psycopg
           ``executemany`` INSERT of the same rows.
   queries (PostgreSQL, over ``--rows`` pole rows of ``--machines`` machines x 2 points x 2 modes
@@ -44,9 +44,11 @@ from sqlalchemy.engine import make_url  # noqa: E402
 
 from schemas.poles import Pole, PoleFrame  # noqa: E402
 from schemas.wire import TransientState, WindowHeader  # noqa: E402
-from service.store import repository as repo  # noqa: E402
+from service.store import aggregates, queries, writes  # noqa: E402
 from service.store.db import init_db, make_engine, session_factory  # noqa: E402
+from service.store.machines import list_machines  # noqa: E402
 from service.store.partitions import ensure_pole_partitions  # noqa: E402
+from service.store.rollup import rebuild_hourly  # noqa: E402
 
 DAY_NS = 86_400 * 1_000_000_000
 T_END = 1_800_000_000 * 1_000_000_000  # 2027-01-15T08:00:00Z
@@ -115,11 +117,11 @@ def ingest_rate(url: str, windows, batch: int) -> float:
     with session() as s:
         if batch == 1:
             for h, frames in windows:
-                repo.save_window(s, h, frames)
+                writes.save_window(s, h, frames)
                 s.commit()
         else:
             for i in range(0, len(windows), batch):
-                repo.save_windows(s, windows[i : i + batch])
+                writes.save_windows(s, windows[i : i + batch])
                 s.commit()
     dt = time.perf_counter() - t
     eng.dispose()
@@ -198,7 +200,7 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator,
     with session_factory(eng)() as s:
         for mi in range(machines):
             for p in ("p1", "p2"):
-                repo.ensure_point(s, "fleet", f"m{mi:04d}", p)
+                writes.ensure_point(s, "fleet", f"m{mi:04d}", p)
         ticks, interval = layout(rows, machines)
         ensure_pole_partitions(s, range(T_END - 7 * DAY_NS, T_END + interval, DAY_NS))
         s.commit()
@@ -230,7 +232,7 @@ def bulk_load(url: str, rows: int, machines: int, rng: np.random.Generator,
     with session_factory(eng)() as s:
         backend = s.execute(text("SELECT pg_backend_pid()")).scalar_one()
         cpu0, t = backend_cpu_s(backend), time.perf_counter()
-        repo.rebuild_hourly(s)
+        rebuild_hourly(s)
         s.commit()
         rollup_dt, rollup_cpu = time.perf_counter() - t, backend_cpu_s(backend) - cpu0
     eng.dispose()
@@ -281,19 +283,20 @@ def time_queries(url: str, machines: int, repeat: int, rng: np.random.Generator)
     session = session_factory(eng)
     week, hour, day = T_END - 7 * DAY_NS, T_END - DAY_NS // 24, T_END - DAY_NS
     with session() as s:
-        ids = [r.id for r in repo.list_machines(s, site="fleet")]
-    queries = {
-        "machine_7d_trend_1h": lambda s, mid: repo.pole_trend(s, mid, t_from=week, t_to=T_END + 1, bucket_s=3600),
-        "machine_7d_first_page": lambda s, mid: repo.pole_history(s, mid, t_from=week, mode=1, limit=1000),
-        "fleet_1h_summary": lambda s, mid: repo.fleet_summary(s, t_from=hour),
-        "fleet_1h_first_page": lambda s, mid: repo.fleet_poles(s, t_from=hour, limit=1000),
-        "zeta_below_0.02_24h": lambda s, mid: repo.machines_zeta_below(s, zeta_max=0.02, mode=1, t_from=day),
+        ids = [r.id for r in list_machines(s, site="fleet")]
+    calls = {
+        "machine_7d_trend_1h": lambda s, mid: aggregates.pole_trend(s, mid, t_from=week, t_to=T_END + 1, bucket_s=3600),
+        "machine_7d_first_page": lambda s, mid: queries.pole_history(s, mid, t_from=week, mode=1, limit=1000),
+        "fleet_1h_summary": lambda s, mid: aggregates.fleet_aggregates(s, queries.PoleFilter(t_from=hour,
+                                                                                              ok_only=True)),
+        "fleet_1h_first_page": lambda s, mid: queries.fleet_poles(s, t_from=hour, limit=1000),
+        "zeta_below_0.02_24h": lambda s, mid: aggregates.machines_zeta_below(s, zeta_max=0.02, mode=1, t_from=day),
     }
     out = {}
     checks = {}
     with session() as s:
         backend = s.execute(text("SELECT pg_backend_pid()")).scalar_one()
-        for name, fn in queries.items():
+        for name, fn in calls.items():
             fn(s, ids[0])  # warm the connection and plan cache
             times = []
             c0, b0 = time.process_time(), backend_cpu_s(backend)

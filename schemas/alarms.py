@@ -45,6 +45,21 @@ class AlarmLevel(str, Enum):
     danger = "danger"
 
 
+# The one map between the engine's level numbers and the stored/annunciated names.
+_LEVEL_NAMES: tuple[str | None, ...] = (None, AlarmLevel.alert.value, AlarmLevel.danger.value)
+_LEVEL_NUMBERS = {name: i for i, name in enumerate(_LEVEL_NAMES)}
+
+
+def level_name(number: int) -> str | None:
+    """Level number (0 none, 1 alert, 2 danger) -> its name (None for 0)."""
+    return _LEVEL_NAMES[number]
+
+
+def level_number(name: str | None) -> int:
+    """Level name (None, "alert", "danger") -> its number; 0 for anything else."""
+    return _LEVEL_NUMBERS.get(name, 0)
+
+
 class RuleKind(str, Enum):
     region = "region"
     distance = "distance"

@@ -26,16 +26,15 @@ from datetime import datetime, timezone
 from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
-from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec
+from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec, level_name
 from schemas.poles import PoleFrame
 from service.alarms import store as st
-from service.alarms.engine import _message, advance_alarm
-from service.alarms.lifecycle import LEVELS
+from service.alarms.engine import advance_alarm, event_message
 from service.alarms.rules import Observation, applies_to
 from service.store import models as m
 from service.store import pgarrays
 from service.store.pgbulk import arrays, cursor_of
-from service.store.repository import _insert
+from service.store.sql import dialect_insert
 
 __all__ = ["RuleSnapshot", "RuleCache", "evaluate_batch"]
 
@@ -147,7 +146,7 @@ def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: da
     rows = fetch(keys)
     missing = sorted(k for k in keys if (k[0], k[2], k[3]) not in rows)
     if missing:
-        session.execute(_insert(session, _ALARM).on_conflict_do_nothing(), [
+        session.execute(dialect_insert(session, _ALARM).on_conflict_do_nothing(), [
             dict(rule_id=r, machine_id=mid, point_id=pid, channel=ch, state=AlarmState.normal.value, condition={},
                  level=None, value=None, class_name=None, shelved_until=None, active_since=None, acked_by=None,
                  acked_at=None, updated_at=now) for r, mid, pid, ch in missing])
@@ -265,7 +264,7 @@ def evaluate_batch(session: Session, windows: Sequence[tuple[Sequence[PoleFrame]
     out: list[list[AlarmEventOut]] = [[] for _ in windows]
     if pending:
         for (wi, ev, (rule_name, kind, site, machine, point, channel)), eid in zip(pending, ids):
-            out[wi].append(st._event_out(_Row(dict(ev, id=eid)), rule_name, kind, site, machine, point, channel))
+            out[wi].append(st.event_out(_Row(dict(ev, id=eid)), rule_name, kind, site, machine, point, channel))
     return out
 
 
@@ -276,10 +275,10 @@ def _evaluate_rule(row: _Row, rule: RuleSnapshot, frame: PoleFrame, obs: Observa
     audits, level, meas = advance_alarm(row, spec, obs, classes, now)
     if not audits:
         return []
-    message = _message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
-                       meas.class_name if meas else None)
+    message = event_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
+                            meas.class_name if meas else None)
     names = (rule.name, rule.kind, frame.site, frame.machine, frame.point, row.channel)
     return [(dict(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,
-                  from_state=a.from_state.value, to_state=a.to_state.value, level=LEVELS[a.level], value=row.value,
+                  from_state=a.from_state.value, to_state=a.to_state.value, level=level_name(a.level), value=row.value,
                   class_name=row.class_name, user=a.user, comment=a.comment, message=message), names)
             for a in audits]

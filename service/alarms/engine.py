@@ -13,19 +13,20 @@ from datetime import datetime
 from sqlalchemy import or_, select
 from sqlalchemy.orm import Session
 
-from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec
+from schemas.alarms import AlarmEventOut, AlarmState, RuleKind, RuleSpec, level_name
 from schemas.poles import PoleFrame
 from service.alarms import store as st
 from service.alarms.lifecycle import Event, transition
-from service.alarms.rules import LEVEL_NAMES, Condition, Observation, applies_to, step
+from service.alarms.rules import Condition, Observation, applies_to, step
 from service.store import models as m
-from service.store.repository import ensure_point
+from service.store.writes import ensure_point
 
 _log = logging.getLogger(__name__)
 
 
-def _message(spec: RuleSpec, frame: PoleFrame, value: float | None, mode: int | None, level: int,
-             class_name: str | None) -> str:
+def event_message(spec: RuleSpec, frame: PoleFrame, value: float | None, mode: int | None, level: int,
+                  class_name: str | None) -> str:
+    """The human-readable line of an alarm event: where, what was measured, level, nearest class."""
     where = f"{frame.machine}/{frame.point}/{frame.channel}"
     if value is None:
         return where
@@ -33,7 +34,7 @@ def _message(spec: RuleSpec, frame: PoleFrame, value: float | None, mode: int | 
             RuleKind.rate: f"|d{spec.quantity}/dt|"}[spec.kind]
     text = f"{where} mode {mode}: {what} = {value:.4g}"
     if level:
-        text += f" ({LEVEL_NAMES[level]})"
+        text += f" ({level_name(level)})"
     if class_name:
         text += f", nearest class {class_name}"
     return text
@@ -120,5 +121,5 @@ def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classe
     audits, level, meas = advance_alarm(row, spec, obs, classes, now)
     return row, audits, dict(
         value=row.value, class_name=row.class_name, names=names,
-        message=_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
+        message=event_message(spec, frame, meas.value if meas else None, meas.mode if meas else None, level,
                          meas.class_name if meas else None))

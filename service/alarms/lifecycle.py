@@ -32,7 +32,6 @@ from typing import Literal
 from schemas.alarms import AlarmState as S
 
 EventKind = Literal["condition", "ack", "shelve", "unshelve", "tick", "suppress", "unsuppress", "remove", "restore"]
-LEVELS = {0: None, 1: "alert", 2: "danger"}
 
 
 class TransitionError(ValueError):

@@ -12,10 +12,12 @@ from dataclasses import dataclass, field, replace
 from schemas.alarms import Ellipse, Polygon, RuleKind, RuleSpec
 from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import INFORMATIONAL_FLAGS, TransientState
+from schemas.wire import TransientState, WindowHeader
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 
-LEVEL_NAMES = {1: "alert", 2: "danger"}
+# The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) on a frame's flags.
+_quality_ok = WindowHeader.ok.fget
+
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
 
@@ -36,7 +38,7 @@ class Observation:
         poles: dict[int, Pole] = {}
         for p in frame.poles:
             poles.setdefault(p.mode, p)
-        ok = not any(q not in INFORMATIONAL_FLAGS for q in frame.quality)
+        ok = _quality_ok(frame)
         return cls(t_s=frame.t0_ns / 1e9, point=frame.point, channel=frame.channel, speed_rpm=frame.speed_rpm,
                    state=frame.state, ok=ok, poles=poles)
 

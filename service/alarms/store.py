@@ -13,15 +13,23 @@ import numpy as np
 from sqlalchemy import or_, select
 from sqlalchemy.orm import Session
 
-from schemas.alarms import ACTIVE_STATES, AlarmEventOut, AlarmOut, AlarmRuleIn, AlarmRuleOut, AlarmState, RuleSpec
+from schemas.alarms import (
+    ACTIVE_STATES,
+    AlarmEventOut,
+    AlarmOut,
+    AlarmRuleIn,
+    AlarmRuleOut,
+    AlarmState,
+    RuleSpec,
+    level_name,
+    level_number,
+)
 from schemas.classes import LearnClassesRequest, ReferenceClass, parse_feature
 from service.alarms.classes import learn_classes
-from service.alarms.lifecycle import LEVELS, AlarmStatus, Audit, Event, transition
+from service.alarms.lifecycle import AlarmStatus, Audit, Event, transition
 from service.alarms.rules import Condition
 from service.store import models as m
-from service.store.repository import _insert
-
-LEVEL_INT = {None: 0, "alert": 1, "danger": 2}
+from service.store.sql import dialect_insert
 
 
 # ---------------------------------------------------------------------------------------------
@@ -94,14 +102,14 @@ def delete_rule(session: Session, rule_id: int) -> bool:
 
 def status_of(row: m.Alarm, latching: bool) -> AlarmStatus:
     cond = Condition.from_json((row.condition or {}).get("cond"))
-    return AlarmStatus(state=AlarmState(row.state), level=LEVEL_INT.get(row.level, 0), condition=cond.level,
+    return AlarmStatus(state=AlarmState(row.state), level=level_number(row.level), condition=cond.level,
                        latching=latching, shelved_until=row.shelved_until, active_since=row.active_since,
                        acked_by=row.acked_by, acked_at=row.acked_at)
 
 
 def apply_status(row: m.Alarm, st: AlarmStatus, now: datetime) -> None:
     row.state = st.state.value
-    row.level = LEVELS[st.level]
+    row.level = level_name(st.level)
     row.shelved_until, row.active_since = st.shelved_until, st.active_since
     row.acked_by, row.acked_at = st.acked_by, st.acked_at
     row.updated_at = now
@@ -116,7 +124,7 @@ def get_or_create_alarm(session: Session, rule_id: int, machine_id: int, point_i
     row = session.execute(q.with_for_update()).scalar_one_or_none()
     if row is not None:
         return row
-    session.execute(_insert(session, m.Alarm).values(
+    session.execute(dialect_insert(session, m.Alarm).values(
         rule_id=rule_id, machine_id=machine_id, point_id=point_id, channel=channel, state=AlarmState.normal.value,
         condition={}, updated_at=now).on_conflict_do_nothing())
     return session.execute(q.with_for_update()).scalar_one()
@@ -143,15 +151,15 @@ def record_audit(session: Session, row: m.Alarm, audits: Sequence[Audit], *, val
     out = []
     for a in audits:
         ev = m.AlarmEvent(alarm_id=row.id, rule_id=row.rule_id, machine_id=row.machine_id, t=a.t, event=a.event,
-                          from_state=a.from_state.value, to_state=a.to_state.value, level=LEVELS[a.level],
+                          from_state=a.from_state.value, to_state=a.to_state.value, level=level_name(a.level),
                           value=value, class_name=class_name, user=a.user, comment=a.comment, message=message)
         session.add(ev)
         session.flush()
-        out.append(_event_out(ev, rule_name, kind, site, machine, point, row.channel))
+        out.append(event_out(ev, rule_name, kind, site, machine, point, row.channel))
     return out
 
 
-def _event_out(ev: m.AlarmEvent, rule_name, kind, site, machine, point, channel) -> AlarmEventOut:  # noqa: ANN001
+def event_out(ev: m.AlarmEvent, rule_name, kind, site, machine, point, channel) -> AlarmEventOut:  # noqa: ANN001
     return AlarmEventOut(id=ev.id, alarm_id=ev.alarm_id, rule_id=ev.rule_id, rule_name=rule_name, kind=kind,
                          machine_id=ev.machine_id, site=site, machine=machine, point=point, channel=channel, t=ev.t,
                          event=ev.event, from_state=ev.from_state, to_state=ev.to_state, level=ev.level,
@@ -208,7 +216,7 @@ def list_events(session: Session, *, after_id: int | None = None, machine_id: in
         q = q.where(m.AlarmEvent.machine_id == machine_id)
     if alarm_id is not None:
         q = q.where(m.AlarmEvent.alarm_id == alarm_id)
-    return [_event_out(*r) for r in session.execute(q)]
+    return [event_out(*r) for r in session.execute(q)]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,13 +5,13 @@ from datetime import datetime
 
 from sqlalchemy.orm import Session
 
-from schemas.alarms import ACTIVE_STATES, AlarmState
-from schemas.api import MachineState, MachineStatus, ModeState, PointState, WorstAlarm
-from service.api import queries
+from schemas.alarms import ACTIVE_STATES, AlarmState, level_number
+from schemas.api import MachineOut, MachineState, MachineStatus, ModeState, PointState, WorstAlarm
 from service.api.presence import Presence
-from service.store.models import Alarm, Machine
+from service.store.latest import latest_modes, latest_windows, machine_alarms
+from service.store.models import Alarm
+from service.store.times import ns_to_datetime
 
-_LEVEL_RANK = {"danger": 2, "alert": 1, None: 0}
 # Among equal levels, the one needing attention first: unacknowledged before acknowledged.
 _STATE_RANK = {AlarmState.unack.value: 3, AlarmState.rtn_unack.value: 2, AlarmState.latched.value: 2,
                AlarmState.ack.value: 1}
@@ -22,26 +22,26 @@ def _worst(alarms: list[tuple[Alarm, str, str]]) -> tuple[Alarm, str, str] | Non
     active = [a for a in alarms if a[0].state in _ACTIVE]
     if not active:
         return None
-    return max(active, key=lambda a: (_LEVEL_RANK.get(a[0].level, 0), _STATE_RANK.get(a[0].state, 0), -a[0].id))
+    return max(active, key=lambda a: (level_number(a[0].level), _STATE_RANK.get(a[0].state, 0), -a[0].id))
 
 
-def machine_states(session: Session, machines: list[Machine], presence: Presence | None) -> list[MachineState]:
+def machine_states(session: Session, machines: list[MachineOut], presence: Presence | None) -> list[MachineState]:
     ids = [m.id for m in machines]
-    windows = queries.latest_windows(session, ids)
-    latest = queries.latest_modes(session, ids)
-    alarms = queries.machine_alarms(session, ids)
+    windows = latest_windows(session, ids)
+    latest = latest_modes(session, ids)
+    alarms = machine_alarms(session, ids)
     out = []
     for m in machines:
         wins = windows.get(m.id, [])
         mine = alarms.get(m.id, [])
         points = [
-            PointState(point=pname, seq=w.seq, t=queries.ns_to_dt(w.t1_ns), speed_rpm=w.speed_rpm, state=w.state,
+            PointState(point=pname, seq=w.seq, t=ns_to_datetime(w.t1_ns), speed_rpm=w.speed_rpm, state=w.state,
                        quality=[str(q) for q in (w.quality or [])], ok=w.ok)
             for w, pname in wins
         ]
         modes = [
             ModeState(point=pname, channel=p.channel, mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, f_sd=p.f_sd,
-                      zeta_sd=p.zeta_sd, harmonic=p.harmonic, t=queries.ns_to_dt(p.t_ns))
+                      zeta_sd=p.zeta_sd, harmonic=p.harmonic, t=ns_to_datetime(p.t_ns))
             for p, pname in latest.get(m.id, [])
         ]
         worst = _worst(mine)
@@ -57,7 +57,7 @@ def machine_states(session: Session, machines: list[Machine], presence: Presence
         times: list[datetime] = [p.t for p in points] + [a.updated_at for a, _, _ in mine if a.updated_at]
         out.append(
             MachineState(
-                machine_id=m.id, site=m.site.name, machine=m.name, type=m.type, status=status,
+                machine_id=m.id, site=m.site, machine=m.name, type=m.type, status=status,
                 worst_alarm=None if worst is None else WorstAlarm(
                     alarm_id=worst[0].id, rule_id=worst[0].rule_id, rule=worst[1], level=worst[0].level,
                     state=worst[0].state, point=worst[2], channel=worst[0].channel, value=worst[0].value,
@@ -67,7 +67,7 @@ def machine_states(session: Session, machines: list[Machine], presence: Presence
                                           for a, _, _ in mine),
                 points=points, modes=modes, quality=quality,
                 last_update=max(times) if times else None,
-                present=None if presence is None or not presence.running else presence.is_present(m.site.name, m.name),
+                present=None if presence is None or not presence.running else presence.is_present(m.site, m.name),
             )
         )
     return out

@@ -24,8 +24,8 @@ from asyncua import Server, ua
 
 from schemas.alarms import ACTIVE_STATES, AlarmEventOut
 from service.alarms import list_events
-from service.api import queries
 from service.api.state import machine_states
+from service.store.machines import list_machines
 
 log = logging.getLogger("polewatch.opcua")
 
@@ -83,7 +83,7 @@ class Gateway:
 
     async def _refresh(self) -> None:
         with self.session_factory() as s:
-            states = machine_states(s, queries.machines(s), None)
+            states = machine_states(s, list_machines(s), None)
             events = list_events(s, after_id=self._last_event_id, limit=1000)
         for st in states:
             nodes = self._machines.get(st.machine_id) or await self._add_machine(st.machine_id, f"{st.site}.{st.machine}")

@@ -1,4 +1,4 @@
-"""Bulk ingest for the worker: :func:`service.store.repository.save_windows` with the site /
+"""Bulk ingest for the worker: :func:`service.store.writes.save_windows` with the site /
 machine / point ids resolved from a cache instead of a query per point and batch.
 
 ``save_windows_cached(session, items, ids)`` writes exactly what ``save_windows`` (and so
@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session
 from schemas.poles import PoleFrame
 from schemas.wire import WindowHeader
 from service.store.pgbulk import PG_WRITER
-from service.store.repository import _check_frames, ensure_point, store_windows
+from service.store.writes import check_frames, ensure_point, store_windows
 
 __all__ = ["PointIds", "save_windows_cached"]
 
@@ -62,12 +62,12 @@ def save_windows_cached(session: Session, items: Sequence[tuple[WindowHeader, Se
                         ids: PointIds) -> list[tuple[bool, int, int]]:
     """Store windows and their pole frames; per item ``(new, machine_id, point_id)``.
 
-    Idempotent by (point, seq) like :func:`service.store.repository.save_windows`: a (point, seq)
+    Idempotent by (point, seq) like :func:`service.store.writes.save_windows`: a (point, seq)
     already stored, or repeated inside ``items``, is written once (the first time) and reported
     ``new = False`` afterwards.
     """
     for header, frames in items:  # refuse bad frames before anything is created
-        _check_frames(header, frames)
+        check_frames(header, frames)
     pids = [ids.get(session, (h.site, h.machine, h.point)) for h, _ in items]
     writer = PG_WRITER if session.get_bind().dialect.name == "postgresql" else None
     new = store_windows(session, items, pids, writer)

@@ -7,9 +7,9 @@ is constant, so psycopg prepares it once per connection (server-side prepared st
 per-batch cost is the row data only. The statements run on the session's own connection, inside
 its transaction.
 
-:class:`PgWriter` is a drop-in for :class:`service.store.repository.CoreWriter`, in two
+:class:`PgWriter` is a drop-in for :class:`service.store.writes.CoreWriter`, in two
 statements per batch (windows; poles with their rollups):
-:func:`service.store.repository.store_windows` decides what to write, this only writes it.
+:func:`service.store.writes.store_windows` decides what to write, this only writes it.
 Lock order is kept: rows go in sorted by their unique key (``ORDER BY`` the key over the unnest),
 as the Core statements' parameters are.
 """
@@ -99,7 +99,7 @@ _INSERT_POLES_ROLLUPS = (f"WITH p AS ({_INSERT_POLES}), h AS ({_UPSERT_HOURLY}) 
 
 
 class PgWriter:
-    """:class:`service.store.repository.CoreWriter`'s statements as array statements."""
+    """:class:`service.store.writes.CoreWriter`'s statements as array statements."""
 
     def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
         rows = [dict(v, quality=json.dumps(v["quality"])) for v in values]

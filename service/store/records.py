@@ -1,44 +1,25 @@
-"""Plain result records of the repository (pydantic, so the API can return them as they are)."""
+"""Plain result records of the store's readers (slots dataclasses: a page builds up to 10^4 of
+them, ~1 us each; the API turns them into its response models, ``schemas.api``).
+
+Times are UTC nanoseconds (``*_t_ns``, ``t_ns``) or aware datetimes (``t``); units SI (Hz, -),
+speed in rpm where a name says so.
+"""
 from __future__ import annotations
 
-from datetime import datetime, timezone
-
-from pydantic import BaseModel, Field
-
-
-def ns_to_datetime(t_ns: int) -> datetime:
-    """UTC nanoseconds since the epoch -> aware datetime (microsecond resolution)."""
-    return datetime.fromtimestamp(t_ns // 1000 / 1e6, tz=timezone.utc)
+from dataclasses import dataclass, field
+from datetime import datetime
 
 
-def to_ns(t: datetime | int | None) -> int | None:
-    """Aware datetime or integer nanoseconds -> integer UTC nanoseconds (None passes)."""
-    if t is None or isinstance(t, int):
-        return t
-    if isinstance(t, datetime):
-        if t.tzinfo is None:
-            raise ValueError(f"naive datetime {t!r}: give times in UTC with a timezone")
-        delta = t.astimezone(timezone.utc) - datetime(1970, 1, 1, tzinfo=timezone.utc)
-        return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
-    raise TypeError(f"time must be a datetime or integer nanoseconds, got {type(t).__name__}")
+@dataclass(slots=True)
+class PoleRecord:
+    """One stored pole, with its point, machine and site names."""
 
-
-class MachineOut(BaseModel):
-    id: int
-    site: str
-    name: str
-    type: str | None
-    points: list[str] = Field(default_factory=list)
-    last_t_ns: int | None = Field(None, description="time of the newest pole seen [UTC ns]")
-
-
-class PoleRecord(BaseModel):
     id: int
     machine_id: int
     point_id: int
     point: str
     window_id: int
-    t_ns: int = Field(description="window start, UTC ns since the epoch")
+    t_ns: int  # window start, UTC ns since the epoch
     t: datetime
     speed_rpm: float
     ok: bool
@@ -53,14 +34,47 @@ class PoleRecord(BaseModel):
     harmonic: int
     cov_z: list[list[float]]
     cov_fz: list[list[float]]
+    site: str
+    machine: str
+    machine_type: str | None
+    n: int = 1  # poles behind this row (pages of raw poles: 1)
 
 
-class PolePage(BaseModel):
-    items: list[PoleRecord]
-    next_cursor: str | None = Field(None, description="pass as cursor= for the next page; None: last page")
+@dataclass(slots=True)
+class BucketRecord:
+    """Mean f, zeta, their sds and speed of one (machine, point, channel, mode) over one time
+    bucket ``[bucket * width, (bucket + 1) * width)``; ``t_ns`` is its first pole's time."""
+
+    bucket: int
+    t_ns: int
+    t: datetime
+    machine_id: int
+    site: str
+    machine: str
+    machine_type: str | None
+    point: str
+    channel: str
+    mode: int
+    f_hz: float
+    zeta: float
+    f_sd: float
+    zeta_sd: float
+    speed_rpm: float
+    harmonic: int  # the largest in the bucket
+    ok: bool  # every pole in the bucket OK
+    n: int
 
 
-class ZetaBelowRow(BaseModel):
+@dataclass(slots=True)
+class PolePage:
+    """One keyset page; ``next_cursor`` is passed back as ``cursor=`` (None: last page)."""
+
+    items: list = field(default_factory=list)
+    next_cursor: str | None = None
+
+
+@dataclass(slots=True)
+class ZetaBelowRow:
     """A machine whose damping fell below a floor in a time range."""
 
     machine_id: int
@@ -68,18 +82,19 @@ class ZetaBelowRow(BaseModel):
     machine: str
     mode: int
     min_zeta: float
-    n: int = Field(description="poles below the floor")
+    n: int  # poles below the floor
     first_t_ns: int
     last_t_ns: int
 
 
-class TrendRow(BaseModel):
+@dataclass(slots=True)
+class TrendRow:
     """Poles of one (point, channel, mode) aggregated over one time bucket."""
 
     point_id: int
     channel: str
     mode: int
-    t_ns: int = Field(description="bucket start [UTC ns]")
+    t_ns: int  # bucket start [UTC ns]
     n: int
     f_hz_mean: float
     f_hz_min: float
@@ -88,15 +103,21 @@ class TrendRow(BaseModel):
     zeta_min: float
 
 
-class FleetRow(BaseModel):
+@dataclass(slots=True)
+class FleetRow:
     """One machine and mode over a fleet time window."""
 
     machine_id: int
     site: str
     machine: str
+    machine_type: str | None
     mode: int
     n: int
     f_hz_mean: float
+    f_hz_min: float
+    f_hz_max: float
     zeta_mean: float
     zeta_min: float
+    zeta_max: float
+    first_t_ns: int
     last_t_ns: int

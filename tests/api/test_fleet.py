@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from sqlalchemy import update
 
-from service.api.queries import ns_to_dt
+from service.store.times import ns_to_datetime as ns_to_dt
 from service.store.models import Machine
 from tests.api.conftest import DT, T0, store_window
 
@@ -32,7 +32,7 @@ def _fill(sessions, n: int = 20):
 
 
 def _iso(t_ns: int) -> str:
-    from service.api.queries import ns_to_dt
+    from service.store.times import ns_to_datetime as ns_to_dt
 
     return ns_to_dt(t_ns).isoformat()
 

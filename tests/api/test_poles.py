@@ -30,7 +30,7 @@ def _pump1(api):
 
 
 def _iso(t_ns: int) -> str:
-    from service.api.queries import ns_to_dt
+    from service.store.times import ns_to_datetime as ns_to_dt
 
     return ns_to_dt(t_ns).isoformat()
 

@@ -1,6 +1,7 @@
 """The hourly rollup (``pole_hourly``) against brute force over the stored poles, SQLite and PostgreSQL:
 maintained on ingest by both ingest paths, idempotent under repeated windows, equal to a rebuild
-from the poles, and ``pole_trend`` / ``fleet_summary`` (which read it) equal to aggregating the poles."""
+from the poles, and ``pole_trend`` / ``fleet_aggregates`` / ``machines_zeta_below`` (which read it) equal to
+aggregating the poles."""
 from __future__ import annotations
 
 import random
@@ -9,8 +10,10 @@ import pytest
 from sqlalchemy import select
 
 from service.store import models as m
+from service.store import aggregates as agg
 from service.store import repository as repo
 from service.store.ingest import PointIds, save_windows_cached
+from service.store.queries import PoleFilter
 
 from .conftest import pole, window
 
@@ -121,6 +124,14 @@ def test_trend_equals_brute_force(filled, t_from, t_to, bucket_s, mode, ok_only)
             _assert_close(got, _brute_trend(poles, mid, t_from, t_to, bucket_s * 10**9, mode, ok_only))
 
 
+_FLEET_FILTERS = {
+    "none": {},
+    "channel x, point p1": {"channels": ["x"], "points": ["p1"]},
+    "site, modes 1 and 3": {"site": "s1", "modes": [1, 3]},
+    "zeta range (raw poles only)": {"zeta_min": 0.035, "zeta_max": 0.06},
+}
+
+
 @pytest.mark.parametrize("t_from,t_to", [
     (BASE + HOUR, BASE + 4 * HOUR),                       # whole hours
     (BASE + HOUR + 17, BASE + 5 * HOUR - 3),              # partial hours at both ends
@@ -129,17 +140,40 @@ def test_trend_equals_brute_force(filled, t_from, t_to, bucket_s, mode, ok_only)
     (BASE - 3 * HOUR, None),                              # everything
 ])
 @pytest.mark.parametrize("mode,ok_only", [(None, True), (1, False)])
-def test_fleet_summary_equals_brute_force(filled, t_from, t_to, mode, ok_only) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("extra", list(_FLEET_FILTERS), ids=list(_FLEET_FILTERS))
+def test_fleet_aggregates_equal_brute_force(filled, t_from, t_to, mode, ok_only, extra) -> None:  # noqa: ANN001
+    """The rollup path (whole hours from pole_hourly) and the raw path (every pole) of
+    fleet_aggregates both equal aggregating the stored poles in Python."""
+    kw = dict(_FLEET_FILTERS[extra])
+    if mode is not None:
+        kw.setdefault("modes", [mode])
+    f = PoleFilter(t_from=t_from, t_to=t_to, ok_only=ok_only, **kw)
     with filled() as s:
+        names = {i: n for i, n in s.execute(select(m.Point.id, m.Point.name))}
         g: dict = {}
-        for mid, _, _, md, ok, t, f, z in _poles(s):
-            if t >= t_from and (t_to is None or t < t_to) and (mode is None or md == mode) and (ok or not ok_only):
-                g.setdefault((mid, md), []).append((t, f, z))
-        expect = {k: (len(v), sum(f for _, f, _ in v) / len(v), sum(z for _, _, z in v) / len(v),
-                      min(z for _, _, z in v), max(t for t, _, _ in v)) for k, v in g.items()}
-        got = {(r.machine_id, r.mode): (r.n, r.f_hz_mean, r.zeta_mean, r.zeta_min, r.last_t_ns)
-               for r in repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=mode, ok_only=ok_only)}
-        _assert_close(got, expect)
+        for mid, pid, ch, md, ok, t, fr, z in _poles(s):
+            if (t >= t_from and (t_to is None or t < t_to) and (not f.modes or md in f.modes) and (ok or not ok_only)
+                    and (not f.channels or ch in f.channels) and (not f.points or names[pid] in f.points)
+                    and (f.zeta_min is None or f.zeta_min <= z <= f.zeta_max)):
+                g.setdefault((mid, md), []).append((t, fr, z))
+        expect = {k: (len(v), sum(fr for _, fr, _ in v) / len(v), min(fr for _, fr, _ in v), max(fr for _, fr, _ in v),
+                      sum(z for _, _, z in v) / len(v), min(z for _, _, z in v), max(z for _, _, z in v),
+                      min(t for t, _, _ in v), max(t for t, _, _ in v)) for k, v in g.items()}
+        for use_rollup in (True, False):
+            rows = agg.fleet_aggregates(s, f, use_rollup=use_rollup)
+            got = {(r.machine_id, r.mode): (r.n, r.f_hz_mean, r.f_hz_min, r.f_hz_max, r.zeta_mean, r.zeta_min,
+                                            r.zeta_max, r.first_t_ns, r.last_t_ns) for r in rows}
+            _assert_close(got, expect)
+            assert [(r.site, r.machine, r.mode) for r in rows] == sorted((r.site, r.machine, r.mode) for r in rows)
+
+
+def test_fleet_aggregates_refuse_unbounded_and_upside_down(filled) -> None:  # noqa: ANN001
+    with filled() as s:
+        with pytest.raises(ValueError, match="bounded in time"):
+            agg.fleet_aggregates(s, PoleFilter())
+        with pytest.raises(ValueError, match="zeta: lower bound"):
+            agg.fleet_aggregates(s, PoleFilter(t_from=BASE, zeta_min=0.5, zeta_max=0.1))
+        assert agg.fleet_aggregates(s, PoleFilter(t_from=BASE + HOUR, t_to=BASE + HOUR)) == []
 
 
 @pytest.mark.parametrize("t_from,t_to", [
@@ -158,17 +192,3 @@ def test_zeta_below_equals_brute_force(filled, t_from, t_to, zeta_max, mode, ok_
                                                  ok_only=ok_only)}
         assert expect, "the case must select something"
         assert got == expect
-
-
-def test_page_records_equal_validated_records(filled) -> None:  # noqa: ANN001
-    """Pages build PoleRecords without validation: they must be what validation would give."""
-    from service.store.records import PoleRecord
-
-    with filled() as s:
-        page = repo.fleet_poles(s, t_from=BASE, limit=50)
-        assert len(page.items) == 50
-        for rec in page.items:
-            valid = PoleRecord.model_validate(rec.model_dump())
-            assert rec == valid and rec.model_dump_json() == valid.model_dump_json()
-            assert rec.model_fields_set == valid.model_fields_set
-            assert list(rec.model_dump()) == list(PoleRecord.model_fields)

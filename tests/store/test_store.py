@@ -19,7 +19,7 @@ from service.store import models as m
 from service.store import repository as repo
 from service.store.db import alembic_config, init_db, make_engine, session_factory
 from service.store.partitions import WEEK_NS
-from service.store.records import ns_to_datetime, to_ns
+from service.store.times import ns_to_datetime, to_ns
 
 from .conftest import DT, T0, pole, window
 
@@ -292,7 +292,7 @@ def test_to_ns_and_back():
         to_ns(datetime(2027, 1, 1))
 
 
-def test_trend_and_fleet_summary_match_brute_force(Session):
+def test_trend_and_fleet_aggregates_match_brute_force(Session):
     truth = _fill(Session, random.Random(4), n_windows=90)
     t_from, t_to, width = T0 + 300 * DT, T0 + 3300 * DT, 600 * DT
     with Session() as s:
@@ -312,7 +312,7 @@ def test_trend_and_fleet_summary_match_brute_force(Session):
         with pytest.raises(ValueError, match="t_from < t_to"):
             repo.pole_trend(s, mid, t_from=t_to, t_to=t_from)
 
-        rows = repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=1)
+        rows = repo.fleet_aggregates(s, repo.PoleFilter(t_from=t_from, t_to=t_to, modes=[1], ok_only=True))
         agg: dict[str, list[tuple[int, float, float]]] = {}
         for mach, _, t, _, mode, f, z in truth:
             if mode == 1 and t_from <= t < t_to:

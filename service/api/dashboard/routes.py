@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 from typing import Annotated
 
@@ -21,11 +22,14 @@ from starlette.routing import Mount
 from service.api.auth import Viewer
 from service.api.deps import SessionDep
 from service.store import models as m
-from service.store.repository import get_machine, pole_history
+from service.store.machines import get_machine
+from service.store.queries import pole_history
+from service.store.records import PoleRecord
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MAX_POLES = 20_000
 PAGE = 5000
+_POLE_FIELDS = [f.name for f in fields(PoleRecord)]
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
@@ -66,8 +70,8 @@ def polemap(
     items = []
     for p in poles:
         state, run = windows.get(p.window_id, ("unknown", None))
-        d = p.model_dump(mode="json")
-        d.update(state=state, run_id=run)
+        d = {k: getattr(p, k) for k in _POLE_FIELDS}
+        d.update(t=p.t.isoformat().replace("+00:00", "Z"), state=state, run_id=run)
         items.append(d)
     runs = session.execute(select(m.Run).where(m.Run.machine_id == machine_id).order_by(m.Run.t_start_ns)).scalars()
     classes = session.execute(

@@ -4,9 +4,9 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from schemas.api import AgentList, AgentOut
-from service.api import queries
 from service.api.auth import Viewer
 from service.api.deps import API_PREFIX, PresenceDep, SessionDep
+from service.store.machines import list_machines
 
 router = APIRouter(prefix=API_PREFIX, tags=["agents"])
 
@@ -18,7 +18,7 @@ router = APIRouter(prefix=API_PREFIX, tags=["agents"])
 def list_agents(session: SessionDep, presence: PresenceDep, _: Viewer) -> AgentList:
     if presence is None:
         return AgentList(zenoh="off", items=[])
-    ids = {(m.site.name, m.name): m.id for m in queries.machines(session)}
+    ids = {(m.site, m.name): m.id for m in list_machines(session)}
     return AgentList(
         zenoh="ok" if presence.running else "error",
         items=[AgentOut(site=a.site, machine=a.machine, present=a.present, since=a.since,

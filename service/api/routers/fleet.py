@@ -16,11 +16,13 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
 from schemas.api import FleetAggregate, FleetAggregateList, FleetPoleList, FleetPoleRow
-from service.api import queries
 from service.api.auth import Viewer
 from service.api.db import get_database
 from service.api.deps import API_PREFIX, IdItem, ModeItem, SessionDep
-from service.api.routers.poles import MAX_LIMIT, check_ranges, fetch_page
+from service.api.pages import Bucket, Cursor, Limit, bad_request, query_ns, read_page
+from service.store.aggregates import fleet_aggregates as store_fleet_aggregates
+from service.store.queries import PoleFilter
+from service.store.times import ns_to_datetime
 
 router = APIRouter(prefix=API_PREFIX, tags=["fleet"])
 
@@ -48,45 +50,40 @@ class FleetFilter:
     speed_max_rpm: Annotated[float | None, Query(ge=0, description="highest shaft speed [rpm]")] = None
     ok_only: Annotated[bool, Query(description="skip poles of windows with quality flags")] = False
 
-    def query(self) -> queries.PoleQuery:
-        t_from, t_to = queries.dt_to_ns(self.start), queries.opt_ns(self.end)
-        check_ranges(time=(t_from, t_to), f=(self.f_min_hz, self.f_max_hz), zeta=(self.zeta_min, self.zeta_max),
-                     speed=(self.speed_min_rpm, self.speed_max_rpm))
-        return queries.PoleQuery(
+    def query(self) -> PoleFilter:
+        f = PoleFilter(
             machine_ids=self.machine_id or None, site=self.site, machine_type=self.machine_type, channels=self.channel,
-            modes=self.mode,
-            t_from_ns=t_from, t_to_ns=t_to, speed_min_rpm=self.speed_min_rpm, speed_max_rpm=self.speed_max_rpm,
-            f_min_hz=self.f_min_hz, f_max_hz=self.f_max_hz, zeta_min=self.zeta_min, zeta_max=self.zeta_max,
-            ok_only=self.ok_only,
-        )
+            modes=self.mode, t_from=query_ns(self.start), t_to=query_ns(self.end), rpm_min=self.speed_min_rpm,
+            rpm_max=self.speed_max_rpm, f_min_hz=self.f_min_hz, f_max_hz=self.f_max_hz, zeta_min=self.zeta_min,
+            zeta_max=self.zeta_max, ok_only=self.ok_only)
+        with bad_request():
+            f.span()  # upside-down ranges: 400 before anything is read
+        return f
 
 
 Filter = Annotated[FleetFilter, Depends()]
-Bucket = Annotated[float | None, Query(ge=0.001, le=365 * 86400, description="downsample: mean per bucket of this many seconds")]
 
 
 @router.get("/fleet/poles", response_model=FleetPoleList, summary="Pole rows across the fleet, keyset-paginated",
             responses={400: {"description": "bad range or cursor"}})
-def fleet_poles(
-    f: Filter, session: SessionDep, _: Viewer, bucket_s: Bucket = None,
-    limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = 1000,
-    cursor: Annotated[str | None, Query(max_length=64, description="next_cursor of the previous page")] = None,
-) -> FleetPoleList:
-    rows, nxt = fetch_page(session, f.query(), limit, cursor, bucket_s)
-    return FleetPoleList(items=[FleetPoleRow(**r) for r in rows], next_cursor=nxt)
+def fleet_poles(f: Filter, session: SessionDep, _: Viewer, bucket_s: Bucket = None, limit: Limit = 1000,
+                cursor: Cursor = None) -> FleetPoleList:
+    rows, nxt = read_page(session, f.query(), limit, cursor, bucket_s)
+    return FleetPoleList(items=[FleetPoleRow.model_validate(r, from_attributes=True) for r in rows], next_cursor=nxt)
 
 
 @router.get("/fleet/aggregates", response_model=FleetAggregateList,
-            summary="Per machine and mode: count, mean/min/max of f and zeta, first and last time")
-def fleet_aggregates(
-    f: Filter, session: SessionDep, _: Viewer, limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = 1000,
-) -> FleetAggregateList:
-    rows = queries.pole_aggregates(session, f.query(), limit)
+            summary="Per machine and mode: count, mean/min/max of f and zeta, first and last time",
+            description="Whole UTC hours come from the store's hourly rollup and the partial hours at either end "
+            "from the poles, unless a speed, f or zeta range is given (then every matching pole is read).")
+def fleet_aggregates(f: Filter, session: SessionDep, _: Viewer, limit: Limit = 1000) -> FleetAggregateList:
+    with bad_request():
+        rows = store_fleet_aggregates(session, f.query())[:limit]
     return FleetAggregateList(items=[
         FleetAggregate(site=r.site, machine=r.machine, machine_id=r.machine_id, machine_type=r.machine_type, mode=r.mode,
-                       n=r.n, f_mean_hz=r.f_mean_hz, f_min_hz=r.f_min_hz, f_max_hz=r.f_max_hz, zeta_mean=r.zeta_mean,
-                       zeta_min=r.zeta_min, zeta_max=r.zeta_max, t_first=queries.ns_to_dt(r.t_first_ns),
-                       t_last=queries.ns_to_dt(r.t_last_ns))
+                       n=r.n, f_mean_hz=r.f_hz_mean, f_min_hz=r.f_hz_min, f_max_hz=r.f_hz_max, zeta_mean=r.zeta_mean,
+                       zeta_min=r.zeta_min, zeta_max=r.zeta_max, t_first=ns_to_datetime(r.first_t_ns),
+                       t_last=ns_to_datetime(r.last_t_ns))
         for r in rows])
 
 
@@ -95,15 +92,15 @@ class ExportFormat(str, Enum):
     parquet = "parquet"
 
 
-def _pages(request: Request, q: queries.PoleQuery, bucket_s: float | None, max_rows: int):
-    """Row dicts page by page, each page in its own short session."""
+def _pages(request: Request, q: PoleFilter, bucket_s: float | None, max_rows: int):
+    """Row dicts (the export columns) page by page, each page in its own short session."""
     db = get_database(request)
     cursor, left = None, max_rows
     while left > 0:
         with db.session() as s:
-            rows, cursor = fetch_page(s, q, min(EXPORT_PAGE, left), cursor, bucket_s)
+            rows, cursor = read_page(s, q, min(EXPORT_PAGE, left), cursor, bucket_s)
         left -= len(rows)
-        yield rows
+        yield [{c: getattr(r, c) for c in EXPORT_COLUMNS} for r in rows]
         if cursor is None:
             return
 

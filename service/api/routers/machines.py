@@ -7,11 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, Response
 
 from schemas.api import MachineList, MachineOut, MachineState, MachineStateList, PointOut
-from service.api import queries
 from service.api.auth import Viewer
 from service.api.deps import API_PREFIX, ETAG_RESPONSES, IdPath, PresenceDep, SessionDep, etag_response, not_found
 from service.api.state import machine_states
-from service.store import repository
+from service.store.machines import get_machine as store_get_machine
+from service.store.machines import list_machines as store_list_machines
+from service.store.machines import list_points
 
 router = APIRouter(prefix=API_PREFIX, tags=["machines"])
 
@@ -23,33 +24,31 @@ def list_machines(
     site: Annotated[str | None, Query(max_length=64, description="only this site")] = None,
     type: Annotated[str | None, Query(max_length=64, description="only this machine type")] = None,
 ) -> Response:
-    items = [MachineOut.model_validate(m.model_dump()) for m in repository.list_machines(session, site=site)
-             if type is None or m.type == type]
-    return etag_response(request, MachineList(items=items))
+    return etag_response(request, MachineList(items=store_list_machines(session, site=site, type_=type)))
 
 
 @router.get("/machines/{machine_id}", response_model=MachineOut, responses={404: {"description": "no such machine"}},
             summary="One machine")
 def get_machine(machine_id: IdPath, session: SessionDep, _: Viewer) -> MachineOut:
-    m = repository.get_machine(session, machine_id)
+    m = store_get_machine(session, machine_id)
     if m is None:
         raise not_found(f"machine {machine_id}")
-    return MachineOut.model_validate(m.model_dump())
+    return m
 
 
 @router.get("/machines/{machine_id}/points", response_model=list[PointOut], summary="Measurement points of a machine",
             responses={404: {"description": "no such machine"}})
 def get_points(machine_id: IdPath, session: SessionDep, _: Viewer) -> list[PointOut]:
-    if repository.get_machine(session, machine_id) is None:
+    if store_get_machine(session, machine_id) is None:
         raise not_found(f"machine {machine_id}")
-    return [PointOut(id=i, name=n) for i, n in sorted(repository.list_points(session, machine_id).items(), key=lambda p: p[1])]
+    return [PointOut(id=i, name=n) for i, n in sorted(list_points(session, machine_id).items(), key=lambda p: p[1])]
 
 
 @router.get("/machines/{machine_id}/state", response_model=MachineState,
             responses={**ETAG_RESPONSES, 404: {"description": "no such machine"}},
             summary="Compact state of one machine (status, worst alarm, latest f and zeta per mode, quality)")
 def get_state(machine_id: IdPath, request: Request, session: SessionDep, presence: PresenceDep, _: Viewer) -> Response:
-    m = queries.machine(session, machine_id)
+    m = store_get_machine(session, machine_id)
     if m is None:
         raise not_found(f"machine {machine_id}")
     return etag_response(request, machine_states(session, [m], presence)[0])
@@ -63,7 +62,7 @@ def list_states(
     type: Annotated[str | None, Query(max_length=64)] = None,
     since: Annotated[datetime | None, Query(description="UTC ISO-8601; the `cursor` of the previous poll")] = None,
 ) -> Response:
-    states = machine_states(session, queries.machines(session, site, type), presence)
+    states = machine_states(session, store_list_machines(session, site=site, type_=type), presence)
     if since is not None:
         since = since if since.tzinfo else since.replace(tzinfo=timezone.utc)
         states = [s for s in states if s.last_update is not None and s.last_update > since]
