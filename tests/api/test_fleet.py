@@ -70,6 +70,44 @@ def test_fleet_aggregates_match_numpy(api):
         assert datetime.fromisoformat(r["t_last"]) == ns_to_dt(T0 + 19 * DT)
 
 
+def test_fleet_aggregates_over_hours_rollup_equals_raw_and_numpy(api):
+    """Windows spread over ~6 h: whole hours come from the hourly rollup, the partial ends from the
+    poles; the same request with a speed range that selects everything reads every pole instead.
+    Both must equal numpy on the stored rows, quality-flagged windows and the ok_only switch included."""
+    rng = np.random.default_rng(5)
+    hour = 3600 * DT
+    truth = []
+    with api.sessions() as s:
+        for seq in range(90):
+            machine = ("pump1", "fan1")[seq % 2]
+            t0 = T0 + 1234 * DT + seq * 4 * 60 * DT  # from 08:20:34 on, every 4 min
+            f, z = 30.0 + rng.normal(0, 0.3), 0.04 + rng.normal(0, 0.004)
+            flagged = seq % 7 == 0
+            store_window(s, "north", machine, "de", seq, t0_ns=t0, poles={"x": [(1, f, z)]},
+                         quality=("clipping",) if flagged else ())
+            truth.append((machine, t0, f, z, not flagged))
+    for params in ({"start": _iso(T0 + 1800 * DT), "end": _iso(T0 + 5 * hour + 17 * DT)},
+                   {"start": _iso(T0 + hour), "ok_only": True}):
+        lo, hi = T0 + (1800 * DT if "end" in params else hour), T0 + 5 * hour + 17 * DT if "end" in params else None
+        rollup = api.get("/api/v1/fleet/aggregates", params=params).json()["items"]
+        raw = api.get("/api/v1/fleet/aggregates", params={**params, "speed_min_rpm": 0}).json()["items"]
+        assert len(rollup) == 2
+        for a, b in zip(rollup, raw):
+            assert {k: v for k, v in a.items() if not isinstance(v, float)} == {
+                k: v for k, v in b.items() if not isinstance(v, float)}
+            np.testing.assert_allclose([v for v in a.values() if isinstance(v, float)],
+                                       [v for v in b.values() if isinstance(v, float)], rtol=1e-12)
+            sel = [(t, f, z) for m, t, f, z, ok in truth
+                   if m == a["machine"] and t >= lo and (hi is None or t < hi) and (ok or not params.get("ok_only"))]
+            t, f, z = np.array(sel).T
+            assert a["n"] == len(sel)
+            np.testing.assert_allclose([a["f_mean_hz"], a["f_min_hz"], a["f_max_hz"], a["zeta_mean"], a["zeta_min"],
+                                        a["zeta_max"]], [f.mean(), f.min(), f.max(), z.mean(), z.min(), z.max()],
+                                       rtol=1e-12)
+            assert datetime.fromisoformat(a["t_first"]) == ns_to_dt(min(int(x) for x, _, _ in sel))
+            assert datetime.fromisoformat(a["t_last"]) == ns_to_dt(max(int(x) for x, _, _ in sel))
+
+
 def test_csv_and_parquet_exports_hold_the_same_rows_as_the_json_pages(api):
     _fill(api.sessions)
     params = {**START, "mode": [2]}
