@@ -13,6 +13,7 @@ from service.alarms.lifecycle import TransitionError
 from service.api.auth import Engineer, Operator, Viewer
 from service.api.deps import API_PREFIX, IdPath, SessionDep, not_found
 from service.api.events import announce
+from service.api.pages import Limit
 
 router = APIRouter(prefix=API_PREFIX, tags=["alarms"])
 
@@ -26,7 +27,7 @@ def list_alarms(
     session: SessionDep, _: Viewer, machine_id: MachineFilter = None,
     state: Annotated[list[AlarmState] | None, Query(description="only these ISA-18.2 states (repeatable)")] = None,
     active_only: Annotated[bool, Query(description="only states needing attention: unack, ack, rtn_unack, latched")] = False,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+    limit: Limit = 1000,
 ) -> AlarmList:
     return AlarmList(items=alarm_store.list_alarms(session, machine_id=machine_id, states=state,
                                                    active_only=active_only, limit=limit))
@@ -43,7 +44,7 @@ def list_events(
     session: SessionDep, _: Viewer, machine_id: MachineFilter = None,
     alarm_id: Annotated[int | None, Query(ge=1, le=2_147_483_647)] = None,
     after_id: Annotated[int, Query(ge=0, le=2**63 - 1, description="return events with id > after_id")] = 0,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+    limit: Limit = 1000,
 ) -> AlarmEventList:
     items = alarm_store.list_events(session, after_id=after_id, machine_id=machine_id, alarm_id=alarm_id,
                                     limit=limit + 1)
