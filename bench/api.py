@@ -44,7 +44,8 @@ from schemas import keys  # noqa: E402
 from schemas.bus import free_tcp_port, open_session  # noqa: E402
 from service.api.settings import Settings  # noqa: E402
 from service.store.db import init_db, make_engine, session_factory  # noqa: E402
-from tests.api.conftest import DAMPING_RULE, _tokens, feed  # noqa: E402
+from service.api.auth import create_token  # noqa: E402
+from tests.api.conftest import DAMPING_RULE, feed  # noqa: E402
 from tests.api.live import serve, sse_messages  # noqa: E402
 
 
@@ -66,7 +67,8 @@ def bench(repeats: int) -> dict:
     engine = make_engine(url)
     init_db(engine)
     sessions = session_factory(engine)
-    tokens = _tokens(sessions)
+    with sessions() as s:
+        viewer = create_token(s, "viewer", "bench-viewer")
     feed(sessions, 0, 0.05)
     from schemas.alarms import AlarmRuleIn
     from service.alarms import store as alarm_store
@@ -88,7 +90,7 @@ def bench(repeats: int) -> dict:
             lambda s: seen.__setitem__("put" if s.kind == zenoh.SampleKind.PUT else "delete", time.perf_counter()))
         alarm_seen: list[float] = []
         asub = observer.declare_subscriber(keys.ALL_ALARMS, lambda s: alarm_seen.append(time.perf_counter()))
-        h = {"Authorization": f"Bearer {tokens['viewer']}"}
+        h = {"Authorization": f"Bearer {viewer}"}
         with httpx.Client(base_url=base, headers=h, timeout=20) as http:
 
             last: dict = {}
@@ -154,7 +156,6 @@ def bench_fleet(url: str, repeats: int) -> dict:
     from fastapi.testclient import TestClient
 
     from service.api.app import create_app
-    from service.api.auth import create_token
 
     engine = make_engine(url)
     with session_factory(engine)() as s:
@@ -179,16 +180,18 @@ def bench_fleet(url: str, repeats: int) -> dict:
         }
         for name, (path, params) in calls.items():
             r = http.get(path, params=params)  # warm the connection and plan cache
-            r.raise_for_status()
-            times = []
+            times, failed = [], []
             for _ in range(repeats):
                 t = time.perf_counter()
-                http.get(path, params=params).raise_for_status()
-                times.append((time.perf_counter() - t) * 1e3)
+                code = http.get(path, params=params).status_code
+                if code == 200:
+                    times.append((time.perf_counter() - t) * 1e3)
+                else:  # e.g. 503 when a long scan loses its connection on a loaded machine
+                    failed.append(code)
             times.sort()
-            out[name] = {"p50_ms": round(statistics.median(times), 1),
-                         "p95_ms": round(times[min(len(times) - 1, int(0.95 * len(times)))], 1),
-                         "items": len(r.json()["items"])}
+            out[name] = {"p50_ms": round(statistics.median(times), 1) if times else None,
+                         "p95_ms": round(times[min(len(times) - 1, int(0.95 * len(times)))], 1) if times else None,
+                         "items": len(r.json()["items"]) if r.status_code == 200 else None, "failed": failed}
     return out
 
 

@@ -58,40 +58,32 @@ def fleet_aggregates(session: Session, f: PoleFilter, *, use_rollup: bool = True
     if t_to is not None and t_to <= t_from:
         return []
     acc: dict[tuple[int, int], list] = {}
-    first: dict[tuple[int, int], int] = {}  # first pole time [ns], where known
+    first: dict[tuple[int, int], int] = {}  # first pole time [ns]
     spans: list[tuple[int, int | None]] = [(t_from, t_to)]
-    first_hour: dict[tuple[int, int], int] = {}
     h0, h1 = hour_span(t_from, t_to)
     if use_rollup and not f.by_value and (h1 is None or h1 > h0):
-        q = select(H.machine_id, H.mode, *_ROLLED, func.min(H.hour)).where(*f.key_where(H), H.hour >= h0)
+        # The rollup keeps no first time: each group's first matching pole from t_from on, one
+        # ordered index probe per group that stops at it (a correlated LIMIT 1 on (machine, t)).
+        t_first = (select(P.t_ns).where(*f.pole_where((t_from, t_to)), P.machine_id == H.machine_id,
+                                        P.mode == H.mode)
+                   .order_by(P.t_ns).limit(1).correlate(H).scalar_subquery())
+        q = select(H.machine_id, H.mode, *_ROLLED, t_first).where(*f.key_where(H), H.hour >= h0)
         if h1 is not None:
             q = q.where(H.hour < h1)
         for r in session.execute(q.group_by(H.machine_id, H.mode)):
             _merge(acc, (r[0], r[1]), int(r[2]), *r[3:10])
-            first_hour[(r[0], r[1])] = r[10]
+            first[(r[0], r[1])] = r[10]
         spans = [(t_from, h0 * HOUR_NS)] + ([] if h1 is None else [(h1 * HOUR_NS, t_to)])
-    for k, (lo, hi) in enumerate(spans):
+    in_rollup = set(first)
+    for lo, hi in spans:
         if hi is not None and hi <= lo:
             continue
         q = select(P.machine_id, P.mode, *_RAW, func.min(P.t_ns)).where(*f.pole_where((lo, hi)))
         for r in session.execute(q.group_by(P.machine_id, P.mode)):
             key = (r[0], r[1])
             _merge(acc, key, *r[2:10])
-            if k == 0 or key not in first_hour:  # the head precedes the rollup's hours; the tail follows them
+            if key not in in_rollup:
                 first[key] = min(first.get(key, r[10]), r[10])
-    # Groups first seen in a rollup hour: their first pole time is in that hour. Probe those hours
-    # only; a group has no matching pole in a probed hour before its own first one.
-    probe = {k: h for k, h in first_hour.items() if k not in first}
-    if probe:
-        hours = sorted(set(probe.values()))
-        q = (select(P.machine_id, P.mode, func.min(P.t_ns))
-             .where(*f.pole_where((t_from, t_to)), P.machine_id.in_({k[0] for k in probe}),
-                    P.mode.in_({k[1] for k in probe}),
-                    or_(*[and_(P.t_ns >= h * HOUR_NS, P.t_ns < (h + 1) * HOUR_NS) for h in hours]))
-             .group_by(P.machine_id, P.mode))
-        for mid, mode, t in session.execute(q):
-            if (mid, mode) in probe:
-                first[(mid, mode)] = t
     names = machine_names(session, {k[0] for k in acc})
     out = [FleetRow(machine_id=k[0], site=names[k[0]][0], machine=names[k[0]][1], machine_type=names[k[0]][2],
                     mode=k[1], n=a[0], f_hz_mean=a[1] / a[0], f_hz_min=a[2], f_hz_max=a[3], zeta_mean=a[4] / a[0],
