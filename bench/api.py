@@ -42,9 +42,9 @@ import zenoh  # noqa: E402
 
 from schemas import keys  # noqa: E402
 from schemas.bus import free_tcp_port, open_session  # noqa: E402
+from service.api.auth import create_token  # noqa: E402
 from service.api.settings import Settings  # noqa: E402
 from service.store.db import init_db, make_engine, session_factory  # noqa: E402
-from service.api.auth import create_token  # noqa: E402
 from tests.api.conftest import DAMPING_RULE, feed  # noqa: E402
 from tests.api.live import serve, sse_messages  # noqa: E402
 

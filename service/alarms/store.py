@@ -31,7 +31,6 @@ from service.alarms.rules import Condition
 from service.store import models as m
 from service.store.sql import dialect_insert
 
-
 # ---------------------------------------------------------------------------------------------
 # rules
 

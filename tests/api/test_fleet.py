@@ -2,15 +2,15 @@
 from __future__ import annotations
 
 import csv
-from datetime import datetime
 import io
+from datetime import datetime
 
 import numpy as np
 import pyarrow.parquet as pq
 from sqlalchemy import update
 
-from service.store.times import ns_to_datetime as ns_to_dt
 from service.store.models import Machine
+from service.store.times import ns_to_datetime as ns_to_dt
 from tests.api.conftest import DT, T0, store_window
 
 FLEET = {("north", "pump1", "pump"): 30.0, ("north", "fan1", "fan"): 12.0, ("south", "pump2", "pump"): 31.0}

@@ -9,8 +9,8 @@ import random
 import pytest
 from sqlalchemy import select
 
-from service.store import models as m
 from service.store import aggregates as agg
+from service.store import models as m
 from service.store import repository as repo
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.queries import PoleFilter
