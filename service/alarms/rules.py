@@ -16,7 +16,7 @@ from schemas.wire import TransientState, WindowHeader
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 
 # The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) on a frame's flags.
-_quality_ok = WindowHeader.ok.fget
+_quality_ok = WindowHeader.ok.fget  # type: ignore[attr-defined]  # a property: mypy sees a method
 
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 

@@ -102,16 +102,16 @@ def pole_trend(
     When every bucket is made of whole UTC hours (t_from on an hour, bucket_s a multiple of
     3600 s) the whole hours come from the ``pole_hourly`` rollup and only a partial last hour from
     the poles; otherwise every pole in range is aggregated. Both give the same numbers."""
-    t_from, t_to = to_ns(t_from), to_ns(t_to)
-    if t_from is None or t_to is None or t_to <= t_from:
-        raise ValueError(f"pole_trend needs t_from < t_to, got {t_from}, {t_to}")
+    lo_ns, hi_ns = to_ns(t_from), to_ns(t_to)
+    if lo_ns is None or hi_ns is None or hi_ns <= lo_ns:
+        raise ValueError(f"pole_trend needs t_from < t_to, got {lo_ns}, {hi_ns}")
     width = int(round(bucket_s * 1e9))
-    if width <= 0 or (t_to - t_from) // width > 100_000:
+    if width <= 0 or (hi_ns - lo_ns) // width > 100_000:
         raise ValueError(f"bucket_s={bucket_s} gives too many buckets (at most 100000)")
     acc: dict[tuple, list] = {}
-    raw_from = t_from
-    if t_from % HOUR_NS == 0 and width % HOUR_NS == 0:
-        h0, h1 = hour_span(t_from, t_to)
+    raw_from = lo_ns
+    if lo_ns % HOUR_NS == 0 and width % HOUR_NS == 0:
+        h0, h1 = hour_span(lo_ns, hi_ns)
         if h1 > h0:
             q = (select(H.point_id, H.channel, H.mode, H.hour, H.n, H.f_sum, H.f_min, H.f_max, H.zeta_sum,
                         H.zeta_min, H.zeta_max, H.t_max_ns).where(H.machine_id == machine_id, H.hour >= h0, H.hour < h1))
@@ -120,12 +120,12 @@ def pole_trend(
             if ok_only:
                 q = q.where(H.ok.is_(True))
             for r in session.execute(q):
-                _merge(acc, (r[0], r[1], r[2], (r[3] * HOUR_NS - t_from) // width), *r[4:])
+                _merge(acc, (r[0], r[1], r[2], (r[3] * HOUR_NS - lo_ns) // width), *r[4:])
             raw_from = h1 * HOUR_NS
-    if raw_from < t_to:
-        for r in _raw_trend(session, machine_id, raw_from, t_to, t_from, width, mode, ok_only):
+    if raw_from < hi_ns:
+        for r in _raw_trend(session, machine_id, raw_from, hi_ns, lo_ns, width, mode, ok_only):
             _merge(acc, (r[0], r[1], r[2], int(r[3])), *r[4:])
-    return [TrendRow(point_id=k[0], channel=k[1], mode=k[2], t_ns=t_from + k[3] * width, n=a[0], f_hz_mean=a[1] / a[0],
+    return [TrendRow(point_id=k[0], channel=k[1], mode=k[2], t_ns=lo_ns + k[3] * width, n=a[0], f_hz_mean=a[1] / a[0],
                      f_hz_min=a[2], f_hz_max=a[3], zeta_mean=a[4] / a[0], zeta_min=a[5])
             for k, a in sorted(acc.items())]
 
@@ -165,13 +165,13 @@ def machines_zeta_below(
 
     The hourly rollup's ``zeta_min`` names the (machine, point, hour)s that can hold such a pole;
     only those hours of the poles are read (through the (machine, point, t) index)."""
-    t_from, t_to = to_ns(t_from), to_ns(t_to)
-    if t_from is None:
+    lo_ns, hi_ns = to_ns(t_from), to_ns(t_to)
+    if lo_ns is None:
         raise ValueError("machines_zeta_below needs t_from: a fleet-wide query must be bounded in time")
     q = (select(H.machine_id, H.point_id, H.hour).distinct()
-         .where(H.mode == mode, H.zeta_min < zeta_max, H.hour >= t_from // HOUR_NS))
-    if t_to is not None:
-        q = q.where(H.hour <= (t_to - 1) // HOUR_NS)
+         .where(H.mode == mode, H.zeta_min < zeta_max, H.hour >= lo_ns // HOUR_NS))
+    if hi_ns is not None:
+        q = q.where(H.hour <= (hi_ns - 1) // HOUR_NS)
     if ok_only:
         q = q.where(H.ok.is_(True))
     spans: dict[tuple[int, int], list[list[int]]] = {}  # (machine, point) -> merged [hour0, hour1)
@@ -183,8 +183,8 @@ def machines_zeta_below(
             sp.append([h, h + 1])
     if not spans:
         return []
-    ranges = [and_(P.machine_id == mid, P.point_id == pid, P.t_ns >= max(h0 * HOUR_NS, t_from),
-                   P.t_ns < (h1 * HOUR_NS if t_to is None else min(h1 * HOUR_NS, t_to)))
+    ranges = [and_(P.machine_id == mid, P.point_id == pid, P.t_ns >= max(h0 * HOUR_NS, lo_ns),
+                   P.t_ns < (h1 * HOUR_NS if hi_ns is None else min(h1 * HOUR_NS, hi_ns)))
               for (mid, pid), sp in spans.items() for h0, h1 in sp]
     q = (select(P.machine_id, func.min(P.zeta).label("min_zeta"), func.count().label("n"),
                 func.min(P.t_ns).label("first"), func.max(P.t_ns).label("last"))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from sqlalchemy import Table
+from sqlalchemy.sql.expression import FromClause
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -20,7 +20,7 @@ def dialect_insert(session: Session, table):  # noqa: ANN001, ANN201
     raise ValueError(f"unsupported database dialect {name!r}")
 
 
-def cached_insert(session: Session, name: str, table: Table, build: Callable):  # noqa: ANN201
+def cached_insert(session: Session, name: str, table: FromClause, build: Callable):  # noqa: ANN201
     """``build(dialect_insert(session, table))``, built once per (name, dialect): statements are
     immutable, and building the ON CONFLICT ``excluded`` proxies costs more than running them."""
     key = (name, session.get_bind().dialect.name)

@@ -70,7 +70,7 @@ def _t1(header: WindowHeader) -> int:
 
 # The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) applied to a
 # pole frame's own flags.
-_quality_ok = WindowHeader.ok.fget
+_quality_ok = WindowHeader.ok.fget  # type: ignore[attr-defined]  # a property: mypy sees a method
 
 
 def _run_upsert(ins):  # noqa: ANN001, ANN202
