@@ -31,7 +31,7 @@ import statistics
 import sys
 import tempfile
 import time
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,7 +105,7 @@ def bench(repeats: int) -> dict:
                 agent = open_session("peer", connect=both)
                 time.sleep(0.3)  # the agent's session is connected; measure the token alone
                 seen.clear()
-                t0, wall0 = time.perf_counter(), datetime.now(timezone.utc)
+                t0, wall0 = time.perf_counter(), datetime.now(UTC)
                 token = agent.liveliness().declare_token(keys.alive_key("plant", "pump1"))
                 api_up.append((_until(present) - t0) * 1e3)
                 since = datetime.fromisoformat(last["items"][0]["since"])
@@ -161,7 +161,7 @@ def bench_fleet(url: str, repeats: int) -> dict:
     with session_factory(engine)() as s:
         token = create_token(s, "viewer", f"bench-{time.time_ns()}")
     engine.dispose()
-    end = datetime(2027, 1, 15, 8, 0, tzinfo=timezone.utc)
+    end = datetime(2027, 1, 15, 8, 0, tzinfo=UTC)
 
     def ago(hours: float) -> str:
         return (end - timedelta(hours=hours)).isoformat()

@@ -21,7 +21,7 @@ import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
@@ -185,7 +185,7 @@ def _utc(row: dict) -> dict:
     """psycopg hands timestamptz back in the session's time zone; the models give UTC."""
     for c in _TIMES:
         if row[c] is not None:
-            row[c] = row[c].astimezone(timezone.utc)
+            row[c] = row[c].astimezone(UTC)
     return row
 
 

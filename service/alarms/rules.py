@@ -34,7 +34,7 @@ class Observation:
     poles: Mapping[int, Pole]
 
     @classmethod
-    def from_frame(cls, frame: PoleFrame) -> "Observation":
+    def from_frame(cls, frame: PoleFrame) -> Observation:
         poles: dict[int, Pole] = {}
         for p in frame.poles:
             poles.setdefault(p.mode, p)
@@ -192,7 +192,7 @@ class Condition:
         return {"level": self.level, "pending": self.pending, "pending_since": self.pending_since}
 
     @classmethod
-    def from_json(cls, d: Mapping | None) -> "Condition":
+    def from_json(cls, d: Mapping | None) -> Condition:
         d = d or {}
         return cls(level=int(d.get("level", 0)), pending=d.get("pending"), pending_since=d.get("pending_since"))
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from sqlalchemy.sql.expression import FromClause
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.expression import FromClause
 
 _STATEMENTS: dict[tuple[str, str], object] = {}
 

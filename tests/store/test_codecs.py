@@ -1,7 +1,7 @@
 """The store's one time codec and one cursor codec, against datetime arithmetic done another way."""
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 
 import pytest
 
@@ -18,7 +18,7 @@ from service.store.times import NS_MAX, NS_MIN, ns_to_datetime, to_ns
 
 @pytest.mark.parametrize("t_ns", [0, 1, 999, 1_000, 1_800_000_000_123_456_789, -1, -1_500_000_001, 2**62])
 def test_ns_to_datetime_truncates_to_the_microsecond(t_ns: int) -> None:
-    expect = datetime(1970, 1, 1, tzinfo=timezone.utc) + timedelta(microseconds=t_ns // 1000)
+    expect = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=t_ns // 1000)
     assert ns_to_datetime(t_ns) == expect
     assert to_ns(ns_to_datetime(t_ns)) == t_ns // 1000 * 1000
 
@@ -30,8 +30,8 @@ def test_to_ns_offsets_naive_and_clamping() -> None:
     with pytest.raises(ValueError, match="naive"):
         to_ns(naive)
     assert to_ns(naive, assume_utc=True) == 1_800_000_000_123_456_000
-    assert to_ns(datetime(9999, 1, 1, tzinfo=timezone.utc)) == NS_MAX  # beyond BIGINT: no bound
-    assert to_ns(datetime(1, 1, 1, tzinfo=timezone.utc)) == NS_MIN
+    assert to_ns(datetime(9999, 1, 1, tzinfo=UTC)) == NS_MAX  # beyond BIGINT: no bound
+    assert to_ns(datetime(1, 1, 1, tzinfo=UTC)) == NS_MIN
     assert to_ns(None) is None and to_ns(17) == 17
     with pytest.raises(TypeError):
         to_ns("2027-01-15")  # type: ignore[arg-type]

@@ -5,8 +5,8 @@ import random
 import subprocess
 import sys
 import threading
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
-from datetime import datetime, timedelta, timezone
 
 import pytest
 from alembic import command
@@ -271,7 +271,7 @@ def test_utc_datetimes_round_trip_and_naive_is_refused(Session):
         s.commit()
         s.expire_all()
         got = s.scalars(select(m.ApiToken.created_at)).one()
-        assert got == t and got.tzinfo == timezone.utc
+        assert got == t and got.tzinfo == UTC
         s.add(m.ApiToken(name="b", token_hash="h2", role="viewer", created_at=datetime(2027, 1, 1)))
         with pytest.raises(Exception, match="naive"):
             s.commit()
@@ -285,7 +285,7 @@ def test_api_token_role_is_checked(Session):
 
 
 def test_to_ns_and_back():
-    t = datetime(2027, 1, 15, 8, 0, 0, 123456, tzinfo=timezone.utc)
+    t = datetime(2027, 1, 15, 8, 0, 0, 123456, tzinfo=UTC)
     assert to_ns(t) == 1_800_000_000_123_456_000  # 2027-01-15T08:00:00Z is 1.8e9 s after the epoch
     assert ns_to_datetime(to_ns(t)) == t
     with pytest.raises(ValueError, match="naive"):

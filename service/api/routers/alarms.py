@@ -1,7 +1,7 @@
 """Alarms: list, active, one, acknowledge (idempotent), shelve, unshelve, service; the event log."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Body, HTTPException, Query, Request
@@ -63,7 +63,7 @@ def get_alarm(alarm_id: IdPath, session: SessionDep, _: Viewer) -> AlarmOut:
 
 def _act(request: Request, session, alarm_id: int, action) -> AlarmActionResult:  # noqa: ANN001
     try:
-        events = action(datetime.now(timezone.utc))
+        events = action(datetime.now(UTC))
     except LookupError:
         session.rollback()
         raise not_found(f"alarm {alarm_id}") from None
@@ -105,7 +105,8 @@ def unshelve(alarm_id: IdPath, request: Request, session: SessionDep, who: Opera
 
 @router.post("/alarms/{alarm_id}/service", response_model=AlarmActionResult, responses={**_404, **_409},
              summary="Take out of service or return to service (engineer)")
-def set_service(alarm_id: IdPath, body: ServiceRequest, request: Request, session: SessionDep, who: Engineer) -> AlarmActionResult:
+def set_service(alarm_id: IdPath, body: ServiceRequest, request: Request, session: SessionDep,
+                who: Engineer) -> AlarmActionResult:
     return _act(request, session, alarm_id,
                 lambda now: alarm_store.set_in_service(session, alarm_id, body.in_service, user=who.name, now=now,
                                                        comment=body.comment))

@@ -1,7 +1,7 @@
 """Machines, their points, and the compact state per machine for SCADA polling."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
@@ -64,7 +64,7 @@ def list_states(
 ) -> Response:
     states = machine_states(session, store_list_machines(session, site=site, type_=type), presence)
     if since is not None:
-        since = since if since.tzinfo else since.replace(tzinfo=timezone.utc)
+        since = since if since.tzinfo else since.replace(tzinfo=UTC)
         states = [s for s in states if s.last_update is not None and s.last_update > since]
     # The cursor is a data time (not the clock), so an unchanged fleet keeps its ETag.
     updates = [s.last_update for s in states if s.last_update is not None]
