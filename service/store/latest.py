@@ -102,3 +102,11 @@ def stored_seqs(session: Session, point_id: int, seqs: Sequence[int]) -> list[in
         return []
     return sorted(session.execute(
         select(m.Window.seq).where(m.Window.point_id == point_id, m.Window.seq.in_(list(seqs)))).scalars())
+
+
+def window_states(session: Session, window_ids: set[int]) -> dict[int, tuple[str, int | None]]:
+    """{window_id: (transient state, run_id)} of stored windows."""
+    if not window_ids:
+        return {}
+    rows = session.execute(select(m.Window.id, m.Window.state, m.Window.run_id).where(m.Window.id.in_(window_ids)))
+    return {r.id: (r.state, r.run_id) for r in rows}

@@ -71,6 +71,11 @@ def list_points(session: Session, machine_id: int) -> dict[int, str]:
     return dict(session.execute(select(m.Point.id, m.Point.name).where(m.Point.machine_id == machine_id)).all())
 
 
+def list_runs(session: Session, machine_id: int) -> list[m.Run]:
+    """Transients (startups, coastdowns) of one machine, oldest first."""
+    return list(session.execute(select(m.Run).where(m.Run.machine_id == machine_id).order_by(m.Run.t_start_ns)).scalars())
+
+
 def mode_tracks(session: Session, machine_id: int) -> list[dict]:
     """Tracked modes of one machine with first/last sight and mean f [Hz] and zeta [-]."""
     rows = session.execute(

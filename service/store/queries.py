@@ -219,3 +219,23 @@ def fleet_poles(
         raise ValueError("fleet_poles needs t_from: a fleet-wide query must be bounded in time")
     return pole_page(session, PoleFilter(t_from=t_from, t_to=t_to, modes=None if mode is None else [mode], site=site,
                                          ok_only=ok_only), limit=limit, cursor=cursor)
+
+
+def newest_poles(session: Session, machine_id: int, *, limit: int, include_harmonics: bool = False,
+                 page: int = 5000) -> list[PoleRecord]:
+    """About the newest ``limit`` poles of one machine, oldest first (poles locked to a harmonic of
+    the running speed left out unless ``include_harmonics``): the time of the ``limit``-th newest is
+    found by one index scan from the end, then pages are read forward from it."""
+    newest = select(P.t_ns).where(P.machine_id == machine_id)
+    if not include_harmonics:
+        newest = newest.where(P.harmonic == 0)
+    t_cut = session.scalar(newest.order_by(P.t_ns.desc()).offset(limit - 1).limit(1))
+    poles: list[PoleRecord] = []
+    cursor = None
+    while True:
+        got = pole_history(session, machine_id, t_from=t_cut, limit=page, cursor=cursor)
+        poles.extend(p for p in got.items if include_harmonics or not p.harmonic)
+        cursor = got.next_cursor
+        if cursor is None or len(poles) >= limit:
+            break
+    return poles[-limit:]

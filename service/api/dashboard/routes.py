@@ -22,8 +22,9 @@ from starlette.routing import Mount
 from service.api.auth import Viewer
 from service.api.deps import SessionDep
 from service.store import models as m
-from service.store.machines import get_machine
-from service.store.queries import pole_history
+from service.store.latest import window_states
+from service.store.machines import get_machine, list_runs
+from service.store.queries import newest_poles
 from service.store.records import PoleRecord
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -49,31 +50,15 @@ def polemap(
 ) -> dict:
     if get_machine(session, machine_id) is None:
         raise HTTPException(404, f"machine {machine_id} not found")
-    # Newest `limit` poles: find the time from which they start, then page forward from there.
-    t_newest = select(m.Pole.t_ns).where(m.Pole.machine_id == machine_id)
-    if not include_harmonics:
-        t_newest = t_newest.where(m.Pole.harmonic == 0)
-    t_cut = session.scalar(t_newest.order_by(m.Pole.t_ns.desc()).offset(limit - 1).limit(1))
-    poles, cursor = [], None
-    while True:
-        page = pole_history(session, machine_id, t_from=t_cut, limit=PAGE, cursor=cursor)
-        poles.extend(p for p in page.items if include_harmonics or not p.harmonic)
-        cursor = page.next_cursor
-        if cursor is None or len(poles) >= limit:
-            break
-    poles = poles[-limit:]
-    win_ids = {p.window_id for p in poles}
-    windows = {}
-    if win_ids:
-        rows = session.execute(select(m.Window.id, m.Window.state, m.Window.run_id).where(m.Window.id.in_(win_ids)))
-        windows = {r.id: (r.state, r.run_id) for r in rows}
+    poles = newest_poles(session, machine_id, limit=limit, include_harmonics=include_harmonics, page=PAGE)
+    windows = window_states(session, {p.window_id for p in poles})
     items = []
     for p in poles:
         state, run = windows.get(p.window_id, ("unknown", None))
         d = {k: getattr(p, k) for k in _POLE_FIELDS}
         d.update(t=p.t.isoformat().replace("+00:00", "Z"), state=state, run_id=run)
         items.append(d)
-    runs = session.execute(select(m.Run).where(m.Run.machine_id == machine_id).order_by(m.Run.t_start_ns)).scalars()
+    runs = list_runs(session, machine_id)
     classes = session.execute(
         select(m.ReferenceClassRow).where(or_(m.ReferenceClassRow.machine_id == machine_id,
                                               m.ReferenceClassRow.machine_id.is_(None)))
