@@ -13,7 +13,15 @@ Prints one JSON line:
             ``pw/<site>/<machine>/alarms``; ``sse_ms`` is until the SSE client receives it (poll
             period set to 60 s, so only the Zenoh wake-up can deliver it early), ``zenoh_ms`` until
             a bare subscriber of the alarm key sees the announcement; ``sse_ratio`` = sse/zenoh.
-p50 and max over the repeats, in ms. Not part of the test suite.
+p50 and max over the repeats, in ms.
+
+    .venv/bin/python bench/api.py --fleet DB_URL  # on a database loaded by bench/store.py --keep
+
+prints the REST read endpoints' latency instead (``fleet``: p50/p95 wall in ms over ``--repeats``
+requests through the ASGI app in-process, no network): ``/fleet/aggregates`` over the last 1 h,
+24 h and 7 d of the bench data, the first 1000-row pages of ``/fleet/poles`` (last hour) and of
+``/machines/{id}/poles`` (7 days, mode 1). It only calls the HTTP API, so the same script times
+any version of the code. Not part of the test suite.
 """
 from __future__ import annotations
 
@@ -23,7 +31,7 @@ import statistics
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,9 +42,10 @@ import zenoh  # noqa: E402
 
 from schemas import keys  # noqa: E402
 from schemas.bus import free_tcp_port, open_session  # noqa: E402
+from service.api.auth import create_token  # noqa: E402
 from service.api.settings import Settings  # noqa: E402
 from service.store.db import init_db, make_engine, session_factory  # noqa: E402
-from tests.api.conftest import DAMPING_RULE, _tokens, feed  # noqa: E402
+from tests.api.conftest import DAMPING_RULE, feed  # noqa: E402
 from tests.api.live import serve, sse_messages  # noqa: E402
 
 
@@ -58,7 +67,8 @@ def bench(repeats: int) -> dict:
     engine = make_engine(url)
     init_db(engine)
     sessions = session_factory(engine)
-    tokens = _tokens(sessions)
+    with sessions() as s:
+        viewer = create_token(s, "viewer", "bench-viewer")
     feed(sessions, 0, 0.05)
     from schemas.alarms import AlarmRuleIn
     from service.alarms import store as alarm_store
@@ -80,7 +90,7 @@ def bench(repeats: int) -> dict:
             lambda s: seen.__setitem__("put" if s.kind == zenoh.SampleKind.PUT else "delete", time.perf_counter()))
         alarm_seen: list[float] = []
         asub = observer.declare_subscriber(keys.ALL_ALARMS, lambda s: alarm_seen.append(time.perf_counter()))
-        h = {"Authorization": f"Bearer {tokens['viewer']}"}
+        h = {"Authorization": f"Bearer {viewer}"}
         with httpx.Client(base_url=base, headers=h, timeout=20) as http:
 
             last: dict = {}
@@ -95,7 +105,7 @@ def bench(repeats: int) -> dict:
                 agent = open_session("peer", connect=both)
                 time.sleep(0.3)  # the agent's session is connected; measure the token alone
                 seen.clear()
-                t0, wall0 = time.perf_counter(), datetime.now(timezone.utc)
+                t0, wall0 = time.perf_counter(), datetime.now(UTC)
                 token = agent.liveliness().declare_token(keys.alive_key("plant", "pump1"))
                 api_up.append((_until(present) - t0) * 1e3)
                 since = datetime.fromisoformat(last["items"][0]["since"])
@@ -141,12 +151,62 @@ def bench(repeats: int) -> dict:
     return out
 
 
+def bench_fleet(url: str, repeats: int) -> dict:
+    """The read endpoints on a bench/store.py database (data ends at 2027-01-15T08:00Z)."""
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+
+    engine = make_engine(url)
+    with session_factory(engine)() as s:
+        token = create_token(s, "viewer", f"bench-{time.time_ns()}")
+    engine.dispose()
+    end = datetime(2027, 1, 15, 8, 0, tzinfo=UTC)
+
+    def ago(hours: float) -> str:
+        return (end - timedelta(hours=hours)).isoformat()
+
+    out: dict = {"repeats": repeats}
+    with TestClient(create_app(Settings(db_url=url, presence=False))) as http:
+        http.headers["Authorization"] = f"Bearer {token}"
+        mid = http.get("/api/v1/machines", params={"site": "fleet"}).json()["items"][0]["id"]
+        calls = {
+            "fleet_aggregates_1h": ("/api/v1/fleet/aggregates", {"start": ago(1)}),
+            "fleet_aggregates_24h": ("/api/v1/fleet/aggregates", {"start": ago(24)}),
+            "fleet_aggregates_7d": ("/api/v1/fleet/aggregates", {"start": ago(24 * 7)}),
+            "fleet_poles_1h_first_page": ("/api/v1/fleet/poles", {"start": ago(1), "limit": 1000}),
+            "machine_poles_7d_first_page": (f"/api/v1/machines/{mid}/poles", {"start": ago(24 * 7), "mode": 1,
+                                                                              "limit": 1000}),
+        }
+        for name, (path, params) in calls.items():
+            r = http.get(path, params=params)  # warm the connection and plan cache
+            times, failed = [], []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                code = http.get(path, params=params).status_code
+                if code == 200:
+                    times.append((time.perf_counter() - t) * 1e3)
+                else:  # e.g. 503 when a long scan loses its connection on a loaded machine
+                    failed.append(code)
+            times.sort()
+            out[name] = {"p50_ms": round(statistics.median(times), 1) if times else None,
+                         "p95_ms": round(times[min(len(times) - 1, int(0.95 * len(times)))], 1) if times else None,
+                         "items": len(r.json()["items"]) if r.status_code == 200 else None, "failed": failed}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--quick", action="store_true", help="smoke run: 2 repeats")
+    ap.add_argument("--fleet", metavar="DB_URL", default=None,
+                    help="time the REST read endpoints on a bench/store.py --keep database instead")
     args = ap.parse_args()
-    print(json.dumps(bench(2 if args.quick else args.repeats)))
+    repeats = 2 if args.quick else args.repeats
+    if args.fleet:
+        print(json.dumps({"fleet": bench_fleet(args.fleet, repeats)}))
+    else:
+        print(json.dumps(bench(repeats)))
 
 
 if __name__ == "__main__":

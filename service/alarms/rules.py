@@ -12,11 +12,13 @@ from dataclasses import dataclass, field, replace
 from schemas.alarms import Ellipse, Polygon, RuleKind, RuleSpec
 from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import INFORMATIONAL_FLAGS, TransientState
+from schemas.wire import TransientState, WindowHeader
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 from service.recognition.openset import open_set_name
 
-LEVEL_NAMES = {1: "alert", 2: "danger"}
+# The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) on a frame's flags.
+_quality_ok = WindowHeader.ok.fget  # type: ignore[attr-defined]  # a property: mypy sees a method
+
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
 
@@ -33,11 +35,11 @@ class Observation:
     poles: Mapping[int, Pole]
 
     @classmethod
-    def from_frame(cls, frame: PoleFrame) -> "Observation":
+    def from_frame(cls, frame: PoleFrame) -> Observation:
         poles: dict[int, Pole] = {}
         for p in frame.poles:
             poles.setdefault(p.mode, p)
-        ok = not any(q not in INFORMATIONAL_FLAGS for q in frame.quality)
+        ok = _quality_ok(frame)
         return cls(t_s=frame.t0_ns / 1e9, point=frame.point, channel=frame.channel, speed_rpm=frame.speed_rpm,
                    state=frame.state, ok=ok, poles=poles)
 
@@ -191,7 +193,7 @@ class Condition:
         return {"level": self.level, "pending": self.pending, "pending_since": self.pending_since}
 
     @classmethod
-    def from_json(cls, d: Mapping | None) -> "Condition":
+    def from_json(cls, d: Mapping | None) -> Condition:
         d = d or {}
         return cls(level=int(d.get("level", 0)), pending=d.get("pending"), pending_since=d.get("pending_since"))
 

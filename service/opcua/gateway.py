@@ -29,9 +29,9 @@ from asyncua import Server, ua
 
 from schemas.alarms import ACTIVE_STATES, AlarmEventOut
 from service.alarms import list_events
-from service.api import queries
 from service.api.state import machine_states
 from service.opcua.security import SECURITY_POLICIES, ReadOnlyRuleset, TokenUserManager
+from service.store.machines import list_machines
 
 log = logging.getLogger("polewatch.opcua")
 
@@ -101,7 +101,7 @@ class Gateway:
 
     async def _refresh(self) -> None:
         with self.session_factory() as s:
-            states = machine_states(s, queries.machines(s), None)
+            states = machine_states(s, list_machines(s), None)
             events = list_events(s, after_id=self._last_event_id, limit=1000)
         for st in states:
             try:

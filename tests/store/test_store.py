@@ -5,8 +5,8 @@ import random
 import subprocess
 import sys
 import threading
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
-from datetime import datetime, timedelta, timezone
 
 import pytest
 from alembic import command
@@ -19,7 +19,7 @@ from service.store import models as m
 from service.store import repository as repo
 from service.store.db import alembic_config, init_db, make_engine, session_factory
 from service.store.partitions import WEEK_NS
-from service.store.records import ns_to_datetime, to_ns
+from service.store.times import ns_to_datetime, to_ns
 
 from .conftest import DT, T0, pole, window
 
@@ -271,7 +271,7 @@ def test_utc_datetimes_round_trip_and_naive_is_refused(Session):
         s.commit()
         s.expire_all()
         got = s.scalars(select(m.ApiToken.created_at)).one()
-        assert got == t and got.tzinfo == timezone.utc
+        assert got == t and got.tzinfo == UTC
         s.add(m.ApiToken(name="b", token_hash="h2", role="viewer", created_at=datetime(2027, 1, 1)))
         with pytest.raises(Exception, match="naive"):
             s.commit()
@@ -285,14 +285,14 @@ def test_api_token_role_is_checked(Session):
 
 
 def test_to_ns_and_back():
-    t = datetime(2027, 1, 15, 8, 0, 0, 123456, tzinfo=timezone.utc)
+    t = datetime(2027, 1, 15, 8, 0, 0, 123456, tzinfo=UTC)
     assert to_ns(t) == 1_800_000_000_123_456_000  # 2027-01-15T08:00:00Z is 1.8e9 s after the epoch
     assert ns_to_datetime(to_ns(t)) == t
     with pytest.raises(ValueError, match="naive"):
         to_ns(datetime(2027, 1, 1))
 
 
-def test_trend_and_fleet_summary_match_brute_force(Session):
+def test_trend_and_fleet_aggregates_match_brute_force(Session):
     truth = _fill(Session, random.Random(4), n_windows=90)
     t_from, t_to, width = T0 + 300 * DT, T0 + 3300 * DT, 600 * DT
     with Session() as s:
@@ -312,7 +312,7 @@ def test_trend_and_fleet_summary_match_brute_force(Session):
         with pytest.raises(ValueError, match="t_from < t_to"):
             repo.pole_trend(s, mid, t_from=t_to, t_to=t_from)
 
-        rows = repo.fleet_summary(s, t_from=t_from, t_to=t_to, mode=1)
+        rows = repo.fleet_aggregates(s, repo.PoleFilter(t_from=t_from, t_to=t_to, modes=[1], ok_only=True))
         agg: dict[str, list[tuple[int, float, float]]] = {}
         for mach, _, t, _, mode, f, z in truth:
             if mode == 1 and t_from <= t < t_to:
