@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import struct
+from collections.abc import Iterable
 from enum import Enum
 
 import numpy as np
@@ -56,6 +57,12 @@ class Quality(str, Enum):
 INFORMATIONAL_FLAGS = frozenset({Quality.replayed})
 
 
+def quality_ok(flags: Iterable[Quality]) -> bool:
+    """True when no flag but an informational one is set: the window counts for identification
+    and alarms (the one quality test; windows, pole frames and observations all use it)."""
+    return not any(q not in INFORMATIONAL_FLAGS for q in flags)
+
+
 class WindowHeader(BaseModel):
     model_config = ConfigDict(extra="forbid", use_enum_values=False)
 
@@ -86,7 +93,12 @@ class WindowHeader(BaseModel):
 
     @property
     def ok(self) -> bool:
-        return not any(q not in INFORMATIONAL_FLAGS for q in self.quality)
+        return quality_ok(self.quality)
+
+    @property
+    def t1_ns(self) -> int:
+        """End of the window, UTC ns: ``t0_ns + n / fs`` (the time the next window starts)."""
+        return self.t0_ns + round(self.n / self.fs * 1e9)
 
     @property
     def speed_rad_s(self) -> float:

@@ -17,27 +17,15 @@ import typer
 
 
 def make_identifier(order: int | str = 2, harmonics: int = 2, forgetting: float = 0.99, reset_on_transient: bool = True):
-    """An edge identifier: carries the RLS state across in-sequence windows of the same run."""
-    from schemas.poles import PoleFrame
-    from service.ident import IdentConfig, identify_window
+    """An edge identifier ``(header, samples) -> [PoleFrame]``: :func:`service.ident.identify_frame`
+    with its carry / reset rule (the RLS state continues across in-sequence windows of one run)."""
+    from service.ident import IdentConfig, identify_frame
 
     config = IdentConfig(order=order, harmonics=harmonics, forgetting=forgetting, reset_on_transient=reset_on_transient)
-    last: dict = {"seq": None, "run": None, "state": None}
+    carries: dict = {}
 
     def identify(header, samples: np.ndarray) -> list:
-        base = dict(site=header.site, machine=header.machine, point=header.point, seq=header.seq, t0_ns=header.t0_ns,
-                    t1_ns=header.t0_ns + int(round(header.n / header.fs * 1e9)), speed_rpm=header.speed_rpm,
-                    state=header.state, quality=header.quality)
-        chans = [i for i, u in enumerate(header.units) if u == "m"]
-        if not header.ok:
-            return [PoleFrame(channel=header.channels[i], order=0, poles=[], **base) for i in chans]
-        angle = samples[header.channels.index("angle")].astype(float) if "angle" in header.channels and harmonics else None
-        carry = last["seq"] is not None and header.seq == last["seq"] + 1
-        new_run = header.run_id != last["run"]
-        est, state = identify_window(samples[chans].astype(float), header.fs, angle=angle, config=config,
-                                     state=last["state"] if carry else None, transient_start=carry and new_run)
-        last.update(seq=header.seq, run=header.run_id, state=state)
-        return [PoleFrame(channel=header.channels[i], order=e.order, poles=e.poles if e.ok else [], **base) for i, e in zip(chans, est)]
+        return identify_frame(header, samples, config, carries)
 
     return identify
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 from schemas.alarms import Ellipse, Polygon, RuleKind, RuleSpec
 from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import INFORMATIONAL_FLAGS, TransientState
+from schemas.wire import TransientState, quality_ok
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 
 LEVEL_NAMES = {1: "alert", 2: "danger"}
@@ -36,7 +36,7 @@ class Observation:
         poles: dict[int, Pole] = {}
         for p in frame.poles:
             poles.setdefault(p.mode, p)
-        ok = not any(q not in INFORMATIONAL_FLAGS for q in frame.quality)
+        ok = quality_ok(frame.quality)
         return cls(t_s=frame.t0_ns / 1e9, point=frame.point, channel=frame.channel, speed_rpm=frame.speed_rpm,
                    state=frame.state, ok=ok, poles=poles)
 

@@ -13,7 +13,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from schemas.poles import PoleFrame
-from schemas.wire import INFORMATIONAL_FLAGS, WindowHeader
+from schemas.wire import WindowHeader, quality_ok
 from service.store import models as m
 from service.store.partitions import ensure_pole_partitions
 from service.store.records import (
@@ -97,7 +97,7 @@ def _check_frames(header: WindowHeader, frames: Sequence[PoleFrame]) -> None:
 
 
 def _t1(header: WindowHeader) -> int:
-    return header.t0_ns + round(header.n / header.fs * 1e9)
+    return header.t1_ns
 
 
 def _run_upsert(ins):  # noqa: ANN001, ANN202
@@ -200,7 +200,7 @@ def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int,
     """The ``poles`` table rows of one stored window (time and speed denormalised for queries)."""
     rows = []
     for fr in frames:
-        fr_ok = header.ok and not any(q not in INFORMATIONAL_FLAGS for q in fr.quality)
+        fr_ok = header.ok and quality_ok(fr.quality)
         for p in fr.poles:
             rows.append(dict(
                 window_id=window_id, machine_id=machine_id, point_id=point_id, t_ns=header.t0_ns,
