@@ -8,7 +8,7 @@ The load is what ``bench/cluster.py`` publishes (M machines x 1 point x (x, y, a
 512 Hz, every 5th second a lightly damped window that activates a damping-floor rule and the next
 one clears it), encoded frames fed in queue batches of ``--batch`` (the worker's drain size) to a
 worker without Zenoh (publishers collect nothing). Both paths run in the same process on the same
-frames, each on its own fresh database: ``legacy`` (``Worker(fast=False)``: per-window
+frames, each on its own fresh database: ``legacy`` (``worker_path("legacy")``: per-window
 identify_window, save_window, evaluate) and ``fast`` (the default worker: cached ids and rules, bulk
 ingest, batched alarm evaluation, identification stacked across points). Ident config as the
 cluster's workers: order 2, 2 harmonics, forgetting 0.99.
@@ -73,7 +73,7 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
     from service.store.partitions import forget_partitions
-    from service.worker import Worker
+    from service.worker import Worker, worker_path
 
     forget_partitions()
     engine = make_engine(db_url)
@@ -84,9 +84,9 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
             ensure_point(s, SITES[i % 2], f"m{i:04d}", "p1")
         create_rule(s, AlarmRuleIn(name="damping floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
-    w = Worker(NullBus(), Session, ident=IdentConfig(order=2, harmonics=2, forgetting=0.99), batch_size=batch,
-               fast=(path == "fast"))
-    w._warm_up()
+    w = Worker(NullBus(), ident=IdentConfig(order=2, harmonics=2, forgetting=0.99), batch_size=batch,
+               **worker_path(path, Session))
+    w.pipeline.warm_up()
     prof = cProfile.Profile() if profile else None
     t = time.perf_counter()
     if prof:

@@ -72,7 +72,7 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     from service.ident import IdentConfig
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
-    from service.worker import Worker
+    from service.worker import BatchedSink, Worker
 
     stop = stop or threading.Event()
     cfg.var_dir.mkdir(parents=True, exist_ok=True)
@@ -91,7 +91,7 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     hub = open_session("peer", listen=[endpoint])
     # The probe sees more than one mode of the FE rotor: over-order and let MDL pick (design.md sec. 2)
-    worker = Worker(hub, sf, ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998)).start()
+    worker = Worker(hub, BatchedSink(sf), ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998)).start()
 
     server = token = None
     if cfg.api:

@@ -30,19 +30,22 @@ def register(app: typer.Typer) -> None:
         stages: int = typer.Option(1, min=1, max=2, help="2: identification of the next batches overlaps the "
                                    "store of the previous ones (two threads); 1: one thread"),
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
-        path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
-                                 "default POLEWATCH_WORKER_PATH or fast"),
+        path: str = typer.Option("fast", envvar="POLEWATCH_WORKER_PATH",
+                                 help="processing path: fast (batched) or legacy (per window)"),
+        metrics_port: int = typer.Option(None, min=1, max=65535, help="serve the worker stats as Prometheus "
+                                         "metrics on 127.0.0.1:PORT/metrics (default: off)"),
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
         from service.ident import IdentConfig
         from service.store.db import init_db, make_engine, session_factory
-        from service.worker import Worker
+        from service.worker import PATHS, Worker, worker_path
+        from service.worker.metrics import serve_metrics
 
         if not batch_ms > 0:
             raise typer.BadParameter(f"--batch-ms must be > 0, not {batch_ms}")
-        if path not in ("", "fast", "legacy"):
-            raise typer.BadParameter(f"--path must be fast or legacy, not {path!r}")
+        if path not in PATHS:
+            raise typer.BadParameter(f"--path must be one of {', '.join(PATHS)}, not {path!r}")
         if order != "auto" and not order.isdigit():
             raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
         ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
@@ -53,20 +56,22 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
-        extra = {"fast": path == "fast"} if path else {}
-        w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident, queue_size=queue_size,
+        w = Worker(zs, keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
-                   **extra).start()
+                   **worker_path(path, session_factory(engine))).start()
+        metrics = serve_metrics(w.stats, metrics_port) if metrics_port else None
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
         # the process: keep it out of the collector's full passes, which stall whole batches
         gc.collect()
         gc.freeze()
         typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, budget {batch_ms:g} ms, "
-                   f"{'fast' if w.fast else 'legacy'} path)", err=True)
+                   f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''})", err=True)
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
         finally:
             w.stop()
             zs.close()
+            if metrics is not None:
+                metrics.shutdown()

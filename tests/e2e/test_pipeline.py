@@ -15,7 +15,7 @@ from service.ident import IdentConfig
 from service.physics.jeffcott import Jeffcott, JeffcottStream
 from service.store import models
 from service.store.db import init_db, make_engine, session_factory
-from service.worker import Worker
+from service.worker import BatchedSink, Worker, worker_path
 
 FS, N = 512.0, 512
 
@@ -65,7 +65,7 @@ def _wait(pred, timeout=20.0):
 
 def test_windows_flow_to_store_with_the_simulated_natural_frequency(bus, store):
     hub, edge = bus
-    worker = Worker(hub, store, ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
+    worker = Worker(hub, BatchedSink(store), ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
     acks: list[int] = []
     ack_sub = edge.declare_subscriber(keys.ack_key("t", "m1", "p1"), lambda s: acks.extend(
         __import__("json").loads(s.payload.to_bytes())["seqs"]))
@@ -92,7 +92,7 @@ def test_windows_flow_to_store_with_the_simulated_natural_frequency(bus, store):
 
 def test_malformed_window_is_counted_and_the_worker_keeps_running(bus, store):
     hub, edge = bus
-    worker = Worker(hub, store, ident=IdentConfig(order=2)).start()
+    worker = Worker(hub, BatchedSink(store), ident=IdentConfig(order=2)).start()
     try:
         time.sleep(0.5)
         pub = edge.declare_publisher(keys.window_key("t", "m1", "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -127,11 +127,11 @@ def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(stor
             return _P()
 
     bus = _Bus()
-    worker = Worker(bus, store, ident=IdentConfig(order=2), fast=fast)
+    worker = Worker(bus, ident=IdentConfig(order=2), **worker_path("fast" if fast else "legacy", store))
     frames = list(_windows(44.0, rpm=1500.0, count=5))
     assert worker.process_batch(frames) == [True] * 5
     assert worker.process_batch(frames[:2]) == [False, False]  # resent while this worker remembers them
-    fresh = Worker(bus, store, ident=IdentConfig(order=2), fast=fast)  # a restarted worker: the store decides
+    fresh = Worker(bus, ident=IdentConfig(order=2), **worker_path("fast" if fast else "legacy", store))  # a restarted worker: the store decides
     assert fresh.process_batch(frames[2:4]) == [False, False]
     assert worker.process(b"junk") is None
     with store() as s:

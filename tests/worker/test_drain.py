@@ -11,7 +11,7 @@ from worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from service.alarms import create_rule
 from service.store import models as m
-from service.worker import DrainPolicy, Worker
+from service.worker import BatchedSink, DrainPolicy, Worker
 
 
 def test_slow_start_after_idle_then_doubling_up_to_the_batch_size():
@@ -56,24 +56,24 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     normal, fault = ar2(0.05, 1), ar2(0.004, 2)
     burst = [frame(f"m{i}", seq, fault if seq == 1 else normal) for seq in range(3) for i in range(10)]
 
-    worker = Worker(Bus(), split_db, ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0, stages=stages)
+    worker = Worker(Bus(), BatchedSink(split_db), ident=IDENT, batch_size=16, min_batch=2, batch_time_s=60.0, stages=stages)
     sizes: list[int] = []     # identification batches
     stored: list[int] = []    # store rounds (transactions)
-    prepare, finish = worker._prepare, worker._finish
+    prepare, finish = worker.pipeline.prepare, worker.pipeline.finish
 
     def record(frames):  # noqa: ANN001, ANN202
         sizes.append(len(frames))
         return prepare(frames)
 
     def record_store(prepared):  # noqa: ANN001, ANN202
-        stored.append(len(prepared[0]))
+        stored.append(len(prepared.slots))
         return finish(prepared)
 
-    worker._prepare, worker._finish = record, record_store
+    worker.pipeline.prepare, worker.pipeline.finish = record, record_store
     for f in burst:  # the whole burst is waiting before the thread takes the first frame
-        worker._queue.put(f)
-    worker._queue.put(None)
-    t = threading.Thread(target=worker._run)
+        worker.queue.put(f)
+    worker.queue.put(None)
+    t = threading.Thread(target=worker.run)
     t.start()
     t.join(120)
     assert not t.is_alive() and worker.wait_idle(0)
@@ -82,7 +82,7 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     if stages == 1:
         assert stored == sizes
 
-    whole = Worker(Bus(), whole_db, ident=IDENT)
+    whole = Worker(Bus(), BatchedSink(whole_db), ident=IDENT)
     assert whole.process_batch(burst) == [True] * len(burst)
     assert worker.stats.batches == len(stored)
     assert dict(worker.stats.as_dict(), batches=0) == whole.stats.as_dict() and worker.stats.alarms > 0
@@ -95,17 +95,17 @@ def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):  #
     """Frames trickling in within the linger time form one batch; without linger each its own."""
     data = ar2(0.05, 3)
     for linger, expected in ((30.0, [3]), (0.0, [1, 1, 1])):
-        worker = Worker(Bus(), db, ident=IDENT, min_batch=3, linger_s=linger)
+        worker = Worker(Bus(), BatchedSink(db), ident=IDENT, min_batch=3, linger_s=linger)
         sizes: list[int] = []
-        prepare = worker._prepare
-        worker._prepare = lambda frames, p=prepare: (sizes.append(len(frames)), p(frames))[1]
-        t = threading.Thread(target=worker._run)
+        prepare = worker.pipeline.prepare
+        worker.pipeline.prepare = lambda frames, p=prepare: (sizes.append(len(frames)), p(frames))[1]
+        t = threading.Thread(target=worker.run)
         t.start()
         for seq in range(3):
-            worker._queue.put(frame(f"lin{linger:g}", seq, data))
+            worker.queue.put(frame(f"lin{linger:g}", seq, data))
             if not linger:
                 assert worker.wait_idle(60)  # the previous frame is through before the next comes
         assert worker.wait_idle(120)
-        worker._queue.put(None)
+        worker.queue.put(None)
         t.join(60)
         assert not t.is_alive() and sizes == expected and worker.stats.stored == 3

@@ -17,7 +17,7 @@ from service.ident import IdentConfig
 from service.store import models as m
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
-from service.worker import Worker
+from service.worker import BatchedSink, Worker, worker_path
 
 FS, N = 512.0, 512
 IDENT = IdentConfig(order=2, harmonics=2, forgetting=0.99)
@@ -122,8 +122,8 @@ def test_batched_path_stores_and_publishes_what_the_reference_path_does(db_pair)
             create_rule(s, AlarmRuleIn(name="floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
             s.commit()
     ref_bus, fast_bus = Bus(), Bus()
-    ref = Worker(ref_bus, ref_db, ident=IDENT, fast=False)
-    fast = Worker(fast_bus, fast_db, ident=IDENT, fast=True)
+    ref = Worker(ref_bus, ident=IDENT, **worker_path("legacy", ref_db))
+    fast = Worker(fast_bus, BatchedSink(fast_db), ident=IDENT)
     for batch in traffic():
         assert fast.process_batch(batch) == ref.process_batch(batch)
     assert fast.stats.as_dict() == ref.stats.as_dict()
@@ -146,8 +146,8 @@ def test_operator_actions_between_batches_come_out_as_on_the_reference_path(db_p
             create_rule(s, AlarmRuleIn(name="floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
             s.commit()
     normal, fault = ar2(0.05, 1), ar2(0.004, 2)
-    ref = Worker(Bus(), db_pair[0], ident=IDENT, fast=False)
-    fast = Worker(Bus(), db_pair[1], ident=IDENT, fast=True)
+    ref = Worker(Bus(), ident=IDENT, **worker_path("legacy", db_pair[0]))
+    fast = Worker(Bus(), BatchedSink(db_pair[1]), ident=IDENT)
     t0 = datetime.now(timezone.utc) - timedelta(minutes=2)  # operator time; the workers use the wall clock
 
     def both(batch) -> None:  # noqa: ANN001
@@ -206,7 +206,7 @@ def test_bulk_ingest_writes_exactly_what_save_window_writes(db_pair):
 
 def test_rule_cache_sees_a_rule_created_changed_and_disabled_after_the_worker_started(db):
     bus = Bus()
-    worker = Worker(bus, db, ident=IDENT, fast=True)
+    worker = Worker(bus, BatchedSink(db), ident=IDENT)
     fault, normal = ar2(0.004, 1), ar2(0.05, 2)
     seq = iter(range(100))
 
@@ -220,9 +220,9 @@ def test_rule_cache_sees_a_rule_created_changed_and_disabled_after_the_worker_st
         rule = create_rule(s, AlarmRuleIn(name="floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
     assert send(fault) > 0, "the rule created after start is evaluated"
-    reloads = worker._rules.reloads
+    reloads = worker.sink.rules.reloads
     send(normal)
-    assert worker._rules.reloads == reloads, "an unchanged rule table is not parsed again"
+    assert worker.sink.rules.reloads == reloads, "an unchanged rule table is not parsed again"
     with db() as s:  # the API edits the rule: a floor below any damping seen cannot activate
         s.execute(update(m.AlarmRule).where(m.AlarmRule.id == rule.id).values(
             spec=RuleSpec(kind=RuleKind.damping_floor, alert=1e-9).model_dump(mode="json")))
@@ -259,10 +259,10 @@ def test_rule_cache_refresh_is_one_listing_and_filters_per_machine(db):
 
 def test_stale_cached_ids_fail_the_batch_and_the_per_frame_retry_stores_every_window(db):
     bus = Bus()
-    worker = Worker(bus, db, ident=IDENT, fast=True)
+    worker = Worker(bus, BatchedSink(db), ident=IDENT)
     data = ar2(0.05, 3)
     assert worker.process_batch([frame("m1", 0, data), frame("m2", 0, data)]) == [True, True]
-    assert len(worker._ids) == 2
+    assert len(worker.sink.ids) == 2
     with db() as s:  # the machine is deleted under the running worker (cascades to its point)
         s.execute(delete(m.Machine).where(m.Machine.name == "m1"))
         s.commit()
