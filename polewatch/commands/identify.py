@@ -6,7 +6,7 @@
 Input: CSV (header row), NPZ or Parquet with a uniform time column ``t`` [s], displacement columns
 and optionally a once-per-turn pulse column ``key``. Without a key column: plain AR, no harmonics,
 and a warning. Output JSON: ``{"fs", "windows": [{"t0", "t1", "speed_rpm", "channel", "quality",
-"ok", "reason", "order", "poles": [{"mode", "f_hz", "zeta", "re", "im", "f_sd", "zeta_sd",
+"ok", "reason", "failure", "order", "poles": [{"mode", "f_hz", "zeta", "re", "im", "f_sd", "zeta_sd",
 "harmonic", "cov_z", "cov_fz"}]}], "warnings"}``; non-finite numbers are written as null.
 
 With ``--forgetting 1`` (the default) every window is identified on its own (the seed's windowed
@@ -46,7 +46,7 @@ def identify_record(cols: dict, *, x: str = "x", y: str = "y", key: str = "key",
                     criterion: str = "mdl", max_order: int = 16, harmonic_lags: int = 0) -> dict:
     """Identify a record given as columns (see :func:`service.ident.io.read_record`); returns the
     OUT.json document. Raises RecordError / ValueError for unusable input."""
-    from service.ident import IdentConfig, identify_window
+    from service.ident import Failure, IdentConfig, identify_window
     from service.ident.angle import keyphasor_angle, window_flags
     from service.ident.io import RecordError, record_fs, to_metres
 
@@ -119,14 +119,14 @@ def identify_record(cols: dict, *, x: str = "x", y: str = "y", key: str = "key",
         speed = float(np.nanmean(kp.speed_rpm[s0:s1])) if kp is not None and np.isfinite(kp.speed_rpm[s0:s1]).any() else None
         for name, e in results:
             q = list(qflags)
-            if not e.ok and e.reason:
-                if "non-finite" in e.reason:
-                    q.append("nan")
-                elif "flat" in e.reason:
-                    q.append("flatline")
+            if e.failure in (Failure.non_finite, Failure.non_finite_statistics):
+                q.append("nan")
+            elif e.failure is Failure.flat_line:
+                q.append("flatline")
             out_windows.append({
                 "t0": float(t[s0]), "t1": float(t[s1 - 1]), "speed_rpm": speed, "channel": name,
-                "quality": q, "ok": bool(e.ok), "reason": e.reason, "order": int(e.order),
+                "quality": q, "ok": bool(e.ok), "reason": e.reason,
+                "failure": e.failure.value if e.failure else None, "order": int(e.order),
                 "poles": [p.model_dump() for p in e.poles],
             })
     return _clean({"fs": fs, "windows": out_windows, "warnings": warnings,

@@ -10,7 +10,8 @@ covariance, modified covariance), :mod:`.poles` (roots, covariance, f/zeta, elli
 from service.ident.core import (
     ChannelEstimate, IdentConfig, IdentState, WindowArrays, identify_arrays, identify_window,
 )
+from service.ident.failures import Failure
 from service.ident.frame import PointCarry, identify_frame, identify_frames  # noqa: E402  (needs core first)
 
 __all__ = ["IdentConfig", "identify_window", "ChannelEstimate", "IdentState", "identify_arrays", "WindowArrays",
-           "identify_frame", "identify_frames", "PointCarry"]
+           "identify_frame", "identify_frames", "PointCarry", "Failure"]

@@ -6,7 +6,7 @@ stack: their states' statistics are gathered into one array, every window's samp
 its own channels in one compiled pass (:func:`service.ident.rls.update_stacked`: each window has its
 own shaft angle, hence its own exogenous regressors), the speeds come from one vectorised phase
 unwrap, and the solve, roots and covariances run once over all channels. Only the mode tracking
-and the Pole objects stay per window (the same code as identify_window's, :func:`core._estimates`).
+and the Pole objects stay per window (the same code as identify_window's, :func:`service.ident.estimates.estimates`).
 
 Results are those of ``identify_window(y, fs, angle=angle, config=config, state=state)`` window by
 window, the same numbers, not just close ones: every channel's sums are formed from the same
@@ -25,8 +25,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.ident import ChannelEstimate, IdentConfig, identify_window
-from service.ident import core, rls
+from service.ident import rls
+from service.ident.config import ChannelEstimate, IdentConfig
+from service.ident.core import identify_window
+from service.ident.estimates import Columns, estimates
+from service.ident.solve import Solution, solve
+from service.ident.steps import begin, mark_overflowed, pole_arrays, screener, update_window
 
 __all__ = ["identify_many", "stackable"]
 
@@ -62,7 +66,7 @@ def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, 
         if not ok_config or np.iscomplexobj(y) or y.ndim != 2 or y.shape[0] == 0:
             direct.append(i)
             continue
-        y, angle, st = core._begin(y, fs, angle, config, state)
+        y, angle, st = begin(y, fs, angle, config, state)
         groups.setdefault((fs, y.shape), []).append((i, y, angle, st))
     for i in direct:
         y, fs, angle, state = windows[i]
@@ -83,23 +87,23 @@ def _identify_group(group, fs, cfg):  # noqa: ANN001, ANN202
             single.append(t)
         else:
             stacked.append(t)
-    order, reasons, good, speed = [], [], [], []
+    order, failures, good, speed = [], [], [], []
     ew = None
     if stacked:
         ew, r, g, sp = _update_stacked(stacked, fs, cfg)
         order += stacked
-        reasons += r
+        failures += r
         good.append(g)
         speed += sp
     for t in single:
-        r, g, sp = core._update_window(t[1], fs, t[2], cfg, t[3])
+        r, g, sp = update_window(t[1], fs, t[2], cfg, t[3])
         order.append(t)
-        reasons += r
+        failures += r
         good.append(g)
         speed.append(sp)
     if single:
         ew = _gather([t[3] for t in order])
-    return _solve(order, ew, np.concatenate(good), reasons, speed, fs, cfg)
+    return _solve(order, ew, np.concatenate(good), failures, speed, fs, cfg)
 
 
 def _gather(states) -> rls.EwlsState:  # noqa: ANN001
@@ -110,9 +114,9 @@ def _gather(states) -> rls.EwlsState:  # noqa: ANN001
 
 
 def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
-    """The statistics update of :func:`core._update_window` for windows with finite angles (or
+    """The statistics update of :func:`service.ident.steps.update_window` for windows with finite angles (or
     none), all in one :func:`rls.update_stacked` call; the states' arrays become views of the
-    stack. Returns the stacked statistics, per channel the reasons and the updated mask, and per
+    stack. Returns the stacked statistics, per channel the failures and the updated mask, and per
     window the speed [rpm]."""
     W = len(group)
     C, N = group[0][1].shape
@@ -135,7 +139,7 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
             A = A[turning]
         at = rotating if len(rotating) < W else slice(None)
         # the columns of rls.exogenous, elementwise alike; k * angle overflows (then cos is nan,
-        # which core._regressors sets to 0) only for |angle| > 1e307
+        # which steps.regressors sets to 0) only for |angle| > 1e307
         big = not np.abs(A).max() < 1e300
         col = int(cfg.intercept)
         for h in range(1, cfg.harmonics + 1):
@@ -145,11 +149,11 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
                 xt[:, col, at] = np.where(np.isfinite(v), v, 0.0).T if big else v.T
                 col += 1
     for k in set(range(W)) - set(rotating if cfg.harmonics > 0 else ()):
-        sts[k].angle_tail = None   # as core._regressors: no harmonic regressors this window
+        sts[k].angle_tail = None   # as steps.regressors: no harmonic regressors this window
     y = np.stack([t[1] for t in group]).reshape(W * C, N)
-    reasons: list = [None] * (W * C)
-    good = rls.update_stacked(ew, y, xt, C, screen=core._screener(y, reasons))
-    core._overflowed(reasons, good)
+    failures: list = [None] * (W * C)
+    good = rls.update_stacked(ew, y, xt, C, screen=screener(y, failures))
+    mark_overflowed(failures, good)
     for k, st in enumerate(sts):
         st.windows += 1
         e = st.ewls
@@ -159,11 +163,11 @@ def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
         e.R = ew.R[s].copy()
         e.R2 = ew.R2[s].copy() if ew.R2 is not None else None
         e.sw, e.sw2, e.rows, e.tail, e.tail_ok = ew.sw[s], ew.sw2[s], ew.rows[s], ew.tail[s], ew.tail_ok[s]
-    return ew, reasons, good, speed.tolist()
+    return ew, failures, good, speed.tolist()
 
 
 def _speed_rpm_many(A: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`core._speed_rpm` and :func:`core._rotating` of the finite angles ``A (W, N)`` [rad],
+    """:func:`service.ident.steps.speed_rpm` and :func:`~service.ident.steps.rotating` of the finite angles ``A (W, N)`` [rad],
     window by window, the same numbers (the unwrapped turn as np.unwrap forms it, compiled)."""
     from service.ident._kernels import unwrapped_turn
 
@@ -172,9 +176,9 @@ def _speed_rpm_many(A: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     return turn / ((N - 1) / fs) / (2 * np.pi) * 60.0, np.abs(turn) >= np.pi / 2
 
 
-def _solve_split(ew: rls.EwlsState, q: int, C: int) -> rls.Solution:
-    """rls.solve of the stack, in two parts when only some windows have exogenous columns that
-    were never excited (no angle seen yet): rls.solve treats a batch with such columns on another
+def _solve_split(ew: rls.EwlsState, q: int, C: int) -> Solution:
+    """solve of the stack, in two parts when only some windows have exogenous columns that
+    were never excited (no angle seen yet): solve treats a batch with such columns on another
     code path (numpy then sums in another order), so each part is solved as its windows would be
     alone, and a channel's numbers never depend on the other windows of the call."""
     W = ew.channels // C
@@ -182,36 +186,39 @@ def _solve_split(ew: rls.EwlsState, q: int, C: int) -> rls.Solution:
     exo = np.arange(p, p + E)
     dead = (ew.R[:, exo, exo] == 0).reshape(W, C * E).any(axis=1) if E else np.zeros(W, bool)
     if dead.all() or not dead.any():
-        return rls.solve(ew, order=q)
+        return solve(ew, order=q)
     sol = None
     for part in (~dead, dead):
         idx = np.flatnonzero(np.repeat(part, C))
-        sub = rls.solve(rls.EwlsState(p=p, n_exo=E, lam=ew.lam, **{f: None if getattr(ew, f) is None else getattr(ew, f)[idx]
+        sub = solve(rls.EwlsState(p=p, n_exo=E, lam=ew.lam, **{f: None if getattr(ew, f) is None else getattr(ew, f)[idx]
                                                                   for f in _FIELDS}), order=q)
         if sol is None:
             G = ew.channels
-            sol = rls.Solution(theta=np.empty((G,) + sub.theta.shape[1:], sub.theta.dtype),
+            sol = Solution(theta=np.empty((G,) + sub.theta.shape[1:], sub.theta.dtype),
                                cov=np.empty((G,) + sub.cov.shape[1:], sub.cov.dtype), sigma2=np.empty(G),
-                               dof=np.empty(G), ok=np.empty(G, bool), reason=[None] * G)
+                           dof=np.empty(G), ok=np.empty(G, bool), reason=[None] * G, failure=[None] * G)
         for name in ("theta", "cov", "sigma2", "dof", "ok"):
             getattr(sol, name)[idx] = getattr(sub, name)
-        for c, r in zip(idx.tolist(), sub.reason):
+        for c, r, f in zip(idx.tolist(), sub.reason, sub.failure):
             sol.reason[c] = r
+            sol.failure[c] = f
     return sol
 
 
-def _solve(order, ew, good, reasons, speed, fs, cfg):  # noqa: ANN001, ANN202
+def _solve(order, ew, good, failures, speed, fs, cfg):  # noqa: ANN001, ANN202
     q = int(cfg.order)
     sol = _solve_split(ew, q, order[0][3].channels)
     okq = sol.ok & good
-    z, cz, f, zeta, cfz = core._pole_arrays(sol.theta, sol.cov, okq, q, fs)
+    z, cz, f, zeta, cfz = pole_arrays(sol.theta, sol.cov, okq, q, fs)
+    reasons = [f_.message if f_ else None for f_ in failures]
     for c in np.flatnonzero(good & ~sol.ok).tolist():
         reasons[c] = sol.reason[c]
-    cols = core._Columns(okq, reasons, np.full(okq.shape, q), (z.imag > 0) & okq[:, None], z, cz, f, zeta, cfz,
+        failures[c] = sol.failure[c]
+    cols = Columns(okq, reasons, failures, np.full(okq.shape, q), (z.imag > 0) & okq[:, None], z, cz, f, zeta, cfz,
                          sol.sigma2, sol.theta, None)
     out = []
     c0 = 0
     for (i, _, _, st), sp in zip(order, speed):
-        out.append((i, (core._estimates(cols, c0, st, cfg, sp), st)))
+        out.append((i, (estimates(cols, c0, st, cfg, sp), st)))
         c0 += st.channels
     return out

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.ident import poles as pm
-from service.ident import rls
+from service.ident import rls, solve
 
 __all__ = ["criterion_values", "select_order", "stable_poles", "information_criterion"]
 
@@ -42,9 +42,9 @@ def criterion_values(state: rls.EwlsState, kind: str = "mdl", max_order: int | N
     P = state.p if max_order is None else min(max_order, state.p)
     out = np.full((state.channels, P), np.inf)
     for q in range(1, P + 1):
-        sol = rls.solve(state, order=q)
+        sol = solve.solve(state, order=q)
         if exo_ridge and not sol.ok.all():
-            s2 = rls.solve(state, order=q, exo_ridge=exo_ridge)
+            s2 = solve.solve(state, order=q, exo_ridge=exo_ridge)
             redo = ~sol.ok & s2.ok
             sol.sigma2[redo], sol.dof[redo], sol.ok[redo] = s2.sigma2[redo], s2.dof[redo], True
         ssr = sol.sigma2 * sol.dof

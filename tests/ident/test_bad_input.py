@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from service.ident import IdentConfig, identify_window
+from service.ident import Failure, IdentConfig, identify_window
 from service.ident.angle import keyphasor_angle, rising_edges, window_flags
 from service.ident.io import RecordError, read_record, record_fs, to_metres
 
@@ -47,7 +47,7 @@ def test_short_windows_accumulate():
 
 def test_high_order_on_short_window():
     est, _ = identify_window(ar2(np.random.default_rng(2), (1, 40)), FS, config=IdentConfig(order=30))
-    assert not est[0].ok and "too few" in est[0].reason
+    assert not est[0].ok and "too few" in est[0].reason and est[0].failure is Failure.too_few_samples
 
 
 def test_argument_errors():
@@ -98,12 +98,12 @@ def test_harmonics_without_angle_fall_back_to_plain_ar():
 
 def test_collinear_regressors_flagged():
     """A window whose lags are exactly collinear with the intercept (a pure ramp) is singular."""
-    from service.ident import rls
+    from service.ident import rls, solve
 
     st = rls.new_state(1, 2, 1, 1.0)
     rls.update(st, np.arange(100.0)[None], np.ones((100, 1)))
-    sol = rls.solve(st)
-    assert not sol.ok[0] and "singular" in sol.reason[0]
+    sol = solve.solve(st)
+    assert not sol.ok[0] and "singular" in sol.reason[0] and sol.failure[0] is Failure.singular
 
 
 def test_non_uniform_time(tmp_path):
@@ -185,7 +185,7 @@ def test_overflowing_samples_reset_the_channel_and_recover():
     y = ar2(rng, (2, 512))
     y[0] *= 1e200           # finite, but its squares overflow
     est, st = identify_window(y, FS)
-    assert not est[0].ok and "overflow" in est[0].reason
+    assert not est[0].ok and "overflow" in est[0].reason and est[0].failure is Failure.overflow
     assert est[1].ok
     est, st = identify_window(ar2(rng, (2, 512)), FS, state=st)
     assert all(e.ok for e in est)

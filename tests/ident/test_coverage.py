@@ -56,7 +56,7 @@ def test_coverage_long_record_forgetting():
 def test_naive_covariance_under_forgetting_is_not_calibrated():
     """Why the sandwich: sigma^2 R^-1 alone (what textbook RLS reports as sigma^2 P) overstates the
     variance ~2x under forgetting, so its 3-sigma ellipse covers nearly every trial."""
-    from service.ident import rls
+    from service.ident import rls, solve
     from service.ident.poles import ar_roots, root_covariance
 
     rng = np.random.default_rng(3)
@@ -64,7 +64,7 @@ def test_naive_covariance_under_forgetting_is_not_calibrated():
     st = rls.new_state(2000, 2, 1, 0.99)
     for w in range(10):
         rls.update(st, y[:, w * 512:(w + 1) * 512], np.ones((512, 1)))
-    sol = rls.solve(st)
+    sol = solve.solve(st)
     A = st.R[:, :3, :3]
     naive = sol.sigma2[:, None, None] * np.linalg.inv(A)
     phi = sol.theta[:, :2]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from schemas.poles import Pole
-from service.ident import IdentConfig, core, identify_window, rls
+from service.ident import IdentConfig, identify_window, rls
+from service.ident.estimates import make_pole
 from service.ident._kernels import unwrapped_turn
 from service.ident.many import identify_many, stackable
 from service.ident.tracking import _as_cov
@@ -259,7 +260,7 @@ def test_unwrapped_turn_equals_numpy_unwrap():
 def test_pole_constructor_builds_what_model_construct_builds():
     d = dict(f_hz=44.1, zeta=0.031, re=0.85, im=0.5, f_sd=0.7, zeta_sd=0.002,
              cov_z=[[1e-4, 2e-6], [2e-6, 9e-5]], cov_fz=[[0.5, -4e-4], [-4e-4, 3e-4]])
-    a = core._pole(7, 2, dict(d))
+    a = make_pole(7, 2, dict(d))
     b = Pole.model_construct(mode=7, harmonic=2, **d)
     assert list(vars(a).items())[1:] == list(vars(b).items())[1:] and a.mode == b.mode == 7
     assert a.model_fields_set == b.model_fields_set

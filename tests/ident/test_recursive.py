@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from service.ident import IdentConfig, identify_arrays, rls
+from service.ident import IdentConfig, identify_arrays, rls, solve
 
 from .simdata import rotor_record
 
@@ -72,7 +72,7 @@ def test_window_split_does_not_matter():
         st = rls.new_state(3, 4, 1, 0.997)
         for s in range(0, 3000, N):
             rls.update(st, y[:, s:s + N], np.ones((min(N, 3000 - s), 1)))
-        out.append(rls.solve(st))
+        out.append(solve.solve(st))
     for o in out[1:]:
         np.testing.assert_allclose(o.theta, out[0].theta, rtol=1e-10)
         np.testing.assert_allclose(o.cov, out[0].cov, rtol=1e-9)

@@ -2,7 +2,7 @@
 import numpy as np
 
 from schemas.poles import Pole
-from service.ident import ChannelEstimate, IdentConfig, identify_window
+from service.ident import ChannelEstimate, Failure, IdentConfig, identify_window
 from service.ident.poles import fzeta_to_z
 
 
@@ -26,6 +26,7 @@ def test_contract_and_bad_channels():
     assert len(est) == 5 and all(isinstance(e, ChannelEstimate) for e in est)
     assert [e.ok for e in est] == [True, False, False, False, True]
     assert "non-finite" in est[1].reason and "flat" in est[2].reason
+    assert [e.failure for e in est] == [None, Failure.non_finite, Failure.flat_line, Failure.non_finite, None]
     for e in (est[0], est[4]):
         assert e.order == 2 and len(e.poles) == 1
         p = e.poles[0]
@@ -39,7 +40,7 @@ def test_contract_and_bad_channels():
 def test_short_window_not_ok():
     est, _ = identify_window(np.random.default_rng(0).standard_normal((2, 3)), 512.0)
     assert not any(e.ok for e in est)
-    assert all("too few" in e.reason for e in est)
+    assert all("too few" in e.reason and e.failure is Failure.too_few_samples for e in est)
 
 
 def test_auto_order_runs():
