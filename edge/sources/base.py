@@ -6,10 +6,10 @@ contiguous: chunk k+1 starts one sample period after chunk k ends, so time is th
 
 Units are converted here and nowhere else ("SI inside"):
 
-    m    x_m = v
-    um   x_m = v * 1e-6
-    mil  x_m = v * 25.4e-6
-    V    x_m = v / S        S: probe sensitivity [V/m] (a typical eddy-current probe: 7.87 V/mm)
+    m, mm, um, mil, ...  x_m = v * scale    (the table of :mod:`schemas.units`, shared with
+                                            service.ident.io)
+    V                    x_m = v / S        S: probe sensitivity [V/m] (a typical eddy-current
+                                            probe: 7.87 V/mm)
 """
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ from typing import Protocol
 
 import numpy as np
 
-UNIT_SCALE_TO_M = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "mil": 25.4e-6}
+from schemas.units import DISPLACEMENT_TO_M
+
+UNIT_SCALE_TO_M = DISPLACEMENT_TO_M   # the one table (schemas.units), under the edge's old name
 DEFAULT_SENSITIVITY_V_PER_MM = 7.87  # API 670 proximity probe, 200 mV/mil
 
 
@@ -60,7 +62,7 @@ def to_metres(values: np.ndarray, unit: str, sensitivity_v_per_mm: float | None 
         if not np.isfinite(s) or s == 0:
             raise ValueError(f"probe sensitivity must be a finite non-zero V/mm, not {sensitivity_v_per_mm!r}")
         return v / (s * 1e3)
-    raise ValueError(f"unknown displacement unit {unit!r}; use one of m, mm, um, mil, V")
+    raise ValueError(f"unknown displacement unit {unit!r}; use one of {', '.join(DISPLACEMENT_TO_M)}, V")
 
 
 def from_metres(values: np.ndarray, unit: str, sensitivity_v_per_mm: float | None = None) -> np.ndarray:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from service.ident.angle import keyphasor_angle
 
 __all__ = ["Bands", "Features", "angle_from_key", "make_bands", "extract"]
 
@@ -44,34 +45,13 @@ NL_HALF = 3.0             # [Hz] half width of the bands around f_p, 2 f_p, 3 f_
 def angle_from_key(t: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Shaft angle [rad] (unwrapped) and speed [rad/s] per sample from a once-per-turn pulse train.
 
-    Uses :func:`service.ident.angle.keyphasor_angle` (the project's keyphasor decoder: missing and
-    extra pulses handled), else a linear interpolation of 2 pi per pulse interval. Samples where
-    the angle is unknown are NaN.
+    :func:`service.ident.angle.keyphasor_angle` (the project's record decoder: missing and extra
+    pulses handled) at the record's sampling rate. Samples where the angle is unknown are NaN.
     """
     t = np.asarray(t, float)
-    key = np.asarray(key, float)
-    try:  # the identification engineer's decoder is the reference one
-        from service.ident.angle import keyphasor_angle
-    except ImportError:  # pragma: no cover - only before service.ident.angle existed
-        keyphasor_angle = None
-    if keyphasor_angle is not None:
-        fs = 1.0 / float(np.median(np.diff(t)))
-        kp = keyphasor_angle(key, fs)
-        return np.asarray(kp.angle, float), np.asarray(kp.speed_rpm, float) * 2 * np.pi / 60
-    k = key > 0.5
-    rise = np.flatnonzero(k & ~np.concatenate(([False], k[:-1])))
-    ang = np.full(t.shape, np.nan)
-    spd = np.full(t.shape, np.nan)
-    if rise.size < 2:
-        return ang, spd
-    tp = t[rise]
-    turns = np.arange(rise.size) * 2 * np.pi
-    inside = (t >= tp[0]) & (t <= tp[-1])
-    ang[inside] = np.interp(t[inside], tp, turns)
-    w = 2 * np.pi / np.diff(tp)
-    tm = 0.5 * (tp[1:] + tp[:-1])
-    spd[inside] = np.interp(t[inside], tm, w)
-    return ang, spd
+    fs = 1.0 / float(np.median(np.diff(t)))
+    kp = keyphasor_angle(np.asarray(key, float), fs)
+    return np.asarray(kp.angle, float), np.asarray(kp.speed_rpm, float) * 2 * np.pi / 60
 
 
 @dataclass(frozen=True)

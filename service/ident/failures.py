@@ -1,6 +1,6 @@
 """Why a channel of a window has no estimate: :class:`Failure`, on every identification result.
 
-``ChannelEstimate.failure`` (and ``WindowArrays.failure``, ``rls.Solution.failure``) says which
+``ChannelEstimate.failure`` (and ``WindowArrays.failure``, ``solve.Solution.failure``) says which
 check refused the channel; ``reason`` keeps the human-readable detail (e.g. how many regression rows
 there were). Callers branch on the enum, never on the text.
 """

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.units import DISPLACEMENT_TO_M
+
 __all__ = ["RecordError", "read_record", "record_fs", "to_metres"]
 
-UNIT_SCALE = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "micron": 1e-6, "mil": 25.4e-6, "nm": 1e-9}
 
 
 class RecordError(ValueError):
@@ -119,8 +120,8 @@ def record_fs(t: np.ndarray, rtol: float = 1e-3) -> float:
 
 
 def to_metres(values: np.ndarray, units: str) -> np.ndarray:
-    """Convert displacement from ``units`` (m, mm, um, mil, nm) to metres."""
+    """Convert displacement from ``units`` (:data:`schemas.units.DISPLACEMENT_TO_M`) to metres."""
     try:
-        return np.asarray(values, float) * UNIT_SCALE[units.strip()]
+        return np.asarray(values, float) * DISPLACEMENT_TO_M[units.strip()]
     except KeyError:
-        raise RecordError(f"unknown displacement unit {units!r} (one of {sorted(UNIT_SCALE)})") from None
+        raise RecordError(f"unknown displacement unit {units!r} (one of {sorted(DISPLACEMENT_TO_M)})") from None
