@@ -14,8 +14,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edge.keyphasor import EXTRA_PULSE, MISSING_PULSE, process
 from service.ident.angle import keyphasor_angle
+
+from .edge_modules import edge_module
+
+_kp = edge_module("keyphasor.py")
+EXTRA_PULSE, MISSING_PULSE, process = _kp.EXTRA_PULSE, _kp.MISSING_PULSE, _kp.process
 
 FS = 8192.0
 LEVEL = 0.5

@@ -2,10 +2,13 @@
 import numpy as np
 import pytest
 
-from edge.sources.base import to_metres as edge_to_metres
 from schemas.units import DISPLACEMENT_TO_M
 from service.ident.io import RecordError
 from service.ident.io import to_metres as record_to_metres
+
+from .edge_modules import edge_module
+
+edge_to_metres = edge_module("sources/base.py").to_metres
 
 
 @pytest.mark.parametrize("unit", sorted(DISPLACEMENT_TO_M))
