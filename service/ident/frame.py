@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -85,7 +86,7 @@ def continues(carry: PointCarry | None, header: WindowHeader, config: IdentConfi
 
 
 def _frames(header: WindowHeader, channels: list[int], estimates: Sequence[ChannelEstimate] | None) -> list[PoleFrame]:
-    base = dict(site=header.site, machine=header.machine, point=header.point, seq=header.seq,
+    base: dict[str, Any] = dict(site=header.site, machine=header.machine, point=header.point, seq=header.seq,
                 t0_ns=header.t0_ns, t1_ns=header.t1_ns, speed_rpm=header.speed_rpm, state=header.state,
                 quality=header.quality)
     if estimates is None:
@@ -104,7 +105,7 @@ def frame_job(header: WindowHeader, samples: np.ndarray, config: IdentConfig,
     if ANGLE_CHANNEL in header.channels and config.harmonics > 0:
         angle = samples[header.channels.index(ANGLE_CHANNEL)].astype(np.float64)
     carry = carries.get(point_key(header))
-    state = carry.state if continues(carry, header, config) else None
+    state = carry.state if carry is not None and continues(carry, header, config) else None
     return FrameJob(header, samples[channels].astype(np.float64), angle, state, channels)
 
 

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from service.ident import rls
-from service.ident.config import ChannelEstimate, IdentConfig
+from service.ident.config import ChannelEstimate, IdentConfig, IdentState
 from service.ident.core import identify_window
 from service.ident.estimates import Columns, estimates
 from service.ident.solve import Solution, solve
@@ -42,8 +42,8 @@ def stackable(config: IdentConfig) -> bool:
     return config.order != "auto" and config.harmonic_lags == 0
 
 
-def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, object | None]],
-                  config: IdentConfig) -> list[tuple[list[ChannelEstimate], object]]:
+def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, IdentState | None]],
+                  config: IdentConfig) -> list[tuple[list[ChannelEstimate], IdentState]]:
     """``[(y, fs, angle, state), ...]`` -> ``[(estimates, new_state), ...]`` as identify_window.
 
     y: (C, N) real displacement [m]; fs [Hz]; angle: (N,) shaft angle [rad] or None; state: the
