@@ -13,8 +13,12 @@ identify_window, save_window, evaluate) and ``fast`` (the default worker: cached
 ingest, batched alarm evaluation, identification stacked across points). Ident config as the
 cluster's workers: order 2, 2 harmonics, forgetting 0.99.
 
-One JSON line: per database and path windows/s, ms/window, stored count; ``speedup`` fast/legacy.
+One JSON line: per database and path windows/s, ms/window (wall), cpu_ms_per_window (this
+process's CPU time: the worker's own cost, less sensitive to the machine's load than the wall
+rate; PostgreSQL's server CPU is not in it), stored count; ``speedup`` fast/legacy (wall).
 The machine is shared: the ratio measured in one run is the figure to quote, not the absolute rate.
+The script also drives the worker of commits before issue #17 (``Worker(fast=...)``), so one copy
+of it measures an old and a new tree alike (docs/worker-throughput.md).
 Not part of the test suite.
 """
 from __future__ import annotations
@@ -73,7 +77,7 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
     from service.store.partitions import forget_partitions
-    from service.worker import Worker, worker_path
+    from service.worker import Worker
 
     forget_partitions()
     engine = make_engine(db_url)
@@ -84,25 +88,31 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
             ensure_point(s, SITES[i % 2], f"m{i:04d}", "p1")
         create_rule(s, AlarmRuleIn(name="damping floor", spec=RuleSpec(kind=RuleKind.damping_floor, alert=0.02)))
         s.commit()
-    w = Worker(NullBus(), ident=IdentConfig(order=2, harmonics=2, forgetting=0.99), batch_size=batch,
-               **worker_path(path, Session))
-    w.pipeline.warm_up()
+    ident = IdentConfig(order=2, harmonics=2, forgetting=0.99)
+    try:
+        from service.worker import worker_path
+    except ImportError:   # a tree before issue #17: one Worker class with a fast flag
+        w = Worker(NullBus(), Session, ident=ident, batch_size=batch, fast=(path == "fast"))
+        w._warm_up()
+    else:
+        w = Worker(NullBus(), ident=ident, batch_size=batch, **worker_path(path, Session))
+        w.pipeline.warm_up()
     prof = cProfile.Profile() if profile else None
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     if prof:
         prof.enable()
     for i in range(0, len(data), batch):
         w.process_batch(data[i:i + batch])
     if prof:
         prof.disable()
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, time.process_time() - c
     with Session() as s:
         stored = s.scalar(select(func.count()).select_from(models.Window))
     engine.dispose()
     if prof:
         pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(30)
     return {"windows_per_s": round(len(data) / dt, 1), "ms_per_window": round(dt / len(data) * 1e3, 3),
-            "stored": stored, "alarms": w.stats.alarms, "failed": w.stats.failed}
+            "cpu_ms_per_window": round(dc / len(data) * 1e3, 3), "stored": stored, "alarms": w.stats.alarms, "failed": w.stats.failed}
 
 
 def main() -> None:
