@@ -25,8 +25,11 @@ _TEMPLATE = Pole.model_construct(mode=0, f_hz=0.0, zeta=0.0, re=0.0, im=0.0, f_s
 
 def make_pole(mode: int, harmonic: int, d: dict) -> Pole:
     """``Pole.model_construct(mode=mode, harmonic=harmonic, **d)`` for ``d`` holding the eight other
-    fields: the same instance state, fields set and dump (tests/ident/test_many.py)."""
-    return _TEMPLATE.model_copy(update={**d, "mode": mode, "harmonic": harmonic})
+    fields: the same instance state, fields set and dump (tests/ident/test_many.py). ``d`` becomes
+    the update (mode and harmonic are written into it): the caller's dict, not copied again."""
+    d["mode"] = mode
+    d["harmonic"] = harmonic
+    return _TEMPLATE.model_copy(update=d)
 
 
 class Columns:
