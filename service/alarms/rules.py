@@ -12,12 +12,9 @@ from dataclasses import dataclass, field, replace
 from schemas.alarms import Ellipse, Polygon, RuleKind, RuleSpec
 from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import TransientState, WindowHeader
+from schemas.wire import TransientState, quality_ok
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 from service.recognition.openset import open_set_name
-
-# The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) on a frame's flags.
-_quality_ok = WindowHeader.ok.fget  # type: ignore[attr-defined]  # a property: mypy sees a method
 
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
@@ -39,7 +36,7 @@ class Observation:
         poles: dict[int, Pole] = {}
         for p in frame.poles:
             poles.setdefault(p.mode, p)
-        ok = _quality_ok(frame)
+        ok = quality_ok(frame.quality)
         return cls(t_s=frame.t0_ns / 1e9, point=frame.point, channel=frame.channel, speed_rpm=frame.speed_rpm,
                    state=frame.state, ok=ok, poles=poles)
 

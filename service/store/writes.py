@@ -14,7 +14,7 @@ from sqlalchemy import bindparam, case, select
 from sqlalchemy.orm import Session
 
 from schemas.poles import PoleFrame
-from schemas.wire import WindowHeader
+from schemas.wire import WindowHeader, quality_ok
 from service.store import models as m
 from service.store.partitions import ensure_pole_partitions
 from service.store.rollup import hourly_upsert, hourly_values
@@ -65,12 +65,7 @@ def check_frames(header: WindowHeader, frames: Sequence[PoleFrame]) -> None:
 
 
 def _t1(header: WindowHeader) -> int:
-    return header.t0_ns + round(header.n / header.fs * 1e9)
-
-
-# The wire's quality test (WindowHeader.ok: no flag beyond the informational ones) applied to a
-# pole frame's own flags.
-_quality_ok = WindowHeader.ok.fget  # type: ignore[attr-defined]  # a property: mypy sees a method
+    return header.t1_ns
 
 
 def _run_upsert(ins):  # noqa: ANN001, ANN202
@@ -186,7 +181,7 @@ def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int,
     """The ``poles`` table rows of one stored window (time and speed denormalised for queries)."""
     rows = []
     for fr in frames:
-        fr_ok = header.ok and _quality_ok(fr)
+        fr_ok = header.ok and quality_ok(fr.quality)
         for p in fr.poles:
             rows.append(dict(
                 window_id=window_id, machine_id=machine_id, point_id=point_id, t_ns=header.t0_ns,

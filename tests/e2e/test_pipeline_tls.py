@@ -21,7 +21,7 @@ from service.ident import IdentConfig
 from service.physics.jeffcott import Jeffcott, JeffcottStream
 from service.store import models
 from service.store.db import init_db, make_engine, session_factory
-from service.worker import Worker
+from service.worker import BatchedSink, Worker
 
 FS, N = 512.0, 512
 
@@ -66,7 +66,7 @@ def secured(tmp_path):
 
 def test_windows_flow_over_tls_and_acl_and_a_forged_machine_is_dropped(secured):
     sessions, store = secured
-    worker = Worker(sessions["worker-w"], store, keys_expr="pw/t/**", ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
+    worker = Worker(sessions["worker-w"], BatchedSink(store), keys_expr="pw/t/**", ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
     edge = sessions["edge-t-m1"]
     acks: list[int] = []
     edge.declare_subscriber(keys.ack_key("t", "m1", "p1"),
