@@ -11,7 +11,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from tests.edge.procs import Proc, wait_for_log
-from worker.test_fast_path import ar2, frame
+from tests.worker.test_fast_path import ar2, frame
 
 
 def _scrape(port: int) -> dict[str, float]:
