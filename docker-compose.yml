@@ -46,7 +46,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.worker
-    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-a/**"]
+    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-a/**",
+              "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
     depends_on:
       postgres:
         condition: service_healthy
@@ -58,7 +59,8 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.worker
-    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-b/**"]
+    command: ["--mode", "client", "--connect", "tcp/zenoh:7447", "--db", *db_url, "--keys", "pw/site-b/**",
+              "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
     depends_on:
       postgres:
         condition: service_healthy

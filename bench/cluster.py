@@ -186,7 +186,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     for site in SITES:
         log = tmp / f"worker-{site}.log"
         procs[f"worker_{site}"] = spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys",
-                                         f"pw/{site}/**", *WORKER_ARGS], log)
+                                         f"pw/{site}/**", "--register", "auto", "--register-rate", "1000",
+                                         "--register-burst", "5000", *WORKER_ARGS], log)  # sec-bus #18
     for site in SITES:
         assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
 

@@ -170,7 +170,7 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
         procs.append(_proc(["router", "--listen", ep], tmp / "router.log"))
         if not _wait_log(tmp / "router.log", "listening", 30):
             return {"error": "router did not start"}
-        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}"], tmp / "worker.log"))
+        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"], tmp / "worker.log"))
         if not _wait_log(tmp / "worker.log", "worker serving", 120):
             return {"error": "worker did not start: " + (tmp / "worker.log").read_text()[-500:]}
         s = open_session("client", connect=[ep])

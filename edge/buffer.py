@@ -3,8 +3,12 @@
 One SQLite file (stdlib ``sqlite3``, WAL journal, ``synchronous=NORMAL``: a committed window
 survives a crash of the agent; a power cut may lose the last few). Tables:
 
-    frames(point, seq, t0_ns, nbytes, sends, due_at, frame)   PRIMARY KEY (point, seq)
-                                a window is due for re-sending at due_at (time.time())
+    frames(point, seq, t0_ns, nbytes, sends, due_at, epoch, digest, frame)   PRIMARY KEY (point, seq)
+                                a window is due for re-sending at due_at (time.time());
+                                digest: schemas.epoch.window_digest, what an ack must name
+    meta(key, value)            'epoch': this buffer's incarnation (issue #18), chosen at random
+                                when the file is created (0 for a file from before epochs), so a
+                                new buffer's seqs never collide with an old one's in the store
     seqs(point, next_seq)       the next sequence number per point, so a restarted agent
                                 continues its numbering instead of colliding with stored windows
     gaps(point, first_seq, last_seq, reason, at)   windows given up on: reported, never silent
@@ -16,10 +20,15 @@ at WARNING, counted in :attr:`Buffer.evicted`, and recorded as a gap.
 Re-sending backs off: after its k-th send a window is due again ``retry_after * min(2**(k-1), 16)``
 seconds later, so a slow worker catching up on a backlog is not buried under duplicates.
 
+Acks (issue #18): :meth:`Buffer.ack_sent` deletes a window only when the ack names this buffer's
+epoch, the seq, and the window's digest, and the window has been sent; anything else deletes
+nothing (a forged ack, an ack of another incarnation, of a seq never sent).
+
 Thread-safe: Zenoh delivers acks on its own threads, so every call holds one lock.
 """
 from __future__ import annotations
 
+import json
 import logging
 import sqlite3
 import threading
@@ -27,19 +36,32 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from schemas.epoch import frame_digest, new_epoch
+
 log = logging.getLogger("polewatch.edge.buffer")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS frames (
     point TEXT NOT NULL, seq INTEGER NOT NULL, t0_ns INTEGER NOT NULL, nbytes INTEGER NOT NULL,
     sends INTEGER NOT NULL DEFAULT 0, due_at REAL NOT NULL DEFAULT 0,
+    epoch INTEGER NOT NULL DEFAULT 0, digest TEXT,
     frame BLOB NOT NULL,  -- last: scans of the small columns never walk the blob's overflow pages
     PRIMARY KEY (point, seq));
 CREATE INDEX IF NOT EXISTS ix_frames_t0 ON frames (t0_ns, seq);
 CREATE TABLE IF NOT EXISTS seqs (point TEXT PRIMARY KEY, next_seq INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS gaps (point TEXT NOT NULL, first_seq INTEGER NOT NULL, last_seq INTEGER NOT NULL,
     reason TEXT NOT NULL, at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+
+
+def _identity(frame: bytes) -> tuple[int, str | None]:
+    """(epoch, digest) of a buffered frame; (0, None) for bytes that are not a window frame
+    (such a row leaves only through :meth:`Buffer.ack`, never through a bus ack)."""
+    try:
+        return int(json.loads(frame[8 : 8 + int.from_bytes(frame[4:8], "little")]).get("epoch", 0)), frame_digest(frame)
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return 0, None
 
 
 _UPSERT_SEQ = "INSERT INTO seqs(point, next_seq) VALUES (?, ?) ON CONFLICT(point) DO UPDATE SET next_seq = excluded.next_seq"
@@ -81,12 +103,31 @@ class Buffer:
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
+        cols = {r[1] for r in self._db.execute("PRAGMA table_info(frames)")}
+        if cols and "digest" not in cols:  # a file from before epochs: add the columns, digest its windows
+            self._db.execute("ALTER TABLE frames ADD COLUMN epoch INTEGER NOT NULL DEFAULT 0")
+            self._db.execute("ALTER TABLE frames ADD COLUMN digest TEXT")
+            for point, seq, frame in self._db.execute("SELECT point, seq, frame FROM frames").fetchall():
+                self._db.execute("UPDATE frames SET epoch = ?, digest = ? WHERE point = ? AND seq = ?",
+                                 (*_identity(bytes(frame)), point, seq))
         self._db.executescript(_SCHEMA)
+        self.epoch = self._load_epoch()
         self._bytes, self._frames = self._db.execute("SELECT COALESCE(SUM(nbytes), 0), COUNT(*) FROM frames").fetchone()
         self._next: dict[str, int] = {}  # cache of seqs.next_seq
         self._closed = False
         self.evicted = 0  # windows dropped because the buffer was full (this process)
         self.acked = 0
+
+    def _load_epoch(self) -> int:
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'epoch'").fetchone()
+        if row is not None:
+            return int(row[0])
+        # a file that already numbered windows before epochs existed continues as epoch 0 (its
+        # seqs go on from where they were); a new file is a new incarnation
+        used = self._db.execute("SELECT EXISTS(SELECT 1 FROM seqs) OR EXISTS(SELECT 1 FROM frames)").fetchone()[0]
+        epoch = 0 if used else new_epoch()
+        self._db.execute("INSERT INTO meta(key, value) VALUES ('epoch', ?)", (str(epoch),))
+        return epoch
 
     # -- sequence numbers --------------------------------------------------------------------------
     def next_seq(self, point: str) -> int:
@@ -151,8 +192,8 @@ class Buffer:
             while self._frames and (self._bytes + size > self.max_bytes or self._frames + len(rows) > self.max_frames):
                 gaps.append(self._evict_oldest_locked(now))
             self._db.executemany(
-                "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, frame) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [(p, q, t, len(f), int(sent), now + self.retry_after if sent else 0.0, f) for p, q, t, f in rows])
+                "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, epoch, digest, frame) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(p, q, t, len(f), int(sent), now + self.retry_after if sent else 0.0, *_identity(f), f) for p, q, t, f in rows])
             if next_seq is not None:
                 self._db.execute(_UPSERT_SEQ, next_seq)
             self._db.execute("COMMIT")
@@ -194,6 +235,31 @@ class Buffer:
                 for (nbytes,) in self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks}) RETURNING nbytes", (point, *part)).fetchall():
                     removed += 1
                     freed += nbytes
+            self._db.execute("COMMIT")
+            self._frames -= removed
+            self._bytes -= freed
+            self.acked += removed
+            return removed
+
+    def ack_sent(self, point: str, epoch: int, seqs: list[int], digests: list[str]) -> int:
+        """Forget the windows an ack from the bus names: only where (epoch, seq, digest) match a
+        window of ``point`` that was sent; returns how many left the buffer (0 once closed)."""
+        if not seqs or len(digests) != len(seqs):
+            return 0
+        with self._lock:
+            if self._closed:
+                return 0
+            removed, freed = 0, 0
+            self._db.execute("BEGIN")
+            for seq, digest in zip(seqs, digests):
+                if not (0 <= int(seq) < 2**63 and 0 <= int(epoch) < 2**63):
+                    continue  # no such window (and SQLite integers are 64-bit)
+                row = self._db.execute(
+                    "DELETE FROM frames WHERE point = ? AND seq = ? AND epoch = ? AND digest = ? AND sends > 0 "
+                    "RETURNING nbytes", (point, int(seq), int(epoch), str(digest))).fetchone()
+                if row is not None:
+                    removed += 1
+                    freed += row[0]
             self._db.execute("COMMIT")
             self._frames -= removed
             self._bytes -= freed

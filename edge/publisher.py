@@ -14,8 +14,14 @@ after 2, 4, ... 16 x ``ack_timeout`` (exponential back-off, see :mod:`edge.buffe
     or router is not flooded; the first ack after the outage makes the link healthy again and the
     backlog follows in batches, oldest first.
 
-The worker drops duplicates by (point, seq), so sending a window twice is harmless; losing one is
-not: windows evicted from a full buffer are logged, counted and announced on ``.../gap``.
+The worker drops duplicates by (point, epoch, seq), so sending a window twice is harmless; losing
+one is not: windows evicted from a full buffer are logged, counted and announced on ``.../gap``.
+
+Incarnation (issue #18): every header carries the buffer's ``epoch`` (:mod:`schemas.epoch`), so a
+new buffer file's seqs never collide with an old one's in the store. An ack deletes a buffered
+window only when its key's point, its epoch, the seq and the window digest all match a window this
+buffer sent (:meth:`edge.buffer.Buffer.ack_sent`); everything else is counted in
+``PublisherStats.acks_ignored`` and deletes nothing.
 """
 from __future__ import annotations
 
@@ -42,6 +48,7 @@ class PublisherStats:
     acked: int = 0  # windows acknowledged (and forgotten)
     acks_received: int = 0
     bad_acks: int = 0
+    acks_ignored: int = 0  # ack entries that matched no window this buffer sent (forged, stale, repeated)
     put_errors: int = 0
     evicted: int = 0  # windows lost because the buffer was full
     gaps: list[tuple[str, int, int, str]] = field(default_factory=list)
@@ -79,7 +86,7 @@ class Publisher:
         self.latencies: deque[float] = deque(maxlen=latency_samples)  # put -> ack [s]
         self._lock = threading.Lock()
         self._last_probe = 0.0
-        self._acks: dict[str, list[int]] = {}
+        self._acks: dict[str, list[tuple[int, str]]] = {}  # point -> (seq, digest) of this epoch
         self._pending_acks = 0
         self._ack_sub = session.declare_subscriber(f"{keys.ROOT}/{self.site}/{self.machine}/*/ack", self._on_ack)
 
@@ -94,12 +101,17 @@ class Publisher:
             self.stats.bad_acks += 1
             log.warning("ignored malformed ack on %s: %s", sample.key_expr, exc)
             return
+        key_point = str(sample.key_expr).split("/")[-2]
+        if ack.point != key_point or ack.epoch != self.buffer.epoch or len(ack.digests) != len(ack.seqs):
+            with self._lock:
+                self.stats.acks_ignored += len(ack.seqs)
+            return
         with self._lock:
             for s in ack.seqs:
                 t = self._sent_at.pop((ack.point, s), None)
                 if t is not None:
                     self.latencies.append(now - t)
-            self._acks.setdefault(ack.point, []).extend(ack.seqs)
+            self._acks.setdefault(ack.point, []).extend(zip(ack.seqs, ack.digests))
             self._pending_acks += len(ack.seqs)
             self.stats.acks_received += 1
             self.stats.last_ack = time.time()
@@ -108,7 +120,11 @@ class Publisher:
         """Forget the windows acknowledged since the last call; returns how many left the buffer."""
         with self._lock:
             acks, self._acks, self._pending_acks = self._acks, {}, 0
-        removed = sum(self.buffer.ack(point, seqs) for point, seqs in acks.items())
+        removed = 0
+        for point, pairs in acks.items():
+            n = self.buffer.ack_sent(point, self.buffer.epoch, [s for s, _ in pairs], [d for _, d in pairs])
+            removed += n
+            self.stats.acks_ignored += len(pairs) - n
         self.stats.acked += removed
         return removed
 
@@ -135,7 +151,8 @@ class Publisher:
         pub = self._pub(point)
 
         def builder(fields: dict, samples: np.ndarray):
-            return lambda seq: encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq), samples)
+            return lambda seq: encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq,
+                                                          epoch=self.buffer.epoch), samples)
 
         (seqs, frames), gaps = self.buffer.append_many(point, [(int(f["t0_ns"]), builder(f, x)) for f, x in windows])
         for seq, frame in zip(seqs, frames):
@@ -168,7 +185,7 @@ class Publisher:
             if pub is None:
                 pub = self._gap_pubs[g.point] = self.session.declare_publisher(keys.gap_key(self.site, self.machine, g.point))
             pub.put(GapFrame(point=g.point, first_seq=g.first_seq, last_seq=g.last_seq, reason=g.reason,
-                             evicted_total=self.buffer.evicted).model_dump_json())
+                             evicted_total=self.buffer.evicted, epoch=self.buffer.epoch).model_dump_json())
         log.error("GAP: %d window(s) evicted from the full store-and-forward buffer (total %d); seqs %s",
                   len(gaps), self.buffer.evicted, [(g.point, g.first_seq) for g in gaps][:10])
 

@@ -53,7 +53,8 @@ class Cluster:
         procs = [Proc("router", self._cmd("router", "--listen", c.router))]
         for site in SITES:
             procs.append(Proc(f"worker-{site}", self._cmd(
-                "worker", "--mode", "client", "--connect", c.router, "--db", c.db_url, "--keys", f"pw/{site}/**")))
+                "worker", "--mode", "client", "--connect", c.router, "--db", c.db_url, "--keys", f"pw/{site}/**",
+                "--register", "auto", "--register-rate", "1000", "--register-burst", "5000")))  # sec-bus #18
         procs.append(Proc("api", self._cmd("serve", "--db", c.db_url, "--port", str(c.api_port), "--mode", "client",
                                            "--connect", c.router, "--log-level", "warning")))
         for i in range(c.machines):

@@ -91,7 +91,11 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     hub = open_session("peer", listen=[endpoint])
     # The probe sees more than one mode of the FE rotor: over-order and let MDL pick (design.md sec. 2)
-    worker = Worker(hub, sf, ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998)).start()
+    from service.ingest.admission import Admission, AdmissionConfig  # sec-bus #18
+    from service.ingest.known import known_loader  # sec-bus #18
+
+    worker = Worker(hub, sf, ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998),
+                    admission=Admission(AdmissionConfig(register="auto"), known_loader(sf))).start()  # sec-bus #18: the demo registers its machines
 
     server = token = None
     if cfg.api:
@@ -127,7 +131,7 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
             windows_stored=_count(sf, models.Window),
             poles_stored=_count(sf, models.Pole),
             alarms_raised=worker.stats.alarms,
-            malformed=worker.stats.malformed,
+            malformed=worker.stats.malformed + worker.admission.stats.malformed,  # sec-bus #18: refused before the queue
             per_machine={name: _issued(c) for name, _, c in agents},
         )
         worker.stop()

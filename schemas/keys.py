@@ -17,7 +17,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 def check_name(kind: str, value: str) -> str:
     """Site, machine and point names become key chunks: no '/', '*', '$', '#', '?', '@'."""
-    if not _NAME.match(value):
+    if not isinstance(value, str) or not _NAME.fullmatch(value):  # fullmatch: '$' lets 'a\n' through
         raise ValueError(f"{kind} name {value!r} must be 1-64 characters of letters, digits, '_', '-', '.'")
     return value
 

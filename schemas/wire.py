@@ -73,6 +73,10 @@ class WindowHeader(BaseModel):
     state: TransientState = TransientState.unknown
     quality: list[Quality] = Field(default_factory=list)
     run_id: str | None = Field(None, description="transient (startup/coastdown) this window belongs to")
+    # issue #18: the edge's incarnation (random, chosen when its buffer file was created); seqs are
+    # unique per (point, epoch), so a new buffer never collides with old seqs. 0: frames from
+    # before epochs existed.
+    epoch: int = Field(0, ge=0, lt=2**63, description="edge incarnation id (0: none)")
 
     @model_validator(mode="after")
     def _check(self) -> "WindowHeader":
@@ -136,6 +140,10 @@ class AckFrame(BaseModel):
 
     point: str
     seqs: list[int]
+    # issue #18: the acknowledged windows' epoch and, per seq, schemas.epoch.window_digest of the
+    # window: the edge deletes a buffered window only when all three match what it sent
+    epoch: int = 0
+    digests: list[str] = Field(default_factory=list)
 
 
 class GapFrame(BaseModel):
@@ -152,3 +160,4 @@ class GapFrame(BaseModel):
     last_seq: int
     reason: str
     evicted_total: int = Field(0, description="windows this agent has evicted since it started")
+    epoch: int = Field(0, description="edge incarnation of these seqs (issue #18)")

@@ -49,11 +49,13 @@ import numpy as np
 
 from schemas import keys
 from schemas.poles import PoleFrame
-from schemas.wire import AckFrame, WindowHeader, WireError, decode_window
+from schemas.wire import WindowHeader, WireError, decode_window  # sec-bus #18: AckFrame dropped (admission.ack)
 from service.alarms import evaluate as evaluate_alarms
 from service.alarms.cache import RuleCache, evaluate_batch
 from service.ident import IdentConfig, identify_window
 from service.ident.many import identify_many
+from service.ingest.admission import Admission  # sec-bus #18
+from service.ingest.known import known_loader  # sec-bus #18
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
 
@@ -150,11 +152,14 @@ class Worker:
     # POLEWATCH_WORKER_PATH=legacy (bench/cluster.py --path legacy measures the two)
     fast: bool = field(default_factory=lambda: os.environ.get("POLEWATCH_WORKER_PATH", "fast") != "legacy")
     stats: WorkerStats = field(default_factory=WorkerStats)
+    admission: Admission | None = None  # sec-bus #18: None -> Admission() (register=auto) over this store
 
     def __post_init__(self) -> None:
+        if self.admission is None:  # sec-bus #18
+            self.admission = Admission(load_known=known_loader(self.session_factory))  # sec-bus #18
         self._queue: queue.Queue[bytes | None] = queue.Queue(self.queue_size)
-        self._points: dict[tuple[str, str, str], _PointState] = {}
-        self._recent: dict[tuple[str, str, str], dict[int, None]] = {}  # stored seqs, per point
+        self._points: dict[tuple[str, str, str, int], _PointState] = {}  # sec-bus #18: key + epoch
+        self._recent: dict[tuple[str, str, str, int], dict[int, None]] = {}  # stored seqs, per point and epoch (sec-bus #18)
         self._thread: threading.Thread | None = None
         self._subscriber = None
         self._publishers: dict[str, object] = {}
@@ -203,7 +208,9 @@ class Worker:
 
     def _on_sample(self, sample) -> None:
         # Zenoh thread: hand over and return; blocking here is the back-pressure we want.
-        self._queue.put(sample.payload.to_bytes())
+        frame = self.admission.take(sample)  # sec-bus #18: None = refused and counted; may wait for queue bytes
+        if frame is not None:  # sec-bus #18
+            self._queue.put(frame)
 
     def _take(self) -> tuple[list[bytes], bool]:
         """The next batch from the queue (blocking for its first frame); (frames, stop seen)."""
@@ -289,6 +296,7 @@ class Worker:
             self._batch_failed(frames, exc)
         finally:
             self.drain.measured(len(frames), sum(j[2] for j in jobs) + time.perf_counter() - t)
+            self.admission.release(frames)  # sec-bus #18: their bytes leave the budget
             for _ in frames:
                 self._queue.task_done()
 
@@ -345,6 +353,10 @@ class Worker:
                 log.warning("dropped malformed window frame: %s", exc)
                 decoded.append(None)
                 continue
+            header, problem = self.admission.check(header, samples)  # sec-bus #18: fs, sizes, NaN flag, digest
+            if problem is not None:  # sec-bus #18: dropped alone, counted in admission.stats.invalid
+                decoded.append(None)  # sec-bus #18
+                continue  # sec-bus #18
             if self._seen_recently(header):
                 resent.append(header)  # acknowledged again in _finish; the work is skipped
                 decoded.append(False)
@@ -440,10 +452,10 @@ class Worker:
         return out
 
     def _seen_recently(self, header: WindowHeader) -> bool:
-        return header.seq in self._recent.get((header.site, header.machine, header.point), ())
+        return header.seq in self._recent.get((header.site, header.machine, header.point, header.epoch), ())  # sec-bus #18: + epoch
 
     def _remember(self, header: WindowHeader) -> None:
-        seqs = self._recent.setdefault((header.site, header.machine, header.point), {})
+        seqs = self._recent.setdefault((header.site, header.machine, header.point, header.epoch), {})  # sec-bus #18: + epoch
         seqs[header.seq] = None
         if len(seqs) > RECENT_SEQS:
             del seqs[next(iter(seqs))]  # dicts keep insertion order: drop the oldest
@@ -496,7 +508,7 @@ class Worker:
         if ANGLE_CHANNEL in header.channels and self.ident.harmonics > 0:
             angle = samples[header.channels.index(ANGLE_CHANNEL)].astype(np.float64)
         y = samples[channels].astype(np.float64)
-        prev = self._points.get((header.site, header.machine, header.point))
+        prev = self._points.get((header.site, header.machine, header.point, header.epoch))  # sec-bus #18: + epoch
         in_sequence = prev is not None and header.seq == prev.last_seq + 1
         if in_sequence and self.ident.reset_on_transient and header.run_id != prev.run_id:
             in_sequence = False
@@ -506,7 +518,7 @@ class Worker:
         """Keep the new state (only a window past the last one continues the point) and build the frames."""
         channels, base = job[3], job[4]
         estimates, state = result
-        point = (header.site, header.machine, header.point)
+        point = (header.site, header.machine, header.point, header.epoch)  # sec-bus #18: + epoch
         prev = self._points.get(point)
         if prev is None or header.seq > prev.last_seq:
             self._points[point] = _PointState(header.seq, header.run_id, state)
@@ -523,7 +535,7 @@ class Worker:
 
     def _publish(self, header: WindowHeader, frames: list[PoleFrame], events: list) -> None:
         try:
-            ack = AckFrame(point=header.point, seqs=[header.seq])
+            ack = self.admission.ack(header)  # sec-bus #18: names epoch, seq and the window digest
             self._publisher(keys.ack_key(header.site, header.machine, header.point)).put(ack.model_dump_json())
             for f in frames:
                 self._publisher(keys.poles_key(f.site, f.machine, f.point)).put(f.model_dump_json())

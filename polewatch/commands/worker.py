@@ -32,10 +32,18 @@ def register(app: typer.Typer) -> None:
         queue_size: int = typer.Option(4096, min=1, help="windows queued before the subscriber blocks (back-pressure)"),
         path: str = typer.Option("", help="processing path: fast (batched) or legacy (per window); "
                                  "default POLEWATCH_WORKER_PATH or fast"),
+        register: str = typer.Option("known", envvar="POLEWATCH_REGISTER", help="sec-bus #18: known = store only machines "  # sec-bus #18
+                                     "already in the store (`polewatch register`); auto = register new ones from the bus"),  # sec-bus #18
+        register_rate: float = typer.Option(5.0, min=0.0, help="new machines/points registered per second at most"),  # sec-bus #18
+        register_burst: int = typer.Option(50, min=0, help="new machines/points registered in one burst at most"),  # sec-bus #18
+        max_frame_kb: int = typer.Option(4096, min=1, help="largest window frame accepted [KiB]"),  # sec-bus #18
+        queue_mb: int = typer.Option(64, min=1, help="frames queued or in process at most [MiB]; then back-pressure"),  # sec-bus #18
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
         from service.ident import IdentConfig
+        from service.ingest.admission import Admission, AdmissionConfig  # sec-bus #18
+        from service.ingest.known import known_loader  # sec-bus #18
         from service.store.db import init_db, make_engine, session_factory
         from service.worker import Worker
 
@@ -45,6 +53,11 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(f"--path must be fast or legacy, not {path!r}")
         if order != "auto" and not order.isdigit():
             raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
+        try:  # sec-bus #18
+            admission_config = AdmissionConfig(register=register, register_rate=register_rate, register_burst=register_burst,  # sec-bus #18
+                                               max_frame_bytes=max_frame_kb * 1024, queue_bytes=queue_mb * 1024 * 1024)  # sec-bus #18
+        except ValueError as exc:  # sec-bus #18
+            raise typer.BadParameter(str(exc)) from None  # sec-bus #18
         ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
         engine = make_engine(db)
@@ -57,16 +70,18 @@ def register(app: typer.Typer) -> None:
         w = Worker(zs, session_factory(engine), keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
+                   admission=Admission(admission_config, known_loader(session_factory(engine))),  # sec-bus #18
                    **extra).start()
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
         # the process: keep it out of the collector's full passes, which stall whole batches
         gc.collect()
         gc.freeze()
         typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, budget {batch_ms:g} ms, "
-                   f"{'fast' if w.fast else 'legacy'} path)", err=True)
+                   f"{'fast' if w.fast else 'legacy'} path, register {register})", err=True)
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
+                logging.getLogger("polewatch.worker").info("admission %s", w.admission.stats.as_dict())  # sec-bus #18
         finally:
             w.stop()
             zs.close()

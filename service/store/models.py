@@ -118,13 +118,14 @@ class Run(Base):
 class Window(Base):
     __tablename__ = "windows"
     __table_args__ = (
-        UniqueConstraint("point_id", "seq", name="uq_windows_point_seq"),
+        UniqueConstraint("point_id", "epoch", "seq", name="uq_windows_point_epoch_seq"),  # 0008 (issue #18)
         Index("ix_windows_t0", "t0_ns"),
     )
 
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     point_id: Mapped[int] = mapped_column(ForeignKey("points.id", ondelete="CASCADE"))
     seq: Mapped[int] = mapped_column(BigInteger)
+    epoch: Mapped[int] = mapped_column(BigInteger, default=0)  # the edge's incarnation (0: none), 0008
     t0_ns: Mapped[int] = mapped_column(BigInteger)
     t1_ns: Mapped[int] = mapped_column(BigInteger)
     speed_rpm: Mapped[float] = mapped_column(Float)

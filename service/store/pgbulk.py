@@ -46,13 +46,13 @@ def _unnest(cols: tuple[tuple[str, str], ...]) -> str:
             f"AS v({', '.join(c for c, _ in cols)})")
 
 
-_WINDOW_COLS = (("point_id", "int4"), ("seq", "int8"), ("t0_ns", "int8"), ("t1_ns", "int8"), ("speed_rpm", "float8"),
+_WINDOW_COLS = (("point_id", "int4"), ("epoch", "int8"), ("seq", "int8"), ("t0_ns", "int8"), ("t1_ns", "int8"), ("speed_rpm", "float8"),
                 ("state", "text"), ("quality", "text"), ("ok", "bool"), ("run_id", "int4"))
 _INSERT_WINDOWS = (
-    "INSERT INTO windows (point_id, seq, t0_ns, t1_ns, speed_rpm, state, quality, ok, run_id) "
-    "SELECT point_id, seq, t0_ns, t1_ns, speed_rpm, state, quality::json, ok, run_id "
-    f"FROM {_unnest(_WINDOW_COLS)} ORDER BY point_id, seq "
-    "ON CONFLICT (point_id, seq) DO NOTHING RETURNING id, point_id, seq")
+    "INSERT INTO windows (point_id, epoch, seq, t0_ns, t1_ns, speed_rpm, state, quality, ok, run_id) "
+    "SELECT point_id, epoch, seq, t0_ns, t1_ns, speed_rpm, state, quality::json, ok, run_id "
+    f"FROM {_unnest(_WINDOW_COLS)} ORDER BY point_id, epoch, seq "
+    "ON CONFLICT (point_id, epoch, seq) DO NOTHING RETURNING id, point_id, epoch, seq")
 
 _POLE_COLS = (("window_id", "int8"), ("machine_id", "int4"), ("point_id", "int4"), ("t_ns", "int8"),
               ("speed_rpm", "float8"), ("ok", "bool"), ("channel", "text"), ("mode", "int4"), ("f_hz", "float8"),
@@ -101,11 +101,11 @@ _INSERT_POLES_ROLLUPS = (f"WITH p AS ({_INSERT_POLES}), h AS ({_UPSERT_HOURLY}) 
 class PgWriter:
     """:class:`service.store.repository.CoreWriter`'s statements as array statements."""
 
-    def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
+    def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int, int], int]:
         rows = [dict(v, quality=json.dumps(v["quality"])) for v in values]
         with cursor_of(session) as cur:
             cur.execute(_INSERT_WINDOWS, arrays(rows, _WINDOW_COLS))
-            return {(pid, seq): wid for wid, pid, seq in cur.fetchall()}
+            return {(pid, ep, seq): wid for wid, pid, ep, seq in cur.fetchall()}
 
     def insert_poles(self, session: Session, rows: list[dict], hourly: list[dict], tracks: list[dict]) -> None:
         """Poles, hourly rollup and mode tracks in one statement (one round trip): the three

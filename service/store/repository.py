@@ -124,9 +124,9 @@ def _upsert_run(session: Session, machine_id: int, run_key: str, state: str, t0:
 def save_window(session: Session, header: WindowHeader, frames: Sequence[PoleFrame]) -> bool:
     """Store one window and its pole frames (one per channel); True if new.
 
-    Idempotent by (point, seq): a duplicate writes nothing and returns False. Site, machine and
+    Idempotent by (point, epoch, seq): a duplicate writes nothing and returns False. Site, machine and
     point are created on first sight. Concurrent writers are safe: the window row goes in with
-    ON CONFLICT DO NOTHING on the unique (point_id, seq), so exactly one writer wins (a loser waits
+    ON CONFLICT DO NOTHING on the unique (point_id, epoch, seq), so exactly one writer wins (a loser waits
     on the winner's transaction and then sees the conflict).
     """
     return save_windows(session, [(header, frames)])[0]
@@ -169,26 +169,27 @@ def store_windows(session: Session, items: Sequence[tuple[WindowHeader, Sequence
             r[1], r[2], r[3], r[4] = min(r[1], t0), max(r[2], t1), min(r[3], rpm), max(r[4], rpm)
     run_ids = {k: _upsert_run(session, k[0], k[1], r[0], r[1], r[2], r[3], r[4]) for k, r in sorted(runs.items())}
 
-    first: dict[tuple[int, int], int] = {}  # (point_id, seq) -> index of its first item
+    first: dict[tuple[int, int, int], int] = {}  # (point_id, epoch, seq) -> index of its first item
     values = []
     for i, ((header, _), (_, mid, pid)) in enumerate(zip(items, pids)):
-        if (pid, header.seq) in first:
+        if (pid, header.epoch, header.seq) in first:
             continue
-        first[(pid, header.seq)] = i
-        values.append(dict(point_id=pid, seq=header.seq, t0_ns=header.t0_ns, t1_ns=_t1(header),
+        first[(pid, header.epoch, header.seq)] = i
+        values.append(dict(point_id=pid, epoch=header.epoch, seq=header.seq, t0_ns=header.t0_ns, t1_ns=_t1(header),
                            speed_rpm=header.speed_rpm, state=header.state.value,
                            quality=[q.value for q in header.quality], ok=header.ok,
                            run_id=run_ids.get((mid, header.run_id)) if header.run_id else None))
-    values.sort(key=lambda v: (v["point_id"], v["seq"]))  # one lock order for all writers: no deadlocks
-    new = writer.insert_windows(session, values)  # {(point_id, seq): window id} of the rows let in
+    values.sort(key=lambda v: (v["point_id"], v["epoch"], v["seq"]))  # one lock order for all writers: no deadlocks
+    new = writer.insert_windows(session, values)  # {(point_id, epoch, seq): window id} of the rows let in
     result = [False] * len(items)
     rows: list[dict] = []
     # items order, not RETURNING order: pole ids then follow the windows as one-by-one saves' do
-    for (pid, seq), i in first.items():
-        wid = new.get((pid, seq))
+    for key, i in first.items():
+        wid = new.get(key)
         if wid is None:
             continue
         result[i] = True
+        pid = key[0]
         header, frames = items[i]
         rows += pole_rows(header, frames, wid, pids[i][1], pid)
     insert_pole_rows(session, rows, writer)
@@ -270,11 +271,12 @@ class CoreWriter:
     """The bulk statements of :func:`store_windows` as SQLAlchemy Core executemany (any backend;
     SQLAlchemy's "insertmanyvalues" batches them into few round trips)."""
 
-    def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int], int]:
+    def insert_windows(self, session: Session, values: list[dict]) -> dict[tuple[int, int, int], int]:
         # RETURNING yields only the rows ON CONFLICT let in
-        stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(index_elements=["point_id", "seq"])
-                       .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.seq))
-        return {(pid, seq): wid for wid, pid, seq in session.execute(stmt, values)}
+        stmt = _cached(session, "window", lambda ins: ins.on_conflict_do_nothing(
+            index_elements=["point_id", "epoch", "seq"])
+                       .returning(ins.table.c.id, ins.table.c.point_id, ins.table.c.epoch, ins.table.c.seq))
+        return {(pid, ep, seq): wid for wid, pid, ep, seq in session.execute(stmt, values)}
 
     def insert_poles(self, session: Session, rows: list[dict], hourly: list[dict], tracks: list[dict]) -> None:
         """The pole rows, and the hourly rollup and mode-track increments derived from them."""

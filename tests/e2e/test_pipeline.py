@@ -103,7 +103,7 @@ def test_malformed_window_is_counted_and_the_worker_keeps_running(bus, store):
         for frame in good:
             pub.put(frame)
         assert _wait(lambda: worker.stats.stored == 3), worker.stats
-        assert worker.stats.malformed == 3
+        assert worker.stats.malformed + worker.admission.stats.malformed == 3  # refused before the queue (#18)
         with store() as s:
             assert s.scalar(select(func.count()).select_from(models.Window)) == 3
     finally:

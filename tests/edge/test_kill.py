@@ -34,7 +34,7 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     db, buffer = tmp_path / "pw.db", tmp_path / "edge.sqlite"
     router = Proc("router", ["router", "--listen", ep], tmp_path)
-    worker = Proc("worker", ["worker", "--connect", ep, "--db", f"sqlite:///{db}"], tmp_path)
+    worker = Proc("worker", ["worker", "--connect", ep, "--db", f"sqlite:///{db}", "--register", "auto"], tmp_path)
     edge = Proc("edge", ["edge", "--source", "replay", "--file", str(rec), "--site", "s1", "--machine", "m1", "--point", "p1",
                          "--connect", ep, "--rate", "3", "--buffer", str(buffer), "--ack-timeout", "1", "--drain-timeout", "180"], tmp_path)
     procs = [edge, worker, router]

@@ -1,0 +1,1 @@
+"""What the worker lets in from the bus (issue #18): :mod:`service.ingest.admission`."""

@@ -1,0 +1,44 @@
+"""Windows keyed by (point, epoch, seq): the edge's incarnation (issue #18)
+
+Revision ID: 0008
+Revises: 0006 (re-chained after 0007 at merge)
+Create Date: 2026-12-18
+
+An edge restarted with a new store-and-forward buffer file numbers its windows from seq 0 again;
+keyed by (point, seq), its new windows were taken for duplicates of old ones and dropped. Every
+frame now carries the buffer's random ``epoch`` and the unique key is (point_id, epoch, seq).
+Windows stored before this revision get epoch 0, which is also what frames without an epoch
+carry, so nothing stored is lost and old edges keep working.
+"""
+from __future__ import annotations
+
+import sqlalchemy as sa
+from alembic import op
+
+revision = "0008"
+down_revision = "0006"
+branch_labels = None
+depends_on = None
+
+
+def upgrade() -> None:
+    # batch mode: SQLite rebuilds the table (it cannot drop a constraint in place); PostgreSQL alters
+    with op.batch_alter_table("windows") as batch:
+        batch.add_column(sa.Column("epoch", sa.BigInteger(), nullable=False, server_default="0"))
+        batch.drop_constraint("uq_windows_point_seq", type_="unique")
+        batch.create_unique_constraint("uq_windows_point_epoch_seq", ["point_id", "epoch", "seq"])
+
+
+def downgrade() -> None:
+    # (point, seq) can be unique again only if no point has windows of two incarnations with one
+    # seq; deleting some would lose data, so refuse and say why
+    clash = op.get_bind().execute(sa.text(
+        "SELECT COUNT(*) FROM windows w JOIN windows o ON o.point_id = w.point_id AND o.seq = w.seq "
+        "AND o.id < w.id")).scalar_one()
+    if clash:
+        raise RuntimeError(f"cannot downgrade below 0008: {clash} window(s) share a (point, seq) with a window of "
+                           "another edge incarnation; (point, seq) would no longer be unique")
+    with op.batch_alter_table("windows") as batch:
+        batch.drop_constraint("uq_windows_point_epoch_seq", type_="unique")
+        batch.create_unique_constraint("uq_windows_point_seq", ["point_id", "seq"])
+        batch.drop_column("epoch")
