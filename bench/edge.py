@@ -73,10 +73,13 @@ class AckingCounter:
             # the seq is in the header; only the publisher bench needs acks, and it needs them to drain
             from schemas.wire import decode_window
 
-            h, _ = decode_window(sample.payload.to_bytes())
+            from schemas.epoch import frame_digest
+
+            frame = sample.payload.to_bytes()
+            h, _ = decode_window(frame)
             ak = keys.ack_key(h.site, h.machine, h.point)
             pub = self._acks.get(ak) or self._acks.setdefault(ak, self._session.declare_publisher(ak))
-            pub.put(AckFrame(point=h.point, seqs=[h.seq]).model_dump_json())
+            pub.put(AckFrame(point=h.point, seqs=[h.seq], epoch=h.epoch, digests=[frame_digest(frame)]).model_dump_json())  # #18
         if self.target is not None and self.n >= self.target:
             self.done.set()
 

@@ -10,6 +10,7 @@ import pytest
 from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from schemas.wire import AckFrame, decode_window
+from schemas.epoch import frame_digest
 
 
 def startup_arrays(seconds=20.0, fs=1024.0, rpm1=3000.0, rest=1.0, seed=0):
@@ -50,7 +51,8 @@ class Acker:
     def _on(self, sample):
         if not self.enabled:
             return
-        header, samples = decode_window(sample.payload.to_bytes())
+        frame = sample.payload.to_bytes()
+        header, samples = decode_window(frame)
         with self._lock:
             self.received += 1
             k = (header.point, header.seq)
@@ -60,7 +62,8 @@ class Acker:
                 self.stored[k] = (header, np.array(samples))
             key = keys.ack_key(header.site, header.machine, header.point)
             pub = self._pubs.get(key) or self._pubs.setdefault(key, self.session.declare_publisher(key))
-        pub.put(AckFrame(point=header.point, seqs=[header.seq]).model_dump_json())
+        pub.put(AckFrame(point=header.point, seqs=[header.seq], epoch=header.epoch,  # the edge checks all three (#18)
+                         digests=[frame_digest(frame)]).model_dump_json())
 
     def close(self):
         self._sub.undeclare()
