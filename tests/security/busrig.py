@@ -3,7 +3,6 @@ worker on a SQLite store, edges built from the real Publisher + Buffer, and an a
 from __future__ import annotations
 
 import json
-import os
 import struct
 import time
 
@@ -13,7 +12,6 @@ from sqlalchemy import func, select
 
 from edge.buffer import Buffer
 from edge.publisher import Publisher
-from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from schemas.wire import MAGIC, TransientState, WindowHeader, encode_window
 from service.ident import IdentConfig
@@ -23,7 +21,6 @@ from service.store import models
 from service.store.db import init_db, make_engine, session_factory
 from service.worker import Worker
 
-FAST = os.environ.get("POLEWATCH_SLOW_TESTS", "") == ""  # `make test-slow` runs the full floods
 FS, N = 512.0, 128
 T0 = 1_700_000_000_000_000_000
 

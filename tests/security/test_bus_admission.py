@@ -18,7 +18,7 @@ from service.ingest.admission import check_window
 from service.ingest.known import register_machine
 from service.store import models
 
-from .busrig import FAST, FS, N, Rig, drain, fields, frame, raw_frame, samples, wait_until
+from .busrig import FS, N, Rig, drain, fields, frame, raw_frame, samples, wait_until
 
 
 @pytest.fixture
@@ -195,7 +195,8 @@ def _poison(seq: int) -> list[bytes]:
             raw_frame(dict(base, fs=FS, n=N - 3), body), raw_frame(dict(base, fs=FS, channels=["x"], units=["m"]), body)]
 
 
-def test_poison_frames_cost_only_themselves(rig):
+@pytest.mark.parametrize("per_edge", [30, pytest.param(150, marks=pytest.mark.slow)])
+def test_poison_frames_cost_only_themselves(rig, per_edge):
     w = rig.start_worker()
     edges = [rig.edge("s", f"good-{i}") for i in range(3)]
     attacker = rig.session()
@@ -215,7 +216,6 @@ def test_poison_frames_cost_only_themselves(rig):
 
     th = threading.Thread(target=poison, daemon=True)
     th.start()
-    per_edge = 30 if FAST else 150
     try:
         for seq in range(per_edge):
             for e in edges:
