@@ -4,9 +4,11 @@ other edges."""
 from __future__ import annotations
 
 import resource
+from pathlib import Path
 import threading
 import time
 
+import numpy as np
 import pytest
 from sqlalchemy import select, text
 
@@ -118,8 +120,9 @@ def test_big_frames_stay_under_the_byte_budget_and_other_edges_flow(rig, count, 
     attacker = rig.session()
     time.sleep(0.5)
     rss0 = _rss_mib()
-    huge = frame("s", "big", "p1", 0, n=1_966_080)  # 2 x 1 966 080 float32 = 15 MiB
-    near = frame("s", "big", "p2", 0, n=480_000)    # 3.7 MiB: under the frame limit
+    rng = np.random.default_rng(0)
+    huge = frame("s", "big", "p1", 0, n=1_966_080, data=rng.standard_normal((2, 1_966_080)))  # 2 x 1 966 080 float32 = 15 MiB
+    near = frame("s", "big", "p2", 0, n=480_000, data=rng.standard_normal((2, 480_000)))  # 3.7 MiB: under the frame limit
     big_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p1"))
     near_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p2"))
     stop = threading.Event()
@@ -145,3 +148,70 @@ def test_big_frames_stay_under_the_byte_budget_and_other_edges_flow(rig, count, 
     assert rig.windows_of("good") == 30
     rss = _rss_mib() - rss0
     print(f"RSS growth {rss:.0f} MiB, peak queued {st.peak_queued_bytes / 2**20:.1f} MiB, {st.as_dict()}")
+
+
+def _proc_rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise AssertionError(f"no VmRSS for {pid}")
+
+
+def _last_admission(log) -> dict:
+    import ast
+
+    lines = [ln for ln in log.read_text(errors="replace").splitlines() if " admission {" in ln]
+    return ast.literal_eval(lines[-1].split(" admission ", 1)[1]) if lines else {}
+
+
+def test_a_worker_process_stays_bounded_under_60_frames_of_15_mib(tmp_path):
+    """The issue's figure: 60 frames of 15 MiB took the worker from 0.4 to 3.6 GiB. Here a real
+    `polewatch worker` process (client of the loopback hub) gets them; its RSS and the byte
+    counters are read from outside."""
+    import os
+    import subprocess
+    import sys
+
+    rig = Rig(tmp_path)
+    log = tmp_path / "worker.log"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])}
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "polewatch.cli", "worker", "--mode", "client", "--connect", rig.endpoint,
+                                 "--db", f"sqlite:///{tmp_path / 'w.db'}", "--register", "auto", "--queue-mb", "16",
+                                 "--max-frame-kb", "4096", "--order", "2", "--harmonics", "0"], stdout=out, stderr=out, env=env)
+    try:
+        assert wait_until(lambda: "worker serving" in log.read_text(errors="replace"), 120), log.read_text()
+        good = rig.edge("s", "good")
+        attacker = rig.session()
+        time.sleep(0.5)
+        for seq in range(10):
+            good.publish("p1", fields(seq), samples(seed=seq))
+        assert drain(good, 60), good.stats
+        rss0 = _proc_rss_mib(proc.pid)
+        huge = frame("s", "big", "p1", 0, n=1_966_080, data=np.random.default_rng(0).standard_normal((2, 1_966_080)))
+        pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p1"))
+        peak = rss0
+
+        def flood():
+            for _ in range(60):
+                pub.put(huge)
+
+        th = threading.Thread(target=flood, daemon=True)
+        th.start()
+        for seq in range(10, 40):  # the other edge keeps publishing meanwhile
+            good.publish("p1", fields(seq), samples(seed=seq))
+            peak = max(peak, _proc_rss_mib(proc.pid))
+            time.sleep(0.05)
+        th.join(120)
+        assert drain(good, 60), good.stats
+        assert wait_until(lambda: _last_admission(log).get("oversize") == 60, 30), _last_admission(log)
+        peak = max(peak, _proc_rss_mib(proc.pid))
+        st = _last_admission(log)
+        print(f"worker RSS {rss0:.0f} MiB before, peak {peak:.0f} MiB while 60 x 15 MiB arrived; {st}")
+        assert st["peak_queued_bytes"] <= 16 * 2**20
+        assert peak - rss0 < 256, (rss0, peak)  # was +3200 MiB
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        rig.close()
