@@ -215,3 +215,27 @@ def test_a_worker_process_stays_bounded_under_60_frames_of_15_mib(tmp_path):
         proc.terminate()
         proc.wait(30)
         rig.close()
+
+
+def test_a_buffer_file_from_before_epochs_keeps_its_windows_and_numbering(tmp_path):
+    import sqlite3
+
+    from schemas.epoch import frame_digest
+
+    path = tmp_path / "old.sqlite"
+    db = sqlite3.connect(path)
+    db.executescript("""
+        CREATE TABLE frames (point TEXT NOT NULL, seq INTEGER NOT NULL, t0_ns INTEGER NOT NULL, nbytes INTEGER NOT NULL,
+            sends INTEGER NOT NULL DEFAULT 0, due_at REAL NOT NULL DEFAULT 0, frame BLOB NOT NULL, PRIMARY KEY (point, seq));
+        CREATE TABLE seqs (point TEXT PRIMARY KEY, next_seq INTEGER NOT NULL);""")
+    old = [frame("s", "m", "p1", seq) for seq in range(3)]  # epoch 0, as an old edge wrote them
+    db.executemany("INSERT INTO frames VALUES ('p1', ?, 0, ?, 1, 0, ?)", [(i, len(f), f) for i, f in enumerate(old)])
+    db.execute("INSERT INTO seqs VALUES ('p1', 3)")
+    db.commit()
+    db.close()
+    b = Buffer(path)
+    assert b.epoch == 0 and b.frames == 3 and b.next_seq("p1") == 3
+    assert b.ack_sent("p1", 0, [0, 1], ["0" * 32, frame_digest(old[1])]) == 1
+    assert b.seqs("p1") == [0, 2]
+    b.close()
+    assert Buffer(path).epoch == 0  # and it stays the file's epoch
