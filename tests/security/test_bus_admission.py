@@ -122,6 +122,22 @@ def test_name_flood_creates_nothing_under_known(rig):
         edge.publish("p1", fields(seq), samples(seed=seq))
     assert drain(edge), edge.stats
     assert rig.count(models.Machine) == 1 and rig.windows_of("real") == 10
+    # a machine registered while the worker runs is served (the worker re-reads the store on a miss)
+    late = rig.edge("s", "late")
+    time.sleep(0.3)
+    late.publish("p1", fields(0), samples(seed=0))
+    assert wait_until(lambda: w.admission.stats.unknown_machine > count)
+    r = subprocess.run([sys.executable, "-m", "polewatch.cli", "register", "--db", str(rig.engine.url), "s/late/p1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "registered s/late/p1" in r.stdout, r.stderr
+    assert drain(late), late.stats
+    assert rig.windows_of("late") == 1 and rig.count(models.Machine) == 2
+
+
+def test_register_refuses_unsafe_names(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "polewatch.cli", "register", "--db", f"sqlite:///{tmp_path / 'r.db'}",
+                        "s/ok", "s/a*b"], capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "300"})
+    assert r.returncode == 2 and "machine name 's*b'" not in r.stderr and "'a*b'" in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("rig", [dict(register="auto", register_rate=5.0, register_burst=20)], indirect=True)
