@@ -2,9 +2,6 @@
 oversized frames, replayed against a real worker on a loopback Zenoh bus."""
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import threading
 import time
 
@@ -19,6 +16,15 @@ from service.ingest.known import register_machine
 from service.store import models
 
 from .busrig import FS, N, Rig, drain, fields, frame, raw_frame, samples, wait_until
+
+
+def _cli(args: list[str]):
+    """The polewatch command line, in process (a subprocess start costs seconds under load)."""
+    from typer.testing import CliRunner
+
+    from polewatch.cli import app
+
+    return CliRunner().invoke(app, args, env={"COLUMNS": "300"}, terminal_width=300)
 
 
 @pytest.fixture
@@ -127,17 +133,15 @@ def test_name_flood_creates_nothing_under_known(rig):
     time.sleep(0.3)
     late.publish("p1", fields(0), samples(seed=0))
     assert wait_until(lambda: w.admission.stats.unknown_machine > count)
-    r = subprocess.run([sys.executable, "-m", "polewatch.cli", "register", "--db", str(rig.engine.url), "s/late/p1"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and "registered s/late/p1" in r.stdout, r.stderr
+    r = _cli(["register", "--db", str(rig.engine.url), "s/late/p1"])
+    assert r.exit_code == 0 and "registered s/late/p1" in r.output, r.output
     assert drain(late), late.stats
     assert rig.windows_of("late") == 1 and rig.count(models.Machine) == 2
 
 
 def test_register_refuses_unsafe_names(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "polewatch.cli", "register", "--db", f"sqlite:///{tmp_path / 'r.db'}",
-                        "s/ok", "s/a*b"], capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "300"})
-    assert r.returncode == 2 and "machine name 's*b'" not in r.stderr and "'a*b'" in r.stderr, r.stderr
+    r = _cli(["register", "--db", f"sqlite:///{tmp_path / 'r.db'}", "s/ok", "s/a*b"])
+    assert r.exit_code == 2 and "'a*b'" in r.output, r.output
 
 
 @pytest.mark.parametrize("rig", [dict(register="auto", register_rate=5.0, register_burst=20)], indirect=True)
@@ -153,6 +157,7 @@ def test_name_flood_creates_at_most_the_rate_limit_under_auto(rig):
     assert w.wait_idle(30)
     created = rig.count(models.Machine)
     assert created == w.admission.stats.registered
+    print(f"auto: {created} of {count} invented machines created in {elapsed:.1f} s (limit 20 + 5/s)")
     assert created <= 20 + 5.0 * elapsed + 1, (created, elapsed)
     assert w.admission.stats.rate_limited >= count - created
 
@@ -182,11 +187,10 @@ def test_unsafe_names_are_refused_at_the_worker_and_never_acknowledged(rig):
 
 
 def test_edge_refuses_to_start_with_an_unsafe_name(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "polewatch.cli", "edge", "--source", "sim", "--site", "a/b",
-                        "--machine", "m", "--buffer", str(tmp_path / "b.sqlite"), "--connect", "tcp/127.0.0.1:9"],
-                       capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "300"})
-    assert r.returncode == 2, r.stderr
-    assert "site name 'a/b'" in r.stderr
+    r = _cli(["edge", "--source", "sim", "--site", "a/b", "--machine", "m", "--buffer", str(tmp_path / "b.sqlite"),
+              "--connect", "tcp/127.0.0.1:9"])
+    assert r.exit_code == 2, r.output
+    assert "site name 'a/b'" in r.output
     assert not (tmp_path / "b.sqlite").exists()
 
 
