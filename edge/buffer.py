@@ -28,7 +28,6 @@ Thread-safe: Zenoh delivers acks on its own threads, so every call holds one loc
 """
 from __future__ import annotations
 
-import json
 import logging
 import sqlite3
 import threading
@@ -36,7 +35,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from schemas.epoch import frame_digest, new_epoch
+from schemas.epoch import frame_identity, new_epoch
 
 log = logging.getLogger("polewatch.edge.buffer")
 
@@ -59,8 +58,8 @@ def _identity(frame: bytes) -> tuple[int, str | None]:
     """(epoch, digest) of a buffered frame; (0, None) for bytes that are not a window frame
     (such a row leaves only through :meth:`Buffer.ack`, never through a bus ack)."""
     try:
-        return int(json.loads(frame[8 : 8 + int.from_bytes(frame[4:8], "little")]).get("epoch", 0)), frame_digest(frame)
-    except (ValueError, KeyError, TypeError, AttributeError):
+        return frame_identity(frame)
+    except ValueError:
         return 0, None
 
 
@@ -159,10 +158,11 @@ class Buffer:
             first = self._next_seq_locked(point)
             rows = []
             for k, (t0_ns, build) in enumerate(items):
-                frame = build(first + k)
+                built = build(first + k)  # frame bytes, or (frame, (epoch, digest)) from a builder that knows them
+                frame, ident = built if isinstance(built, tuple) else (built, None)
                 seqs.append(first + k)
                 frames.append(frame)
-                rows.append((point, first + k, int(t0_ns), frame))
+                rows.append((point, first + k, int(t0_ns), frame, ident))
             gaps = self._insert_locked(rows, next_seq=(point, first + len(items)))
             self._next[point] = first + len(items)
         self._warn(gaps)
@@ -180,7 +180,7 @@ class Buffer:
         self._warn(gaps)
         return gaps
 
-    def _insert_locked(self, rows: list[tuple[str, int, int, bytes]], sent: bool = True, next_seq: tuple[str, int] | None = None) -> list[Gap]:
+    def _insert_locked(self, rows: list[tuple], sent: bool = True, next_seq: tuple[str, int] | None = None) -> list[Gap]:
         size = sum(len(r[3]) for r in rows)
         biggest = max((len(r[3]) for r in rows), default=0)
         if biggest > self.max_bytes or len(rows) > self.max_frames:
@@ -193,7 +193,8 @@ class Buffer:
                 gaps.append(self._evict_oldest_locked(now))
             self._db.executemany(
                 "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, epoch, digest, frame) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [(p, q, t, len(f), int(sent), now + self.retry_after if sent else 0.0, *_identity(f), f) for p, q, t, f in rows])
+                [(r[0], r[1], r[2], len(r[3]), int(sent), now + self.retry_after if sent else 0.0,
+                  *(r[4] if len(r) > 4 and r[4] is not None else _identity(r[3])), r[3]) for r in rows])
             if next_seq is not None:
                 self._db.execute(_UPSERT_SEQ, next_seq)
             self._db.execute("COMMIT")

@@ -36,6 +36,7 @@ import zenoh
 
 from edge.buffer import Buffer, Gap, Pending
 from schemas import keys
+from schemas.epoch import window_digest
 from schemas.wire import AckFrame, GapFrame, Quality, WindowHeader, decode_window, encode_window
 
 log = logging.getLogger("polewatch.edge.publisher")
@@ -150,9 +151,15 @@ class Publisher:
             return []
         pub = self._pub(point)
 
+        epoch = self.buffer.epoch
+
         def builder(fields: dict, samples: np.ndarray):
-            return lambda seq: encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq,
-                                                          epoch=self.buffer.epoch), samples)
+            def build(seq: int) -> tuple[bytes, tuple[int, str]]:
+                frame = encode_window(WindowHeader(**fields, site=self.site, machine=self.machine, point=point, seq=seq,
+                                                   epoch=epoch), samples)
+                body = memoryview(frame)[len(frame) - 4 * np.asarray(samples).size:]  # the sample block: digest it, no re-parse
+                return frame, (epoch, window_digest(self.site, self.machine, point, epoch, seq, int(fields["t0_ns"]), body))
+            return build
 
         (seqs, frames), gaps = self.buffer.append_many(point, [(int(f["t0_ns"]), builder(f, x)) for f, x in windows])
         for seq, frame in zip(seqs, frames):

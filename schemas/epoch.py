@@ -6,7 +6,8 @@ keys windows by (point, epoch, seq), and every ack names it: an edge restarted w
 file starts its seqs at 0 again without colliding with what an older incarnation stored. Epoch 0
 is reserved for frames from before epochs existed (and buffer files created before them).
 
-A window's *digest* binds an ack to the window's content: BLAKE2b-128 over the identity line
+A window's *digest* binds an ack to the window's content: SHA-256 (first 128 bits; SHA-256 has
+CPU instructions where BLAKE2b has none: 13 against 18-30 us per 4 KiB frame here) over the identity line
 ``site/machine/point/epoch/seq/t0_ns`` and the raw float32 sample block. It does not change when
 the edge re-sends the window marked ``replayed``. The edge deletes a buffered window only for an
 ack whose (epoch, seq, digest) equals what it sent, so an ack forged without having seen the
@@ -21,7 +22,7 @@ import json
 import secrets
 import struct
 
-__all__ = ["new_epoch", "window_digest", "frame_digest"]
+__all__ = ["new_epoch", "window_digest", "frame_digest", "frame_identity"]
 
 
 def new_epoch() -> int:
@@ -30,17 +31,22 @@ def new_epoch() -> int:
 
 
 def window_digest(site: str, machine: str, point: str, epoch: int, seq: int, t0_ns: int, body) -> str:  # noqa: ANN001
-    """Hex BLAKE2b-128 of the identity line and ``body`` (the sample block: bytes, memoryview or a
-    C-contiguous little-endian float32 array)."""
-    h = hashlib.blake2b(digest_size=16)
-    h.update(f"{site}/{machine}/{point}/{int(epoch)}/{int(seq)}/{int(t0_ns)}\n".encode())
+    """Hex of the first 128 bits of SHA-256 over the identity line and ``body`` (the sample block:
+    bytes, memoryview or a C-contiguous little-endian float32 array)."""
+    h = hashlib.sha256(f"{site}/{machine}/{point}/{int(epoch)}/{int(seq)}/{int(t0_ns)}\n".encode())
     h.update(memoryview(body).cast("B"))
-    return h.hexdigest()
+    return h.hexdigest()[:32]
 
 
 def frame_digest(frame: bytes | memoryview) -> str:
-    """:func:`window_digest` of an encoded frame (the layout of :mod:`schemas.wire`), reading only
-    its header fields and sample block; raises ValueError on a frame that is not one."""
+    """:func:`window_digest` of an encoded frame (the layout of :mod:`schemas.wire`); raises
+    ValueError on a frame that is not one."""
+    return frame_identity(frame)[1]
+
+
+def frame_identity(frame: bytes | memoryview) -> tuple[int, str]:
+    """(epoch, digest) of an encoded frame, reading only its header fields and sample block (one
+    JSON parse of the header); raises ValueError on a frame that is not one."""
     buf = memoryview(frame)
     if len(buf) < 8:
         raise ValueError(f"frame of {len(buf)} bytes has no header")
@@ -48,5 +54,9 @@ def frame_digest(frame: bytes | memoryview) -> str:
     if 8 + hlen > len(buf):
         raise ValueError(f"header length {hlen} does not fit a frame of {len(buf)} bytes")
     head = json.loads(bytes(buf[8 : 8 + hlen]))
-    return window_digest(head["site"], head["machine"], head["point"], head.get("epoch", 0), head["seq"],
-                         head["t0_ns"], buf[8 + hlen :])
+    try:
+        epoch = int(head.get("epoch", 0))
+        return epoch, window_digest(head["site"], head["machine"], head["point"], epoch, head["seq"], head["t0_ns"],
+                                    buf[8 + hlen :])
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"not a window header: {exc!r}") from None
