@@ -22,7 +22,7 @@ import json
 import secrets
 import struct
 
-__all__ = ["new_epoch", "window_digest", "frame_digest", "frame_identity"]
+__all__ = ["frame_digest", "frame_identity", "new_epoch", "window_digest"]
 
 
 def new_epoch() -> int:

@@ -44,8 +44,16 @@ from schemas.wire import AckFrame, Quality, WindowHeader, WireError, decode_wind
 
 log = logging.getLogger("polewatch.worker.admission")
 
-__all__ = ["AdmissionConfig", "AdmissionStats", "Admission", "ByteBudget", "Registry", "check_window",
-           "parse_window_key", "REGISTER_MODES"]
+__all__ = [
+    "REGISTER_MODES",
+    "Admission",
+    "AdmissionConfig",
+    "AdmissionStats",
+    "ByteBudget",
+    "Registry",
+    "check_window",
+    "parse_window_key",
+]
 
 REGISTER_MODES = ("auto", "known")
 FS_MIN_HZ, FS_MAX_HZ = 1.0, 1e6

@@ -4,9 +4,9 @@ other edges."""
 from __future__ import annotations
 
 import resource
-from pathlib import Path
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
