@@ -56,7 +56,8 @@ services:
       context: .
       dockerfile: docker/Dockerfile.worker
     environment: *polewatch_env
-    command: ["--mode", "client", "--keys", "pw/site-a/**"]
+    command: ["--mode", "client", "--keys", "pw/site-a/**",
+              "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
     depends_on:
       postgres:
         condition: service_healthy
@@ -69,7 +70,8 @@ services:
       context: .
       dockerfile: docker/Dockerfile.worker
     environment: *polewatch_env
-    command: ["--mode", "client", "--keys", "pw/site-b/**"]
+    command: ["--mode", "client", "--keys", "pw/site-b/**",
+              "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
     depends_on:
       postgres:
         condition: service_healthy

@@ -74,10 +74,13 @@ class AckingCounter:
             # the seq is in the header; only the publisher bench needs acks, and it needs them to drain
             from schemas.wire import decode_window
 
-            h, _ = decode_window(sample.payload.to_bytes())
+            from schemas.epoch import frame_digest
+
+            frame = sample.payload.to_bytes()
+            h, _ = decode_window(frame)
             ak = keys.ack_key(h.site, h.machine, h.point)
             pub = self._acks.get(ak) or self._acks.setdefault(ak, self._session.declare_publisher(ak))
-            pub.put(AckFrame(point=h.point, seqs=[h.seq]).model_dump_json())
+            pub.put(AckFrame(point=h.point, seqs=[h.seq], epoch=h.epoch, digests=[frame_digest(frame)]).model_dump_json())  # #18
         if self.target is not None and self.n >= self.target:
             self.done.set()
 
@@ -171,7 +174,7 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
         procs.append(_proc(["router", "--listen", ep], tmp / "router.log"))
         if not _wait_log(tmp / "router.log", "listening", 30):
             return {"error": "router did not start"}
-        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}"], tmp / "worker.log"))
+        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"], tmp / "worker.log"))
         if not _wait_log(tmp / "worker.log", "worker serving", 120):
             return {"error": "worker did not start: " + (tmp / "worker.log").read_text()[-500:]}
         s = open_session("client", connect=[ep])

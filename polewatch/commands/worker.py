@@ -40,10 +40,18 @@ def register(app: typer.Typer) -> None:
         metrics_port: int = typer.Option(None, min=1, max=65535, help="serve the worker stats as Prometheus "
                                          "metrics on 127.0.0.1:PORT/metrics (default: off)"),
         log_level: str = options.log_level(),
+        register: str = typer.Option("known", envvar="POLEWATCH_REGISTER", help="known = store only machines "
+                                     "already in the store (`polewatch register`); auto = register new ones from the bus"),
+        register_rate: float = typer.Option(5.0, min=0.0, help="new machines/points registered per second at most"),
+        register_burst: int = typer.Option(50, min=0, help="new machines/points registered in one burst at most"),
+        max_frame_kb: int = typer.Option(4096, min=1, help="largest window frame accepted [KiB]"),
+        queue_mb: int = typer.Option(64, min=1, help="frames queued or in process at most [MiB]; then back-pressure"),
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
         from service.ident import IdentConfig
+        from service.ingest.admission import Admission, AdmissionConfig
+        from service.ingest.known import known_loader
         from service.store.db import init_db, make_engine, session_factory
         from service.worker import PATHS, Worker, worker_path
         from service.worker.metrics import serve_metrics
@@ -54,6 +62,11 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(f"--path must be one of {', '.join(PATHS)}, not {path!r}")
         if order != "auto" and not order.isdigit():
             raise typer.BadParameter(f"--order must be a whole number or 'auto', not {order!r}")
+        try:
+            admission_config = AdmissionConfig(register=register, register_rate=register_rate, register_burst=register_burst,
+                                               max_frame_bytes=max_frame_kb * 1024, queue_bytes=queue_mb * 1024 * 1024)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from None
         ident = IdentConfig(order="auto" if order == "auto" else int(order), harmonics=harmonics, forgetting=forgetting)
         setup_logging(log_level)
         engine = make_engine(db)
@@ -65,6 +78,7 @@ def register(app: typer.Typer) -> None:
         w = Worker(zs, keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
+                   admission=Admission(admission_config, known_loader(session_factory(engine))),
                    **worker_path(path, session_factory(engine))).start()
         metrics = serve_metrics(w.stats, metrics_port) if metrics_port else None
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
@@ -72,10 +86,11 @@ def register(app: typer.Typer) -> None:
         gc.collect()
         gc.freeze()
         typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, budget {batch_ms:g} ms, "
-                   f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''})", err=True)
+                   f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''}, register {register})", err=True)
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
+                logging.getLogger("polewatch.worker").info("admission %s", w.admission.stats.as_dict())
         finally:
             w.stop()
             zs.close()

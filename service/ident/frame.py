@@ -48,7 +48,7 @@ __all__ = ["DISPLACEMENT_UNITS", "ANGLE_CHANNEL", "PointKey", "PointCarry", "Fra
 DISPLACEMENT_UNITS = frozenset({"m"})
 ANGLE_CHANNEL = "angle"
 
-PointKey = tuple[str, str, str]   # (site, machine, point)
+PointKey = tuple[str, str, str, int]   # (site, machine, point, epoch): a new edge buffer starts afresh
 
 
 @dataclass
@@ -74,7 +74,7 @@ class FrameJob:
 
 
 def point_key(header: WindowHeader) -> PointKey:
-    return header.site, header.machine, header.point
+    return header.site, header.machine, header.point, header.epoch
 
 
 def continues(carry: PointCarry | None, header: WindowHeader, config: IdentConfig) -> bool:

@@ -3,7 +3,7 @@ machine / point ids resolved from a cache instead of a query per point and batch
 
 ``save_windows_cached(session, items, ids)`` writes exactly what ``save_windows`` (and so
 ``save_window`` item by item) writes: one run upsert per (machine, run), one
-``INSERT ... ON CONFLICT (point_id, seq) DO NOTHING RETURNING`` for the windows, one INSERT of
+``INSERT ... ON CONFLICT (point_id, epoch, seq) DO NOTHING RETURNING`` for the windows, one INSERT of
 the poles of the new windows, one upsert of the mode-track summaries, one of the hourly rollup.
 On PostgreSQL these four are array statements of constant text (:mod:`service.store.pgbulk`,
 prepared once per connection); elsewhere SQLAlchemy Core executemany, as ``save_windows``.
@@ -62,7 +62,7 @@ def save_windows_cached(session: Session, items: Sequence[tuple[WindowHeader, Se
                         ids: PointIds) -> list[tuple[bool, int, int]]:
     """Store windows and their pole frames; per item ``(new, machine_id, point_id)``.
 
-    Idempotent by (point, seq) like :func:`service.store.writes.save_windows`: a (point, seq)
+    Idempotent by (point, epoch, seq) like :func:`service.store.writes.save_windows`: a (point, seq)
     already stored, or repeated inside ``items``, is written once (the first time) and reported
     ``new = False`` afterwards.
     """

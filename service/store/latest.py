@@ -13,19 +13,20 @@ from service.store.times import to_ns
 
 
 def latest_windows(session: Session, machine_ids: list[int]) -> dict[int, list[tuple[m.Window, str]]]:
-    """Per machine id, the latest stored window (highest seq) of each point, with the point name.
+    """Per machine id, the latest stored window (highest id) of each point, with the point name.
 
-    max(seq) per point is one index probe on the unique (point_id, seq) index, so the cost grows with
-    the number of points, not with the history."""
+    Not the highest seq: an edge with a new buffer file (a new epoch) numbers from 0 again. max(id)
+    per point is one probe on the (point_id, id) index, so the cost grows with the number of
+    points, not with the history."""
     if not machine_ids:
         return {}
-    last_seq = (
-        select(func.max(m.Window.seq)).where(m.Window.point_id == m.Point.id).correlate(m.Point).scalar_subquery()
+    last_id = (
+        select(func.max(m.Window.id)).where(m.Window.point_id == m.Point.id).correlate(m.Point).scalar_subquery()
     )
     rows = session.execute(
         select(m.Window, m.Point.name, m.Point.machine_id)
         .join(m.Point, m.Point.id == m.Window.point_id)
-        .where(m.Point.machine_id.in_(machine_ids), m.Window.seq == last_seq)
+        .where(m.Point.machine_id.in_(machine_ids), m.Window.id == last_id)
         .order_by(m.Point.name)
     )
     out: dict[int, list[tuple[m.Window, str]]] = {}

@@ -27,6 +27,7 @@ from schemas.wire import WindowHeader, WireError, decode_window
 from service.ident import IdentConfig, identify_window
 from service.ident.frame import identify_frames
 from service.ident.many import identify_many
+from service.ingest.admission import Admission
 from service.worker.points import PointMemory
 from service.worker.publish import Publishers
 from service.worker.sinks import BatchIdentifier, Identified, Sink, Stored
@@ -60,6 +61,8 @@ class Pipeline:
     identify: BatchIdentifier = identify_frames
     stats: WorkerStats = field(default_factory=WorkerStats)
     points: PointMemory = field(default_factory=PointMemory)
+    # per-frame checks after decoding (fs, sizes, NaN flag) and the digest its ack names (issue #18)
+    admission: Admission = field(default_factory=Admission)
 
     def warm_up(self) -> None:
         """Compile the identification kernels (single and stacked, fresh and continuing) before the
@@ -89,6 +92,10 @@ class Pipeline:
                 self.stats.malformed += 1
                 self.stats.last_error = f"malformed window: {exc}"
                 log.warning("dropped malformed window frame: %s", exc)
+                slots.append(None)
+                continue
+            header, problem = self.admission.check(header, samples)
+            if problem is not None:  # dropped alone, counted in admission.stats.invalid
                 slots.append(None)
                 continue
             if self.points.seen_recently(header):

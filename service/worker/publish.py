@@ -5,7 +5,7 @@ acknowledged."""
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from schemas import keys
@@ -13,7 +13,7 @@ from schemas.alarms import AlarmEventOut
 from schemas.poles import PoleFrame
 from schemas.wire import AckFrame, WindowHeader
 
-__all__ = ["Publishers", "Bus"]
+__all__ = ["Publishers", "Bus", "plain_ack"]
 
 log = logging.getLogger("polewatch.worker")
 
@@ -26,11 +26,18 @@ class Bus(Protocol):
     def declare_subscriber(self, key: str, handler: Any) -> Any: ...
 
 
-class Publishers:
-    """One declared publisher per key, reused."""
+def plain_ack(header: WindowHeader) -> AckFrame:
+    """An ack naming the point, epoch and seq (no digest: for callers without admission)."""
+    return AckFrame(point=header.point, epoch=header.epoch, seqs=[header.seq])
 
-    def __init__(self, bus: Bus) -> None:
+
+class Publishers:
+    """One declared publisher per key, reused. ``ack_of`` builds the ack of a stored window
+    (:meth:`service.ingest.admission.Admission.ack`: epoch, seq and the window's digest)."""
+
+    def __init__(self, bus: Bus, ack_of: Callable[[WindowHeader], AckFrame] = plain_ack) -> None:
         self._bus = bus
+        self._ack_of = ack_of
         self._pubs: dict[str, Any] = {}
 
     def _publisher(self, key: str) -> Any:
@@ -41,7 +48,7 @@ class Publishers:
 
     def publish(self, header: WindowHeader, frames: Sequence[PoleFrame], events: Sequence[AlarmEventOut]) -> None:
         try:
-            ack = AckFrame(point=header.point, seqs=[header.seq])
+            ack = self._ack_of(header)
             self._publisher(keys.ack_key(header.site, header.machine, header.point)).put(ack.model_dump_json())
             for f in frames:
                 self._publisher(keys.poles_key(f.site, f.machine, f.point)).put(f.model_dump_json())

@@ -25,6 +25,8 @@ from typing import Any, NamedTuple
 from schemas import keys
 from service.ident import IdentConfig
 from service.ident.frame import identify_frames
+from service.ingest.admission import Admission
+from service.ingest.known import known_loader
 from service.worker.drain import DrainPolicy
 from service.worker.pipeline import Outcome, Pipeline, Prepared
 from service.worker.publish import Bus, Publishers
@@ -70,10 +72,16 @@ class Worker:
     linger_s: float = 0.025    # wait this long after a batch's first frame for it to fill [s]
     stages: int = 1            # 2: identification of the next batches overlaps the store of the previous
     stats: WorkerStats = field(default_factory=WorkerStats)
+    # what may enter from the bus (issue #18); None: register auto, machines known from the sink's store
+    admission: Admission | None = None
 
     def __post_init__(self) -> None:
+        if self.admission is None:
+            sf = getattr(self.sink, "session_factory", None)
+            self.admission = Admission(load_known=known_loader(sf) if sf is not None else None)
         self.queue: queue.Queue[bytes | None] = queue.Queue(self.queue_size)
-        self.pipeline = Pipeline(self.sink, Publishers(self.zsession), self.ident, self.identify, self.stats)
+        self.pipeline = Pipeline(self.sink, Publishers(self.zsession, self.admission.ack), self.ident, self.identify,
+                                 self.stats, admission=self.admission)
         self.drain = DrainPolicy(self.batch_size, self.min_batch, self.batch_time_s)
         self._thread: threading.Thread | None = None
         self._subscriber: Any = None
@@ -107,8 +115,12 @@ class Worker:
         return True
 
     def _on_sample(self, sample: Any) -> None:
-        # Zenoh thread: hand over and return; blocking here is the back-pressure we want.
-        self.queue.put(sample.payload.to_bytes())
+        # Zenoh thread: admit (size, key, header == key, registration, byte budget: may wait, which
+        # is the back-pressure we want), then hand over and return.
+        assert self.admission is not None
+        frame = self.admission.take(sample)  # None: refused and counted in admission.stats
+        if frame is not None:
+            self.queue.put(frame)
 
     # -- without threads -------------------------------------------------------------------
     def process(self, frame: bytes) -> Outcome:
@@ -224,5 +236,7 @@ class Worker:
             self.pipeline.batch_failed(frames, exc)
         finally:
             self.drain.measured(len(frames), sum(j.seconds for j in jobs) + time.perf_counter() - t)
+            assert self.admission is not None
+            self.admission.release(frames)  # their bytes leave the budget
             for _ in frames:
                 self.queue.task_done()
