@@ -44,7 +44,7 @@ def test_edge_worker_router_processes_over_tls_and_acl(tmp_path):
     router = Proc("router", ["router", "--listen", f"tls/127.0.0.1:{port}", "--zenoh-config", str(z / "router.json5")],
                   tmp_path)
     worker = Proc("worker", ["worker", "--connect", ep, "--keys", "pw/s1/**", "--db", f"sqlite:///{db}",
-                             "--zenoh-config", str(z / "worker-w.json5")], tmp_path)
+                             "--zenoh-config", str(z / "worker-w.json5"), "--register", "auto"], tmp_path)
 
     def edge(name: str, machine: str, drain: float) -> Proc:
         return Proc(name, ["edge", "--source", "replay", "--file", str(rec), "--site", "s1", "--machine", machine,

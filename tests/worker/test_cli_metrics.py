@@ -24,7 +24,7 @@ def test_worker_process_serves_its_stats_on_loopback(tmp_path):
     mport = free_tcp_port()
     router = Proc("router", ["router", "--listen", ep], tmp_path)
     worker = Proc("worker", ["worker", "--connect", ep, "--db", f"sqlite:///{tmp_path / 'pw.db'}",
-                             "--metrics-port", str(mport)], tmp_path)
+                             "--metrics-port", str(mport), "--register", "auto"], tmp_path)
     zs = None
     try:
         router.start()
