@@ -114,7 +114,20 @@ def test_batched_identification_equals_frame_after_frame():
     b = identify_frames(windows[:4], CFG, many) + identify_frames(windows[4:], CFG, many)
     assert [f.model_dump() for fs in b for f in fs] == [f.model_dump() for fs in a for f in fs]
     assert {k: v.seq for k, v in many.items()} == {k: v.seq for k, v in each.items()} == {
-        ("s", "m", "p1"): 3, ("s", "m", "p2"): 2, ("s", "m", "p3"): 6}
+        ("s", "m", "p1", 0): 3, ("s", "m", "p2", 0): 2, ("s", "m", "p3", 0): 6}
+
+
+def test_a_new_edge_epoch_starts_afresh():
+    """An edge with a new buffer file (new epoch) numbers from seq 0 again: its windows neither
+    continue nor overwrite the old incarnation's carried state (issue #18)."""
+    carries: dict = {}
+    for seq in range(3):
+        identify_frame(_header(seq), _data(seq), CFG, carries)
+    new = _header(0).model_copy(update={"epoch": 7})
+    got = identify_frame(new, _data(10), CFG, carries)
+    fresh = identify_frame(_header(0), _data(10), CFG, {})
+    assert [f.model_dump() for f in got] == [f.model_dump() for f in fresh]
+    assert carries[("s", "m", "p1", 0)].seq == 2 and carries[("s", "m", "p1", 7)].seq == 0
 
 
 def test_the_edge_identifier_is_identify_frame():
