@@ -43,6 +43,15 @@ def test_non_finite_numbers_are_a_422_naming_the_field(api, literal):
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "mean", 1], r.text
 
 
+@pytest.mark.parametrize("literal", ["nan", "inf", "-Infinity", "1e999"])
+def test_non_finite_query_numbers_are_a_422_naming_the_parameter(api, literal):
+    r = httpx.get(f"{api.base}/api/v1/machines/1/poles", params={"speed_min_rpm": literal}, headers=api.h(), timeout=10)
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == ["query", "speed_min_rpm"]
+    ok = httpx.get(f"{api.base}/api/v1/machines/1/poles", params={"speed_min_rpm": "100"}, headers=api.h(), timeout=10)
+    assert ok.status_code in (200, 404), ok.text  # no such machine yet is a 404, never a 5xx
+
+
 def test_the_same_body_with_finite_numbers_is_accepted(api):
     r = _post_raw(api, "/api/v1/rules", RULE % "0.03")
     assert r.status_code == 201, r.text
