@@ -4,9 +4,7 @@
   before a byte of the body is read (so nobody without a token holds a megabyte per connection);
   the body must arrive within ``body_timeout_s`` (408) and within ``max_bytes`` (413); a JSON body
   with a non-finite number anywhere (``NaN``, ``Infinity``, ``1e999``) is refused with 422 naming
-  the field, so no float field of any request model can receive one; the same for a query
-  parameter of ``/api/v1`` whose value reads as a non-finite number (``f_min=nan``). (A name that
-  happens to read as one, a machine called ``inf``, is refused there too: names are path parameters.)
+  the field, so no float field of any request model can receive one.
 * :class:`SecurityHeaders` (ASGI): ``X-Content-Type-Options: nosniff``, ``Referrer-Policy``, and on
   everything but the OpenAPI pages a Content-Security-Policy with ``frame-ancestors 'none'``.
 * :func:`install_log_redaction`: uvicorn's access and connection log lines never show a
@@ -21,7 +19,6 @@ import math
 import re
 import sys
 from typing import Any
-from urllib.parse import parse_qsl
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -99,18 +96,6 @@ def first_non_finite(value: Any, path: tuple = ()) -> tuple[tuple, str] | None:
     return None
 
 
-def non_finite_query(query_string: bytes) -> tuple[str, str] | None:
-    """(name, value) of the first query parameter whose value reads as a non-finite float."""
-    for name, value in parse_qsl(query_string.decode("latin-1"), keep_blank_values=True):
-        try:
-            number = float(value)
-        except ValueError:
-            continue
-        if not math.isfinite(number):
-            return name, value
-    return None
-
-
 def parse_json(body: bytes) -> Any:
     """JSON with NaN/Infinity literals and overflowing numbers kept as markers (ValueError if not JSON)."""
     return json.loads(body, parse_constant=_NonFinite, parse_float=_parse_float)
@@ -153,14 +138,6 @@ class RequestGuard:
         self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http" and scope["path"].startswith("/api/v1/"):
-            bad = non_finite_query(scope.get("query_string", b""))
-            if bad is not None:
-                name, literal = bad
-                await _send_json(send, 422, {"detail": [{
-                    "type": "finite_number", "loc": ["query", name],
-                    "msg": f"Input should be a finite number ({name})", "input": literal}]})
-                return
         if scope["type"] != "http" or scope["method"] not in _BODY_METHODS:
             await self.app(scope, receive, send)
             return

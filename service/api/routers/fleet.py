@@ -41,12 +41,12 @@ class FleetFilter:
     machine_id: Annotated[list[IdItem] | None, Query(description="only these machines (repeatable)")] = None
     mode: Annotated[list[ModeItem] | None, Query(description="only these tracked modes (repeatable)")] = None
     channel: Annotated[list[str] | None, Query(description="only these channels (repeatable)")] = None
-    f_min_hz: Annotated[float | None, Query(description="lowest natural frequency [Hz]")] = None
-    f_max_hz: Annotated[float | None, Query(description="highest natural frequency [Hz]")] = None
-    zeta_min: Annotated[float | None, Query(description="lowest damping ratio [-]")] = None
-    zeta_max: Annotated[float | None, Query(description="highest damping ratio [-]")] = None
-    speed_min_rpm: Annotated[float | None, Query(ge=0, description="lowest shaft speed [rpm]")] = None
-    speed_max_rpm: Annotated[float | None, Query(ge=0, description="highest shaft speed [rpm]")] = None
+    f_min_hz: Annotated[float | None, Query(allow_inf_nan=False, description="lowest natural frequency [Hz]")] = None
+    f_max_hz: Annotated[float | None, Query(allow_inf_nan=False, description="highest natural frequency [Hz]")] = None
+    zeta_min: Annotated[float | None, Query(allow_inf_nan=False, description="lowest damping ratio [-]")] = None
+    zeta_max: Annotated[float | None, Query(allow_inf_nan=False, description="highest damping ratio [-]")] = None
+    speed_min_rpm: Annotated[float | None, Query(ge=0, allow_inf_nan=False, description="lowest shaft speed [rpm]")] = None
+    speed_max_rpm: Annotated[float | None, Query(ge=0, allow_inf_nan=False, description="highest shaft speed [rpm]")] = None
     ok_only: Annotated[bool, Query(description="skip poles of windows with quality flags")] = False
 
     def query(self) -> PoleFilter:
