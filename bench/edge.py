@@ -72,9 +72,8 @@ class AckingCounter:
         key = str(sample.key_expr)
         if key.endswith("/win"):
             # the seq is in the header; only the publisher bench needs acks, and it needs them to drain
-            from schemas.wire import decode_window
-
             from schemas.epoch import frame_digest
+            from schemas.wire import decode_window
 
             frame = sample.payload.to_bytes()
             h, _ = decode_window(frame)

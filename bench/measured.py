@@ -37,8 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from service.recognition import evaluate as ev  # noqa: E402
-from service.recognition import pipeline  # noqa: E402
-from service.recognition import protocol  # noqa: E402
+from service.recognition import pipeline, protocol  # noqa: E402
 from service.recognition.data import load_cwru, load_wuhan  # noqa: E402
 
 METHODS = ("poles", "stats_knn", "envelope_knn")

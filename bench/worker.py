@@ -37,9 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from cluster import FS, SITES, N, ar2_windows, drop_database, fresh_database  # noqa: E402
 from sqlalchemy import func, select  # noqa: E402
 
-from cluster import FS, N, SITES, ar2_windows, drop_database, fresh_database  # noqa: E402
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec  # noqa: E402
 from schemas.wire import TransientState, WindowHeader, encode_window  # noqa: E402
 
@@ -72,11 +72,11 @@ def frames(machines: int, seconds: int) -> list[bytes]:
 
 def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, profile: bool) -> dict:
     from service.alarms import create_rule
-    from service.store.repository import ensure_point
     from service.ident import IdentConfig
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
     from service.store.partitions import forget_partitions
+    from service.store.repository import ensure_point
     from service.worker import Worker
 
     forget_partitions()

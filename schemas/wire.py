@@ -86,7 +86,7 @@ class WindowHeader(BaseModel):
     epoch: int = Field(0, ge=0, lt=2**63, description="edge incarnation id (0: none)")
 
     @model_validator(mode="after")
-    def _check(self) -> "WindowHeader":
+    def _check(self) -> WindowHeader:
         if self.version != WIRE_VERSION:
             raise ValueError(f"unsupported wire version {self.version}, this build reads {WIRE_VERSION}")
         if len(self.units) != len(self.channels):

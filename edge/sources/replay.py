@@ -218,7 +218,7 @@ class ChannelMap:
     time: str = "t"
 
     @classmethod
-    def parse(cls, spec: str | None, **kw) -> "ChannelMap":
+    def parse(cls, spec: str | None, **kw) -> ChannelMap:
         """From ``"x=col,y=col,key=col"`` (any subset) plus keyword options."""
         fields = {}
         for part in (spec or "").split(","):

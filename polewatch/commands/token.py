@@ -1,6 +1,8 @@
 """`polewatch token create|list|revoke`: API bearer tokens from the command line (admin on the host)."""
 from __future__ import annotations
 
+from datetime import UTC
+
 import typer
 
 from polewatch import options
@@ -69,7 +71,7 @@ def register(app: typer.Typer) -> None:
     def revoke(token_id: int = typer.Argument(..., help="id from `polewatch token list`"),
                db: str = options.db()) -> None:
         """Revoke a token: refused from now on, and its open streams end within a poll period."""
-        from datetime import datetime, timezone
+        from datetime import datetime
 
         from service.store.models import ApiToken
 
@@ -80,7 +82,7 @@ def register(app: typer.Typer) -> None:
                 if row is None:
                     raise typer.BadParameter(f"no token {token_id}")
                 if row.revoked_at is None:
-                    row.revoked_at = datetime.now(timezone.utc)
+                    row.revoked_at = datetime.now(UTC)
                     session.commit()
                 typer.echo(f"token {token_id} ({row.role}, {row.name}) revoked at {row.revoked_at:%Y-%m-%dT%H:%M:%SZ}")
         finally:

@@ -10,7 +10,7 @@ import asyncio
 import gc
 import logging
 from contextlib import asynccontextmanager
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -83,7 +83,7 @@ def stop_streams(app: FastAPI) -> None:
 
 def _expire_shelves_once(app: FastAPI) -> list:
     with app.state.db.session() as s:
-        events = alarm_store.expire_shelves(s, now=datetime.now(timezone.utc))
+        events = alarm_store.expire_shelves(s, now=datetime.now(UTC))
         s.commit()
     return events
 

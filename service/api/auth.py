@@ -12,10 +12,10 @@ stream with ``?ticket=``. A stream ends when its token is revoked or expires (:f
 from __future__ import annotations
 
 import hashlib
+import logging
 import secrets
 from dataclasses import dataclass
-import logging
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from typing import Annotated
 
 from fastapi import Depends, HTTPException
@@ -60,7 +60,7 @@ def create_token(session: Session, role: str, name: str, expires_in_s: float | N
     if expires_in_s is not None and not (0 < expires_in_s <= MAX_EXPIRES_IN_S):
         raise ValueError(f"expiry must be more than 0 s and at most {MAX_EXPIRES_IN_S:.0f} s (10 years)")
     plaintext = TOKEN_PREFIX + secrets.token_urlsafe(32)
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     session.add(
         ApiToken(
             name=name,
@@ -79,7 +79,7 @@ def lookup_token(session: Session, plaintext: str) -> ApiToken | None:
     row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(plaintext)))
     if row is None or row.revoked_at is not None:
         return None
-    if row.expires_at is not None and row.expires_at <= datetime.now(timezone.utc):
+    if row.expires_at is not None and row.expires_at <= datetime.now(UTC):
         return None
     return row
 
@@ -102,13 +102,13 @@ def parse_duration(text: str) -> float:
 def token_live(session: Session, token_id: int) -> bool:
     """Is the token with this id neither revoked nor expired (now)?"""
     row = session.get(ApiToken, token_id, populate_existing=True)
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     return row is not None and row.revoked_at is None and (row.expires_at is None or row.expires_at > now)
 
 
 def touch_last_used(session: Session, row: ApiToken) -> None:
     """Write ``last_used_at`` when it is unset or older than :data:`LAST_USED_EVERY_S` (never fails a request)."""
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     if row.last_used_at is not None and (now - row.last_used_at).total_seconds() < LAST_USED_EVERY_S:
         return
     cutoff = now - timedelta(seconds=LAST_USED_EVERY_S)
@@ -123,7 +123,7 @@ def touch_last_used(session: Session, row: ApiToken) -> None:
 
 def create_ticket(session: Session, token_id: int) -> tuple[str, datetime]:
     """A single-use stream ticket for the token ``token_id``; returns (plaintext, expiry)."""
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     plaintext = TICKET_PREFIX + secrets.token_urlsafe(32)
     expires = now + timedelta(seconds=TICKET_TTL_S)
     # tickets are worthless once expired: drop the old ones as new ones are made
@@ -135,7 +135,7 @@ def create_ticket(session: Session, token_id: int) -> tuple[str, datetime]:
 
 def redeem_ticket(session: Session, plaintext: str) -> ApiToken | None:
     """The live token behind an unused, unexpired ticket, which is used up now (atomic: one winner)."""
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     th = hash_token(plaintext)
     res = session.execute(update(StreamTicket).where(StreamTicket.ticket_hash == th, StreamTicket.used_at.is_(None),
                                                      StreamTicket.expires_at > now).values(used_at=now))

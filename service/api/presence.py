@@ -11,7 +11,7 @@ import asyncio
 import logging
 import threading
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import zenoh
 
@@ -111,7 +111,7 @@ class Presence:
             return
         present = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
-            self._agents[(site, machine)] = AgentSeen(site, machine, present, datetime.now(timezone.utc))
+            self._agents[(site, machine)] = AgentSeen(site, machine, present, datetime.now(UTC))
 
     def _on_alarm(self, sample: zenoh.Sample) -> None:
         self.notifier.notify()

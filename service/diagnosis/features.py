@@ -200,7 +200,8 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
     """Dominant pole per (direction, band): the least damped oscillatory root that is no harmonic."""
-    from service.ident import batch, poles as pm
+    from service.ident import batch
+    from service.ident import poles as pm
 
     fit = batch.ar_fit(resid, order, method="covariance", demean=True)
     z = pm.ar_roots(fit.phi)                                     # (2, B, p)

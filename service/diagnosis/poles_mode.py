@@ -77,7 +77,6 @@ def fe_direction_freqs(rig, faults=(), *, stiffness_scale: float = 1.0, loose_fa
 def _fe_cached(rig: str, faults: tuple, stiffness_scale: float, loose_factor: float,
                loose_node: int) -> tuple[float, float]:
     from service.physics.beam import X, Y, dof
-    from service.physics.faults import Fault
     from service.physics.modal import eigen
     from service.physics.model import build_model, linearised_matrices
     from service.physics.rig import load_rig

@@ -8,7 +8,12 @@ covariance, modified covariance), :mod:`.poles` (roots, covariance, f/zeta, elli
 :mod:`.order`, :mod:`.tracking`, :mod:`.angle` (keyphasor -> shaft angle), :mod:`.io` (records).
 """
 from service.ident.core import (
-    ChannelEstimate, IdentConfig, IdentState, WindowArrays, identify_arrays, identify_window,
+    ChannelEstimate,
+    IdentConfig,
+    IdentState,
+    WindowArrays,
+    identify_arrays,
+    identify_window,
 )
 from service.ident.failures import Failure
 from service.ident.frame import PointCarry, identify_frame, identify_frames  # noqa: E402  (needs core first)

@@ -33,7 +33,7 @@ __all__ = ["IdentConfig", "ChannelEstimate", "identify_window", "identify_arrays
 def identify_arrays(y: np.ndarray, fs: float, *, angle: np.ndarray | None = None,
                     config: IdentConfig = IdentConfig(), state: IdentState | None = None,
                     transient_start: bool = False, contiguous: bool = True, restart: bool = False
-                    ) -> tuple[WindowArrays, "IdentState"]:
+                    ) -> tuple[WindowArrays, IdentState]:
     """:func:`identify_window` without building Pole objects or tracking modes: the vectorised
     core (statistics update, solve, roots, covariances) for throughput-bound callers."""
     y, angle, st = begin(y, fs, angle, config, state, transient_start, contiguous, restart)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from asyncua import Server, ua
@@ -96,7 +96,7 @@ class Gateway:
                     log.warning("OPC UA refresh failed: %s", exc)
                 try:
                     await asyncio.wait_for(stop.wait(), self.poll_s)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
 
     async def _refresh(self) -> None:
@@ -145,7 +145,7 @@ class Gateway:
             "ActiveAlarms": await obj.add_variable(self._idx, "ActiveAlarms", 0, ua.VariantType.Int32),
             "UnacknowledgedAlarms": await obj.add_variable(self._idx, "UnacknowledgedAlarms", 0, ua.VariantType.Int32),
             "WorstAlarm": await obj.add_variable(self._idx, "WorstAlarm", ""),
-            "LastUpdate": await obj.add_variable(self._idx, "LastUpdate", datetime.fromtimestamp(0, timezone.utc),
+            "LastUpdate": await obj.add_variable(self._idx, "LastUpdate", datetime.fromtimestamp(0, UTC),
                                                  ua.VariantType.DateTime),
         }
         nodes = _MachineNodes(obj, variables, await obj.add_folder(self._idx, "Modes"))

@@ -43,8 +43,19 @@ Public API (SI units; rpm only where named so):
     anisotropy_ratio_for_split(), moment_stiffness_for(f_hz) (docs/model_vs_seed.md).
 """
 from service.physics.faults import DEFAULTS as FAULT_DEFAULTS
-from service.physics.faults import (FAULTS, Fault, Looseness, Misalignment, OilWhirl, Preload, Rub, SupportAnisotropy, Unbalance,
-                                    fault_text, parse_fault)
+from service.physics.faults import (
+    FAULTS,
+    Fault,
+    Looseness,
+    Misalignment,
+    OilWhirl,
+    Preload,
+    Rub,
+    SupportAnisotropy,
+    Unbalance,
+    fault_text,
+    parse_fault,
+)
 from service.physics.modal import Campbell, campbell, unbalance_response
 from service.physics.model import SystemModel, build_model
 from service.physics.rig import Rig, load_rig, shipped_rigs

@@ -58,7 +58,7 @@ class ModelDraft:
     assembled: bool = False
 
     @classmethod
-    def of(cls, rig: Rig) -> "ModelDraft":
+    def of(cls, rig: Rig) -> ModelDraft:
         """The bare rotor of ``rig`` (shaft + disks, no supports yet)."""
         rm = assemble_rotor(rig)
         n = rm.M.shape[0]

@@ -93,7 +93,7 @@ class Rig:
 
         return np.concatenate(([0.0], np.cumsum(self.lengths)))
 
-    def with_(self, **changes) -> "Rig":
+    def with_(self, **changes) -> Rig:
         return replace(self, **changes)
 
 

@@ -13,8 +13,8 @@ import numpy as np
 
 from service.physics.beam import AX, AY, dof
 from service.physics.faults import SupportAnisotropy
-from service.physics.model import build_model
 from service.physics.modal import campbell, eigen
+from service.physics.model import build_model
 
 ROOT = Path(__file__).resolve().parents[2]
 

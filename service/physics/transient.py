@@ -23,8 +23,8 @@ import numba as nb
 import numpy as np
 
 from service.physics.beam import X, Y, dof
-from service.physics.model import SystemModel, build_model
 from service.physics.bearings import element_force
+from service.physics.model import SystemModel, build_model
 from service.physics.reduce import reduce_model
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
@@ -54,7 +54,7 @@ class SpeedProfile:
         return self.omega(t)
 
     @classmethod
-    def named(cls, name: str, rpm_max: float = 7000.0, duration: float = 140.0) -> "SpeedProfile":
+    def named(cls, name: str, rpm_max: float = 7000.0, duration: float = 140.0) -> SpeedProfile:
         """'startup' 0 -> rpm_max linearly over ``duration``; 'coastdown' the reverse; 'steady'."""
         if not (rpm_max >= 0 and duration > 0):
             raise ValueError("rpm_max must be >= 0 and duration > 0")
@@ -67,7 +67,7 @@ class SpeedProfile:
         raise ValueError(f"profile {name!r}: use startup, coastdown or steady")
 
     @classmethod
-    def cycle(cls, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0, rest: float = 10.0) -> "SpeedProfile":
+    def cycle(cls, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0, rest: float = 10.0) -> SpeedProfile:
         """Repeating machine cycle: startup in ``ramp`` s, hold, coastdown, rest (the demo's duty)."""
         t = (0.0, ramp, ramp + hold, 2 * ramp + hold, 2 * ramp + hold + rest)
         return cls(t, (0.0, rpm_max, rpm_max, 0.0, 0.0), period=t[-1])

@@ -80,7 +80,7 @@ class KnnBaseline:
 
     k: int = 5
 
-    def fit(self, x: np.ndarray, y: list[str]) -> "KnnBaseline":
+    def fit(self, x: np.ndarray, y: list[str]) -> KnnBaseline:
         KNeighborsClassifier = require("sklearn.neighbors").KNeighborsClassifier
         from sklearn.pipeline import make_pipeline
         from sklearn.preprocessing import StandardScaler

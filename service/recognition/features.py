@@ -105,7 +105,7 @@ class FeatureSpec:
         return s
 
     @classmethod
-    def from_source(cls, source: str) -> "FeatureSpec":
+    def from_source(cls, source: str) -> FeatureSpec:
         """Inverse of :meth:`to_source`; raises ValueError when ``source`` is not one of ours."""
         parts = source.split()
         if not parts or parts[0] != SOURCE_TAG:

@@ -13,7 +13,7 @@ these models do not need to know.
 """
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import (
@@ -50,17 +50,17 @@ class UTCDateTime(TypeDecorator):
             return None
         if value.tzinfo is None:
             raise ValueError(f"naive datetime {value!r}: PoleWatch stores UTC-aware times only")
-        value = value.astimezone(timezone.utc)
+        value = value.astimezone(UTC)
         return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
 
     def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
         if value is None:
             return None
-        return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
 def utcnow() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 class Base(DeclarativeBase):
@@ -72,7 +72,7 @@ class Site(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(64), unique=True)
-    machines: Mapped[list["Machine"]] = relationship(back_populates="site")
+    machines: Mapped[list[Machine]] = relationship(back_populates="site")
 
 
 class Machine(Base):
@@ -84,7 +84,7 @@ class Machine(Base):
     name: Mapped[str] = mapped_column(String(64))
     type: Mapped[str | None] = mapped_column(String(64), default=None)
     site: Mapped[Site] = relationship(back_populates="machines")
-    points: Mapped[list["Point"]] = relationship(back_populates="machine")
+    points: Mapped[list[Point]] = relationship(back_populates="machine")
 
 
 class Point(Base):

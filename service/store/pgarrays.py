@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import struct
 import weakref
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 from psycopg.adapt import Dumper
@@ -25,7 +25,7 @@ __all__ = ["F8", "I4", "I8", "Bool", "Text", "Ts", "register"]
 
 _NULL = struct.pack(">i", -1)
 _HEAD = struct.Struct(">iiIii")
-_PG_EPOCH = datetime(2000, 1, 1, tzinfo=timezone.utc)
+_PG_EPOCH = datetime(2000, 1, 1, tzinfo=UTC)
 _US = timedelta(microseconds=1)
 
 

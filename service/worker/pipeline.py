@@ -49,7 +49,7 @@ class Prepared:
     resent: list[WindowHeader]
 
     @staticmethod
-    def merge(batches: Sequence["Prepared"]) -> "Prepared":
+    def merge(batches: Sequence[Prepared]) -> Prepared:
         return Prepared([s for b in batches for s in b.slots], [h for b in batches for h in b.resent])
 
 

@@ -87,7 +87,7 @@ class Worker:
         self._subscriber: Any = None
 
     # -- lifecycle -------------------------------------------------------------------------
-    def start(self) -> "Worker":
+    def start(self) -> Worker:
         self.pipeline.warm_up()
         self._thread = threading.Thread(target=self.run, name="polewatch-worker", daemon=True)
         self._thread.start()
@@ -187,7 +187,7 @@ class Worker:
             store.join()
             self.queue.task_done()  # the stop sentinel
 
-    def _store_stage(self, handoff: "queue.Queue[Job | None]") -> None:
+    def _store_stage(self, handoff: queue.Queue[Job | None]) -> None:
         carry: Job | None = None  # a prepared batch that did not fit the previous store round
         while True:
             first = carry if carry is not None else handoff.get()

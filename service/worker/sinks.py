@@ -13,7 +13,7 @@ two pairings of sink and identifier that ``polewatch worker --path`` offers.
 from __future__ import annotations
 
 from collections.abc import Callable, MutableMapping, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -66,7 +66,7 @@ class ReferenceSink:
             return []
         out = []
         with self.session_factory() as session:
-            now = datetime.now(timezone.utc)
+            now = datetime.now(UTC)
             for header, frames in items:
                 new = save_window(session, header, frames)
                 out.append(Stored(new, evaluate_alarms(session, frames, now=now) if new else []))
@@ -98,7 +98,7 @@ class BatchedSink:
     def _store(self, items: Sequence[Identified]) -> list[Stored]:
         with self.session_factory() as session:
             try:
-                now = datetime.now(timezone.utc)
+                now = datetime.now(UTC)
                 saved = save_windows_cached(session, items, self.ids)
                 new = [(it.frames, mid, pid) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
                 events = iter(evaluate_batch(session, new, now=now, rules=self.rules))

@@ -1,7 +1,7 @@
 """evaluate() and the operator actions through a real store, on SQLite and PostgreSQL."""
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ from service.alarms.lifecycle import TransitionError
 from service.store import repository as repo
 from tests.helpers.store import pole, window
 
-NOW = datetime(2027, 1, 15, 9, 0, tzinfo=timezone.utc)
+NOW = datetime(2027, 1, 15, 9, 0, tzinfo=UTC)
 
 
 class Rig:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import pytest
 from fastapi.testclient import TestClient
@@ -47,7 +47,7 @@ def store_window(session, site: str, machine: str, point: str, seq: int, *, spee
         for ch, ps in (poles or {}).items()
     ]
     new = save_window(session, header, frames)
-    events = evaluate(session, frames, now=datetime.now(timezone.utc)) if new and evaluate_alarms else []
+    events = evaluate(session, frames, now=datetime.now(UTC)) if new and evaluate_alarms else []
     session.commit()
     return events if evaluate_alarms else new
 

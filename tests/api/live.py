@@ -76,7 +76,7 @@ class TcpProxy:
         self._listener = None
         self._lock = threading.Lock()
 
-    def start(self) -> "TcpProxy":
+    def start(self) -> TcpProxy:
         s = self._socket.socket()
         s.setsockopt(self._socket.SOL_SOCKET, self._socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", self.port))

@@ -9,8 +9,8 @@ import pytest
 
 from schemas import keys
 from schemas.bus import free_tcp_port, open_session
-from schemas.wire import AckFrame, decode_window
 from schemas.epoch import frame_digest
+from schemas.wire import AckFrame, decode_window
 
 
 def startup_arrays(seconds=20.0, fs=1024.0, rpm1=3000.0, rest=1.0, seed=0):

@@ -17,7 +17,7 @@ class Proc:
         self.p: subprocess.Popen | None = None
         self.starts = 0
 
-    def start(self) -> "Proc":
+    def start(self) -> Proc:
         self.starts += 1
         log = open(self.logdir / f"{self.name}-{self.starts}.log", "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1")

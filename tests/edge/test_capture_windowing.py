@@ -4,7 +4,8 @@ import pytest
 
 from edge.capture import CaptureConfig, TransientCapture
 from edge.windowing import QualityConfig, Windower, assess
-from schemas.wire import Quality, TransientState as S
+from schemas.wire import Quality
+from schemas.wire import TransientState as S
 
 
 def profile(t):

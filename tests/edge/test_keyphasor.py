@@ -139,7 +139,8 @@ def test_bad_arguments_are_named():
         Keyphasor(0.0)
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st
 
 
 @settings(max_examples=25, deadline=None)

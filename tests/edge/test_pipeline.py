@@ -4,7 +4,8 @@ import numpy as np
 from edge.capture import CaptureConfig
 from edge.pipeline import CHANNELS, Frontend
 from edge.sources.base import ArraySource
-from schemas.wire import Quality, TransientState as S, WindowHeader
+from schemas.wire import Quality, WindowHeader
+from schemas.wire import TransientState as S
 
 FS = 1024.0
 

@@ -10,6 +10,7 @@ import pytest
 
 from service.ident import IdentConfig, identify_arrays
 from service.ident.poles import coverage_probability, fzeta_to_z, mahalanobis2, z_to_fzeta
+
 from .simdata import ar2
 
 FS, F0, ZETA0 = 512.0, 44.0, 0.05

@@ -12,6 +12,7 @@ from polewatch.commands.edge import make_identifier
 from schemas.wire import Quality, TransientState, WindowHeader
 from service.ident import IdentConfig, identify_frame, identify_frames, identify_window
 from service.ident.frame import identify_each
+
 from .simdata import ar2
 
 FS, N = 512.0, 256

@@ -11,8 +11,8 @@ import pytest
 
 from schemas.poles import Pole
 from service.ident import IdentConfig, identify_window, rls
-from service.ident.estimates import make_pole
 from service.ident._kernels import unwrapped_turn
+from service.ident.estimates import make_pole
 from service.ident.many import identify_many, stackable
 from service.ident.tracking import _as_cov
 

@@ -81,8 +81,9 @@ def test_window_split_does_not_matter():
 def _long_run(n_total, lam):
     N, C = 4096, 4
     rng = np.random.default_rng(1)
-    from .simdata import ar2_coefficients
     from scipy.signal import lfilter
+
+    from .simdata import ar2_coefficients
     a1, a2 = ar2_coefficients(44.0, 0.05, 512.0)
     zi = np.zeros((C, 2))
     cfg = IdentConfig(order=2, forgetting=lam)

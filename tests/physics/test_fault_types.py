@@ -4,8 +4,20 @@ import math
 import numpy as np
 import pytest
 
-from service.physics import (FAULTS, Looseness, Misalignment, OilWhirl, Preload, Rub, SupportAnisotropy, Unbalance, build_model,
-                             fault_text, load_rig, parse_fault)
+from service.physics import (
+    FAULTS,
+    Looseness,
+    Misalignment,
+    OilWhirl,
+    Preload,
+    Rub,
+    SupportAnisotropy,
+    Unbalance,
+    build_model,
+    fault_text,
+    load_rig,
+    parse_fault,
+)
 from service.physics.beam import X, Y, dof
 
 ALL = [Unbalance(mass=3e-3, phase=0.3), SupportAnisotropy(ratio=1.2, node=3), Looseness(gap=5e-5, axes=2), Preload(force=7.0, direction="x"),

@@ -2,7 +2,7 @@
 by name through a distance rule, in a real store (SQLite), via service.alarms.evaluate."""
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import pytest
 
@@ -17,7 +17,7 @@ from service.recognition.pipeline import train
 from service.store import repository as repo
 from service.store.db import init_db, make_engine, session_factory
 
-NOW = datetime(2027, 1, 15, 9, 0, tzinfo=timezone.utc)
+NOW = datetime(2027, 1, 15, 9, 0, tzinfo=UTC)
 T0 = 1_800_000_000_000_000_000
 
 

@@ -52,7 +52,7 @@ def test_training_needs_two_classes():
 
 def test_trained_cwru_classes_carry_the_recipe_they_were_trained_with(cwru_records):
     from service.recognition.evaluate import cwru_split
-    from service.recognition.pipeline import fit_spec, default_spec, train
+    from service.recognition.pipeline import default_spec, fit_spec, train
 
     recs = cwru_split(cwru_records, 0)
     classes, _ = train(recs, "cwru", max_windows=5)

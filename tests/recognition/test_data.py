@@ -4,8 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.recognition.data import (CWRU_CLASSES, detect_dataset, load_cwru_file, load_wuhan_file, shared_root,
-                                      windows)
+from service.recognition.data import CWRU_CLASSES, detect_dataset, load_cwru_file, load_wuhan_file, shared_root, windows
 
 
 def test_cwru_records_carry_location_labels_and_meta(cwru_records):

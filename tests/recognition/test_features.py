@@ -7,9 +7,9 @@ from scipy import signal
 
 from schemas.classes import parse_feature
 from schemas.poles import Pole
+from service.ident.poles import fzeta_to_z
 from service.recognition.data import Record
 from service.recognition.features import FeatureSpec, learn_centres, record_features, slot_poles
-from service.ident.poles import fzeta_to_z
 
 
 def two_modes(n: int, fs: float, modes, seed: int = 0) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Store one window with one pole and run the alarm engine on it, as the worker would."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from schemas.poles import Pole, PoleFrame
 from schemas.wire import TransientState, WindowHeader
@@ -20,5 +20,5 @@ def store_window(sf, site: str, machine: str, seq: int, zeta: float, f_hz: float
                       t1_ns=header.t0_ns + 10**9, speed_rpm=3000.0, order=2, poles=[pole])
     with sf() as s:
         assert save_window(s, header, [frame])
-        evaluate(s, [frame], now=datetime.now(timezone.utc))
+        evaluate(s, [frame], now=datetime.now(UTC))
         s.commit()

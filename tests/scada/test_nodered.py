@@ -17,8 +17,9 @@ from service.api.auth import create_token
 from service.api.settings import Settings
 from service.store.db import init_db, make_engine, session_factory
 from service.store.repository import find_machine
-from tests.scada.seeding import store_window
 from tests.scada.nodered import node_red_bin, scada_flow
+from tests.scada.seeding import store_window
+
 
 def _lines(path):
     if not path.exists():

@@ -7,15 +7,16 @@ import pytest
 from asyncua import Client, ua
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
+from polewatch.commands.certs import issue_opcua
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from schemas.bus import free_tcp_port
 from service.alarms import create_rule
-from polewatch.commands.certs import issue_opcua
 from service.api.auth import create_token
 from service.opcua.gateway import Gateway
 from service.store.db import init_db, make_engine, session_factory
 from service.store.repository import find_machine
 from tests.scada.seeding import store_window
+
 
 class _Events:
     def __init__(self) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import httpx
 import pytest
@@ -71,7 +71,7 @@ def test_an_expired_ticket_is_refused(api):
     engine = create_engine(api.db_url)
     with engine.begin() as c:
         c.execute(update(StreamTicket).where(StreamTicket.ticket_hash == hash_token(ticket))
-                  .values(expires_at=datetime.now(timezone.utc) - timedelta(seconds=1)))
+                  .values(expires_at=datetime.now(UTC) - timedelta(seconds=1)))
     engine.dispose()
     assert _first_line(api, params={"ticket": ticket})[0] == 401
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from datetime import UTC
 
 import pytest
 from asyncua import Client, ua
@@ -184,7 +185,7 @@ def test_the_update_loop_recreates_nodes_that_are_gone(setup):
 
 @pytest.mark.timeout(120)
 def test_a_revoked_token_is_refused(setup):
-    from datetime import datetime, timezone
+    from datetime import datetime
 
     from sqlalchemy import update
 
@@ -193,7 +194,7 @@ def test_a_revoked_token_is_refused(setup):
 
     with setup["sf"]() as s:
         s.execute(update(ApiToken).where(ApiToken.token_hash == hash_token(setup["tokens"]["revoked"]))
-                  .values(revoked_at=datetime.now(timezone.utc)))
+                  .values(revoked_at=datetime.now(UTC)))
         s.commit()
 
     async def scenario() -> None:

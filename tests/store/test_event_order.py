@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 import threading
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import pytest
 from sqlalchemy import text
@@ -24,7 +24,7 @@ from service.store.db import init_db, make_engine, session_factory
 from service.store.partitions import forget_partitions
 
 pytestmark = pytest.mark.postgres
-NOW = datetime(2027, 1, 15, 9, 0, tzinfo=timezone.utc)
+NOW = datetime(2027, 1, 15, 9, 0, tzinfo=UTC)
 S = AlarmState
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 
 import psycopg
 import pytest
@@ -19,8 +19,8 @@ CASES = [
     (pa.I4, "int4", [0, -1, 2**31 - 1, -(2**31), None, 7]),
     (pa.Bool, "bool", [True, False, None, True]),
     (pa.Text, "text", ["", "x", "ünïcødé ✓", None, "a\tb\nc", "{\"q\": [1]}"]),
-    (pa.Ts, "timestamptz", [datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(1999, 12, 31, 23, 59, 59, 999999,
-                                                                                  tzinfo=timezone.utc),
+    (pa.Ts, "timestamptz", [datetime(2000, 1, 1, tzinfo=UTC), datetime(1999, 12, 31, 23, 59, 59, 999999,
+                                                                                  tzinfo=UTC),
                             datetime(2026, 12, 14, 23, 5, 1, 123456, tzinfo=timezone(timedelta(hours=2))), None]),
 ]
 

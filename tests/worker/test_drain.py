@@ -6,12 +6,12 @@ import threading
 
 import pytest
 from sqlalchemy import func, select
-from tests.worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from service.alarms import create_rule
 from service.store import models as m
 from service.worker import BatchedSink, DrainPolicy, Worker
+from tests.worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 
 
 def test_slow_start_after_idle_then_doubling_up_to_the_batch_size():

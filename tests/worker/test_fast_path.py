@@ -3,7 +3,7 @@ per-window reference path (save_window + evaluate window by window), on SQLite a
 from __future__ import annotations
 
 import json
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 from sqlalchemy import delete, select, update
@@ -148,7 +148,7 @@ def test_operator_actions_between_batches_come_out_as_on_the_reference_path(db_p
     normal, fault = ar2(0.05, 1), ar2(0.004, 2)
     ref = Worker(Bus(), ident=IDENT, **worker_path("legacy", db_pair[0]))
     fast = Worker(Bus(), BatchedSink(db_pair[1]), ident=IDENT)
-    t0 = datetime.now(timezone.utc) - timedelta(minutes=2)  # operator time; the workers use the wall clock
+    t0 = datetime.now(UTC) - timedelta(minutes=2)  # operator time; the workers use the wall clock
 
     def both(batch) -> None:  # noqa: ANN001
         assert fast.process_batch(batch) == ref.process_batch(batch)
@@ -298,4 +298,4 @@ def test_evaluate_batch_needs_an_aware_time(db):
     with db() as s, pytest.raises(ValueError, match="aware"):
         evaluate_batch(s, [], now=datetime(2027, 1, 1), rules=RuleCache())
     with db() as s:
-        assert evaluate_batch(s, [], now=datetime(2027, 1, 1, tzinfo=timezone.utc), rules=RuleCache()) == []
+        assert evaluate_batch(s, [], now=datetime(2027, 1, 1, tzinfo=UTC), rules=RuleCache()) == []

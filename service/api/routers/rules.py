@@ -1,7 +1,7 @@
 """Alarm rules CRUD: read with a viewer token, write with an engineer token."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
@@ -55,7 +55,7 @@ def update_rule(rule_id: IdPath, body: AlarmRuleIn, session: SessionDep, _: Engi
     if alarm_store.get_rule(session, rule_id) is None:
         raise not_found(f"rule {rule_id}")
     try:
-        out = alarm_store.update_rule(session, rule_id, body, now=datetime.now(timezone.utc))
+        out = alarm_store.update_rule(session, rule_id, body, now=datetime.now(UTC))
     except LookupError as exc:
         session.rollback()
         raise _unknown_machine(exc) from None

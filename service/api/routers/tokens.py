@@ -1,7 +1,7 @@
 """API tokens (admin only): create, list, revoke."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from fastapi import APIRouter, Request, status
 from sqlalchemy import select
@@ -35,7 +35,7 @@ def revoke_token(token_id: IdPath, session: SessionDep, _: Admin, request: Reque
     if row is None:
         raise not_found(f"token {token_id}")
     if row.revoked_at is None:
-        row.revoked_at = datetime.now(timezone.utc)
+        row.revoked_at = datetime.now(UTC)
         session.commit()
         request.app.state.notifier.notify()  # open streams of this token end now (they re-check it)
     return TokenOut.model_validate(row)

@@ -11,9 +11,8 @@ INCLUDE (f, zeta) for single-machine history and a (mode, zeta, time) btree for 
 """
 from __future__ import annotations
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 POLE_COLUMNS = """
     id BIGSERIAL NOT NULL,
