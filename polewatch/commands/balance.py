@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
             est = estimate(inf, conds)
         except (ValueError, KeyError) as e:
             typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         keys = ("disk1_gmm", "disk1_angle_deg", "disk2_gmm", "disk2_angle_deg")
         out = {"method": method,
                "conditions": [dict({"condition_id": e["condition_id"]}, **{k: e[k] for k in keys}, sd=e["sd"]) for e in est]}

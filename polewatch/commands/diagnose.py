@@ -63,7 +63,7 @@ def register(app: typer.Typer) -> None:
                 result = diag.to_dict()
         except ValueError as e:
             typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=1, default=_jsonable))
         if report is not None and bode is not None:

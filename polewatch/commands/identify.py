@@ -161,7 +161,7 @@ def register(app: typer.Typer) -> None:
             ordv: int | str = "auto" if order.strip().lower() == "auto" else int(order)
         except ValueError:
             typer.echo(f"error: --order must be an integer or 'auto', got {order!r}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         try:
             cols = read_record(input)
             doc = identify_record(cols, x=x, y=y, key=key, units=units, window=window, hop=hop,
@@ -170,7 +170,7 @@ def register(app: typer.Typer) -> None:
                                   harmonic_lags=harmonic_lags)
         except (RecordError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         for w in doc["warnings"]:
             typer.echo(f"warning: {w}", err=True)
         text = json.dumps(doc, allow_nan=False)

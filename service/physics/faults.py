@@ -37,7 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Union
+from typing import ClassVar
 
 from service.physics import bearings as brg
 from service.physics.assembly import ModelDraft, NonlinearElement
@@ -249,7 +249,7 @@ class Misalignment:
         draft.add_static_force(nd, self.static, self.direction, self.name)
 
 
-Fault = Union[Unbalance, SupportAnisotropy, Looseness, Preload, Rub, OilWhirl, Misalignment]
+Fault = Unbalance | SupportAnisotropy | Looseness | Preload | Rub | OilWhirl | Misalignment
 FAULT_TYPES = (Unbalance, SupportAnisotropy, Looseness, Preload, Rub, OilWhirl, Misalignment)
 FAULTS: dict[str, type] = {c.name: c for c in FAULT_TYPES}  # the CLI/TOML name -> class registry
 _STRING_FIELDS = {"direction", "model"}  # text kept as text when parsed (direction: "x", "y", ...)

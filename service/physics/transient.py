@@ -189,7 +189,7 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
                 for k in range(nw):
                     w[k] = zc[sel[k]] + 0.0
                 wc = w.copy()
-                for it in range(30):
+                for _ in range(30):
                     _g_all(kinds, params, w, om[j], g1)
                     res = w - wc - Q @ g1
                     # Jacobian by forward differences, element by element (block diagonal dg/dw)

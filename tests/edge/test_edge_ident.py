@@ -18,7 +18,10 @@ def test_poles_only_agent_finds_the_jeffcott_mode(zenoh_pair):
     frames, windows = [], []
     s1 = b.declare_subscriber(keys.ALL_POLES, lambda s: frames.append(PoleFrame.model_validate_json(s.payload.to_bytes())))
     s2 = b.declare_subscriber(keys.ALL_WINDOWS, lambda s: windows.append(1))
-    steady = lambda t: np.full(np.shape(t), 1500 * 2 * np.pi / 60)  # 25 Hz, away from the mode
+
+    def steady(t):
+        return np.full(np.shape(t), 1500 * 2 * np.pi / 60)  # 25 Hz, away from the mode
+
     src = SimSource(512.0, duration=20.0, fn=JeffcottStream(Jeffcott(f_n=F_N, zeta=0.05), 512.0, speed=steady, seed=3).next)
     cfg = AgentConfig(site="s1", machine="m1", point="p1", rate=0, poles_only=True)
     agent = Agent(src, a, cfg, Buffer(), identifier=make_identifier(order=2, harmonics=2))

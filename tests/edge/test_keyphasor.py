@@ -1,6 +1,8 @@
 """Keyphasor: known shaft angles from a synthetic pulse train, missing/extra/absent pulses flagged."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edge.keyphasor import EXTRA_PULSE, MISSING_PULSE, NO_KEYPHASOR, Keyphasor, process
 
@@ -137,10 +139,6 @@ def test_bad_arguments_are_named():
         Keyphasor(FS, high=0.5)
     with pytest.raises(ValueError, match="sampling"):
         Keyphasor(0.0)
-
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st
 
 
 @settings(max_examples=25, deadline=None)

@@ -120,7 +120,10 @@ def test_damaged_recording_arrives_flagged(zenoh_pair, tmp_path):
     fs = 1024.0
     data = startup_arrays(16.0, fs=fs, rpm1=3000.0, rest=0.0)
     x, y, key = data["x"].copy(), data["y"].copy(), data["key"].copy()
-    sec = lambda s0, s1: slice(int(s0 * fs), int(s1 * fs))
+
+    def sec(s0, s1):
+        return slice(int(s0 * fs), int(s1 * fs))
+
     x[sec(5, 6)][::50] = np.nan
     y[sec(7, 8)] = 1e-3
     x[sec(9, 10)] = np.clip(x[sec(9, 10)], None, 1e-3 + 10e-6)
@@ -137,7 +140,10 @@ def test_damaged_recording_arrives_flagged(zenoh_pair, tmp_path):
     assert res.unacked == 0
     flags = {h.t0_ns: set(h.quality) for h, _ in acker.stored.values()}
     t0 = min(flags)
-    at = lambda s: flags[t0 + int(round(int(s * fs) // 512 * 512 / fs * 1e9))]
+
+    def at(s):
+        return flags[t0 + int(round(int(s * fs) // 512 * 512 / fs * 1e9))]
+
     assert at(3.0) == set()
     assert Quality.nan in at(5.5)
     assert Quality.flatline in at(7.5)

@@ -95,7 +95,6 @@ def test_harmonic_flag_locked_to_speed():
     stays there (second window on), while the structural mode is not flagged."""
     rng = np.random.default_rng(3)
     n = 512 * 6
-    t = np.arange(n) / FS
     rpm = np.linspace(1500, 1560, n)
     ang = 2 * np.pi * np.cumsum(rpm / 60) / FS
     y = ar4(rng, n)[None] + 1e-4 * np.cos(ang)   # 1X about 17x the response rms

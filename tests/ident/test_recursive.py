@@ -89,7 +89,7 @@ def _long_run(n_total, lam):
     cfg = IdentConfig(order=2, forgetting=lam)
     state = None
     worst = 0.0
-    for w in range(n_total // N):
+    for _ in range(n_total // N):
         e = rng.standard_normal((C, N))
         yw, zi = lfilter([1.0], [1.0, -a1, -a2], e, axis=1, zi=zi)
         res, state = identify_arrays(yw * 1e-6, 512.0, config=cfg, state=state)

@@ -63,12 +63,13 @@ def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, loa
         s.commit()
         seq = 0
         # held-out normal windows first: no alarm
-        for seq, h, frames in _frames(record_features(normal, spec, 5), normal, seq, spec.window):
+        for seq, h, frames in _frames(record_features(normal, spec, 5), normal, 0, spec.window):
             assert repo.save_window(s, h, frames)
             assert alarms.evaluate(s, frames, now=NOW + timedelta(seconds=seq)) == []
             s.commit()
         events = []
-        for seq, h, frames in _frames(record_features(rec, spec, 5), rec, seq + 1, spec.window):
+        first = seq + 1  # the faulty record's windows follow the normal ones
+        for seq, h, frames in _frames(record_features(rec, spec, 5), rec, first, spec.window):
             assert repo.save_window(s, h, frames)
             events += alarms.evaluate(s, frames, now=NOW + timedelta(seconds=seq))
             s.commit()

@@ -35,10 +35,10 @@ def test_non_finite_numbers_are_a_422_naming_the_field(api, literal):
     r = _post_raw(api, "/api/v1/rules", RULE % literal)
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "spec", "alert"]
-    r = _post_raw(api, "/api/v1/alarms/1/shelve", '{"duration_s": %s, "comment": "x"}' % literal, role="operator")
+    r = _post_raw(api, "/api/v1/alarms/1/shelve", f'{{"duration_s": {literal}, "comment": "x"}}', role="operator")
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "duration_s"], r.text
-    cls = ('{"name": "c", "features": ["f_hz", "zeta"], "mean": [40.0, %s], "cov": [[1.0, 0.0], [0.0, 1.0]], '
-           '"n": 10}') % literal
+    cls = (f'{{"name": "c", "features": ["f_hz", "zeta"], "mean": [40.0, {literal}], "cov": [[1.0, 0.0], [0.0, 1.0]], '
+           '"n": 10}')
     r = _post_raw(api, "/api/v1/classes", cls)
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "mean", 1], r.text
 

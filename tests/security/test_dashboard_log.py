@@ -19,7 +19,7 @@ def _missing() -> str | None:
     if not Path(CHROMIUM).is_file() and shutil.which(CHROMIUM) is None:
         return f"headless Chromium not found at {CHROMIUM}"
     try:
-        import playwright.sync_api
+        import playwright.sync_api  # noqa: F401 (only probes that it is installed)
     except ImportError:
         return "Python playwright is not installed"
     return None

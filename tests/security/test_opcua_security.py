@@ -109,7 +109,7 @@ def test_only_signed_and_encrypted_endpoints_are_offered(setup):
         assert {e.SecurityMode for e in endpoints} == {ua.MessageSecurityMode.Sign, ua.MessageSecurityMode.SignAndEncrypt}
         tokens = {p.TokenType for e in endpoints for p in e.UserIdentityTokens}
         assert tokens == {ua.UserTokenType.UserName}
-        with pytest.raises(Exception):  # asyncua raises different errors for a channel with no security
+        with pytest.raises(Exception):  # noqa: B017 (asyncua raises different errors for a channel with no security)
             async with Client(setup["endpoint"], timeout=5):
                 pass
 

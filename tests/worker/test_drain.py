@@ -98,7 +98,7 @@ def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):  #
         worker = Worker(Bus(), BatchedSink(db), ident=IDENT, min_batch=3, linger_s=linger)
         sizes: list[int] = []
         prepare = worker.pipeline.prepare
-        worker.pipeline.prepare = lambda frames, p=prepare: (sizes.append(len(frames)), p(frames))[1]
+        worker.pipeline.prepare = lambda frames, p=prepare, s=sizes: (s.append(len(frames)), p(frames))[1]
         t = threading.Thread(target=worker.run)
         t.start()
         for seq in range(3):

@@ -1,7 +1,7 @@
 """initial schema
 
 Revision ID: 0001
-Revises: 
+Revises:
 Create Date: 2026-12-14
 
 On PostgreSQL the pole table is range-partitioned on t_ns (weekly partitions are created on demand
