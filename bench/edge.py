@@ -223,7 +223,7 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
             if len(lat):
                 out.update(p50_ms=round(float(np.percentile(lat, 50)), 2), p99_ms=round(float(np.percentile(lat, 99)), 2),
                            max_ms=round(float(lat.max()), 2))
-            stats = [l for l in (tmp / "worker.log").read_text(errors="replace").splitlines() if "stats" in l]
+            stats = [line for line in (tmp / "worker.log").read_text(errors="replace").splitlines() if "stats" in line]
             if stats:  # the worker's own count, to tell a slow worker from lost acks
                 out["worker_stats"] = stats[-1].split("stats ", 1)[-1]
             pub.close()

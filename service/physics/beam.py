@@ -48,25 +48,25 @@ def _pattern_stiff(L: float, P: float) -> np.ndarray:
 
 
 def section_properties(d_out: float, d_in: float = 0.0) -> tuple[float, float]:
-    """Area A [m^2] and second moment I [m^4] of a (hollow) circle."""
+    """Area A [m^2] and second moment Isec [m^4] of a (hollow) circle."""
     A = np.pi * (d_out**2 - d_in**2) / 4
-    I = np.pi * (d_out**4 - d_in**4) / 64
-    return A, I
+    Isec = np.pi * (d_out**4 - d_in**4) / 64
+    return A, Isec
 
 
 def element_matrices(L: float, d_out: float, d_in: float, E: float, G: float, rho: float, shear: bool):
     """Plane element matrices (4x4): translational+rotary mass, gyroscopic pattern, stiffness."""
-    A, I = section_properties(d_out, d_in)
+    A, Isec = section_properties(d_out, d_in)
     if shear:
         nu = E / (2 * G) - 1
         m2 = (d_in / d_out) ** 2
         kappa = 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
-        P = 12 * E * I / (kappa * G * A * L * L)
+        P = 12 * E * Isec / (kappa * G * A * L * L)
     else:
         P = 0.0
-    Me = rho * A * L * _pattern_mass(L) + rho * I * _pattern_rot(L)
-    Ge = 2 * rho * I * _pattern_rot(L)
-    Ke = E * I * _pattern_stiff(L, P)
+    Me = rho * A * L * _pattern_mass(L) + rho * Isec * _pattern_rot(L)
+    Ge = 2 * rho * Isec * _pattern_rot(L)
+    Ke = E * Isec * _pattern_stiff(L, P)
     return Me, Ge, Ke
 
 

@@ -111,7 +111,7 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
     nout = out.shape[0]
     ne = kinds.shape[0]
     nw = 4 * ne
-    I = np.eye(n)
+    Id = np.eye(n)
     Phi = np.eye(n)
     Gam = np.zeros((n, n))
     GP = np.zeros((n, 2 * ne))
@@ -149,8 +149,8 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
         if i == 0 or om_blk[i] != om_blk[i - 1]:
             omm = om_blk[i]
             A = A0 + omm * AG
-            Li = np.linalg.inv(I - 0.5 * h * A)
-            Phi = np.ascontiguousarray(Li @ (I + 0.5 * h * A))
+            Li = np.linalg.inv(Id - 0.5 * h * A)
+            Phi = np.ascontiguousarray(Li @ (Id + 0.5 * h * A))
             Gam = np.ascontiguousarray(0.5 * h * Li)
             GB = np.ascontiguousarray(Gam @ B)
             if ne > 0:

@@ -17,7 +17,7 @@ def test_demo_runs_by_itself_and_stores_every_window(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert f"http://127.0.0.1:{port}" in proc.stdout
     assert "Authorization: Bearer pw_" in proc.stdout
-    line = next(l for l in proc.stdout.splitlines() if l.startswith("summary "))
+    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("summary "))
     summary = json.loads(line.removeprefix("summary "))
     assert summary["windows_published"] > 0
     assert summary["windows_published"] == summary["windows_stored"]

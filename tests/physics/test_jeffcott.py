@@ -5,8 +5,8 @@ from service.physics import campbell, simulate_run, unbalance_response
 from service.physics.rig import Disk, Rig, Support, Unbalance
 
 E, D, SPAN, MASS, ZETA = 2.1e11, 0.01, 0.5, 1.0, 0.03
-I = np.pi * D**4 / 64
-K = 48 * E * I / SPAN**3  # simply supported beam, central load
+I_SEC = np.pi * D**4 / 64
+K = 48 * E * I_SEC / SPAN**3  # simply supported beam, central load
 WN = np.sqrt(K / MASS)
 ME = 1e-3 * 0.01  # 1 g at 10 mm
 

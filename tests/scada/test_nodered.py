@@ -24,7 +24,7 @@ from tests.scada.seeding import store_window
 def _lines(path):
     if not path.exists():
         return []
-    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def _wait(pred, timeout):
@@ -68,20 +68,20 @@ def test_node_red_polls_state_and_receives_alarms(tmp_path):
     proc = subprocess.Popen([str(launcher), "--settings", str(settings)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        assert _wait(lambda: any(l["kind"] == "state" for l in _lines(out)), 90), "Node-RED never polled the state"
-        state = next(l for l in _lines(out) if l["kind"] == "state")
+        assert _wait(lambda: any(msg["kind"] == "state" for msg in _lines(out)), 90), "Node-RED never polled the state"
+        state = next(msg for msg in _lines(out) if msg["kind"] == "state")
         assert state["status"] == 200
         assert state["body"]["items"][0]["machine"] == "fan"
         assert state["body"]["items"][0]["status"] == "ok"
         store_window(sf, 's1', 'fan', 1, zeta=0.005)
 
         def events():
-            return [l["body"]["event"] for l in _lines(out) if l["kind"] == "alarm" and l["body"]["type"] == "alarm"]
+            return [msg["body"]["event"] for msg in _lines(out) if msg["kind"] == "alarm" and msg["body"]["type"] == "alarm"]
 
         assert _wait(lambda: any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events()), 120), \
             f"the damping-floor alarm never reached Node-RED: {events()}"
-        assert _wait(lambda: any(l["kind"] == "state" and l["body"]["items"][0]["status"] == "alert"
-                                 for l in _lines(out)), 60)
+        assert _wait(lambda: any(msg["kind"] == "state" and msg["body"]["items"][0]["status"] == "alert"
+                                 for msg in _lines(out)), 60)
     finally:
         proc.terminate()
         try:
