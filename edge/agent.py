@@ -115,7 +115,7 @@ class Agent:
         header = WindowHeader(**d.header_fields(c.site, c.machine, c.point, seq))
         try:
             frames = self.identifier(header, d.samples)
-        except Exception as exc:  # identification is optional at the edge; the data path must go on
+        except Exception as exc:  # noqa: BLE001 (identification is optional at the edge; the data path must go on)
             log.warning("edge identification failed for seq %d: %s", seq, exc)
             return
         if self._poles_pub is None:

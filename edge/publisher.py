@@ -180,7 +180,7 @@ class Publisher:
     def _put(self, pub: zenoh.Publisher, frame: bytes, point: str, seq: int) -> None:
         try:
             pub.put(frame)
-        except Exception as exc:  # the session is failing: the window is safe in the buffer, re-sent later
+        except Exception as exc:  # noqa: BLE001 (the session is failing: the window is safe in the buffer, re-sent later)
             self.stats.put_errors += 1
             log.warning("put of %s seq %d failed (%s); it stays in the buffer", point, seq, exc)
 

@@ -153,7 +153,7 @@ def read_table(path: str | Path, fmt: str | None = None, *, group: str | None = 
         return _read_tdms(path, group)
     except ReplayError:
         raise
-    except Exception as exc:  # a corrupt file in any of five libraries: name it, do not crash the agent
+    except Exception as exc:  # noqa: BLE001 (a corrupt file in any of five libraries: name it, do not crash the agent)
         raise ReplayError(f"{path}: cannot read as {fmt}: {exc}") from None
 
 

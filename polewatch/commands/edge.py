@@ -50,13 +50,15 @@ def _chunk(window: int, rate: float) -> int:
 
 def open_session_retry(mode: str, listen: list[str], connect: list[str], timeout: float, config_file: Path | None = None):
     """Open the Zenoh session, retrying while the router is not up yet, for at most ``timeout`` s."""
+    import zenoh
+
     from schemas.bus import open_session
 
     deadline = time.monotonic() + timeout
     while True:
         try:
             return open_session(mode, listen, connect, config_file)
-        except Exception as exc:  # zenoh raises ZError when no endpoint answers
+        except zenoh.ZError as exc:  # no endpoint answers (yet)
             if time.monotonic() >= deadline:
                 raise typer.BadParameter(f"cannot reach Zenoh at {', '.join(connect) or '(no endpoint)'}: {exc}") from None
             time.sleep(0.5)

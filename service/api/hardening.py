@@ -20,9 +20,11 @@ import re
 import sys
 from typing import Any
 
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.api.auth import lookup_token
+from service.api.errors import DatabaseUnavailable
 
 log = logging.getLogger("polewatch.api")
 
@@ -125,7 +127,7 @@ def _token_ok(scope: Scope, plaintext: str) -> bool:
     try:
         with db.session() as s:
             return lookup_token(s, plaintext) is not None
-    except Exception:  # database trouble is the route's to report (503)
+    except (SQLAlchemyError, DatabaseUnavailable, OSError):  # database trouble is the route's to report (503)
         return True
 
 

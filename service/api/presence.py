@@ -84,7 +84,7 @@ class Presence:
             self.session = open_session(mode, listen, connect, config_file)
             self._subs.append(self.session.liveliness().declare_subscriber(ALIVE_PATTERN, self._on_alive, history=True))
             self._subs.append(self.session.declare_subscriber(keys.ALL_ALARMS, self._on_alarm))
-        except Exception as exc:  # a bad endpoint must not keep the API down; /healthz says so
+        except Exception as exc:  # noqa: BLE001 (a bad endpoint must not keep the API down; /healthz says so)
             self.error = f"zenoh session failed: {exc}"
             log.error(self.error)
             self.stop()
@@ -93,7 +93,7 @@ class Presence:
         for sub in self._subs:
             try:
                 sub.undeclare()
-            except Exception:
+            except Exception:  # noqa: BLE001 (cleanup on stop: undeclare the others, close the session)
                 pass
         self._subs.clear()
         if self.session is not None:
@@ -125,7 +125,7 @@ class Presence:
         for ev in events:
             try:
                 session.put(keys.alarms_key(ev.site, ev.machine), ev.model_dump_json())
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 (best effort: the event log in the database is the record)
                 log.warning("publishing alarm event %s failed: %s", ev.id, exc)
 
     def agents(self) -> list[AgentSeen]:

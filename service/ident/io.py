@@ -90,7 +90,7 @@ def read_record(path: str | Path) -> dict[str, np.ndarray]:
             raise RecordError(f"{path}: unknown format {suffix!r} (csv, npz, parquet)")
     except RecordError:
         raise
-    except Exception as exc:  # a corrupt file of a known format
+    except Exception as exc:  # noqa: BLE001 (a corrupt file of a known format)
         raise RecordError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
     if not cols:
         raise RecordError(f"{path}: no numeric columns")

@@ -230,7 +230,7 @@ class Registry:
             return
         try:
             points, machines = self._load()
-        except Exception as exc:  # the store is down or not migrated yet: try again on the next miss
+        except Exception as exc:  # noqa: BLE001 (the store is down or not migrated yet: try again on the next miss)
             log.warning("could not read the known machines from the store: %s", exc)
             self._loaded_at = self._clock()
             return

@@ -92,7 +92,7 @@ class Gateway:
             while not stop.is_set():
                 try:
                     await self._refresh()
-                except Exception as exc:  # a store hiccup must not stop the OPC UA server
+                except Exception as exc:  # noqa: BLE001 (a store hiccup must not stop the OPC UA server)
                     log.warning("OPC UA refresh failed: %s", exc)
                 try:
                     await asyncio.wait_for(stop.wait(), self.poll_s)
@@ -106,7 +106,7 @@ class Gateway:
         for st in states:
             try:
                 await self._update_machine(st)
-            except Exception as exc:  # one machine's nodes (gone, broken) must not stop the others
+            except Exception as exc:  # noqa: BLE001 (one machine's nodes (gone, broken) must not stop the others)
                 self.update_errors += 1
                 log.warning("OPC UA update of %s.%s failed (%s): its nodes are re-created", st.site, st.machine, exc)
                 await self._forget_machine(st.machine_id)

@@ -18,6 +18,7 @@ import logging
 from asyncua import ua
 from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
 from asyncua.server.user_managers import UserManager
+from sqlalchemy.exc import SQLAlchemyError
 
 from service.api.auth import lookup_token
 
@@ -50,7 +51,7 @@ class TokenUserManager(UserManager):
         try:
             with self.session_factory() as s:
                 row = lookup_token(s, password)
-        except Exception as exc:
+        except (SQLAlchemyError, OSError) as exc:  # OSError: a SQLite file that cannot be opened
             log.warning("OPC UA login of %r refused: store unavailable (%s)", username, type(exc).__name__)
             return None
         if row is None or row.name != username:

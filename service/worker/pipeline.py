@@ -134,7 +134,7 @@ class Pipeline:
         """The batch in one transaction; when that fails, each item in its own (None: failed)."""
         try:
             return list(self.sink.store(items))
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 (any sink failure: retry item by item, lose only the bad one)
             if len(items) == 1:
                 self._store_failed(items[0], exc)
                 return [None]
@@ -142,7 +142,7 @@ class Pipeline:
         for item in items:
             try:
                 out.extend(self.sink.store([item]))
-            except Exception as exc1:
+            except Exception as exc1:  # noqa: BLE001 (one bad item never stops the worker)
                 self._store_failed(item, exc1)
                 out.append(None)
         return out

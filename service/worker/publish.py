@@ -54,5 +54,5 @@ class Publishers:
                 self._publisher(keys.poles_key(f.site, f.machine, f.point)).put(f.model_dump_json())
             for ev in events:
                 self._publisher(keys.alarms_key(header.site, header.machine)).put(ev.model_dump_json())
-        except Exception as exc:  # publishing is best effort; the store already has the data
+        except Exception as exc:  # noqa: BLE001 (publishing is best effort; the store already has the data)
             log.warning("publish after store failed: %s", exc)

@@ -219,7 +219,7 @@ class Worker:
         t = time.perf_counter()
         try:
             prepared: Prepared | None = self.pipeline.prepare(frames)
-        except Exception as exc:  # the last line of defence: a batch never stops the worker
+        except Exception as exc:  # noqa: BLE001 (the last line of defence: a batch never stops the worker)
             prepared = None
             self.pipeline.batch_failed(frames, exc)
         return Job(frames, prepared, time.perf_counter() - t)
@@ -232,7 +232,7 @@ class Worker:
         try:
             if ready:
                 self.pipeline.finish(Prepared.merge(ready))
-        except Exception as exc:  # the last line of defence: a batch never stops the worker
+        except Exception as exc:  # noqa: BLE001 (the last line of defence: a batch never stops the worker)
             self.pipeline.batch_failed(frames, exc)
         finally:
             self.drain.measured(len(frames), sum(j.seconds for j in jobs) + time.perf_counter() - t)

@@ -60,6 +60,6 @@ def test_openapi_contract(fuzz_app):
 
         try:
             check()
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 (collect every operation's failure, report them all)
             failures.append(f"{op.method.upper()} {op.path}: {exc}")
     assert not failures, "\n\n".join(failures)

@@ -76,7 +76,7 @@ class LiveWindows:
                     del self._subs[key]
                     try:
                         sub.undeclare()
-                    except Exception:
+                    except Exception:  # noqa: BLE001 (cleanup: one dead subscriber must not stop the sweep)
                         pass
             if (site, machine) in self._subs:
                 self._subs[(site, machine)][1] = now
@@ -96,7 +96,7 @@ class LiveWindows:
         for sub, _ in subs:
             try:
                 sub.undeclare()
-            except Exception:
+            except Exception:  # noqa: BLE001 (cleanup on close: undeclare the others all the same)
                 pass
 
     def _on_window(self, sample) -> None:  # noqa: ANN001 (Zenoh thread)
@@ -150,7 +150,7 @@ def watch_machine(app, site: str, machine: str) -> bool:  # noqa: ANN001
         return False
     try:
         buf.watch(zs, site, machine)
-    except Exception as exc:  # a closing session must not turn a page load into a 500
+    except Exception as exc:  # noqa: BLE001 (a closing session must not turn a page load into a 500)
         log.warning("dashboard could not subscribe to %s/%s windows: %s", site, machine, exc)
         return False
     return True
