@@ -340,7 +340,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         "seconds": round(offered_s, 1),
         "windows_published": published, "windows_stored": stored, "not_stored_after_drain": published - stored,
         "offered_windows_per_s": round(published / offered_s, 1),
-        "lag_windows_first_half": float(np.mean(lag_samples[:half])), "lag_windows_second_half": float(np.mean(lag_samples[half:])),
+        "lag_windows_first_half": float(np.mean(lag_samples[:half])),
+        "lag_windows_second_half": float(np.mean(lag_samples[half:])),
         "lag_windows_max": int(max(lag_samples)) if lag_samples else 0,
         "lag_windows_first_10s": [int(v) for v in lag_samples[:10]],
         "lag_per_machine_p99": round(float(np.percentile(lag_samples, 99)) / machines, 3) if lag_samples else 0.0,
@@ -404,7 +405,8 @@ def main() -> None:
     ap.add_argument("--batch-ms", type=float, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--stages", type=int, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--linger-ms", type=float, default=None, help="passed to `polewatch worker`")
-    ap.add_argument("--quick", action="store_true", help="smoke run: 2 machines for 5 s on SQLite (overrides --machines, --seconds, --db)")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: 2 machines for 5 s on SQLite (overrides --machines, --seconds, --db)")
     args = ap.parse_args()
     if args.quick:
         args.machines, args.seconds, args.db, args.drain = "2", 5.0, "sqlite", 30.0

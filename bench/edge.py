@@ -173,7 +173,8 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
         procs.append(_proc(["router", "--listen", ep], tmp / "router.log"))
         if not _wait_log(tmp / "router.log", "listening", 30):
             return {"error": "router did not start"}
-        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"], tmp / "worker.log"))
+        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"],
+                           tmp / "worker.log"))
         if not _wait_log(tmp / "worker.log", "worker serving", 120):
             return {"error": "worker did not start: " + (tmp / "worker.log").read_text()[-500:]}
         s = open_session("client", connect=[ep])
@@ -245,7 +246,8 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--windows", type=int, default=20000, help="windows for the publish rate")
-    ap.add_argument("--rate", type=float, action="append", help="offered windows/s for a latency run (repeatable; default 1000 and 50)")
+    ap.add_argument("--rate", type=float, action="append",
+                    help="offered windows/s for a latency run (repeatable; default 1000 and 50)")
     ap.add_argument("--seconds", type=float, default=10.0, help="length of the latency run [s]")
     ap.add_argument("--quick", action="store_true", help="smoke run: 300 windows, one 2 s latency run at 50/s, 10 s pipeline")
     args = ap.parse_args()

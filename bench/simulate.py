@@ -92,18 +92,23 @@ def main(quick: bool = False) -> dict:
     simulate_run("seed-a", duration=0.1)  # numba compile outside the timing
     simulate_run("seed-a", duration=0.1, faults=[OilWhirl(model="short")])
     lin, c_lin, wall_lin = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0), "ours linear")
-    nl, c_nl, wall_nl = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0, faults=[OilWhirl(model="short")]), "ours nonlinear")
+    nl, c_nl, wall_nl = cpu(lambda: simulate_run("seed-a", PROFILE, duration=T_RUN, fs=FS, force_noise=0.0,
+                                                 faults=[OilWhirl(model="short")]), "ours nonlinear")
     i0, i1 = int(round(w0 * FS)), int(round(w1 * FS))
-    ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=30, substeps=64, refresh=1), "reference linear")[0][-(i1 - i0):]
+    ref_lin = cpu(lambda: window_run("seed-a", (), start, w1, n_modes=30, substeps=64, refresh=1),
+                  "reference linear")[0][-(i1 - i0):]
     out = {
         "bench": f"simulate seed-a startup {T_RUN:g} s fs 512",
         "resonance_s": round(float(t_res), 2), "window_s": [round(float(w0), 3), round(float(w1), 3)],
-        "linear": {"cpu_s": round(c_lin, 3), "wall_s": round(wall_lin, 3), "err_rms": rel_err(lin.x[i0:i1], ref_lin), "err_peak": peak_err(lin.x[i0:i1], ref_lin)},
+        "linear": {"cpu_s": round(c_lin, 3), "wall_s": round(wall_lin, 3), "err_rms": rel_err(lin.x[i0:i1], ref_lin),
+                   "err_peak": peak_err(lin.x[i0:i1], ref_lin)},
     }
     # nonlinear: same model and window, fine step (the unloaded short bearing whirls: compare on the window)
     nl_win = window_run("seed-a", [OilWhirl(model="short")], start, w1)[-(i1 - i0):]
-    ref_nl = cpu(lambda: window_run("seed-a", [OilWhirl(model="short")], start, w1, substeps=64, refresh=1), "reference nonlinear")[0][-(i1 - i0):]
-    out["nonlinear_short"] = {"cpu_s": round(c_nl, 3), "wall_s": round(wall_nl, 3), "err_rms": rel_err(nl_win, ref_nl), "err_peak": peak_err(nl_win, ref_nl)}
+    ref_nl = cpu(lambda: window_run("seed-a", [OilWhirl(model="short")], start, w1, substeps=64, refresh=1),
+                 "reference nonlinear")[0][-(i1 - i0):]
+    out["nonlinear_short"] = {"cpu_s": round(c_nl, 3), "wall_s": round(wall_nl, 3), "err_rms": rel_err(nl_win, ref_nl),
+                              "err_peak": peak_err(nl_win, ref_nl)}
     r = None if quick else ross_run(T_RUN)  # ROSS's fixed cost (~8 s CPU) is more than a smoke run may take
     if r is None:
         out["ross"] = "skipped (--quick)" if quick else "not importable"

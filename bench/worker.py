@@ -112,7 +112,8 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
     if prof:
         pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(30)
     return {"windows_per_s": round(len(data) / dt, 1), "ms_per_window": round(dt / len(data) * 1e3, 3),
-            "cpu_ms_per_window": round(dc / len(data) * 1e3, 3), "stored": stored, "alarms": w.stats.alarms, "failed": w.stats.failed}
+            "cpu_ms_per_window": round(dc / len(data) * 1e3, 3), "stored": stored, "alarms": w.stats.alarms,
+            "failed": w.stats.failed}
 
 
 def main() -> None:

@@ -184,7 +184,8 @@ class Buffer:
         size = sum(len(r[3]) for r in rows)
         biggest = max((len(r[3]) for r in rows), default=0)
         if biggest > self.max_bytes or len(rows) > self.max_frames:
-            raise BufferFull(f"{len(rows)} window(s) of up to {biggest} bytes do not fit a buffer of {self.max_frames} windows / {self.max_bytes} bytes")
+            raise BufferFull(f"{len(rows)} window(s) of up to {biggest} bytes do not fit a buffer of {self.max_frames} windows"
+                             f" / {self.max_bytes} bytes")
         now = time.time()
         gaps: list[Gap] = []
         self._db.execute("BEGIN")
@@ -192,7 +193,8 @@ class Buffer:
             while self._frames and (self._bytes + size > self.max_bytes or self._frames + len(rows) > self.max_frames):
                 gaps.append(self._evict_oldest_locked(now))
             self._db.executemany(
-                "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, epoch, digest, frame) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO frames(point, seq, t0_ns, nbytes, sends, due_at, epoch, digest, frame) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [(r[0], r[1], r[2], len(r[3]), int(sent), now + self.retry_after if sent else 0.0,
                   *(r[4] if len(r) > 4 and r[4] is not None else _identity(r[3])), r[3]) for r in rows])
             if next_seq is not None:
@@ -209,13 +211,15 @@ class Buffer:
 
     def _warn(self, gaps: list[Gap]) -> None:
         for g in gaps:
-            log.warning("store-and-forward buffer FULL (%d windows, %d bytes, limits %d / %d): evicted unacknowledged window %s seq %d; it is lost",
+            log.warning("store-and-forward buffer FULL (%d windows, %d bytes, limits %d / %d): "
+                        "evicted unacknowledged window %s seq %d; it is lost",
                         self._frames, self._bytes, self.max_frames, self.max_bytes, g.point, g.first_seq)
 
     def _evict_oldest_locked(self, now: float) -> Gap:
         point, seq, nbytes = self._db.execute("SELECT point, seq, nbytes FROM frames ORDER BY t0_ns, seq LIMIT 1").fetchone()
         self._db.execute("DELETE FROM frames WHERE point = ? AND seq = ?", (point, seq))
-        self._db.execute("INSERT INTO gaps(point, first_seq, last_seq, reason, at) VALUES (?, ?, ?, 'buffer_full', ?)", (point, seq, seq, now))
+        self._db.execute("INSERT INTO gaps(point, first_seq, last_seq, reason, at) VALUES (?, ?, ?, 'buffer_full', ?)",
+                         (point, seq, seq, now))
         self._bytes -= nbytes
         self._frames -= 1
         self.evicted += 1
@@ -233,7 +237,9 @@ class Buffer:
             for i in range(0, len(seqs), 500):
                 part = [int(s) for s in seqs[i : i + 500]]
                 marks = ",".join("?" * len(part))
-                for (nbytes,) in self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks}) RETURNING nbytes", (point, *part)).fetchall():
+                deleted = self._db.execute(f"DELETE FROM frames WHERE point = ? AND seq IN ({marks}) RETURNING nbytes",
+                                           (point, *part)).fetchall()
+                for (nbytes,) in deleted:
                     removed += 1
                     freed += nbytes
             self._db.execute("COMMIT")
@@ -271,7 +277,8 @@ class Buffer:
         """Unacked windows due for re-sending at ``now`` (a time.time()), oldest first."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT point, seq, frame, sends FROM frames WHERE due_at <= ? ORDER BY t0_ns, seq LIMIT ?", (now, int(limit))).fetchall()
+                "SELECT point, seq, frame, sends FROM frames WHERE due_at <= ? ORDER BY t0_ns, seq LIMIT ?",
+                (now, int(limit))).fetchall()
         return [Pending(p, s, bytes(f), n) for p, s, f, n in rows]
 
     def mark_sent(self, items: list[Pending]) -> None:
@@ -285,7 +292,8 @@ class Buffer:
 
     def gaps(self) -> list[Gap]:
         with self._lock:
-            rows = self._db.execute("SELECT point, first_seq, last_seq, reason FROM gaps ORDER BY at, point, first_seq").fetchall()
+            rows = self._db.execute(
+                "SELECT point, first_seq, last_seq, reason FROM gaps ORDER BY at, point, first_seq").fetchall()
         return [Gap(*r) for r in rows]
 
     def seqs(self, point: str) -> list[int]:

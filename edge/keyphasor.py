@@ -62,7 +62,8 @@ class Keyphasor:
     a clean 0/1 or TTL train, give them explicitly for a real probe.
     """
 
-    def __init__(self, fs: float, high: float | None = None, low: float | None = None, *, polarity: int = 1, min_rpm: float = 30.0, tol: float = 0.3):
+    def __init__(self, fs: float, high: float | None = None, low: float | None = None, *, polarity: int = 1,
+                 min_rpm: float = 30.0, tol: float = 0.3):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"sampling frequency must be a positive number of Hz, not {fs!r}")
         if (high is None) != (low is None):

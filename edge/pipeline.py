@@ -56,7 +56,8 @@ class Frontend:
     """Chunks in (:meth:`feed`, then :meth:`flush` at the end), drafts out, in sample order."""
 
     def __init__(self, fs: float, *, machine: str = "m", start_ns: int = 0, size: int = 512, hop: int | None = None,
-                 keyphasor: dict | None = None, capture: CaptureConfig = CaptureConfig(), quality: QualityConfig = QualityConfig()):
+                 keyphasor: dict | None = None, capture: CaptureConfig = CaptureConfig(),
+                 quality: QualityConfig = QualityConfig()):
         self.fs = float(fs)
         self.machine = check_name("machine", machine)
         self.start_ns = int(start_ns)

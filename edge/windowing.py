@@ -81,7 +81,8 @@ def _signal_flags(v: np.ndarray, c: QualityConfig) -> set[Quality]:
 _ORDER = list(Quality)
 
 
-def assess(x: np.ndarray, y: np.ndarray, key_flags: np.ndarray | None = None, config: QualityConfig = QualityConfig()) -> list[Quality]:
+def assess(x: np.ndarray, y: np.ndarray, key_flags: np.ndarray | None = None,
+           config: QualityConfig = QualityConfig()) -> list[Quality]:
     """Not-OK flags of one window (see the module docstring), in the order of :class:`Quality`."""
     flags = _signal_flags(np.asarray(x, float), config) | _signal_flags(np.asarray(y, float), config)
     if key_flags is not None and len(key_flags):

@@ -97,8 +97,9 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     from service.ingest.admission import Admission, AdmissionConfig
     from service.ingest.known import known_loader
 
+    # the demo's machines register themselves
     worker = Worker(hub, BatchedSink(sf), ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998),
-                    admission=Admission(AdmissionConfig(register="auto"), known_loader(sf))).start()  # the demo's machines register themselves
+                    admission=Admission(AdmissionConfig(register="auto"), known_loader(sf))).start()
 
     server = token = None
     if cfg.api:

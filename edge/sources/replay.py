@@ -82,7 +82,8 @@ def _read_csv(path: Path) -> Table:
 
 def _read_npz(path: Path) -> Table:
     with np.load(path, allow_pickle=False) as z:
-        cols = {k: np.asarray(z[k], dtype=np.float64) for k in z.files if k != "fs" and np.asarray(z[k]).ndim == 1 and np.asarray(z[k]).dtype.kind in "fiub"}
+        cols = {k: np.asarray(z[k], dtype=np.float64) for k in z.files
+                if k != "fs" and np.asarray(z[k]).ndim == 1 and np.asarray(z[k]).dtype.kind in "fiub"}
         fs = float(z["fs"]) if "fs" in z.files else None
     return Table(cols, fs)
 
@@ -157,7 +158,8 @@ def read_table(path: str | Path, fmt: str | None = None, *, group: str | None = 
         raise ReplayError(f"{path}: cannot read as {fmt}: {exc}") from None
 
 
-def write_table(path: str | Path, columns: Mapping[str, np.ndarray], fs: float, fmt: str | None = None, *, wav_full_scale: float = 1.0, wav_dtype: str = "float32") -> Path:
+def write_table(path: str | Path, columns: Mapping[str, np.ndarray], fs: float, fmt: str | None = None, *,
+                wav_full_scale: float = 1.0, wav_dtype: str = "float32") -> Path:
     """Write ``columns`` (equal-length 1-D arrays) at ``fs`` [Hz] in the layout :func:`read_table` reads.
 
     CSV gets a leading ``t`` column (sample index / fs) unless one is given; WAV channels are written
@@ -235,12 +237,14 @@ class ChannelMap:
 class ReplaySource:
     """A recording replayed as a source, in chunks of ``chunk`` samples (pace it with ``paced``)."""
 
-    def __init__(self, path: str | Path, mapping: ChannelMap = ChannelMap(), *, fmt: str | None = None, fs: float | None = None, chunk: int = 1024, group: str | None = None, wav_full_scale: float = 1.0):
+    def __init__(self, path: str | Path, mapping: ChannelMap = ChannelMap(), *, fmt: str | None = None, fs: float | None = None,
+                 chunk: int = 1024, group: str | None = None, wav_full_scale: float = 1.0):
         self.path = Path(path)
         table = read_table(path, fmt, group=group, wav_full_scale=wav_full_scale)
         missing = [c for c in (mapping.x, mapping.y, mapping.key) if c not in table.columns]
         if missing:
-            raise ReplayError(f"{path}: no column(s) {missing}; the file has {sorted(table.columns)} (map them with x=...,y=...,key=...)")
+            raise ReplayError(f"{path}: no column(s) {missing}; the file has {sorted(table.columns)}"
+                              " (map them with x=...,y=...,key=...)")
         if fs is None:
             fs = table.fs
         if fs is None and mapping.time in table.columns:

@@ -71,7 +71,8 @@ def default_chunk_fn(fs: float, seed: int | None = None, run_seconds: float = 14
 class SimSource:
     """``duration`` seconds (None: forever) of a simulated run at ``fs`` [Hz], ``chunk`` samples a time."""
 
-    def __init__(self, fs: float = 512.0, duration: float | None = None, chunk: int = 512, fn: ChunkFn | None = None, seed: int | None = None,
+    def __init__(self, fs: float = 512.0, duration: float | None = None, chunk: int = 512, fn: ChunkFn | None = None,
+                 seed: int | None = None,
                  run_seconds: float = 140.0, **model):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"sampling frequency must be a positive number of Hz, not {fs!r}")

@@ -13,10 +13,13 @@ DEFAULT_METHOD = "extended"  # best held-out figure in docs/rk4.md
 def register(app: typer.Typer) -> None:
     @app.command("balance")
     def balance(
-        vectors: Path = typer.Option(..., "--vectors", help="features CSV (columns of features_dev.csv; label columns may be empty)"),
-        train: Path = typer.Option(..., "--train", help="labelled features CSV the coefficients and the noise covariance are fitted on"),
+        vectors: Path = typer.Option(..., "--vectors",
+                                     help="features CSV (columns of features_dev.csv; label columns may be empty)"),
+        train: Path = typer.Option(..., "--train",
+                                   help="labelled features CSV the coefficients and the noise covariance are fitted on"),
         rig: str = typer.Option("rk4", "--rig", help="shipped rig name or rig TOML path (two disks, [measurement] planes)"),
-        bode: Path = typer.Option(None, "--bode", help="measured run-up (1X Bode CSV) or the JSON of `diagnose --bode`: calibrates the extended model"),
+        bode: Path = typer.Option(None, "--bode", help="measured run-up (1X Bode CSV) or the JSON of `diagnose --bode`: "
+                                                       "calibrates the extended model"),
         method: str = typer.Option(DEFAULT_METHOD, "--method", help="nominal | extended | empirical"),
         json_out: Path = typer.Option(..., "--json", help="write the estimates here"),
     ) -> None:

@@ -21,12 +21,15 @@ def register(app: typer.Typer) -> None:
     @app.command("diagnose")
     def diagnose(
         measured: Path = typer.Option(None, "--measured", help="measured run: CSV/NPZ/Parquet with t [s], x, y [m], key"),
-        measured_poles: Path = typer.Option(None, "--measured-poles", help="measured poles CSV (condition, direction, f_hz), e.g. seed_poles.csv"),
-        bode: Path = typer.Option(None, "--bode", help="measured 1X Bode CSV: rpm, amp_1x_um|amp_1x (mil)|amp_1x_m, phase_1x_deg"),
+        measured_poles: Path = typer.Option(None, "--measured-poles",
+                                            help="measured poles CSV (condition, direction, f_hz), e.g. seed_poles.csv"),
+        bode: Path = typer.Option(None, "--bode",
+                                  help="measured 1X Bode CSV: rpm, amp_1x_um|amp_1x (mil)|amp_1x_m, phase_1x_deg"),
         rig: str = typer.Option("seed-a", "--rig", help="shipped rig name (seed-a, seed-b) or a rig TOML path"),
         reference: Path = typer.Option(None, "--reference", help="healthy run of the same machine (record mode)"),
         condition: str = typer.Option("reference", "--condition", help="poles mode: the condition to diagnose"),
-        reference_condition: str = typer.Option(None, "--reference-condition", help="poles mode: healthy condition to calibrate on (e.g. reference)"),
+        reference_condition: str = typer.Option(None, "--reference-condition",
+                                                help="poles mode: healthy condition to calibrate on (e.g. reference)"),
         f_sd: float = typer.Option(0.1, "--f-sd", help="poles mode: standard deviation of a measured frequency [Hz]"),
         json_out: Path = typer.Option(..., "--json", help="write the result JSON here"),
         report: Path = typer.Option(None, "--report", help="write a report (.md or .html, PNG plots beside it)"),

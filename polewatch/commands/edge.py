@@ -125,12 +125,14 @@ def register(app: typer.Typer) -> None:
         setup_logging(log_level)
         try:
             if source == "sim":
-                src = SimSource(fs or 512.0, duration=duration, chunk=_chunk(window, rate), seed=seed, run_seconds=run_seconds, rpm_max=rpm_max)
+                src = SimSource(fs or 512.0, duration=duration, chunk=_chunk(window, rate), seed=seed, run_seconds=run_seconds,
+                                rpm_max=rpm_max)
             elif source == "replay":
                 if file is None:
                     raise typer.BadParameter("--source replay needs --file")
                 cmap = ChannelMap.parse(map, unit=unit, sensitivity_v_per_mm=sensitivity)
-                src = ReplaySource(file, cmap, fmt=format, fs=fs, group=group, wav_full_scale=wav_full_scale, chunk=_chunk(window, rate))
+                src = ReplaySource(file, cmap, fmt=format, fs=fs, group=group, wav_full_scale=wav_full_scale,
+                                   chunk=_chunk(window, rate))
             else:
                 raise typer.BadParameter(f"--source must be sim or replay, not {source!r}")
             kp = {"min_rpm": min_rpm, "polarity": key_polarity}
@@ -138,7 +140,8 @@ def register(app: typer.Typer) -> None:
                 kp.update(high=key_high, low=key_low)
             config = AgentConfig(
                 site=site, machine=machine, point=point, size=window, hop=hop, rate=rate, keyphasor=kp,
-                capture=CaptureConfig(stop_rpm=stop_rpm, range_start_s=range_start, range_end_s=range_end, delta_rpm=delta_rpm, delta_t_s=delta_t),
+                capture=CaptureConfig(stop_rpm=stop_rpm, range_start_s=range_start, range_end_s=range_end, delta_rpm=delta_rpm,
+                                      delta_t_s=delta_t),
                 quality=QualityConfig(gap_range=_range(gap_range_um, 1e-6, "--gap-range-um"),
                                       clip_level=None if clip_level_um is None else clip_level_um * 1e-6),
                 ack_timeout=ack_timeout, drain_timeout=drain_timeout, poles_only=poles_only)

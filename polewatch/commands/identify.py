@@ -151,7 +151,8 @@ def register(app: typer.Typer) -> None:
         criterion: str = typer.Option("mdl", "--criterion", help="order criterion: mdl, aic, aicc"),
         max_order: int = typer.Option(16, "--max-order", help="largest order for --order auto"),
         whirl: bool = typer.Option(False, "--whirl", help="also identify the complex x + jy signal"),
-        harmonic_lags: int = typer.Option(0, "--harmonic-lags", help="lagged harmonic regressors (additive runout during speed changes)"),
+        harmonic_lags: int = typer.Option(0, "--harmonic-lags",
+                                          help="lagged harmonic regressors (additive runout during speed changes)"),
         json_out: Path = typer.Option(None, "--json", help="write the result here (default: stdout)"),
     ) -> None:
         """AR/ARX poles with confidence ellipses, window by window."""

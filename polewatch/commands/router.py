@@ -18,7 +18,8 @@ def register(app: typer.Typer) -> None:
         listen: list[str] = typer.Option([DEFAULT_ROUTER], help="endpoints to listen on"),
         connect: list[str] = typer.Option([], help="other routers to connect to (site to site)"),
         log_level: str = options.log_level(),
-        zenoh_config: Path = typer.Option(None, help="Zenoh config file of a secured bus (TLS, auth, access control; `polewatch certs`)"),
+        zenoh_config: Path = typer.Option(
+            None, help="Zenoh config file of a secured bus (TLS, auth, access control; `polewatch certs`)"),
     ) -> None:
         """Route between PoleWatch clients and peers (multicast scouting off)."""
         from schemas.bus import open_session

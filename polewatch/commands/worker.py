@@ -85,7 +85,8 @@ def register(app: typer.Typer) -> None:
         # the process: keep it out of the collector's full passes, which stall whole batches
         gc.collect()
         gc.freeze()
-        typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, budget {batch_ms:g} ms, "
+        typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, "
+                   f"budget {batch_ms:g} ms, "
                    f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''}, register {register})", err=True)
         try:
             while not stop.wait(5.0):

@@ -216,7 +216,8 @@ def fit_influence(method: str, train: list[Condition], rig="rk4", *, bode: dict 
         _, p, XY, conj, frame = best
         H_of = _framed(XY, conj, frame)
         info.update({"model": p.to_dict(), "phase_sense_conjugated": conj,
-                     "frame": [{"probe": i, "alpha_deg": math.degrees(a), "gain_abs": abs(g), "gain_deg": math.degrees(np.angle(g))}
+                     "frame": [{"probe": i, "alpha_deg": math.degrees(a), "gain_abs": abs(g),
+                                "gain_deg": math.degrees(np.angle(g))}
                                for i, (a, g) in enumerate(frame)]})
     inf = Influence(method, H_of, info=info)
     inf.S = _residual_cov(H_of, pairs)

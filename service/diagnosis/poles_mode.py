@@ -258,7 +258,8 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
             f"Gains: {ranked}. ")
     if cause != "none":
         ps = ", ".join(f"{k} = {v:.4g}" for k, v in best["parameters"].items() if isinstance(v, float))
-        expl += f"Cause {cause} ({ps}): error {best['heldout_error_before']:.2f} -> {best['heldout_error_after']:.2f} Hz, gain {best['gain']:.2f}."
+        expl += (f"Cause {cause} ({ps}): error {best['heldout_error_before']:.2f} -> "
+                 f"{best['heldout_error_after']:.2f} Hz, gain {best['gain']:.2f}.")
     else:
         expl += "No candidate is significant: cause none."
     return {"residuals_nominal": res_nom, "calibration": calib, "candidates": out_c, "cause": cause,

@@ -120,7 +120,8 @@ def _plots_poles(result: dict, stem: Path) -> list[tuple[str, str]]:
 def _markdown(result: dict, figs: list[tuple[str, str]]) -> str:
     L = ["# PoleWatch diagnosis: model vs measurement", "",
          f"**Cause: `{result['cause']}`**, held-out gain {result['gain']:.2f}", "", result["explanation"], ""]
-    L += ["## Residuals of the nominal model", "", "```json", json.dumps(result["residuals_nominal"], indent=1, default=float), "```", ""]
+    L += ["## Residuals of the nominal model", "", "```json", json.dumps(result["residuals_nominal"], indent=1, default=float),
+          "```", ""]
     L += ["## Baseline calibration", "", "| parameter | value |", "|---|---|"]
     L += [f"| {k} | {_fmt(v)} |" for k, v in result["calibration"].items()]
     L += ["", "## Candidate extensions (fitted on part of the data, scored on the rest)", "",

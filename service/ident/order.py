@@ -68,8 +68,9 @@ def stable_poles(roots_by_order: list[np.ndarray], fs: float, df_rel: float = 0.
     """Stabilisation check (as in a stabilisation diagram): a pole of order q is stable when each of
     the ``need`` preceding entries of the list has a pole within ``df_rel`` relative frequency and
     ``dzeta_rel`` relative damping, the tolerances growing with the distance in the list (k times
-    for the k-th preceding entry, as the steps between consecutive orders add up). roots_by_order: z-plane roots of consecutive orders (1-D arrays, lowest order
-    first). Returns a boolean array per order (the first ``need`` orders are all False)."""
+    for the k-th preceding entry, as the steps between consecutive orders add up). roots_by_order:
+    z-plane roots of consecutive orders (1-D arrays, lowest order first).
+    Returns a boolean array per order (the first ``need`` orders are all False)."""
     fz = [pm.z_to_fzeta(np.asarray(r), fs) for r in roots_by_order]
     out = []
     for q, (f, z) in enumerate(fz):

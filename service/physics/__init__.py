@@ -62,7 +62,8 @@ from service.physics.rig import Rig, load_rig, shipped_rigs
 from service.physics.transient import Record, RotorStream, SpeedProfile, simulate_run
 
 __all__ = [
-    "Campbell", "FAULTS", "FAULT_DEFAULTS", "Fault", "Looseness", "Misalignment", "OilWhirl", "Preload", "Record", "Rig", "RotorStream",
+    "Campbell", "FAULTS", "FAULT_DEFAULTS", "Fault", "Looseness", "Misalignment", "OilWhirl", "Preload", "Record", "Rig",
+    "RotorStream",
     "Rub", "SpeedProfile", "SupportAnisotropy", "SystemModel", "Unbalance", "build_model", "campbell", "fault_text", "load_rig",
     "parse_fault", "shipped_rigs", "simulate_run", "unbalance_response",
 ]

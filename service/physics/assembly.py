@@ -117,7 +117,8 @@ class ModelDraft:
                 kxx, kyy = s.kxx, s.kyy
                 if s.node in self.loose:
                     kr, gap, axes = self.loose[s.node]
-                    self.nonlinear.append(NonlinearElement(brg.LOOSE, s.node, brg.params_vector([kxx, kyy, kr, gap, int(axes)]), "looseness"))
+                    self.nonlinear.append(NonlinearElement(brg.LOOSE, s.node, brg.params_vector([kxx, kyy, kr, gap, int(axes)]),
+                                                           "looseness"))
                     kxx = kyy = 0.0
                 self.K[np.ix_([ix, iy], [ix, iy])] += [[kxx, s.kxy], [s.kyx, kyy]]
                 self.C[np.ix_([ix, iy], [ix, iy])] += [[s.cxx, s.cxy], [s.cyx, s.cyy]]

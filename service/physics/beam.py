@@ -34,16 +34,19 @@ def dof(node: int, which: int) -> int:
 
 
 def _pattern_mass(L: float) -> np.ndarray:
-    return np.array([[156, 22 * L, 54, -13 * L], [22 * L, 4 * L * L, 13 * L, -3 * L * L], [54, 13 * L, 156, -22 * L], [-13 * L, -3 * L * L, -22 * L, 4 * L * L]]) / 420.0
+    return np.array([[156, 22 * L, 54, -13 * L], [22 * L, 4 * L * L, 13 * L, -3 * L * L],
+                     [54, 13 * L, 156, -22 * L], [-13 * L, -3 * L * L, -22 * L, 4 * L * L]]) / 420.0
 
 
 def _pattern_rot(L: float) -> np.ndarray:
-    return np.array([[36, 3 * L, -36, 3 * L], [3 * L, 4 * L * L, -3 * L, -L * L], [-36, -3 * L, 36, -3 * L], [3 * L, -L * L, -3 * L, 4 * L * L]]) / (30.0 * L)
+    return np.array([[36, 3 * L, -36, 3 * L], [3 * L, 4 * L * L, -3 * L, -L * L],
+                     [-36, -3 * L, 36, -3 * L], [3 * L, -L * L, -3 * L, 4 * L * L]]) / (30.0 * L)
 
 
 def _pattern_stiff(L: float, P: float) -> np.ndarray:
     return np.array(
-        [[12, 6 * L, -12, 6 * L], [6 * L, (4 + P) * L * L, -6 * L, (2 - P) * L * L], [-12, -6 * L, 12, -6 * L], [6 * L, (2 - P) * L * L, -6 * L, (4 + P) * L * L]]
+        [[12, 6 * L, -12, 6 * L], [6 * L, (4 + P) * L * L, -6 * L, (2 - P) * L * L],
+         [-12, -6 * L, 12, -6 * L], [6 * L, (2 - P) * L * L, -6 * L, (4 + P) * L * L]]
     ) / ((1.0 + P) * L**3)
 
 

@@ -222,7 +222,8 @@ class OilWhirl:
         _real(self, "lam", "k0", "kappa1", "kappa2")
 
     def stamp(self, draft: ModelDraft) -> None:
-        new = Support(node=draft.node(self.node, self.name), kind=self.model, clearance=self.clearance, mu=self.mu, L=self.L, D=self.D,
+        new = Support(node=draft.node(self.node, self.name), kind=self.model, clearance=self.clearance, mu=self.mu,
+                      L=self.L, D=self.D,
                       lam=self.lam, d=self.d, m_f=self.m_f, k0=self.k0, kappa1=self.kappa1, kappa2=self.kappa2)
         draft.replace_support(new, self.name)
 

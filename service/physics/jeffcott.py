@@ -39,7 +39,8 @@ class Jeffcott:
         return complex(-self.zeta * wn, wn * np.sqrt(1 - self.zeta**2))
 
 
-def cycle_speed(t: np.ndarray, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0, rest: float = 10.0) -> np.ndarray:
+def cycle_speed(t: np.ndarray, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0,
+                rest: float = 10.0) -> np.ndarray:
     """Speed [rad/s] of a repeating cycle: startup 0 -> rpm_max in `ramp` s, hold, coastdown, rest."""
     period = 2 * ramp + hold + rest
     tau = np.mod(t, period)

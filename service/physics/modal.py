@@ -77,7 +77,8 @@ def x_share(V: np.ndarray) -> np.ndarray:
     return ex / (ex + ey)
 
 
-def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds: int = 29, n_modes: int = 8, faults=()) -> Campbell:
+def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds: int = 29, n_modes: int = 8,
+             faults=()) -> Campbell:
     """Damped natural frequencies, damping ratios and whirl of the lowest ``n_modes`` modes vs speed.
 
     Nonlinear supports are linearised about the static equilibrium at each speed.
@@ -102,7 +103,8 @@ def campbell(rig="seed-a", speeds_rpm=None, *, rpm_max: float = 7000.0, n_speeds
     return Campbell(sp, F, Z, W, R, XS)
 
 
-def unbalance_response(rig="seed-a", speeds_rpm=None, *, node: int | None = None, faults=(), rpm_max: float = 7000.0, n_speeds: int = 141):
+def unbalance_response(rig="seed-a", speeds_rpm=None, *, node: int | None = None, faults=(), rpm_max: float = 7000.0,
+                       n_speeds: int = 141):
     """Steady 1X response (Bode) to the model's unbalance: complex amplitudes X, Y [m] at ``node``.
 
     Solves (K + j Omega C(Omega) - Omega^2 M) Q = Omega^2 (U1c - j U1s) for the forward unbalance

@@ -95,7 +95,8 @@ def static_equilibrium(model: SystemModel, omega: float) -> np.ndarray:
     return q
 
 
-def linearised_matrices(model: SystemModel, omega: float, q0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def linearised_matrices(model: SystemModel, omega: float,
+                        q0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, C + Omega G + C_nl, K + K_nl) about the static equilibrium at spin ``omega`` [rad/s]."""
     if q0 is None:
         q0 = static_equilibrium(model, omega)

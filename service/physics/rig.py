@@ -122,7 +122,8 @@ def rig_from_dict(d: dict, source: str = "") -> Rig:
             raise ValueError(f"rig: {what} node {v} outside 1..{n_nodes}")
         return v
 
-    disks = tuple(Disk(node(x["node"], "disk"), _positive("disk mass", x["mass"]), float(x.get("Id", 0.0)), float(x.get("Ip", 0.0))) for x in d.get("disks", []))
+    disks = tuple(Disk(node(x["node"], "disk"), _positive("disk mass", x["mass"]), float(x.get("Id", 0.0)),
+                       float(x.get("Ip", 0.0))) for x in d.get("disks", []))
     sups = []
     for x in d.get("supports", []):
         x = dict(x)
@@ -138,7 +139,8 @@ def rig_from_dict(d: dict, source: str = "") -> Rig:
             for f in ("clearance", "mu", "L", "D"):
                 _positive(f"support.{f}", getattr(s, f))
         sups.append(s)
-    unb = tuple(Unbalance(node(x["node"], "unbalance"), float(x["mass"]), float(x["radius"]), float(x.get("phase", 0.0))) for x in d.get("unbalances", []))
+    unb = tuple(Unbalance(node(x["node"], "unbalance"), float(x["mass"]), float(x["radius"]), float(x.get("phase", 0.0)))
+                for x in d.get("unbalances", []))
     exc = d.get("excitation", {})
     inner = sh.get("inner_diameters")
     return Rig(

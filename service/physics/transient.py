@@ -240,8 +240,10 @@ class RotorStream:
     defaults to the rig's; ``sensor_noise`` [m] is white measurement noise.
     """
 
-    def __init__(self, rig="seed-a", speed: Callable | SpeedProfile | None = None, fs: float = 512.0, *, faults=(), seed: int | None = None,
-                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12, refresh: int = 8,
+    def __init__(self, rig="seed-a", speed: Callable | SpeedProfile | None = None, fs: float = 512.0, *, faults=(),
+                 seed: int | None = None,
+                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12,
+                 refresh: int = 8,
                  outputs: tuple[tuple[int, str], ...] = ()):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs must be a positive number of Hz, not {fs!r}")
@@ -350,8 +352,10 @@ class RotorStream:
             done += m
 
 
-def simulate_run(rig="seed-a", profile: str | SpeedProfile | Callable = "startup", *, rpm_max: float = 7000.0, duration: float = 140.0, fs: float = 512.0,
-                 faults=(), noise: float = 0.0, seed: int | None = None, force_noise: float | None = None, substeps: int = 8, n_modes: int = 12,
+def simulate_run(rig="seed-a", profile: str | SpeedProfile | Callable = "startup", *, rpm_max: float = 7000.0,
+                 duration: float = 140.0, fs: float = 512.0,
+                 faults=(), noise: float = 0.0, seed: int | None = None, force_noise: float | None = None, substeps: int = 8,
+                 n_modes: int = 12,
                  refresh: int = 8, outputs: tuple[tuple[int, str], ...] = ()) -> Record:
     """Simulate one run; returns a :class:`Record` (unpacks as ``t, x, y, key, speed_rpm``).
 

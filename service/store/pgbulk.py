@@ -46,7 +46,8 @@ def _unnest(cols: tuple[tuple[str, str], ...]) -> str:
             f"AS v({', '.join(c for c, _ in cols)})")
 
 
-_WINDOW_COLS = (("point_id", "int4"), ("epoch", "int8"), ("seq", "int8"), ("t0_ns", "int8"), ("t1_ns", "int8"), ("speed_rpm", "float8"),
+_WINDOW_COLS = (("point_id", "int4"), ("epoch", "int8"), ("seq", "int8"), ("t0_ns", "int8"), ("t1_ns", "int8"),
+                ("speed_rpm", "float8"),
                 ("state", "text"), ("quality", "text"), ("ok", "bool"), ("run_id", "int4"))
 _INSERT_WINDOWS = (
     "INSERT INTO windows (point_id, epoch, seq, t0_ns, t1_ns, speed_rpm, state, quality, ok, run_id) "

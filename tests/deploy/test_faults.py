@@ -111,7 +111,8 @@ def test_kill_everything_once_and_restart_postgres(tmp_path, migrated_pg_databas
     api_port = free_tcp_port()
     api_url = f"http://127.0.0.1:{api_port}"
     router = Proc("router", ["router", "--listen", ep], tmp_path)
-    worker = Proc("worker", ["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys", "pw/site-a/**", "--register", "auto"], tmp_path)
+    worker = Proc("worker", ["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys", "pw/site-a/**",
+                             "--register", "auto"], tmp_path)
     api = Proc("api", ["serve", "--db", db_url, "--port", str(api_port), "--mode", "client", "--connect", ep,
                        "--log-level", "warning"], tmp_path)
     edge = Proc("edge", ["edge", "--source", "replay", "--file", str(record), "--site", "site-a", "--machine", "m1",

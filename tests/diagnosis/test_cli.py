@@ -67,7 +67,8 @@ def test_record_mode_gain_and_parameter_against_the_hidden_truth():
 @pytest.mark.skipif(not CSV.is_file(), reason="shared seed data not present")
 def test_poles_mode_contract(tmp_path):
     out, rep = tmp_path / "out.json", tmp_path / "rep.html"
-    r = CliRunner().invoke(app, ["diagnose", "--measured-poles", str(CSV), "--rig", "seed-a", "--json", str(out), "--report", str(rep)])
+    r = CliRunner().invoke(app, ["diagnose", "--measured-poles", str(CSV), "--rig", "seed-a", "--json", str(out),
+                                 "--report", str(rep)])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
     assert KEYS <= set(d) and d["cause"] == "support_anisotropy"

@@ -134,7 +134,8 @@ def test_resent_windows_are_acknowledged_once_stored_and_never_stored_twice(stor
     frames = list(_windows(44.0, rpm=1500.0, count=5))
     assert worker.process_batch(frames) == [True] * 5
     assert worker.process_batch(frames[:2]) == [False, False]  # resent while this worker remembers them
-    fresh = Worker(bus, ident=IdentConfig(order=2), **worker_path("fast" if fast else "legacy", store))  # a restarted worker: the store decides
+    # a restarted worker: the store decides
+    fresh = Worker(bus, ident=IdentConfig(order=2), **worker_path("fast" if fast else "legacy", store))
     assert fresh.process_batch(frames[2:4]) == [False, False]
     assert worker.process(b"junk") is None
     with store() as s:

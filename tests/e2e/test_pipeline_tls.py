@@ -66,7 +66,8 @@ def secured(tmp_path):
 
 def test_windows_flow_over_tls_and_acl_and_a_forged_machine_is_dropped(secured):
     sessions, store = secured
-    worker = Worker(sessions["worker-w"], BatchedSink(store), keys_expr="pw/t/**", ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
+    worker = Worker(sessions["worker-w"], BatchedSink(store), keys_expr="pw/t/**",
+                    ident=IdentConfig(order=2, harmonics=2, forgetting=0.998)).start()
     edge = sessions["edge-t-m1"]
     acks: list[int] = []
     edge.declare_subscriber(keys.ack_key("t", "m1", "p1"),

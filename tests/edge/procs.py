@@ -21,7 +21,8 @@ class Proc:
         self.starts += 1
         log = open(self.logdir / f"{self.name}-{self.starts}.log", "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.p = subprocess.Popen([sys.executable, "-m", "polewatch.cli", *self.args], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+        self.p = subprocess.Popen([sys.executable, "-m", "polewatch.cli", *self.args], cwd=ROOT, stdout=log,
+                                  stderr=subprocess.STDOUT, env=env)
         log.close()
         return self
 
@@ -50,7 +51,8 @@ class Proc:
         return self.p is not None and self.p.poll() is None
 
     def logs(self) -> str:
-        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(self.logdir.glob(f"{self.name}-*.log")))
+        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
+                         for f in sorted(self.logdir.glob(f"{self.name}-*.log")))
 
 
 def wait_for_log(proc: Proc, text: str, timeout: float) -> bool:

@@ -9,7 +9,8 @@ def test_sim_agent_through_a_router(tmp_path):
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     router = Proc("router", ["router", "--listen", ep], tmp_path)
     edge = Proc("edge", ["edge", "--source", "sim", "--site", "s1", "--machine", "m1", "--duration", "8", "--run-seconds", "8",
-                         "--rpm-max", "3000", "--rate", "0", "--connect", ep, "--buffer", str(tmp_path / "b.sqlite"), "--seed", "1"], tmp_path)
+                         "--rpm-max", "3000", "--rate", "0", "--connect", ep, "--buffer", str(tmp_path / "b.sqlite"),
+                         "--seed", "1"], tmp_path)
     session = acker = None
     try:
         router.start()

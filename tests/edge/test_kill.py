@@ -37,7 +37,8 @@ def test_kill_and_restart_loses_nothing(tmp_path, victim):
     router = Proc("router", ["router", "--listen", ep], tmp_path)
     worker = Proc("worker", ["worker", "--connect", ep, "--db", f"sqlite:///{db}", "--register", "auto"], tmp_path)
     edge = Proc("edge", ["edge", "--source", "replay", "--file", str(rec), "--site", "s1", "--machine", "m1", "--point", "p1",
-                         "--connect", ep, "--rate", "3", "--buffer", str(buffer), "--ack-timeout", "1", "--drain-timeout", "180"], tmp_path)
+                         "--connect", ep, "--rate", "3", "--buffer", str(buffer), "--ack-timeout", "1",
+                         "--drain-timeout", "180"], tmp_path)
     procs = [edge, worker, router]
     try:
         router.start()

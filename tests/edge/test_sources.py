@@ -74,7 +74,8 @@ def test_clear_errors(tmp_path):
     bad.write_bytes(b"not parquet")
     with pytest.raises(ReplayError, match="cannot read"):
         ReplaySource(bad)
-    jitter = write_table(tmp_path / "j.csv", {"t": np.cumsum(np.r_[0, np.full(99, 1e-3)]) + np.r_[0, 0.0005, np.zeros(98)], "x": x, "y": y, "key": key}, FS)
+    t_jitter = np.cumsum(np.r_[0, np.full(99, 1e-3)]) + np.r_[0, 0.0005, np.zeros(98)]
+    jitter = write_table(tmp_path / "j.csv", {"t": t_jitter, "x": x, "y": y, "key": key}, FS)
     with pytest.raises(ReplayError, match="uniform"):
         ReplaySource(jitter)
     with pytest.raises(ReplayError, match="format"):

@@ -38,12 +38,14 @@ def ross_rotor(rig: Rig | str):
     rig = load_rig(rig)
     steel = rs.Material(name="pw_steel", rho=rig.rho, E=rig.E, G_s=rig.G)
     inner = rig.inner_diameters or (0.0,) * len(rig.lengths)
-    shaft = [rs.ShaftElement(L=L, idl=di, odl=d, material=steel, n=i, shear_effects=rig.shear, rotary_inertia=True, gyroscopic=True, beta=rig.damping_beta)
+    shaft = [rs.ShaftElement(L=L, idl=di, odl=d, material=steel, n=i, shear_effects=rig.shear, rotary_inertia=True,
+                             gyroscopic=True, beta=rig.damping_beta)
              for i, (L, d, di) in enumerate(zip(rig.lengths, rig.diameters, inner))]
     disks = [rs.DiskElement(n=dk.node - 1, m=dk.mass, Id=dk.Id, Ip=dk.Ip) for dk in rig.disks]
     brgs = []
     for s in rig.supports:
         if s.kind != "linear":
             raise ValueError("ross_rotor: only linear supports")
-        brgs.append(rs.BearingElement(n=s.node - 1, kxx=s.kxx, kyy=s.kyy, kxy=s.kxy, kyx=s.kyx, cxx=s.cxx, cyy=s.cyy, cxy=s.cxy, cyx=s.cyx))
+        brgs.append(rs.BearingElement(n=s.node - 1, kxx=s.kxx, kyy=s.kyy, kxy=s.kxy, kyx=s.kyx,
+                                      cxx=s.cxx, cyy=s.cyy, cxy=s.cxy, cyx=s.cyx))
     return rs.Rotor(shaft, disks, brgs)

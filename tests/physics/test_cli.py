@@ -11,7 +11,8 @@ from service.physics import campbell
 def test_simulate_writes_t_x_y_key_csv(tmp_path):
     out = tmp_path / "run.csv"
     r = CliRunner().invoke(app, ["simulate", "--rig", "seed-a", "--profile", "startup", "--rpm-max", "3000", "--duration", "2",
-                                 "--fs", "512", "--fault", "support_anisotropy:ratio=1.06", "--noise", "0.01", "--seed", "3", "--out", str(out)])
+                                 "--fs", "512", "--fault", "support_anisotropy:ratio=1.06", "--noise", "0.01", "--seed", "3",
+                                 "--out", str(out)])
     assert r.exit_code == 0, r.output
     d = np.genfromtxt(out, delimiter=",", names=True)
     assert d.dtype.names[:4] == ("t", "x", "y", "key")

@@ -20,7 +20,8 @@ from service.physics import (
 )
 from service.physics.beam import X, Y, dof
 
-ALL = [Unbalance(mass=3e-3, phase=0.3), SupportAnisotropy(ratio=1.2, node=3), Looseness(gap=5e-5, axes=2), Preload(force=7.0, direction="x"),
+ALL = [Unbalance(mass=3e-3, phase=0.3), SupportAnisotropy(ratio=1.2, node=3), Looseness(gap=5e-5, axes=2),
+       Preload(force=7.0, direction="x"),
        Rub(annular=True, clearance=5e-6), OilWhirl(model="long"), Misalignment(static=5.0, direction="-y")]
 
 
@@ -57,7 +58,8 @@ def _node_block(A, node):
 def test_preload_and_misalignment_stamp_their_terms():
     base = build_model("seed-a")
     a = 0.4
-    m = build_model("seed-a", [Preload(force=7.0, direction=a, node=10, k=3e3), Misalignment(force=2.0, phase=0.2, node=1, static=5.0, direction="x")])
+    m = build_model("seed-a", [Preload(force=7.0, direction=a, node=10, k=3e3),
+                               Misalignment(force=2.0, phase=0.2, node=1, static=5.0, direction="x")])
     e = np.array([math.cos(a), math.sin(a)])
     np.testing.assert_allclose(_node_block(m.K - base.K, 10), 3e3 * np.outer(e, e), atol=1e-9)
     np.testing.assert_allclose(_node_block(m.F0 - base.F0, 10), 7.0 * e)

@@ -123,8 +123,10 @@ def test_fault_parsing_names_units_and_errors():
         parse_fault("rub:clearance=abc")
 
 
-@pytest.mark.parametrize("fault", ["unbalance", "support_anisotropy", "looseness", "preload", "rub", "rub:annular=1,clearance=5e-6",
-                                   "oil_whirl", "oil_whirl:model=long", "oil_whirl:model=heuristic,kappa1=5e4", "misalignment:static=5"])
+@pytest.mark.parametrize("fault", ["unbalance", "support_anisotropy", "looseness", "preload", "rub",
+                                   "rub:annular=1,clearance=5e-6",
+                                   "oil_whirl", "oil_whirl:model=long", "oil_whirl:model=heuristic,kappa1=5e4",
+                                   "misalignment:static=5"])
 def test_every_fault_runs_with_its_defaults(fault):
     rec = simulate_run("seed-a", "startup", rpm_max=3000, duration=1.0, faults=[fault, U], seed=1)
     assert np.all(np.isfinite(rec.x)) and np.all(np.isfinite(rec.y)) and np.abs(rec.x).max() > 0

@@ -6,7 +6,8 @@ from service.physics import campbell
 from tests.physics.ross_peer import INSTALL, import_ross, ross_rotor
 
 ross = import_ross()
-pytestmark = pytest.mark.skipif(ross is None, reason=f"ross-rotordynamics is not installed here (with CI=true this is a failure): {INSTALL}")
+pytestmark = pytest.mark.skipif(ross is None,
+                                reason=f"ross-rotordynamics is not installed here (with CI=true this is a failure): {INSTALL}")
 # Same beam theory (Timoshenko, rotary inertia, gyroscopics) on the same mesh: the two codes agree to
 # 2.6e-6 (measured at 0, 3000, 6000 rpm); 1e-5 leaves room for a solver change, not for a model change.
 RTOL = 1e-5

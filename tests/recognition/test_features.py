@@ -82,6 +82,7 @@ def test_batch_estimators_give_the_same_poles(method):
     other = record_features(rec, FeatureSpec("t", order=4, window=4000, centres=(50.0, 250.0), method=method))
     sd = np.sqrt(np.diagonal(ls.cov, axis1=1, axis2=2)).mean(0)
     assert np.all(np.abs(other.x.mean(0) - ls.x.mean(0)) < sd)  # within one pole standard deviation
-    assert np.diagonal(other.cov, axis1=1, axis2=2).mean(0) == pytest.approx(np.diagonal(ls.cov, axis1=1, axis2=2).mean(0), rel=0.5)
+    assert np.diagonal(other.cov, axis1=1, axis2=2).mean(0) == pytest.approx(np.diagonal(ls.cov, axis1=1, axis2=2).mean(0),
+                                                                             rel=0.5)
     spec = FeatureSpec("t", order=4, window=4000, centres=(50.0,), method=method)
     assert FeatureSpec.from_source(spec.to_source()) == spec

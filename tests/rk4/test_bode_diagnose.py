@@ -68,7 +68,8 @@ def test_measured_reports_errors_and_any_named_cause_gains(measured_bode):
 def test_cli_bode_json_and_report(rk4_data, tmp_path):
     out, rep = tmp_path / "d.json", tmp_path / "r.html"
     p = subprocess.run([sys.executable, "-m", "polewatch.cli", "diagnose", "--bode", str(rk4_data / "runup_1x.csv"),
-                        "--rig", "rk4", "--json", str(out), "--report", str(rep)], capture_output=True, text=True, check=False, timeout=300)
+                        "--rig", "rk4", "--json", str(out), "--report", str(rep)],
+                       capture_output=True, text=True, check=False, timeout=300)
     assert p.returncode == 0, p.stderr
     d = json.loads(out.read_text())
     assert RECORD_KEYS <= set(d) and d["mode"] == "bode"

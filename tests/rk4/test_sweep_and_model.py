@@ -18,8 +18,10 @@ def test_constant_speed_sweep_equals_steady_state():
 
 @pytest.mark.parametrize("p,faults,rig_changes", [
     (ModelParams(), [], {}),
-    (ModelParams(1.3).with_ext("preload", k=5e3, angle=1.2, node=15), ["preload:force=0,k=5000,direction=1.2,node=15"], {"s": 1.3}),
-    (ModelParams(1.3).with_ext("support_anisotropy", ratio=4.0, k_scale=0.1), ["support_anisotropy:ratio=4"], {"s": 1.3, "k": 0.1}),
+    (ModelParams(1.3).with_ext("preload", k=5e3, angle=1.2, node=15), ["preload:force=0,k=5000,direction=1.2,node=15"],
+     {"s": 1.3}),
+    (ModelParams(1.3).with_ext("support_anisotropy", ratio=4.0, k_scale=0.1), ["support_anisotropy:ratio=4"],
+     {"s": 1.3, "k": 0.1}),
 ])
 def test_ritz_poles_match_full_fe(p, faults, rig_changes):
     import dataclasses

@@ -26,7 +26,8 @@ def node_red_bin() -> Path | str:
     launcher = CACHE / "node_modules" / ".bin" / "node-red"
     if not launcher.exists():
         if not _registry_reachable():
-            return f"no Node-RED in {CACHE} and the npm registry is unreachable (`npm ping` failed): cannot install {NODE_RED_SPEC}"
+            return (f"no Node-RED in {CACHE} and the npm registry is unreachable (`npm ping` failed): "
+                    f"cannot install {NODE_RED_SPEC}")
         CACHE.mkdir(parents=True, exist_ok=True)
         proc = subprocess.run(
             ["npm", "install", "--no-audit", "--no-fund", "--loglevel=error", "--prefix", str(CACHE), NODE_RED_SPEC],
@@ -48,7 +49,8 @@ def scada_flow(api: str, token: str, out_file: Path) -> list[dict]:
         {"id": "tick", "type": "inject", "z": "tab", "repeat": "0.5", "once": True, "onceDelay": "0.1",
          "payload": "", "payloadType": "date", "topic": "", "wires": [["prep"]]},
         {"id": "prep", "type": "function", "z": "tab",
-         "func": f"msg.url = '{api}/api/v1/state'; msg.payload = ''; msg.headers = {{Authorization: 'Bearer {token}'}}; return msg;",
+         "func": (f"msg.url = '{api}/api/v1/state'; msg.payload = ''; "
+                  f"msg.headers = {{Authorization: 'Bearer {token}'}}; return msg;"),
          "outputs": 1, "wires": [["poll"]]},
         {"id": "poll", "type": "http request", "z": "tab", "method": "GET", "ret": "obj", "url": "", "paytoqs": "ignore",
          "wires": [["fmt_state"]]},

@@ -78,7 +78,8 @@ def test_node_red_polls_state_and_receives_alarms(tmp_path):
         def events():
             return [msg["body"]["event"] for msg in _lines(out) if msg["kind"] == "alarm" and msg["body"]["type"] == "alarm"]
 
-        assert _wait(lambda: any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack" for e in events()), 120), \
+        assert _wait(lambda: any(e.get("rule_name") == "damping floor" and e.get("to_state") == "unack"
+                                 for e in events()), 120), \
             f"the damping-floor alarm never reached Node-RED: {events()}"
         assert _wait(lambda: any(msg["kind"] == "state" and msg["body"]["items"][0]["status"] == "alert"
                                  for msg in _lines(out)), 60)

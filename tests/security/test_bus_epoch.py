@@ -175,7 +175,8 @@ def test_a_worker_process_stays_bounded_under_60_frames_of_15_mib(tmp_path):
 
     rig = Rig(tmp_path)
     log = tmp_path / "worker.log"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])}
+    pythonpath = os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": pythonpath}
     with open(log, "w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "polewatch.cli", "worker", "--mode", "client", "--connect", rig.endpoint,
                                  "--db", f"sqlite:///{tmp_path / 'w.db'}", "--register", "auto", "--queue-mb", "16",

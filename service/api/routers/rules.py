@@ -20,7 +20,8 @@ def _unknown_machine(exc: LookupError) -> HTTPException:
     return HTTPException(422, f"rule refers to a machine that does not exist: {exc}")
 
 
-@router.get("/rules", response_model=list[AlarmRuleOut], summary="Alarm rules (those applying to a machine: its own and fleet-wide)")
+@router.get("/rules", response_model=list[AlarmRuleOut],
+            summary="Alarm rules (those applying to a machine: its own and fleet-wide)")
 def list_rules(
     session: SessionDep, _: Viewer,
     machine_id: Annotated[int | None, Query(ge=1, le=2_147_483_647)] = None,

@@ -344,7 +344,8 @@ def _explain(d: dict, ext) -> str:
          f"{d['info']['max_rpm']:.0f} rpm; residual {rn['rms_um']:.2f} um RMS of {rn['measured_rms_um']:.2f} um, worst "
          f"{rn['worst_um']:.1f} um at {rn['worst_speed_rpm']:.0f} rpm."),
         (f"Calibrated (shaft stiffness x{cal['stiffness_scale']:.3f}, modal damping {cal['zeta']:.4f}): held-out error "
-         f"{cal['heldout_error']:.2f} um (nominal {cal['nominal_heldout_error']:.2f} um, held-out gain {cal['gain_vs_nominal']:.2f}; "
+         f"{cal['heldout_error']:.2f} um (nominal {cal['nominal_heldout_error']:.2f} um, "
+         f"held-out gain {cal['gain_vs_nominal']:.2f}; "
          f"modal fit {cal['modal_fit_heldout_error']:.2f} um)."),
         "Held-out gains: " + ", ".join(f"{c['cause']} {c['gain']:+.2f}" for c in d["candidates"] if c["applicable"])
         + "; not applicable to a 1X Bode: " + ", ".join(c["cause"] for c in d["candidates"] if not c["applicable"]) + ".",
@@ -358,5 +359,6 @@ def _explain(d: dict, ext) -> str:
     else:
         lines.append(f"No extension reduces the held-out error by {GAIN_MIN:.0%}: cause {d['cause']}"
                      + (f" (the calibrated model's held-out error is {cal['heldout_error'] / cal['modal_fit_heldout_error']:.2f}"
-                        " times the modal fit's: structure the model does not reproduce)." if d["cause"] == "unexplained" else "."))
+                        " times the modal fit's: structure the model does not reproduce)."
+                        if d["cause"] == "unexplained" else "."))
     return " ".join(lines)

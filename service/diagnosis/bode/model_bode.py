@@ -35,7 +35,8 @@ from service.physics.beam import X, Y, dof
 from service.physics.modal import eigen, whirl_forward, x_share
 from service.physics.reduce import reduce_model
 
-__all__ = ["LINEAR_EXTENSIONS", "Basis", "LinearModel", "ModelParams", "basis_for", "influence", "model_for", "poles", "swept_influence"]
+__all__ = ["LINEAR_EXTENSIONS", "Basis", "LinearModel", "ModelParams", "basis_for", "influence", "model_for", "poles",
+           "swept_influence"]
 
 LINEAR_EXTENSIONS = ("support_anisotropy", "preload")
 N_MODES = 16  # retained undamped modes (the 16th is far above 5000 rpm on rk4)
