@@ -369,7 +369,7 @@ def tls_comparison(variants: list[dict]) -> dict:
     secured = next(v for v in variants if v["tls"])
 
     def ratio(path: tuple[str, ...]) -> float | None:
-        def get(v):  # noqa: ANN001, ANN202
+        def get(v):
             for k in path:
                 v = v.get(k) if isinstance(v, dict) else None
             return v if isinstance(v, (int, float)) else None

@@ -19,11 +19,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record  # noqa: E402
-from service.diagnosis.hidden import draw_case, measure  # noqa: E402
-from service.diagnosis.reduced import FAULTS  # noqa: E402
+from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
+from service.diagnosis.hidden import draw_case, measure
+from service.diagnosis.reduced import FAULTS
 
 
 def one(args):

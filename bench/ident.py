@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service.ident import IdentConfig, identify_arrays, identify_window  # noqa: E402
+from service.ident import IdentConfig, identify_arrays, identify_window
 
 FS = 512.0
 N = 512

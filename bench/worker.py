@@ -48,10 +48,10 @@ class NullBus:
     """Stands in for the Zenoh session: publishers that drop what they are given."""
 
     class _P:
-        def put(self, payload) -> None:  # noqa: ANN001
+        def put(self, payload) -> None:
             pass
 
-    def declare_publisher(self, key, **_):  # noqa: ANN001, ANN201
+    def declare_publisher(self, key, **_):
         return self._P()
 
 

@@ -30,7 +30,7 @@ def new_epoch() -> int:
     return secrets.randbits(63) or 1
 
 
-def window_digest(site: str, machine: str, point: str, epoch: int, seq: int, t0_ns: int, body) -> str:  # noqa: ANN001
+def window_digest(site: str, machine: str, point: str, epoch: int, seq: int, t0_ns: int, body) -> str:
     """Hex of the first 128 bits of SHA-256 over the identity line and ``body`` (the sample block:
     bytes, memoryview or a C-contiguous little-endian float32 array)."""
     h = hashlib.sha256(f"{site}/{machine}/{point}/{int(epoch)}/{int(seq)}/{int(t0_ns)}\n".encode())

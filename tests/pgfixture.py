@@ -101,7 +101,7 @@ def pg_server_url() -> Iterator[str]:
     if url:
         try:
             _admin_sql(url, "SELECT 1")
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 (any failure to connect: fail naming the URL)
             pytest.fail(f"{ENV}={url} is set but PostgreSQL is not reachable: {exc}")
         yield url
         return
@@ -121,10 +121,10 @@ def pg_server_url() -> Iterator[str]:
     try:
         ex.start()
         _admin_sql(url, "SELECT 1")  # start() can return while the server is still starting up
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 (a server that cannot start here: skip with the reason)
         try:
             ex.stop()
-        except Exception:  # noqa: BLE001  (it may never have started)
+        except Exception:  # noqa: BLE001 (it may never have started)
             pass
         shutil.rmtree(tmp, ignore_errors=True)
         pytest.skip(f"PostgreSQL tests skipped: could not start a throwaway server with {pg_ctl}: {exc}")

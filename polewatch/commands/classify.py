@@ -106,7 +106,7 @@ def train_cmd(
 
 def predict_cmd(
     classes: Path = typer.Option(..., "--classes", help="classes.json written by `classify train`"),
-    input: Path = typer.Option(..., "--input", help="record file (or folder) to classify"),  # noqa: A002
+    input: Path = typer.Option(..., "--input", help="record file (or folder) to classify"),
     windows: bool = typer.Option(False, "--windows", help="also print the class of every window"),
     max_windows: int = typer.Option(None, help="at most this many windows per record"),
 ) -> None:

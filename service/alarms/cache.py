@@ -107,7 +107,7 @@ class _Row:
     """An ``alarms`` row as a plain object: the attributes :func:`service.alarms.store.status_of` /
     ``apply_status`` read and write, without ORM identity-map and unit-of-work costs."""
 
-    def __init__(self, mapping) -> None:  # noqa: ANN001
+    def __init__(self, mapping) -> None:
         self.__dict__.update(mapping)
 
 
@@ -128,7 +128,7 @@ def _lock_alarms(session: Session, keys: set[tuple[int, int, int, str]], now: da
     pg = session.get_bind().dialect.name == "postgresql"
     A = _ALARM.c
 
-    def fetch(ks) -> dict:  # noqa: ANN001
+    def fetch(ks) -> dict:
         if pg:  # exactly the keys, one statement of constant text (prepared once per connection)
             ks = sorted(ks)
             with cursor_of(session) as cur:

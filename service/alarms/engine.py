@@ -82,7 +82,7 @@ def evaluate(session: Session, frames: Sequence[PoleFrame], *, now: datetime) ->
     return events
 
 
-def advance_alarm(row, spec: RuleSpec, obs: Observation, classes: dict, now: datetime):  # noqa: ANN001
+def advance_alarm(row, spec: RuleSpec, obs: Observation, classes: dict, now: datetime):
     """Step one alarm row (already locked) through one observation: shelving expiry, transient
     suppression, the rule's condition and the ISA-18.2 lifecycle. Updates ``row`` in place;
     returns (audit transitions, condition level, measurement or None)."""
@@ -114,7 +114,7 @@ def advance_alarm(row, spec: RuleSpec, obs: Observation, classes: dict, now: dat
     return audits, cond.level, meas
 
 
-def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> tuple:  # noqa: ANN001
+def _evaluate_rule(session, rule, spec, frame, obs, machine_id, point_id, classes, now) -> tuple:
     """Step one rule on one frame and update its alarm row; (row, audits, record_audit keywords)."""
     row = st.get_or_create_alarm(session, rule.id, machine_id, point_id, frame.channel, now)
     names = (rule.name, rule.kind, frame.site, frame.machine, frame.point)

@@ -118,7 +118,7 @@ def measure(
     return worst, memory
 
 
-def _measure_one(spec, obs, mode, pole, memory, classes) -> Measurement | None:  # noqa: ANN001
+def _measure_one(spec, obs, mode, pole, memory, classes) -> Measurement | None:
     if spec.kind is RuleKind.damping_floor:
         return Measurement(pole.zeta, mode)
     if spec.kind is RuleKind.region:

@@ -158,7 +158,7 @@ def record_audit(session: Session, row: m.Alarm, audits: Sequence[Audit], *, val
     return out
 
 
-def event_out(ev: m.AlarmEvent, rule_name, kind, site, machine, point, channel) -> AlarmEventOut:  # noqa: ANN001
+def event_out(ev: m.AlarmEvent, rule_name, kind, site, machine, point, channel) -> AlarmEventOut:
     return AlarmEventOut(id=ev.id, alarm_id=ev.alarm_id, rule_id=ev.rule_id, rule_name=rule_name, kind=kind,
                          machine_id=ev.machine_id, site=site, machine=machine, point=point, channel=channel, t=ev.t,
                          event=ev.event, from_state=ev.from_state, to_state=ev.to_state, level=ev.level,

@@ -61,7 +61,7 @@ COMMON_RESPONSES = {
 }
 
 
-def _operation_id(route) -> str:  # noqa: ANN001
+def _operation_id(route) -> str:
     """Readable, stable operationIds for generated clients: '<tag>_<function>', e.g. 'alarms_ack'."""
     return f"{route.tags[0]}_{route.name}" if route.tags else route.name
 

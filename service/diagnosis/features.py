@@ -214,7 +214,10 @@ def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
     ok &= ~harm
     score = np.where(ok, zz, np.inf)
     j = np.argmin(score, axis=-1)                                # (2, B)
-    take = lambda a: np.take_along_axis(a, j[..., None], -1)[..., 0]  # noqa: E731
+
+    def take(a):
+        return np.take_along_axis(a, j[..., None], -1)[..., 0]
+
     good = np.isfinite(take(score))
     f = np.where(good, take(fz), np.nan)
     zeta = np.where(good, take(zz), np.nan)

@@ -75,7 +75,10 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
     curv, wob = float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0, 0.01))
     A = orbit_scale(m, fs, dur, rpm_max, curv, wob, seed)
     m = m.with_(sensor_noise=A * rng.uniform(0.002, 0.01))
-    ph = lambda: np.exp(1j * rng.uniform(0, 2 * np.pi))  # noqa: E731
+
+    def ph():
+        return np.exp(1j * rng.uniform(0, 2 * np.pi))
+
     m = m.with_(runout1=(A * rng.uniform(0.01, 0.08) * ph(), A * rng.uniform(0.01, 0.08) * ph()),
                 runout2=(A * rng.uniform(0.005, 0.03) * ph(), A * rng.uniform(0.005, 0.03) * ph()))
     mag: dict = {"A_um": A * 1e6}

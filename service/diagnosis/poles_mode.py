@@ -217,15 +217,24 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
                 grid = np.linspace(0.1, 1.5, 15)
                 # the loose mount's soft branch carries the load: the mount's own anisotropy
                 # (calibrated on the reference) is lost with it (ASSUMPTION, see docs/diagnosis.md)
-                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (), loose_factor=float(v)))  # noqa: E731
-                return grid, fn, "loose_stiffness_factor"
+
+                def loose(v):
+                    return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (), loose_factor=float(v)))
+
+                return grid, loose, "loose_stiffness_factor"
             if name == "support_anisotropy":
                 grid = ratio * np.linspace(0.6, 1.6, 11)
-                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (SupportAnisotropy(ratio=float(v)),)))  # noqa: E731
-                return grid, fn, "stiffness_ratio_kxx_kyy"
+
+                def anisotropic(v):
+                    return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (SupportAnisotropy(ratio=float(v)),)))
+
+                return grid, anisotropic, "stiffness_ratio_kxx_kyy"
             grid = np.linspace(-100.0, 100.0, 11)
-            fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Preload(force=float(v)),)))  # noqa: E731
-            return grid, fn, "force_n"
+
+            def preloaded(v):
+                return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Preload(force=float(v)),)))
+
+            return grid, preloaded, "force_n"
 
         out_c = []
         for name in ("support_anisotropy", "looseness", "preload"):

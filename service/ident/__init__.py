@@ -16,7 +16,7 @@ from service.ident.core import (
     identify_window,
 )
 from service.ident.failures import Failure
-from service.ident.frame import PointCarry, identify_frame, identify_frames  # noqa: E402  (needs core first)
+from service.ident.frame import PointCarry, identify_frame, identify_frames  # needs core first
 
 __all__ = ["IdentConfig", "identify_window", "ChannelEstimate", "IdentState", "identify_arrays", "WindowArrays",
            "identify_frame", "identify_frames", "PointCarry", "Failure"]

@@ -42,8 +42,8 @@ class Columns:
     __slots__ = ("ok", "reason", "failure", "order", "sigma2", "theta", "start", "f", "zeta", "re", "im", "f_sd", "zeta_sd",
                  "cz", "cf", "stable", "rstart", "real")
 
-    def __init__(self, ok, reason, failure, order, report, z, cov_z, f, zeta, cov_fz, sigma2, theta,  # noqa: ANN001
-                 stable, is_complex=False):  # noqa: ANN001
+    def __init__(self, ok, reason, failure, order, report, z, cov_z, f, zeta, cov_fz, sigma2, theta,
+                 stable, is_complex=False):
         G = ok.shape[0]
         self.failure = failure
         self.ok, self.reason, self.order, self.sigma2, self.theta = ok.tolist(), reason, order.tolist(), sigma2.tolist(), theta
@@ -69,7 +69,7 @@ class Columns:
             self.real = [complex(v, 0.0) for v in z.real[rc, rj].tolist()]
 
 
-def _fhz(item) -> float:  # noqa: ANN001
+def _fhz(item) -> float:
     return item[0]["f_hz"]
 
 

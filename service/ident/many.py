@@ -77,7 +77,7 @@ def identify_many(windows: Sequence[tuple[np.ndarray, float, np.ndarray | None, 
     return out
 
 
-def _identify_group(group, fs, cfg):  # noqa: ANN001, ANN202
+def _identify_group(group, fs, cfg):
     """(index, (estimates, state)) for windows of one sample rate and shape."""
     C, N = group[0][1].shape
     stacked, single = [], []   # single: non-finite angle samples or too short: per-window update
@@ -106,14 +106,14 @@ def _identify_group(group, fs, cfg):  # noqa: ANN001, ANN202
     return _solve(order, ew, np.concatenate(good), failures, speed, fs, cfg)
 
 
-def _gather(states) -> rls.EwlsState:  # noqa: ANN001
+def _gather(states) -> rls.EwlsState:
     e0 = states[0].ewls
     arrs = {f: (None if getattr(e0, f) is None else np.concatenate([getattr(s.ewls, f) for s in states]))
             for f in _FIELDS}
     return rls.EwlsState(p=e0.p, n_exo=e0.n_exo, lam=e0.lam, **arrs)
 
 
-def _update_stacked(group, fs, cfg):  # noqa: ANN001, ANN202
+def _update_stacked(group, fs, cfg):
     """The statistics update of :func:`service.ident.steps.update_window` for windows with finite angles (or
     none), all in one :func:`rls.update_stacked` call; the states' arrays become views of the
     stack. Returns the stacked statistics, per channel the failures and the updated mask, and per
@@ -205,7 +205,7 @@ def _solve_split(ew: rls.EwlsState, q: int, C: int) -> Solution:
     return sol
 
 
-def _solve(order, ew, good, failures, speed, fs, cfg):  # noqa: ANN001, ANN202
+def _solve(order, ew, good, failures, speed, fs, cfg):
     q = int(cfg.order)
     sol = _solve_split(ew, q, order[0][3].channels)
     okq = sol.ok & good

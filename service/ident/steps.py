@@ -26,7 +26,7 @@ def new_state(config: IdentConfig, fs: float, C: int, is_complex: bool) -> Ident
                       trackers=[ModeTracker() for _ in range(C)])
 
 
-def screen(y: np.ndarray, finite=None, span=None, scale=None) -> tuple[np.ndarray, list]:  # noqa: ANN001
+def screen(y: np.ndarray, finite=None, span=None, scale=None) -> tuple[np.ndarray, list]:
     """Per-channel window checks: (good mask, failures). Not good: any non-finite sample
     (:attr:`Failure.non_finite`), or a flat line (no sample departs from the first by more than
     1e-12 of the largest magnitude, :attr:`Failure.flat_line`). finite/span/scale may come
@@ -66,7 +66,7 @@ def speed_rpm(angle: np.ndarray | None, fs: float) -> float:
     return float((ua[-1] - ua[0]) / ((idx[-1] - idx[0]) / fs) / (2 * np.pi) * 60.0)
 
 
-def begin(y, fs, angle, config, state, transient_start=False, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+def begin(y, fs, angle, config, state, transient_start=False, contiguous=True, restart=False):
     """The checked window ``y (C, N)`` (float64 or complex128), angle (float or None) and the state
     it continues (a fresh one when ``state`` is None or belongs to another channel set or
     configuration), with the resets that transient_start / restart / contiguous ask for.
@@ -104,7 +104,7 @@ def begin(y, fs, angle, config, state, transient_start=False, contiguous=True, r
     return y, angle, st
 
 
-def regressors(angle, N, fs, cfg, st, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+def regressors(angle, N, fs, cfg, st, contiguous=True, restart=False):
     """(speed [rpm], exogenous regressors x (N, E), rows to use or None) of one window; keeps the
     state's angle tail (lagged harmonic regressors)."""
     speed = speed_rpm(angle, fs)
@@ -139,24 +139,24 @@ def regressors(angle, N, fs, cfg, st, contiguous=True, restart=False):  # noqa: 
     return speed, x, row_ok
 
 
-def screener(y, failures):  # noqa: ANN001, ANN202
+def screener(y, failures):
     """The ``screen`` callback of :func:`service.ident.rls.update`: :func:`screen`, its failures
     written into ``failures``."""
-    def check(fin, span, scale):  # noqa: ANN001, ANN202
+    def check(fin, span, scale):
         g, f = screen(y, fin, span, scale)
         failures[:] = f
         return g
     return check
 
 
-def mark_overflowed(failures, good) -> None:  # noqa: ANN001
+def mark_overflowed(failures, good) -> None:
     """Channels the update refused without a screening failure overflowed (their state was reset)."""
     for c in np.flatnonzero(~good):
         if failures[c] is None:
             failures[c] = Failure.overflow
 
 
-def update_window(y, fs, angle, cfg, st, contiguous=True, restart=False):  # noqa: ANN001, ANN202
+def update_window(y, fs, angle, cfg, st, contiguous=True, restart=False):
     """Add the window to the state's statistics: (failures, updated channels, speed [rpm])."""
     failures: list = [None] * st.channels
     speed, x, row_ok = regressors(angle, y.shape[1], fs, cfg, st, contiguous, restart)
@@ -166,7 +166,7 @@ def update_window(y, fs, angle, cfg, st, contiguous=True, restart=False):  # noq
     return failures, good, speed
 
 
-def pole_arrays(theta, cov, okq, q, fs):  # noqa: ANN001, ANN202
+def pole_arrays(theta, cov, okq, q, fs):
     """AR roots ``z (C, q)``, their covariance ``(C, q, 2, 2)``, f [Hz], zeta and the (f, zeta)
     covariance from the solved coefficients ``theta (C, n)`` / ``cov (C, n, n)`` of the channels
     ``okq`` (the others nan)."""

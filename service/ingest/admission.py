@@ -295,7 +295,7 @@ class Admission:
         log.warning("refused frame on %s (%s): %s", key, reason, detail)
 
     # -- on the Zenoh thread -----------------------------------------------------------------------
-    def take(self, sample) -> bytes | None:  # noqa: ANN001
+    def take(self, sample) -> bytes | None:
         """The frame bytes of a Zenoh sample if admitted (its bytes then count against the budget
         until :meth:`release`), else None (refused and counted). May wait up to ``wait_s``."""
         size = len(sample.payload)

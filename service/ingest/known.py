@@ -14,7 +14,7 @@ from service.store.repository import ensure_point, find_machine
 __all__ = ["known_loader", "register_machine"]
 
 
-def known_loader(session_factory) -> Callable[[], tuple[set, set]]:  # noqa: ANN001
+def known_loader(session_factory) -> Callable[[], tuple[set, set]]:
     """A ``load_known`` reading ({(site, machine, point)}, {(site, machine)}) from the store."""
 
     def load() -> tuple[set, set]:

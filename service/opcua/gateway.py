@@ -120,10 +120,10 @@ class Gateway:
         if nodes is not None:
             try:
                 await self._server.delete_nodes([nodes.obj], recursive=True)
-            except Exception:  # noqa: BLE001 - already (partly) gone: that is why we are here
+            except Exception:  # noqa: BLE001 (already (partly) gone: that is why we are here)
                 pass
 
-    async def _update_machine(self, st) -> None:  # noqa: ANN001
+    async def _update_machine(self, st) -> None:
         nodes = self._machines.get(st.machine_id) or await self._add_machine(st.machine_id, f"{st.site}.{st.machine}")
         await nodes.vars["Status"].write_value(st.status.value if hasattr(st.status, "value") else str(st.status))
         await nodes.vars["ActiveAlarms"].write_value(ua.Variant(st.active_alarms, ua.VariantType.Int32))

@@ -7,7 +7,7 @@ from schemas.optional import require
 
 matplotlib = require("matplotlib")
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402 (after matplotlib.use)
 from matplotlib.figure import Figure  # noqa: E402
 
 # One palette for groups (reference, fault, ...) so the CLI, the figures and the README agree.

@@ -27,7 +27,7 @@ from service.store.times import to_ns
 H, P = m.PoleHourly, m.Pole
 
 
-def _merge(acc: dict, key, n, f_sum, f_min, f_max, z_sum, z_min, z_max, t_max) -> None:  # noqa: ANN001
+def _merge(acc: dict, key, n, f_sum, f_min, f_max, z_sum, z_min, z_max, t_max) -> None:
     """Add one partial aggregate [n, sum f, min f, max f, sum zeta, min zeta, max zeta, max t] to ``acc[key]``."""
     a = acc.get(key)
     if a is None:

@@ -42,7 +42,7 @@ def make_engine(url: str, **kwargs) -> Engine:
         engine = create_engine(url, **kwargs)
 
         @event.listens_for(engine, "connect")
-        def _sqlite_pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+        def _sqlite_pragmas(dbapi_conn, _record) -> None:
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA foreign_keys=ON")
@@ -56,7 +56,7 @@ def make_engine(url: str, **kwargs) -> Engine:
         engine = create_engine(url, **kwargs)
 
         @event.listens_for(engine, "connect")
-        def _pg_settings(dbapi_conn, _record) -> None:  # noqa: ANN001
+        def _pg_settings(dbapi_conn, _record) -> None:
             # Pole queries are short; JIT compilation alone cost ~40 ms per query at 10^7 rows.
             with dbapi_conn.cursor() as cur:
                 cur.execute("SET jit = off")
@@ -76,14 +76,14 @@ def alembic_config(engine: Engine) -> Config:
 
 
 @contextmanager
-def _sqlite_file_lock(engine: Engine):  # noqa: ANN202
+def _sqlite_file_lock(engine: Engine):
     """An exclusive lock on ``<db file>.migrate-lock`` (no-op for in-memory databases)."""
     path = engine.url.database
     if not path or path == ":memory:":
         yield
         return
     try:
-        fh = open(f"{path}.migrate-lock", "a")  # noqa: SIM115
+        fh = open(f"{path}.migrate-lock", "a")
     except OSError:
         # The directory is unusable: let SQLite itself report it (as an OperationalError the
         # callers already handle) instead of failing here with another kind of error.

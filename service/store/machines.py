@@ -11,11 +11,11 @@ from service.store import models as m
 from service.store.paging import check_limit
 
 
-def _machine_select():  # noqa: ANN202
+def _machine_select():
     return select(m.Machine.id, m.Machine.name, m.Machine.type, m.Site.name.label("site")).join(m.Site)
 
 
-def _machine_out(session: Session, rows) -> list[MachineOut]:  # noqa: ANN001
+def _machine_out(session: Session, rows) -> list[MachineOut]:
     ids = [r.id for r in rows]
     points: dict[int, list[str]] = {i: [] for i in ids}
     last: dict[int, int] = {}

@@ -34,7 +34,7 @@ class _Array:
     elem_oid = 0
     array_oid = 0
 
-    def __init__(self, values) -> None:  # noqa: ANN001
+    def __init__(self, values) -> None:
         self.values = values if isinstance(values, list) else list(values)
 
     def encode(self) -> bytes:
@@ -133,7 +133,7 @@ _DUMPERS = {cls: _dumper(cls) for cls in (F8, I8, I4, Bool, Ts, Text)}
 _registered: weakref.WeakSet = weakref.WeakSet()
 
 
-def register(conn) -> None:  # noqa: ANN001
+def register(conn) -> None:
     """Teach a psycopg connection the wrappers (once per connection)."""
     if conn in _registered:
         return

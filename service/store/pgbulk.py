@@ -24,7 +24,7 @@ from service.store import pgarrays
 __all__ = ["PgWriter", "arrays", "cursor_of", "PG_WRITER"]
 
 
-def cursor_of(session: Session):  # noqa: ANN201
+def cursor_of(session: Session):
     """A psycopg cursor on the session's connection (its current transaction)."""
     conn = session.connection().connection.driver_connection
     pgarrays.register(conn)

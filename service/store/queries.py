@@ -55,7 +55,7 @@ class PoleFilter:
     zeta_max: float | None = None
     ok_only: bool = False
 
-    def key_where(self, table) -> list:  # noqa: ANN001
+    def key_where(self, table) -> list:
         """Conditions on the columns the poles and the hourly rollup share (machine, point,
         channel, mode, ok): the same SQL for ``m.Pole`` and ``m.PoleHourly``."""
         c = []

@@ -49,7 +49,7 @@ def hourly_values(rows: list[dict]) -> list[dict]:
                  t_max_ns=a[9]) for k, a in sorted(agg.items())]
 
 
-def hourly_upsert(ins):  # noqa: ANN001, ANN201
+def hourly_upsert(ins):
     """The ON CONFLICT clause that adds increments to existing rollup rows."""
     ex, H = ins.excluded, m.PoleHourly
     return ins.on_conflict_do_update(

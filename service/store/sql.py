@@ -10,7 +10,7 @@ from sqlalchemy.sql.expression import FromClause
 _STATEMENTS: dict[tuple[str, str], object] = {}
 
 
-def dialect_insert(session: Session, table):  # noqa: ANN001, ANN201
+def dialect_insert(session: Session, table):
     """INSERT with ON CONFLICT support (``on_conflict_do_*``, ``excluded``) for the session's dialect."""
     name = session.get_bind().dialect.name
     if name == "postgresql":
@@ -20,7 +20,7 @@ def dialect_insert(session: Session, table):  # noqa: ANN001, ANN201
     raise ValueError(f"unsupported database dialect {name!r}")
 
 
-def cached_insert(session: Session, name: str, table: FromClause, build: Callable):  # noqa: ANN201
+def cached_insert(session: Session, name: str, table: FromClause, build: Callable):
     """``build(dialect_insert(session, table))``, built once per (name, dialect): statements are
     immutable, and building the ON CONFLICT ``excluded`` proxies costs more than running them."""
     key = (name, session.get_bind().dialect.name)

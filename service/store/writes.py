@@ -23,7 +23,7 @@ from service.store.sql import cached_insert, dialect_insert
 Item = tuple[WindowHeader, Sequence[PoleFrame]]
 
 
-def _get_or_create(session: Session, model, **key) -> int:  # noqa: ANN001
+def _get_or_create(session: Session, model, **key) -> int:
     """Id of the row with ``key`` (its unique columns), inserting it if absent; race-safe."""
     where = [getattr(model, k) == v for k, v in key.items()]
     found = session.execute(select(model.id).where(*where)).scalar_one_or_none()
@@ -68,7 +68,7 @@ def _t1(header: WindowHeader) -> int:
     return header.t1_ns
 
 
-def _run_upsert(ins):  # noqa: ANN001, ANN202
+def _run_upsert(ins):
     ex = ins.excluded
     return ins.on_conflict_do_update(
         index_elements=["machine_id", "run_key"],
@@ -82,7 +82,7 @@ def _run_upsert(ins):  # noqa: ANN001, ANN202
     ).returning(m.Run.id)
 
 
-def _track_upsert(ins):  # noqa: ANN001, ANN202
+def _track_upsert(ins):
     ex = ins.excluded
     return ins.on_conflict_do_update(
         index_elements=["point_id", "channel", "mode"],
@@ -127,7 +127,7 @@ def save_windows(session: Session, items: Sequence[Item]) -> list[bool]:
 
 
 def store_windows(session: Session, items: Sequence[Item], pids: Sequence[tuple[int, int, int]],
-                  writer=None) -> list[bool]:  # noqa: ANN001
+                  writer=None) -> list[bool]:
     """:func:`save_windows` with the (site_id, machine_id, point_id) of each item already known
     (the worker caches them); one bool per item, True where the window was new. The caller has
     checked the frames (:func:`check_frames`).
@@ -193,7 +193,7 @@ def pole_rows(header: WindowHeader, frames: Sequence[PoleFrame], window_id: int,
     return rows
 
 
-def insert_pole_rows(session: Session, rows: list[dict], writer=None) -> None:  # noqa: ANN001
+def insert_pole_rows(session: Session, rows: list[dict], writer=None) -> None:
     """Insert new windows' pole rows, with their partitions, mode tracks and hourly rollup. Call it
     only with the poles of new windows (the (point, seq) rule), as both ingest paths do."""
     if rows:

@@ -20,7 +20,7 @@ NOW = datetime(2027, 1, 15, 9, 0, tzinfo=UTC)
 class Rig:
     """Feeds windows of one machine through save_window + evaluate, one commit per window."""
 
-    def __init__(self, session, machine="m1"):  # noqa: ANN001
+    def __init__(self, session, machine="m1"):
         self.s, self.machine, self.seq = session, machine, 0
         repo.ensure_point(session, "s1", machine, "p1")
         session.commit()
@@ -32,7 +32,7 @@ class Rig:
         self.s.commit()
         return r.id
 
-    def feed(self, zeta=0.05, f=44.0, state=TransientState.steady, quality=(), speed=3000.0):  # noqa: ANN201
+    def feed(self, zeta=0.05, f=44.0, state=TransientState.steady, quality=(), speed=3000.0):
         h, frames = window(self.seq, machine=self.machine, state=state, quality=quality, speed_rpm=speed,
                            poles={"x": [pole(1, f, zeta)]})
         assert repo.save_window(self.s, h, frames)
@@ -41,7 +41,7 @@ class Rig:
         self.seq += 1
         return [(e.event, e.to_state.value) for e in events]
 
-    def alarm(self):  # noqa: ANN201
+    def alarm(self):
         (a,) = alarms.list_alarms(self.s, machine_id=self.machine_id)
         return a
 
@@ -49,7 +49,7 @@ class Rig:
 FLOOR = dict(kind="damping_floor", mode=1, alert=0.02, danger=0.01)
 
 
-def test_floor_rule_full_cycle_with_audit_and_cursor(Session):  # noqa: N803
+def test_floor_rule_full_cycle_with_audit_and_cursor(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -70,7 +70,7 @@ def test_floor_rule_full_cycle_with_audit_and_cursor(Session):  # noqa: N803
         assert rig.alarm().acked_by is None  # back to normal forgets the acknowledgement
 
 
-def test_return_to_normal_unacknowledged_then_ack(Session):  # noqa: N803
+def test_return_to_normal_unacknowledged_then_ack(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -81,7 +81,7 @@ def test_return_to_normal_unacknowledged_then_ack(Session):  # noqa: N803
         assert e.to_state is AlarmState.normal
 
 
-def test_latching_rule_waits_for_reset(Session):  # noqa: N803
+def test_latching_rule_waits_for_reset(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", latching=True, **FLOOR)
@@ -92,7 +92,7 @@ def test_latching_rule_waits_for_reset(Session):  # noqa: N803
         assert (e.event, e.to_state) == ("reset", AlarmState.normal)
 
 
-def test_timed_shelving_hides_and_expires(Session):  # noqa: N803
+def test_timed_shelving_hides_and_expires(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -112,7 +112,7 @@ def test_timed_shelving_hides_and_expires(Session):  # noqa: N803
             alarms.shelve(s, aid, user="op", now=NOW)
 
 
-def test_unshelve_by_operator(Session):  # noqa: N803
+def test_unshelve_by_operator(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -125,7 +125,7 @@ def test_unshelve_by_operator(Session):  # noqa: N803
             alarms.unshelve(s, aid, user="op", now=NOW)
 
 
-def test_suppression_during_transients(Session):  # noqa: N803
+def test_suppression_during_transients(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", suppress_in_transient=True, **FLOOR)
@@ -134,7 +134,7 @@ def test_suppression_during_transients(Session):  # noqa: N803
         assert rig.feed(0.005, state=TransientState.steady) == [("unsuppress", "normal"), ("activate", "unack")]
 
 
-def test_out_of_service_and_back(Session):  # noqa: N803
+def test_out_of_service_and_back(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -148,7 +148,7 @@ def test_out_of_service_and_back(Session):  # noqa: N803
         assert rig.feed(0.005) == [("activate", "unack")]  # re-evaluated from scratch
 
 
-def test_not_ok_windows_do_not_alarm(Session):  # noqa: N803
+def test_not_ok_windows_do_not_alarm(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("floor", **FLOOR)
@@ -156,14 +156,14 @@ def test_not_ok_windows_do_not_alarm(Session):  # noqa: N803
         assert rig.feed(0.005, quality=["replayed"]) == [("activate", "unack")]  # informational flag
 
 
-def test_on_delay_uses_data_time(Session):  # noqa: N803
+def test_on_delay_uses_data_time(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("region", kind="region", mode=1, region=Ellipse(center=(44.0, 0.05), axes=(1.0, 0.02)), on_delay_s=2)
         assert [rig.feed(f=46.0) for _ in range(3)] == [[], [], [("activate", "unack")]]
 
 
-def test_fleet_wide_rule_reaches_every_machine_and_disabled_rules_do_not(Session):  # noqa: N803
+def test_fleet_wide_rule_reaches_every_machine_and_disabled_rules_do_not(Session):
     with Session() as s:
         a, b = Rig(s, "m1"), Rig(s, "m2")
         a.rule("fleet floor", fleet=True, **FLOOR)
@@ -181,7 +181,7 @@ def test_fleet_wide_rule_reaches_every_machine_and_disabled_rules_do_not(Session
             alarms.create_rule(s, AlarmRuleIn(name="x", machine_id=999, spec=RuleSpec(**FLOOR)))
 
 
-def test_classes_learned_from_history_drive_a_distance_rule(Session):  # noqa: N803
+def test_classes_learned_from_history_drive_a_distance_rule(Session):
     rng = np.random.default_rng(5)
     with Session() as s:
         rig = Rig(s)
@@ -202,7 +202,7 @@ def test_classes_learned_from_history_drive_a_distance_rule(Session):  # noqa: N
         assert "nearest class rub" in e.message
 
 
-def test_missing_class_skips_the_rule_without_stopping_others(Session):  # noqa: N803
+def test_missing_class_skips_the_rule_without_stopping_others(Session):
     with Session() as s:
         rig = Rig(s)
         rig.rule("dist", kind="distance", mode=1, class_name="nope", alert=3.0)
@@ -210,7 +210,7 @@ def test_missing_class_skips_the_rule_without_stopping_others(Session):  # noqa:
         assert rig.feed(0.015) == [("activate", "unack")]
 
 
-def test_a_corrupt_stored_rule_is_skipped(Session):  # noqa: N803
+def test_a_corrupt_stored_rule_is_skipped(Session):
     from service.store import models as m
 
     with Session() as s:

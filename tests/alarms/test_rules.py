@@ -46,7 +46,7 @@ def run(spec: RuleSpec, observations, classes=None) -> list[int]:
 def test_ellipse_radius_is_the_quadratic_form(x, y, a, b, angle):
     e = Ellipse(center=(0.5, -0.25), axes=(a, b), angle_rad=angle)
     r = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
-    A = r @ np.diag([1 / a**2, 1 / b**2]) @ r.T  # noqa: N806
+    A = r @ np.diag([1 / a**2, 1 / b**2]) @ r.T
     d = np.array([x - 0.5, y + 0.25])
     assert ellipse_radius(x, y, e) == pytest.approx(math.sqrt(d @ A @ d), rel=1e-9, abs=1e-12)
 

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.postgres
 
 
 @pytest.fixture
-def db_url(fresh_pg_database):  # noqa: F811  (overrides the SQLite db_url of conftest)
+def db_url(fresh_pg_database):  # overrides the SQLite db_url of conftest
     forget_partitions()
     return fresh_pg_database
 

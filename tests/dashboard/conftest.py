@@ -20,7 +20,7 @@ def browser_missing() -> str | None:
     if not (Path(CHROMIUM).is_file() and os.access(CHROMIUM, os.X_OK)) and shutil.which(CHROMIUM) is None:
         return f"headless Chromium not found at {CHROMIUM} (apt-get install -y chromium)"
     try:
-        import playwright.sync_api  # noqa: F401
+        import playwright.sync_api  # noqa: F401 (only probes that it is installed)
     except ImportError:
         return "Python playwright is not installed (pip install playwright; no `playwright install` needed)"
     return None

@@ -31,13 +31,13 @@ def _header(seq: int, run: str | None = "r1", point: str = "p1", quality=()) -> 
                         state=TransientState.startup, quality=list(quality), run_id=run)
 
 
-def _by_hand(data: np.ndarray, state=None):  # noqa: ANN001, ANN202
+def _by_hand(data: np.ndarray, state=None):
     est, st = identify_window(data[:2].astype(np.float64), FS, angle=data[2].astype(np.float64), config=CFG,
                               state=state)
     return [(e.order, [p.model_dump() for p in e.poles]) for e in est], st
 
 
-def _poles(frames) -> list:  # noqa: ANN001
+def _poles(frames) -> list:
     return [(f.order, [p.model_dump() for p in f.poles]) for f in frames]
 
 

@@ -41,7 +41,7 @@ def triangle_key(phi: np.ndarray, half_width: float = 0.2) -> np.ndarray:
     return np.clip(1.0 - np.abs(a - half_width) / half_width, 0.0, 1.0)
 
 
-def decode_both(key: np.ndarray, smooth_turns: int = 25):  # noqa: ANN201
+def decode_both(key: np.ndarray, smooth_turns: int = 25):
     e = process(key, FS, high=LEVEL, low=0.25)
     r = keyphasor_angle(key, FS, level=LEVEL, smooth_turns=smooth_turns)
     return e.angle, e.speed_rpm, np.mod(r.angle, 2 * np.pi), r.speed_rpm, e, r

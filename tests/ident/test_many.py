@@ -64,7 +64,7 @@ def load(seed: int = 0, points: int = 11, windows: int = 5):
     return out
 
 
-def same_estimates(a, b) -> None:  # noqa: ANN001
+def same_estimates(a, b) -> None:
     assert len(a) == len(b)
     for ea, eb in zip(a, b):
         assert (ea.ok, ea.reason, ea.order, ea.stable) == (eb.ok, eb.reason, eb.order, eb.stable)
@@ -77,7 +77,7 @@ def same_estimates(a, b) -> None:  # noqa: ANN001
             np.testing.assert_array_equal(ea.theta, eb.theta)
 
 
-def same_states(a, b) -> None:  # noqa: ANN001
+def same_states(a, b) -> None:
     for f in ("R", "R2", "sw", "sw2", "rows", "tail", "tail_ok"):
         x, y = getattr(a.ewls, f), getattr(b.ewls, f)
         assert (x is None) == (y is None)
@@ -195,7 +195,7 @@ def test_update_stacked_equals_update_window_by_window(lam):
     xs[4] = np.zeros((N, E))
     xs[4][:, 0] = 1.0
 
-    def fresh(i):  # noqa: ANN001, ANN202
+    def fresh(i):
         st = rls.new_state(C, p, E, lam)
         if i % 2:   # carry some history: statistics and a valid lag tail
             rls.update(st, rng.standard_normal((C, N)) * 1e-6, rls.exogenous(rng.uniform(0, 50, N), N, K, True))

@@ -23,7 +23,7 @@ def import_ross():
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            import ross  # noqa: F401
+            import ross
     except ModuleNotFoundError as e:
         if e.name == "ross" and not in_ci():
             return None

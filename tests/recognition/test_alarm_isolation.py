@@ -22,7 +22,7 @@ T0 = 1_800_000_000_000_000_000
 
 
 @pytest.fixture
-def Session(tmp_path):  # noqa: N802
+def Session(tmp_path):
     eng = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
     init_db(eng)
     yield session_factory(eng)
@@ -47,7 +47,7 @@ def load0_classes(cwru_records):
 
 
 @pytest.mark.parametrize("held_out", ["IR021_1", "B007_1", "OR021at6_1"])
-def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, load0_classes, held_out):  # noqa: N803
+def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, load0_classes, held_out):
     classes = load0_classes
     spec = spec_of(classes)
     rec = next(r for r in cwru_records if r.name == held_out)

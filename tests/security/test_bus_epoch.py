@@ -22,13 +22,13 @@ from service.store.repository import save_windows
 from .busrig import Rig, drain, fields, frame, samples, wait_until
 
 try:
-    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401
+    from pgfixture import fresh_pg_database, pg_server_url
 except ImportError:  # --import-mode=importlib: tests/ is not on sys.path
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401
+    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401 (fixtures)
 
 
 @pytest.fixture

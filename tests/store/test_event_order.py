@@ -29,7 +29,7 @@ S = AlarmState
 
 
 @pytest.fixture
-def pg_engine(fresh_pg_schema: str):  # noqa: ANN201
+def pg_engine(fresh_pg_schema: str):
     forget_partitions()
     eng = make_engine(fresh_pg_schema)
     init_db(eng)
@@ -37,7 +37,7 @@ def pg_engine(fresh_pg_schema: str):  # noqa: ANN201
     eng.dispose()
 
 
-def _alarm(Session) -> int:  # noqa: N803
+def _alarm(Session) -> int:
     """One machine, point, rule and alarm row to hang events on."""
     with Session() as s:
         _, machine_id, point_id = repo.ensure_point(s, "s1", "m1", "p1")
@@ -50,18 +50,18 @@ def _alarm(Session) -> int:  # noqa: N803
         return row.id
 
 
-def _write_event(s, alarm_id: int, comment: str) -> int:  # noqa: ANN001
+def _write_event(s, alarm_id: int, comment: str) -> int:
     """One audit row through the production writer (record_audit); its id. Does not commit."""
     row = s.get(m.Alarm, alarm_id)
     (ev,) = st.record_audit(s, row, [Audit("ack", S.unack, S.ack, 1, NOW, user="op", comment=comment)])
     return ev.id
 
 
-def _backend_pid(s) -> int:  # noqa: ANN001
+def _backend_pid(s) -> int:
     return s.execute(text("SELECT pg_backend_pid()")).scalar_one()
 
 
-def _wait_until(cond, what: str, limit_s: float = 60.0) -> None:  # noqa: ANN001
+def _wait_until(cond, what: str, limit_s: float = 60.0) -> None:
     """Poll ``cond`` (a server-side fact) until true; the limit only turns a hang into a failure."""
     end = time.monotonic() + limit_s
     while not cond():
@@ -70,7 +70,7 @@ def _wait_until(cond, what: str, limit_s: float = 60.0) -> None:  # noqa: ANN001
         time.sleep(0.01)
 
 
-def _lock_waiting(engine, pid: int) -> bool:  # noqa: ANN001
+def _lock_waiting(engine, pid: int) -> bool:
     with engine.connect() as c:
         return c.execute(text("SELECT wait_event_type = 'Lock' FROM pg_stat_activity WHERE pid = :p"),
                          {"p": pid}).scalar() is True
@@ -79,7 +79,7 @@ def _lock_waiting(engine, pid: int) -> bool:  # noqa: ANN001
 class Reader:
     """An event-stream consumer: polls list_events(after_id=cursor) and remembers what it got."""
 
-    def __init__(self, Session) -> None:  # noqa: N803
+    def __init__(self, Session) -> None:
         self.Session, self.cursor, self.got = Session, 0, []
 
     def poll(self) -> list[int]:
@@ -93,8 +93,8 @@ class Reader:
 
 
 @pytest.mark.parametrize("commit_order", [True, False], ids=["counter", "plain-sequence"])
-def test_lower_id_committed_later_is_still_delivered(pg_engine, commit_order: bool) -> None:  # noqa: ANN001
-    Session = session_factory(pg_engine)  # noqa: N806
+def test_lower_id_committed_later_is_still_delivered(pg_engine, commit_order: bool) -> None:
+    Session = session_factory(pg_engine)
     alarm_id = _alarm(Session)
     if not commit_order:  # the old behaviour: ids straight from the column's sequence
         with pg_engine.begin() as c:
@@ -141,11 +141,11 @@ def test_lower_id_committed_later_is_still_delivered(pg_engine, commit_order: bo
         assert reader.got == [b_id[0]]  # A's event was never delivered: the bug the counter fixes
 
 
-def test_visible_ids_are_always_a_prefix_of_the_final_order(pg_engine) -> None:  # noqa: ANN001
+def test_visible_ids_are_always_a_prefix_of_the_final_order(pg_engine) -> None:
     """Several writers with random hold times (1-3 events per transaction, some rolled back) and a
     reader polling throughout: every snapshot the reader takes holds exactly the ids up to its
     largest one, and the reader ends with every committed event exactly once."""
-    Session = session_factory(pg_engine)  # noqa: N806
+    Session = session_factory(pg_engine)
     alarm_id = _alarm(Session)
     reader = Reader(Session)
     stop = threading.Event()
@@ -164,7 +164,7 @@ def test_visible_ids_are_always_a_prefix_of_the_final_order(pg_engine) -> None: 
                         s.rollback()
                     else:
                         s.commit()
-        except BaseException as exc:  # noqa: BLE001  (re-raised in the test thread)
+        except BaseException as exc:  # noqa: BLE001 (re-raised in the test thread)
             errors.append(exc)
 
     def snap() -> None:

@@ -26,7 +26,7 @@ CASES = [
 
 
 @pytest.fixture(scope="module")
-def conn():  # noqa: ANN201
+def conn():
     url = os.environ.get("POLEWATCH_TEST_PG_URL")
     if not url:
         pytest.skip("POLEWATCH_TEST_PG_URL is not set")
@@ -36,20 +36,20 @@ def conn():  # noqa: ANN201
 
 
 @pytest.mark.parametrize("cls,pgtype,values", CASES, ids=[c[1] for c in CASES])
-def test_typed_array_reads_back_as_psycopg_sends_it(conn, cls, pgtype, values):  # noqa: ANN001
+def test_typed_array_reads_back_as_psycopg_sends_it(conn, cls, pgtype, values):
     for vals in (values, [v for v in values if v is not None], [values[0]], []):
         got = conn.execute(f"SELECT %b::{pgtype}[]", [cls(vals)]).fetchone()[0]
         peer = conn.execute(f"SELECT %s::{pgtype}[]", [vals]).fetchone()[0] if vals else []
         assert got == peer == vals
 
 
-def test_unnest_of_several_typed_arrays_gives_the_rows(conn):  # noqa: ANN001
+def test_unnest_of_several_typed_arrays_gives_the_rows(conn):
     rows = conn.execute("SELECT * FROM unnest(%b::int4[], %b::text[], %b::float8[]) WITH ORDINALITY",
                         [pa.I4([3, 1, None]), pa.Text(["a", None, "c"]), pa.F8([0.5, 1.5, None])]).fetchall()
     assert rows == [(3, "a", 0.5, 1), (1, None, 1.5, 2), (None, "c", None, 3)]
 
 
-def test_naive_datetimes_are_refused(conn):  # noqa: ANN001
+def test_naive_datetimes_are_refused(conn):
     with pytest.raises(Exception, match="naive"):
         conn.execute("SELECT %b::timestamptz[]", [pa.Ts([datetime(2027, 1, 1)])])
     conn.rollback()

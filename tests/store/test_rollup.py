@@ -35,12 +35,12 @@ def _items(rnd: random.Random, n: int) -> list:
     return out
 
 
-def _poles(s) -> list:  # noqa: ANN001
+def _poles(s) -> list:
     return s.execute(select(m.Pole.machine_id, m.Pole.point_id, m.Pole.channel, m.Pole.mode, m.Pole.ok, m.Pole.t_ns,
                             m.Pole.f_hz, m.Pole.zeta)).all()
 
 
-def _hourly(s) -> dict:  # noqa: ANN001
+def _hourly(s) -> dict:
     H = m.PoleHourly
     return {(r.machine_id, r.hour, r.point_id, r.channel, r.mode, r.ok): (r.n, r.f_sum, r.f_sq, r.f_min, r.f_max,
                                                                          r.zeta_sum, r.zeta_sq, r.zeta_min,
@@ -48,7 +48,7 @@ def _hourly(s) -> dict:  # noqa: ANN001
             for r in s.execute(select(*H.__table__.c))}
 
 
-def _brute_hourly(poles) -> dict:  # noqa: ANN001
+def _brute_hourly(poles) -> dict:
     g: dict = {}
     for mid, pid, ch, mode, ok, t, f, z in poles:
         g.setdefault((mid, t // HOUR, pid, ch, mode, ok), []).append((t, f, z))
@@ -64,7 +64,7 @@ def _assert_close(got: dict, expect: dict) -> None:
 
 
 @pytest.fixture
-def filled(Session):  # noqa: ANN001, ANN201, N803
+def filled(Session):
     """Half the windows through save_windows (batches, with repeats), half through the worker's
     save_windows_cached, then everything again: the repeats must change nothing."""
     items = _items(random.Random(7), 160)
@@ -84,7 +84,7 @@ def filled(Session):  # noqa: ANN001, ANN201, N803
     return Session
 
 
-def test_rollup_equals_brute_force_and_a_rebuild(filled) -> None:  # noqa: ANN001
+def test_rollup_equals_brute_force_and_a_rebuild(filled) -> None:
     with filled() as s:
         poles = _poles(s)
         assert len(poles) > 300
@@ -96,7 +96,7 @@ def test_rollup_equals_brute_force_and_a_rebuild(filled) -> None:  # noqa: ANN00
         _assert_close(_hourly(s), before)
 
 
-def _brute_trend(poles, mid, t_from, t_to, width, mode, ok_only) -> dict:  # noqa: ANN001
+def _brute_trend(poles, mid, t_from, t_to, width, mode, ok_only) -> dict:
     g: dict = {}
     for m_, pid, ch, md, ok, t, f, z in poles:
         if m_ == mid and t_from <= t < t_to and (mode is None or md == mode) and (ok or not ok_only):
@@ -113,7 +113,7 @@ def _brute_trend(poles, mid, t_from, t_to, width, mode, ok_only) -> dict:  # noq
     (BASE, BASE + 7 * HOUR, 900),                   # sub-hour buckets: every pole
 ])
 @pytest.mark.parametrize("mode,ok_only", [(None, True), (2, False)])
-def test_trend_equals_brute_force(filled, t_from, t_to, bucket_s, mode, ok_only) -> None:  # noqa: ANN001
+def test_trend_equals_brute_force(filled, t_from, t_to, bucket_s, mode, ok_only) -> None:
     with filled() as s:
         poles = _poles(s)
         for mid in {p[0] for p in poles}:
@@ -141,7 +141,7 @@ _FLEET_FILTERS = {
 ])
 @pytest.mark.parametrize("mode,ok_only", [(None, True), (1, False)])
 @pytest.mark.parametrize("extra", list(_FLEET_FILTERS), ids=list(_FLEET_FILTERS))
-def test_fleet_aggregates_equal_brute_force(filled, t_from, t_to, mode, ok_only, extra) -> None:  # noqa: ANN001
+def test_fleet_aggregates_equal_brute_force(filled, t_from, t_to, mode, ok_only, extra) -> None:
     """The rollup path (whole hours from pole_hourly) and the raw path (every pole) of
     fleet_aggregates both equal aggregating the stored poles in Python."""
     kw = dict(_FLEET_FILTERS[extra])
@@ -167,7 +167,7 @@ def test_fleet_aggregates_equal_brute_force(filled, t_from, t_to, mode, ok_only,
             assert [(r.site, r.machine, r.mode) for r in rows] == sorted((r.site, r.machine, r.mode) for r in rows)
 
 
-def test_fleet_aggregates_refuse_unbounded_and_upside_down(filled) -> None:  # noqa: ANN001
+def test_fleet_aggregates_refuse_unbounded_and_upside_down(filled) -> None:
     with filled() as s:
         with pytest.raises(ValueError, match="bounded in time"):
             agg.fleet_aggregates(s, PoleFilter())
@@ -180,7 +180,7 @@ def test_fleet_aggregates_refuse_unbounded_and_upside_down(filled) -> None:  # n
     (BASE + HOUR + 17, BASE + 5 * HOUR - 3), (BASE + 2 * HOUR + 5, None), (BASE - HOUR, BASE + 3 * HOUR),
 ])
 @pytest.mark.parametrize("zeta_max,mode,ok_only", [(0.045, 1, True), (0.06, 2, False), (0.031, 3, True)])
-def test_zeta_below_equals_brute_force(filled, t_from, t_to, zeta_max, mode, ok_only) -> None:  # noqa: ANN001
+def test_zeta_below_equals_brute_force(filled, t_from, t_to, zeta_max, mode, ok_only) -> None:
     with filled() as s:
         g: dict = {}
         for mid, _, _, md, ok, t, _, z in _poles(s):

@@ -120,7 +120,7 @@ def test_mode_tracks_count_and_average(Session):
     assert t["f_hz_mean"] == pytest.approx(45.0) and t["zeta_mean"] == pytest.approx(0.05)
 
 
-def _fill(Session, rng: random.Random, n_windows: int = 60):  # noqa: N803
+def _fill(Session, rng: random.Random, n_windows: int = 60):
     """Random windows on 3 machines; returns the list of (machine, point, t_ns, rpm, mode, f, zeta)."""
     truth = []
     with Session() as s:
@@ -209,7 +209,7 @@ def test_concurrent_writers_store_each_window_once(engine, Session):
                     s.commit()
                 with lock:
                     wins.append(new)
-        except BaseException as exc:  # noqa: BLE001
+        except BaseException as exc:  # noqa: BLE001 (reported by the test thread)
             errors.append(exc)
 
     orders = [random.Random(k).sample(range(30), 30) for k in range(4)]
@@ -231,7 +231,7 @@ def test_concurrent_writers_store_each_window_once(engine, Session):
 def test_postgres_poles_are_partitioned_by_week(fresh_pg_database):
     eng = make_engine(fresh_pg_database)
     init_db(eng)
-    Session = session_factory(eng)  # noqa: N806
+    Session = session_factory(eng)
     week = (T0 // WEEK_NS) * WEEK_NS
     with Session() as s:
         repo.save_window(s, *window(0, t0_ns=week + 5))

@@ -13,7 +13,7 @@ from tests.pgfixture import create_database, drop_database
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
-def backend(request) -> str:  # noqa: ANN001
+def backend(request) -> str:
     return request.param
 
 
@@ -26,7 +26,7 @@ def _sessions(urls: list[str]):
 
 
 @pytest.fixture
-def db_pair(backend: str, request, tmp_path) -> Iterator[tuple]:  # noqa: ANN001
+def db_pair(backend: str, request, tmp_path) -> Iterator[tuple]:
     """Two session factories on two empty, migrated databases of the same backend."""
     if backend == "sqlite":
         engines, sfs = _sessions([f"sqlite:///{tmp_path / 'a.db'}", f"sqlite:///{tmp_path / 'b.db'}"])
@@ -48,5 +48,5 @@ def db_pair(backend: str, request, tmp_path) -> Iterator[tuple]:  # noqa: ANN001
 
 
 @pytest.fixture
-def db(db_pair) -> object:  # noqa: ANN001
+def db(db_pair) -> object:
     return db_pair[0]

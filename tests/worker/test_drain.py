@@ -61,11 +61,11 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     stored: list[int] = []    # store rounds (transactions)
     prepare, finish = worker.pipeline.prepare, worker.pipeline.finish
 
-    def record(frames):  # noqa: ANN001, ANN202
+    def record(frames):
         sizes.append(len(frames))
         return prepare(frames)
 
-    def record_store(prepared):  # noqa: ANN001, ANN202
+    def record_store(prepared):
         stored.append(len(prepared.slots))
         return finish(prepared)
 
@@ -91,7 +91,7 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
         assert s.scalar(select(func.count()).select_from(m.Window)) == len(burst)
 
 
-def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):  # noqa: ANN001
+def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):
     """Frames trickling in within the linger time form one batch; without linger each its own."""
     data = ar2(0.05, 3)
     for linger, expected in ((30.0, [3]), (0.0, [1, 1, 1])):

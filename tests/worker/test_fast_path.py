@@ -29,11 +29,11 @@ class Bus:
     def __init__(self) -> None:
         self.sent: list[tuple[str, dict]] = []
 
-    def declare_publisher(self, key, **_):  # noqa: ANN001, ANN201
+    def declare_publisher(self, key, **_):
         bus = self
 
         class _P:
-            def put(self, payload) -> None:  # noqa: ANN001
+            def put(self, payload) -> None:
                 bus.sent.append((key, json.loads(payload)))
 
         return _P()
@@ -78,7 +78,7 @@ def traffic() -> list[list[bytes]]:
     return [frames[i:i + 16] for i in range(0, len(frames), 16)]
 
 
-def dump(sf) -> dict:  # noqa: ANN001
+def dump(sf) -> dict:
     """Everything the worker writes, by natural keys (no surrogate ids, no wall-clock times)."""
     with sf() as s:
         pt = {p.id: (site, mach, p.name) for p, mach, site in s.execute(
@@ -150,10 +150,10 @@ def test_operator_actions_between_batches_come_out_as_on_the_reference_path(db_p
     fast = Worker(Bus(), BatchedSink(db_pair[1]), ident=IDENT)
     t0 = datetime.now(UTC) - timedelta(minutes=2)  # operator time; the workers use the wall clock
 
-    def both(batch) -> None:  # noqa: ANN001
+    def both(batch) -> None:
         assert fast.process_batch(batch) == ref.process_batch(batch)
 
-    def act(fn, machine: str, **kw) -> None:  # noqa: ANN001
+    def act(fn, machine: str, **kw) -> None:
         for sf in db_pair:
             with sf() as s:
                 aid = s.scalar(select(m.Alarm.id).join(m.Machine, m.Machine.id == m.Alarm.machine_id)
@@ -210,7 +210,7 @@ def test_rule_cache_sees_a_rule_created_changed_and_disabled_after_the_worker_st
     fault, normal = ar2(0.004, 1), ar2(0.05, 2)
     seq = iter(range(100))
 
-    def send(data) -> int:  # noqa: ANN001
+    def send(data) -> int:
         before = len(bus.of("/alarms"))
         assert worker.process_batch([frame("m1", next(seq), data)]) == [True]
         return len(bus.of("/alarms")) - before

@@ -67,7 +67,7 @@ class LiveWindows:
         self._points: dict[tuple[str, str, str], _Point] = {}
         self._subs: dict[tuple[str, str], list] = {}  # (site, machine) -> [subscriber, last request]
 
-    def watch(self, zsession, site: str, machine: str) -> None:  # noqa: ANN001
+    def watch(self, zsession, site: str, machine: str) -> None:
         """Make sure windows of this machine are being received; drop idle machines."""
         now = time.monotonic()
         with self._lock:
@@ -99,14 +99,14 @@ class LiveWindows:
             except Exception:  # noqa: BLE001 (cleanup on close: undeclare the others all the same)
                 pass
 
-    def _on_window(self, sample) -> None:  # noqa: ANN001 (Zenoh thread)
+    def _on_window(self, sample) -> None:  # runs on a Zenoh thread
         try:
             header, data = decode_window(sample.payload.to_bytes())
             self.add(header, data)
         except (WireError, ValueError) as exc:
             log.debug("dashboard ignored a window: %s", exc)
 
-    def add(self, header, data: np.ndarray) -> None:  # noqa: ANN001
+    def add(self, header, data: np.ndarray) -> None:
         """Add one decoded window (header, samples (channels, n))."""
         if "x" not in header.channels or "y" not in header.channels:
             return
@@ -137,11 +137,11 @@ class LiveWindows:
             ]
 
 
-def install(app) -> None:  # noqa: ANN001
+def install(app) -> None:
     app.state.dashboard_live = LiveWindows()
 
 
-def watch_machine(app, site: str, machine: str) -> bool:  # noqa: ANN001
+def watch_machine(app, site: str, machine: str) -> bool:
     """Subscribe to the machine's windows if the API has a Zenoh session; False if it has none."""
     presence = getattr(app.state, "presence", None)
     buf = getattr(app.state, "dashboard_live", None)

@@ -97,7 +97,7 @@ def live(machine_id: int, request: Request, session: SessionDep, _: Viewer) -> d
     return {"available": True, "points": request.app.state.dashboard_live.snapshot(machine.site, machine.name)}
 
 
-def mount(app: FastAPI, settings=None) -> None:  # noqa: ANN001
+def mount(app: FastAPI, settings=None) -> None:
     """Add the dashboard routes under ``/api/v1`` and the static app at ``/`` (kept last, it is a
     catch-all). Idempotent; safe to call on an app whose factory already mounted a static ``/``."""
     if getattr(app.state, "dashboard_mounted", False):

@@ -61,7 +61,7 @@ def get_alarm(alarm_id: IdPath, session: SessionDep, _: Viewer) -> AlarmOut:
     return a
 
 
-def _act(request: Request, session, alarm_id: int, action) -> AlarmActionResult:  # noqa: ANN001
+def _act(request: Request, session, alarm_id: int, action) -> AlarmActionResult:
     try:
         events = action(datetime.now(UTC))
     except LookupError:
