@@ -7,6 +7,7 @@ worker estimating ARX poles per window, and the API on http://127.0.0.1:8000.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ def demo_machines() -> tuple:
     return (
         ("fan-1", (), 37.4),
         ("pump-2", (SupportAnisotropy(ratio=1.2),), 37.4),
-        ("mill-3", (Preload(force=40.0, direction="y"),), 44.0),
+        ("mill-3", (Preload(force=40.0, direction=math.pi / 2),), 44.0),  # +y
     )
 POINT = "brg-right"
 
@@ -97,13 +98,13 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     from service.ingest.admission import Admission, AdmissionConfig
     from service.ingest.known import known_loader
 
-    # the demo's machines register themselves
+    admission = Admission(AdmissionConfig(register="auto"), known_loader(sf))  # the demo's machines register themselves
     worker = Worker(hub, BatchedSink(sf), ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998),
-                    admission=Admission(AdmissionConfig(register="auto"), known_loader(sf))).start()
+                    admission=admission).start()
 
-    server = token = None
+    server = token = api_thread = None
     if cfg.api:
-        server, token = _start_api(cfg, db_url, endpoint, sf)
+        server, api_thread, token = _start_api(cfg, db_url, endpoint, sf)
 
     agents: list[tuple[str, threading.Thread, dict]] = []
     if cfg.model not in ("fe", "jeffcott"):
@@ -135,17 +136,17 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
             windows_stored=_count(sf, models.Window),
             poles_stored=_count(sf, models.Pole),
             alarms_raised=worker.stats.alarms,
-            malformed=worker.stats.malformed + worker.admission.stats.malformed,  # refused before the queue
+            malformed=worker.stats.malformed + admission.stats.malformed,  # refused before the queue
             per_machine={name: _issued(c) for name, _, c in agents},
         )
-        if server is not None:
+        if server is not None and api_thread is not None:
             from service.api.app import stop_streams
 
             stop_streams(server.config.app)  # open SSE streams would hold the server otherwise
             server.should_exit = True
             # Wait for the API's shutdown (its Zenoh session, its threads): a native library still
             # tearing down while the interpreter finalises is what crashed the demo at exit.
-            server.thread.join(15)
+            api_thread.join(15)
         worker.stop()
         hub.close()
         engine.dispose()
@@ -187,15 +188,15 @@ def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
     # agents' liveliness tokens nor their window frames (dashboard live panel); a client is routed.
     app = create_app(Settings(db_url=db_url, zenoh_mode="client", zenoh_connect=[endpoint]))
     server = uvicorn.Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning"))
+    # the thread is joined at the end: a server still closing its Zenoh session at exit crashes the interpreter
     thread = threading.Thread(target=server.run, name="api", daemon=True)
     thread.start()
-    server.thread = thread  # joined at the end: a server still closing its Zenoh session at exit crashes the interpreter
     deadline = time.monotonic() + 10
     while not server.started and time.monotonic() < deadline:
         time.sleep(0.05)
     if not server.started:
         raise RuntimeError(f"the API did not start on {cfg.host}:{cfg.port} (port in use?)")
-    return server, token
+    return server, thread, token
 
 
 def _rotor(cfg: DemoConfig, faults: tuple, f_n: float, seed: int):

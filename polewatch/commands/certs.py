@@ -23,6 +23,7 @@ import ipaddress
 import json
 import os
 import secrets
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,7 +129,7 @@ def make_ca(out: Path, new: bool = False):
     return cert, key
 
 
-def issue(out: Path, stem: str, cn: str, ca, *, server_names: list[str] = (), client: bool = True) -> None:
+def issue(out: Path, stem: str, cn: str, ca, *, server_names: Sequence[str] = (), client: bool = True) -> None:
     """Write ``out/<stem>.pem`` and ``.key``: a leaf certificate for ``cn`` signed by ``ca``.
 
     ``server_names`` (DNS names or IP addresses) make it a TLS server certificate for them too."""
@@ -146,7 +147,7 @@ def issue(out: Path, stem: str, cn: str, ca, *, server_names: list[str] = (), cl
                .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False))
     if server_names:
-        alt = []
+        alt: list[x509.GeneralName] = []
         for n in server_names:
             try:
                 alt.append(x509.IPAddress(ipaddress.ip_address(n)))
@@ -169,7 +170,7 @@ def issue_opcua(out: Path, hosts: list[str], uri: str) -> None:
 
     key = rsa.generate_private_key(public_exponent=65537, key_size=2048)  # Basic256Sha256 needs RSA
     name = _subject("PoleWatch OPC UA gateway")
-    alt = [x509.UniformResourceIdentifier(uri)]
+    alt: list[x509.GeneralName] = [x509.UniformResourceIdentifier(uri)]
     for h in hosts:
         try:
             alt.append(x509.IPAddress(ipaddress.ip_address(h)))

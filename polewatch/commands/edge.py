@@ -118,11 +118,13 @@ def register(app: typer.Typer) -> None:
         from edge.agent import Agent, AgentConfig
         from edge.buffer import Buffer
         from edge.capture import CaptureConfig
+        from edge.sources.base import Source
         from edge.sources.replay import ChannelMap, ReplayError, ReplaySource
         from edge.sources.sim import SimSource
         from edge.windowing import QualityConfig
 
         setup_logging(log_level)
+        src: Source
         try:
             if source == "sim":
                 src = SimSource(fs or 512.0, duration=duration, chunk=_chunk(window, rate), seed=seed, run_seconds=run_seconds,

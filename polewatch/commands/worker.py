@@ -75,10 +75,11 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
+        admission = Admission(admission_config, known_loader(session_factory(engine)))
         w = Worker(zs, keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
-                   admission=Admission(admission_config, known_loader(session_factory(engine))),
+                   admission=admission,
                    **worker_path(path, session_factory(engine))).start()
         metrics = serve_metrics(w.stats, metrics_port) if metrics_port else None
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
@@ -91,7 +92,7 @@ def register(app: typer.Typer) -> None:
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
-                logging.getLogger("polewatch.worker").info("admission %s", w.admission.stats.as_dict())
+                logging.getLogger("polewatch.worker").info("admission %s", admission.stats.as_dict())
         finally:
             w.stop()
             zs.close()
