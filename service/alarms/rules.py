@@ -14,7 +14,7 @@ from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
 from schemas.wire import TransientState, quality_ok
 from service.alarms.classes import mahalanobis2, nearest_class, observation
-from service.recognition.openset import open_set_name
+from service.alarms.openset import open_set_name
 
 TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 

@@ -10,7 +10,7 @@ Training estimates one Gaussian per class over the window features of :mod:`.fea
 Open set: each class's ``source`` ends with ``d2lim=<L>``, the ``q`` quantile of the d^2 of its
 training windows measured out of record (against the class re-estimated without the window's
 record; in sample when the class has one record), see :mod:`.openset`. The alarm engine reads the
-same token (``service.alarms.rules`` calls :func:`service.recognition.openset.open_set_name`).
+same token (``service.alarms.rules`` calls :func:`service.alarms.openset.open_set_name`).
 
 Classification is exactly the alarm engine's: :func:`service.alarms.classes.nearest_class`,
 d^2 = (x - m)^T (C_class + C_obs)^-1 (x - m), smallest d^2 wins. A record is assigned by summing

@@ -7,20 +7,18 @@ an unseen record of the class really scores, not the optimistic in-sample value.
 its nearest class c* = argmin_c d^2_c, and is ``unknown`` when d^2_{c*} > L_{c*}.
 
 The same rule serves the alarm engine (``service.alarms.rules``, distance rules with candidate
-classes): the limit travels in ``ReferenceClass.source`` as the token ``d2lim=<value>``
-(:func:`source_with_limit`, :func:`limit_of`), so classes stored in the database keep it; a class
-without the token has no limit (plain nearest class, as before).
+classes), so the decision itself (:func:`decide`, :func:`open_set_name`) and the ``d2lim=<value>``
+token that carries the limit in ``ReferenceClass.source`` (:func:`source_with_limit`,
+:func:`limit_of`) live in :mod:`service.alarms.openset` (the alarm engine imports only the store
+and schemas) and are re-exported here; the calibration of the limit is this module's own.
 """
 from __future__ import annotations
 
-import math
-import re
-from collections.abc import Mapping
-
 import numpy as np
 
-UNKNOWN = "unknown"
-_TOKEN = re.compile(r"(?:^|\s)d2lim=([0-9.eE+-]+)(?=\s|$)")
+from service.alarms.openset import UNKNOWN, decide, limit_of, open_set_name, source_with_limit
+
+__all__ = ["UNKNOWN", "decide", "limit_of", "open_set_name", "quantile_limit", "source_with_limit"]
 
 
 def quantile_limit(d2: np.ndarray, q: float = 0.99) -> float:
@@ -33,34 +31,3 @@ def quantile_limit(d2: np.ndarray, q: float = 0.99) -> float:
     if not 0 < q <= 1:
         raise ValueError(f"quantile must be in (0, 1], got {q}")
     return float(np.quantile(d2, q))
-
-
-def decide(d2_all: Mapping[str, float], limits: Mapping[str, float | None]) -> tuple[str, str, float]:
-    """(decision, nearest class, its d^2): decision is the nearest class, or :data:`UNKNOWN` when
-    its d^2 exceeds the class's limit (a missing or None limit never says unknown)."""
-    if not d2_all:
-        raise ValueError("decide needs the distance to at least one class")
-    best = min(d2_all, key=d2_all.__getitem__)
-    d2 = float(d2_all[best])
-    lim = limits.get(best)
-    if lim is not None and (not math.isfinite(d2) or d2 > lim):
-        return UNKNOWN, best, d2
-    return best, best, d2
-
-
-def limit_of(source: str) -> float | None:
-    """The ``d2lim=`` value in a class's source text, or None."""
-    m = _TOKEN.search(source or "")
-    return float(m.group(1)) if m else None
-
-
-def source_with_limit(source: str, limit: float) -> str:
-    """``source`` with its ``d2lim=`` token set to ``limit`` (replacing an old one)."""
-    base = _TOKEN.sub(" ", source or "").strip()
-    return f"{base} d2lim={limit:.6g}".strip()
-
-
-def open_set_name(d2_all: Mapping[str, float], sources: Mapping[str, str]) -> str:
-    """Name for the alarm engine: the nearest class by ``d2_all``, or :data:`UNKNOWN` when beyond
-    the limit in its source (see :func:`decide`)."""
-    return decide(d2_all, {k: limit_of(s) for k, s in sources.items()})[0]
