@@ -72,9 +72,8 @@ class AckingCounter:
         key = str(sample.key_expr)
         if key.endswith("/win"):
             # the seq is in the header; only the publisher bench needs acks, and it needs them to drain
-            from schemas.wire import decode_window
-
             from schemas.epoch import frame_digest
+            from schemas.wire import decode_window
 
             frame = sample.payload.to_bytes()
             h, _ = decode_window(frame)
@@ -174,7 +173,8 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
         procs.append(_proc(["router", "--listen", ep], tmp / "router.log"))
         if not _wait_log(tmp / "router.log", "listening", 30):
             return {"error": "router did not start"}
-        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"], tmp / "worker.log"))
+        procs.append(_proc(["worker", "--connect", ep, "--db", f"sqlite:///{tmp / 'bench.db'}", "--register", "auto"],
+                           tmp / "worker.log"))
         if not _wait_log(tmp / "worker.log", "worker serving", 120):
             return {"error": "worker did not start: " + (tmp / "worker.log").read_text()[-500:]}
         s = open_session("client", connect=[ep])
@@ -224,7 +224,7 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
             if len(lat):
                 out.update(p50_ms=round(float(np.percentile(lat, 50)), 2), p99_ms=round(float(np.percentile(lat, 99)), 2),
                            max_ms=round(float(lat.max()), 2))
-            stats = [l for l in (tmp / "worker.log").read_text(errors="replace").splitlines() if "stats" in l]
+            stats = [line for line in (tmp / "worker.log").read_text(errors="replace").splitlines() if "stats" in line]
             if stats:  # the worker's own count, to tell a slow worker from lost acks
                 out["worker_stats"] = stats[-1].split("stats ", 1)[-1]
             pub.close()
@@ -246,7 +246,8 @@ def bench_latency(rate: float, seconds: float, tmp: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--windows", type=int, default=20000, help="windows for the publish rate")
-    ap.add_argument("--rate", type=float, action="append", help="offered windows/s for a latency run (repeatable; default 1000 and 50)")
+    ap.add_argument("--rate", type=float, action="append",
+                    help="offered windows/s for a latency run (repeatable; default 1000 and 50)")
     ap.add_argument("--seconds", type=float, default=10.0, help="length of the latency run [s]")
     ap.add_argument("--quick", action="store_true", help="smoke run: 300 windows, one 2 s latency run at 50/s, 10 s pipeline")
     args = ap.parse_args()

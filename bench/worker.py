@@ -37,9 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from cluster import FS, SITES, N, ar2_windows, drop_database, fresh_database  # noqa: E402
 from sqlalchemy import func, select  # noqa: E402
 
-from cluster import FS, N, SITES, ar2_windows, drop_database, fresh_database  # noqa: E402
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec  # noqa: E402
 from schemas.wire import TransientState, WindowHeader, encode_window  # noqa: E402
 
@@ -48,10 +48,10 @@ class NullBus:
     """Stands in for the Zenoh session: publishers that drop what they are given."""
 
     class _P:
-        def put(self, payload) -> None:  # noqa: ANN001
+        def put(self, payload) -> None:
             pass
 
-    def declare_publisher(self, key, **_):  # noqa: ANN001, ANN201
+    def declare_publisher(self, key, **_):
         return self._P()
 
 
@@ -72,11 +72,11 @@ def frames(machines: int, seconds: int) -> list[bytes]:
 
 def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, profile: bool) -> dict:
     from service.alarms import create_rule
-    from service.store.repository import ensure_point
     from service.ident import IdentConfig
     from service.store import models
     from service.store.db import init_db, make_engine, session_factory
     from service.store.partitions import forget_partitions
+    from service.store.repository import ensure_point
     from service.worker import Worker
 
     forget_partitions()
@@ -112,7 +112,8 @@ def run(path: str, db_url: str, data: list[bytes], machines: int, batch: int, pr
     if prof:
         pstats.Stats(prof, stream=sys.stderr).sort_stats("cumulative").print_stats(30)
     return {"windows_per_s": round(len(data) / dt, 1), "ms_per_window": round(dt / len(data) * 1e3, 3),
-            "cpu_ms_per_window": round(dc / len(data) * 1e3, 3), "stored": stored, "alarms": w.stats.alarms, "failed": w.stats.failed}
+            "cpu_ms_per_window": round(dc / len(data) * 1e3, 3), "stored": stored, "alarms": w.stats.alarms,
+            "failed": w.stats.failed}
 
 
 def main() -> None:

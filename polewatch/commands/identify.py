@@ -151,7 +151,8 @@ def register(app: typer.Typer) -> None:
         criterion: str = typer.Option("mdl", "--criterion", help="order criterion: mdl, aic, aicc"),
         max_order: int = typer.Option(16, "--max-order", help="largest order for --order auto"),
         whirl: bool = typer.Option(False, "--whirl", help="also identify the complex x + jy signal"),
-        harmonic_lags: int = typer.Option(0, "--harmonic-lags", help="lagged harmonic regressors (additive runout during speed changes)"),
+        harmonic_lags: int = typer.Option(0, "--harmonic-lags",
+                                          help="lagged harmonic regressors (additive runout during speed changes)"),
         json_out: Path = typer.Option(None, "--json", help="write the result here (default: stdout)"),
     ) -> None:
         """AR/ARX poles with confidence ellipses, window by window."""
@@ -161,7 +162,7 @@ def register(app: typer.Typer) -> None:
             ordv: int | str = "auto" if order.strip().lower() == "auto" else int(order)
         except ValueError:
             typer.echo(f"error: --order must be an integer or 'auto', got {order!r}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         try:
             cols = read_record(input)
             doc = identify_record(cols, x=x, y=y, key=key, units=units, window=window, hop=hop,
@@ -170,7 +171,7 @@ def register(app: typer.Typer) -> None:
                                   harmonic_lags=harmonic_lags)
         except (RecordError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         for w in doc["warnings"]:
             typer.echo(f"warning: {w}", err=True)
         text = json.dumps(doc, allow_nan=False)

@@ -10,7 +10,7 @@ import asyncio
 import gc
 import logging
 from contextlib import asynccontextmanager
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -61,7 +61,7 @@ COMMON_RESPONSES = {
 }
 
 
-def _operation_id(route) -> str:  # noqa: ANN001
+def _operation_id(route) -> str:
     """Readable, stable operationIds for generated clients: '<tag>_<function>', e.g. 'alarms_ack'."""
     return f"{route.tags[0]}_{route.name}" if route.tags else route.name
 
@@ -83,7 +83,7 @@ def stop_streams(app: FastAPI) -> None:
 
 def _expire_shelves_once(app: FastAPI) -> list:
     with app.state.db.session() as s:
-        events = alarm_store.expire_shelves(s, now=datetime.now(timezone.utc))
+        events = alarm_store.expire_shelves(s, now=datetime.now(UTC))
         s.commit()
     return events
 

@@ -200,7 +200,8 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
     """Dominant pole per (direction, band): the least damped oscillatory root that is no harmonic."""
-    from service.ident import batch, poles as pm
+    from service.ident import batch
+    from service.ident import poles as pm
 
     fit = batch.ar_fit(resid, order, method="covariance", demean=True)
     z = pm.ar_roots(fit.phi)                                     # (2, B, p)
@@ -213,7 +214,10 @@ def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
     ok &= ~harm
     score = np.where(ok, zz, np.inf)
     j = np.argmin(score, axis=-1)                                # (2, B)
-    take = lambda a: np.take_along_axis(a, j[..., None], -1)[..., 0]  # noqa: E731
+
+    def take(a):
+        return np.take_along_axis(a, j[..., None], -1)[..., 0]
+
     good = np.isfinite(take(score))
     f = np.where(good, take(fz), np.nan)
     zeta = np.where(good, take(zz), np.nan)

@@ -77,7 +77,6 @@ def fe_direction_freqs(rig, faults=(), *, stiffness_scale: float = 1.0, loose_fa
 def _fe_cached(rig: str, faults: tuple, stiffness_scale: float, loose_factor: float,
                loose_node: int) -> tuple[float, float]:
     from service.physics.beam import X, Y, dof
-    from service.physics.faults import Fault
     from service.physics.modal import eigen
     from service.physics.model import build_model, linearised_matrices
     from service.physics.rig import load_rig
@@ -218,15 +217,24 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
                 grid = np.linspace(0.1, 1.5, 15)
                 # the loose mount's soft branch carries the load: the mount's own anisotropy
                 # (calibrated on the reference) is lost with it (ASSUMPTION, see docs/diagnosis.md)
-                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (), loose_factor=float(v)))  # noqa: E731
-                return grid, fn, "loose_stiffness_factor"
+
+                def loose(v):
+                    return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (), loose_factor=float(v)))
+
+                return grid, loose, "loose_stiffness_factor"
             if name == "support_anisotropy":
                 grid = ratio * np.linspace(0.6, 1.6, 11)
-                fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (SupportAnisotropy(ratio=float(v)),)))  # noqa: E731
-                return grid, fn, "stiffness_ratio_kxx_kyy"
+
+                def anisotropic(v):
+                    return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, (SupportAnisotropy(ratio=float(v)),)))
+
+                return grid, anisotropic, "stiffness_ratio_kxx_kyy"
             grid = np.linspace(-100.0, 100.0, 11)
-            fn = lambda v: np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Preload(force=float(v)),)))  # noqa: E731
-            return grid, fn, "force_n"
+
+            def preloaded(v):
+                return np.sqrt(s_ref) * np.array(fe_direction_freqs(rig, base_faults + (Preload(force=float(v)),)))
+
+            return grid, preloaded, "force_n"
 
         out_c = []
         for name in ("support_anisotropy", "looseness", "preload"):
@@ -259,7 +267,8 @@ def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", referenc
             f"Gains: {ranked}. ")
     if cause != "none":
         ps = ", ".join(f"{k} = {v:.4g}" for k, v in best["parameters"].items() if isinstance(v, float))
-        expl += f"Cause {cause} ({ps}): error {best['heldout_error_before']:.2f} -> {best['heldout_error_after']:.2f} Hz, gain {best['gain']:.2f}."
+        expl += (f"Cause {cause} ({ps}): error {best['heldout_error_before']:.2f} -> "
+                 f"{best['heldout_error_after']:.2f} Hz, gain {best['gain']:.2f}.")
     else:
         expl += "No candidate is significant: cause none."
     return {"residuals_nominal": res_nom, "calibration": calib, "candidates": out_c, "cause": cause,

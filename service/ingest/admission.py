@@ -230,7 +230,7 @@ class Registry:
             return
         try:
             points, machines = self._load()
-        except Exception as exc:  # the store is down or not migrated yet: try again on the next miss
+        except Exception as exc:  # noqa: BLE001 (the store is down or not migrated yet: try again on the next miss)
             log.warning("could not read the known machines from the store: %s", exc)
             self._loaded_at = self._clock()
             return
@@ -295,7 +295,7 @@ class Admission:
         log.warning("refused frame on %s (%s): %s", key, reason, detail)
 
     # -- on the Zenoh thread -----------------------------------------------------------------------
-    def take(self, sample) -> bytes | None:  # noqa: ANN001
+    def take(self, sample) -> bytes | None:
         """The frame bytes of a Zenoh sample if admitted (its bytes then count against the budget
         until :meth:`release`), else None (refused and counted). May wait up to ``wait_s``."""
         size = len(sample.payload)

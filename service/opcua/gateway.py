@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from asyncua import Server, ua
@@ -92,11 +92,11 @@ class Gateway:
             while not stop.is_set():
                 try:
                     await self._refresh()
-                except Exception as exc:  # a store hiccup must not stop the OPC UA server
+                except Exception as exc:  # noqa: BLE001 (a store hiccup must not stop the OPC UA server)
                     log.warning("OPC UA refresh failed: %s", exc)
                 try:
                     await asyncio.wait_for(stop.wait(), self.poll_s)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
 
     async def _refresh(self) -> None:
@@ -106,7 +106,7 @@ class Gateway:
         for st in states:
             try:
                 await self._update_machine(st)
-            except Exception as exc:  # one machine's nodes (gone, broken) must not stop the others
+            except Exception as exc:  # noqa: BLE001 (one machine's nodes (gone, broken) must not stop the others)
                 self.update_errors += 1
                 log.warning("OPC UA update of %s.%s failed (%s): its nodes are re-created", st.site, st.machine, exc)
                 await self._forget_machine(st.machine_id)
@@ -120,10 +120,10 @@ class Gateway:
         if nodes is not None:
             try:
                 await self._server.delete_nodes([nodes.obj], recursive=True)
-            except Exception:  # noqa: BLE001 - already (partly) gone: that is why we are here
+            except Exception:  # noqa: BLE001 (already (partly) gone: that is why we are here)
                 pass
 
-    async def _update_machine(self, st) -> None:  # noqa: ANN001
+    async def _update_machine(self, st) -> None:
         nodes = self._machines.get(st.machine_id) or await self._add_machine(st.machine_id, f"{st.site}.{st.machine}")
         await nodes.vars["Status"].write_value(st.status.value if hasattr(st.status, "value") else str(st.status))
         await nodes.vars["ActiveAlarms"].write_value(ua.Variant(st.active_alarms, ua.VariantType.Int32))
@@ -145,7 +145,7 @@ class Gateway:
             "ActiveAlarms": await obj.add_variable(self._idx, "ActiveAlarms", 0, ua.VariantType.Int32),
             "UnacknowledgedAlarms": await obj.add_variable(self._idx, "UnacknowledgedAlarms", 0, ua.VariantType.Int32),
             "WorstAlarm": await obj.add_variable(self._idx, "WorstAlarm", ""),
-            "LastUpdate": await obj.add_variable(self._idx, "LastUpdate", datetime.fromtimestamp(0, timezone.utc),
+            "LastUpdate": await obj.add_variable(self._idx, "LastUpdate", datetime.fromtimestamp(0, UTC),
                                                  ua.VariantType.DateTime),
         }
         nodes = _MachineNodes(obj, variables, await obj.add_folder(self._idx, "Modes"))

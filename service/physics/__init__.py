@@ -43,15 +43,27 @@ Public API (SI units; rpm only where named so):
     anisotropy_ratio_for_split(), moment_stiffness_for(f_hz) (docs/model_vs_seed.md).
 """
 from service.physics.faults import DEFAULTS as FAULT_DEFAULTS
-from service.physics.faults import (FAULTS, Fault, Looseness, Misalignment, OilWhirl, Preload, Rub, SupportAnisotropy, Unbalance,
-                                    fault_text, parse_fault)
+from service.physics.faults import (
+    FAULTS,
+    Fault,
+    Looseness,
+    Misalignment,
+    OilWhirl,
+    Preload,
+    Rub,
+    SupportAnisotropy,
+    Unbalance,
+    fault_text,
+    parse_fault,
+)
 from service.physics.modal import Campbell, campbell, unbalance_response
 from service.physics.model import SystemModel, build_model
 from service.physics.rig import Rig, load_rig, shipped_rigs
 from service.physics.transient import Record, RotorStream, SpeedProfile, simulate_run
 
 __all__ = [
-    "Campbell", "FAULTS", "FAULT_DEFAULTS", "Fault", "Looseness", "Misalignment", "OilWhirl", "Preload", "Record", "Rig", "RotorStream",
+    "Campbell", "FAULTS", "FAULT_DEFAULTS", "Fault", "Looseness", "Misalignment", "OilWhirl", "Preload", "Record", "Rig",
+    "RotorStream",
     "Rub", "SpeedProfile", "SupportAnisotropy", "SystemModel", "Unbalance", "build_model", "campbell", "fault_text", "load_rig",
     "parse_fault", "shipped_rigs", "simulate_run", "unbalance_response",
 ]

@@ -37,7 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Union
+from typing import ClassVar
 
 from service.physics import bearings as brg
 from service.physics.assembly import ModelDraft, NonlinearElement
@@ -222,7 +222,8 @@ class OilWhirl:
         _real(self, "lam", "k0", "kappa1", "kappa2")
 
     def stamp(self, draft: ModelDraft) -> None:
-        new = Support(node=draft.node(self.node, self.name), kind=self.model, clearance=self.clearance, mu=self.mu, L=self.L, D=self.D,
+        new = Support(node=draft.node(self.node, self.name), kind=self.model, clearance=self.clearance, mu=self.mu,
+                      L=self.L, D=self.D,
                       lam=self.lam, d=self.d, m_f=self.m_f, k0=self.k0, kappa1=self.kappa1, kappa2=self.kappa2)
         draft.replace_support(new, self.name)
 
@@ -249,7 +250,7 @@ class Misalignment:
         draft.add_static_force(nd, self.static, self.direction, self.name)
 
 
-Fault = Union[Unbalance, SupportAnisotropy, Looseness, Preload, Rub, OilWhirl, Misalignment]
+Fault = Unbalance | SupportAnisotropy | Looseness | Preload | Rub | OilWhirl | Misalignment
 FAULT_TYPES = (Unbalance, SupportAnisotropy, Looseness, Preload, Rub, OilWhirl, Misalignment)
 FAULTS: dict[str, type] = {c.name: c for c in FAULT_TYPES}  # the CLI/TOML name -> class registry
 _STRING_FIELDS = {"direction", "model"}  # text kept as text when parsed (direction: "x", "y", ...)

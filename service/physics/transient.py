@@ -23,8 +23,8 @@ import numba as nb
 import numpy as np
 
 from service.physics.beam import X, Y, dof
-from service.physics.model import SystemModel, build_model
 from service.physics.bearings import element_force
+from service.physics.model import SystemModel, build_model
 from service.physics.reduce import reduce_model
 
 RPM = 2 * np.pi / 60  # rad/s per rpm
@@ -54,7 +54,7 @@ class SpeedProfile:
         return self.omega(t)
 
     @classmethod
-    def named(cls, name: str, rpm_max: float = 7000.0, duration: float = 140.0) -> "SpeedProfile":
+    def named(cls, name: str, rpm_max: float = 7000.0, duration: float = 140.0) -> SpeedProfile:
         """'startup' 0 -> rpm_max linearly over ``duration``; 'coastdown' the reverse; 'steady'."""
         if not (rpm_max >= 0 and duration > 0):
             raise ValueError("rpm_max must be >= 0 and duration > 0")
@@ -67,7 +67,7 @@ class SpeedProfile:
         raise ValueError(f"profile {name!r}: use startup, coastdown or steady")
 
     @classmethod
-    def cycle(cls, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0, rest: float = 10.0) -> "SpeedProfile":
+    def cycle(cls, rpm_max: float = 7000.0, ramp: float = 140.0, hold: float = 20.0, rest: float = 10.0) -> SpeedProfile:
         """Repeating machine cycle: startup in ``ramp`` s, hold, coastdown, rest (the demo's duty)."""
         t = (0.0, ramp, ramp + hold, 2 * ramp + hold, 2 * ramp + hold + rest)
         return cls(t, (0.0, rpm_max, rpm_max, 0.0, 0.0), period=t[-1])
@@ -111,7 +111,7 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
     nout = out.shape[0]
     ne = kinds.shape[0]
     nw = 4 * ne
-    I = np.eye(n)
+    Id = np.eye(n)
     Phi = np.eye(n)
     Gam = np.zeros((n, n))
     GP = np.zeros((n, 2 * ne))
@@ -149,8 +149,8 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
         if i == 0 or om_blk[i] != om_blk[i - 1]:
             omm = om_blk[i]
             A = A0 + omm * AG
-            Li = np.linalg.inv(I - 0.5 * h * A)
-            Phi = np.ascontiguousarray(Li @ (I + 0.5 * h * A))
+            Li = np.linalg.inv(Id - 0.5 * h * A)
+            Phi = np.ascontiguousarray(Li @ (Id + 0.5 * h * A))
             Gam = np.ascontiguousarray(0.5 * h * Li)
             GB = np.ascontiguousarray(Gam @ B)
             if ne > 0:
@@ -189,7 +189,7 @@ def _integrate(z, A0, AG, B, Cout, om, dom, ph, wn, substeps, h, om_blk, kinds, 
                 for k in range(nw):
                     w[k] = zc[sel[k]] + 0.0
                 wc = w.copy()
-                for it in range(30):
+                for _ in range(30):
                     _g_all(kinds, params, w, om[j], g1)
                     res = w - wc - Q @ g1
                     # Jacobian by forward differences, element by element (block diagonal dg/dw)
@@ -240,8 +240,10 @@ class RotorStream:
     defaults to the rig's; ``sensor_noise`` [m] is white measurement noise.
     """
 
-    def __init__(self, rig="seed-a", speed: Callable | SpeedProfile | None = None, fs: float = 512.0, *, faults=(), seed: int | None = None,
-                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12, refresh: int = 8,
+    def __init__(self, rig="seed-a", speed: Callable | SpeedProfile | None = None, fs: float = 512.0, *, faults=(),
+                 seed: int | None = None,
+                 force_noise: float | None = None, sensor_noise: float = 0.0, substeps: int = 8, n_modes: int = 12,
+                 refresh: int = 8,
                  outputs: tuple[tuple[int, str], ...] = ()):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs must be a positive number of Hz, not {fs!r}")
@@ -350,8 +352,10 @@ class RotorStream:
             done += m
 
 
-def simulate_run(rig="seed-a", profile: str | SpeedProfile | Callable = "startup", *, rpm_max: float = 7000.0, duration: float = 140.0, fs: float = 512.0,
-                 faults=(), noise: float = 0.0, seed: int | None = None, force_noise: float | None = None, substeps: int = 8, n_modes: int = 12,
+def simulate_run(rig="seed-a", profile: str | SpeedProfile | Callable = "startup", *, rpm_max: float = 7000.0,
+                 duration: float = 140.0, fs: float = 512.0,
+                 faults=(), noise: float = 0.0, seed: int | None = None, force_noise: float | None = None, substeps: int = 8,
+                 n_modes: int = 12,
                  refresh: int = 8, outputs: tuple[tuple[int, str], ...] = ()) -> Record:
     """Simulate one run; returns a :class:`Record` (unpacks as ``t, x, y, key, speed_rpm``).
 

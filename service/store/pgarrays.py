@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import struct
 import weakref
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 from psycopg.adapt import Dumper
@@ -25,7 +25,7 @@ __all__ = ["F8", "I4", "I8", "Bool", "Text", "Ts", "register"]
 
 _NULL = struct.pack(">i", -1)
 _HEAD = struct.Struct(">iiIii")
-_PG_EPOCH = datetime(2000, 1, 1, tzinfo=timezone.utc)
+_PG_EPOCH = datetime(2000, 1, 1, tzinfo=UTC)
 _US = timedelta(microseconds=1)
 
 
@@ -34,7 +34,7 @@ class _Array:
     elem_oid = 0
     array_oid = 0
 
-    def __init__(self, values) -> None:  # noqa: ANN001
+    def __init__(self, values) -> None:
         self.values = values if isinstance(values, list) else list(values)
 
     def encode(self) -> bytes:
@@ -133,7 +133,7 @@ _DUMPERS = {cls: _dumper(cls) for cls in (F8, I8, I4, Bool, Ts, Text)}
 _registered: weakref.WeakSet = weakref.WeakSet()
 
 
-def register(conn) -> None:  # noqa: ANN001
+def register(conn) -> None:
     """Teach a psycopg connection the wrappers (once per connection)."""
     if conn in _registered:
         return

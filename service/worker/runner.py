@@ -87,7 +87,7 @@ class Worker:
         self._subscriber: Any = None
 
     # -- lifecycle -------------------------------------------------------------------------
-    def start(self) -> "Worker":
+    def start(self) -> Worker:
         self.pipeline.warm_up()
         self._thread = threading.Thread(target=self.run, name="polewatch-worker", daemon=True)
         self._thread.start()
@@ -187,7 +187,7 @@ class Worker:
             store.join()
             self.queue.task_done()  # the stop sentinel
 
-    def _store_stage(self, handoff: "queue.Queue[Job | None]") -> None:
+    def _store_stage(self, handoff: queue.Queue[Job | None]) -> None:
         carry: Job | None = None  # a prepared batch that did not fit the previous store round
         while True:
             first = carry if carry is not None else handoff.get()
@@ -219,7 +219,7 @@ class Worker:
         t = time.perf_counter()
         try:
             prepared: Prepared | None = self.pipeline.prepare(frames)
-        except Exception as exc:  # the last line of defence: a batch never stops the worker
+        except Exception as exc:  # noqa: BLE001 (the last line of defence: a batch never stops the worker)
             prepared = None
             self.pipeline.batch_failed(frames, exc)
         return Job(frames, prepared, time.perf_counter() - t)
@@ -232,7 +232,7 @@ class Worker:
         try:
             if ready:
                 self.pipeline.finish(Prepared.merge(ready))
-        except Exception as exc:  # the last line of defence: a batch never stops the worker
+        except Exception as exc:  # noqa: BLE001 (the last line of defence: a batch never stops the worker)
             self.pipeline.batch_failed(frames, exc)
         finally:
             self.drain.measured(len(frames), sum(j.seconds for j in jobs) + time.perf_counter() - t)

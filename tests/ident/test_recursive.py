@@ -81,14 +81,15 @@ def test_window_split_does_not_matter():
 def _long_run(n_total, lam):
     N, C = 4096, 4
     rng = np.random.default_rng(1)
-    from .simdata import ar2_coefficients
     from scipy.signal import lfilter
+
+    from .simdata import ar2_coefficients
     a1, a2 = ar2_coefficients(44.0, 0.05, 512.0)
     zi = np.zeros((C, 2))
     cfg = IdentConfig(order=2, forgetting=lam)
     state = None
     worst = 0.0
-    for w in range(n_total // N):
+    for _ in range(n_total // N):
         e = rng.standard_normal((C, N))
         yw, zi = lfilter([1.0], [1.0, -a1, -a2], e, axis=1, zi=zi)
         res, state = identify_arrays(yw * 1e-6, 512.0, config=cfg, state=state)

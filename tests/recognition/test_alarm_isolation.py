@@ -2,7 +2,7 @@
 by name through a distance rule, in a real store (SQLite), via service.alarms.evaluate."""
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import pytest
 
@@ -17,12 +17,12 @@ from service.recognition.pipeline import train
 from service.store import repository as repo
 from service.store.db import init_db, make_engine, session_factory
 
-NOW = datetime(2027, 1, 15, 9, 0, tzinfo=timezone.utc)
+NOW = datetime(2027, 1, 15, 9, 0, tzinfo=UTC)
 T0 = 1_800_000_000_000_000_000
 
 
 @pytest.fixture
-def Session(tmp_path):  # noqa: N802
+def Session(tmp_path):
     eng = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
     init_db(eng)
     yield session_factory(eng)
@@ -47,7 +47,7 @@ def load0_classes(cwru_records):
 
 
 @pytest.mark.parametrize("held_out", ["IR021_1", "B007_1", "OR021at6_1"])
-def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, load0_classes, held_out):  # noqa: N803
+def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, load0_classes, held_out):
     classes = load0_classes
     spec = spec_of(classes)
     rec = next(r for r in cwru_records if r.name == held_out)
@@ -63,12 +63,13 @@ def test_alarm_engine_isolates_held_out_fault_by_name(Session, cwru_records, loa
         s.commit()
         seq = 0
         # held-out normal windows first: no alarm
-        for seq, h, frames in _frames(record_features(normal, spec, 5), normal, seq, spec.window):
+        for seq, h, frames in _frames(record_features(normal, spec, 5), normal, 0, spec.window):
             assert repo.save_window(s, h, frames)
             assert alarms.evaluate(s, frames, now=NOW + timedelta(seconds=seq)) == []
             s.commit()
         events = []
-        for seq, h, frames in _frames(record_features(rec, spec, 5), rec, seq + 1, spec.window):
+        first = seq + 1  # the faulty record's windows follow the normal ones
+        for seq, h, frames in _frames(record_features(rec, spec, 5), rec, first, spec.window):
             assert repo.save_window(s, h, frames)
             events += alarms.evaluate(s, frames, now=NOW + timedelta(seconds=seq))
             s.commit()

@@ -7,9 +7,9 @@ from scipy import signal
 
 from schemas.classes import parse_feature
 from schemas.poles import Pole
+from service.ident.poles import fzeta_to_z
 from service.recognition.data import Record
 from service.recognition.features import FeatureSpec, learn_centres, record_features, slot_poles
-from service.ident.poles import fzeta_to_z
 
 
 def two_modes(n: int, fs: float, modes, seed: int = 0) -> np.ndarray:
@@ -82,6 +82,7 @@ def test_batch_estimators_give_the_same_poles(method):
     other = record_features(rec, FeatureSpec("t", order=4, window=4000, centres=(50.0, 250.0), method=method))
     sd = np.sqrt(np.diagonal(ls.cov, axis1=1, axis2=2)).mean(0)
     assert np.all(np.abs(other.x.mean(0) - ls.x.mean(0)) < sd)  # within one pole standard deviation
-    assert np.diagonal(other.cov, axis1=1, axis2=2).mean(0) == pytest.approx(np.diagonal(ls.cov, axis1=1, axis2=2).mean(0), rel=0.5)
+    assert np.diagonal(other.cov, axis1=1, axis2=2).mean(0) == pytest.approx(np.diagonal(ls.cov, axis1=1, axis2=2).mean(0),
+                                                                             rel=0.5)
     spec = FeatureSpec("t", order=4, window=4000, centres=(50.0,), method=method)
     assert FeatureSpec.from_source(spec.to_source()) == spec

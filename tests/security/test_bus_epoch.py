@@ -22,13 +22,13 @@ from service.store.repository import save_windows
 from .busrig import Rig, drain, fields, frame, samples, wait_until
 
 try:
-    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401
+    from pgfixture import fresh_pg_database, pg_server_url
 except ImportError:  # --import-mode=importlib: tests/ is not on sys.path
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401
+    from pgfixture import fresh_pg_database, pg_server_url  # noqa: F401 (fixtures)
 
 
 @pytest.fixture
@@ -175,7 +175,8 @@ def test_a_worker_process_stays_bounded_under_60_frames_of_15_mib(tmp_path):
 
     rig = Rig(tmp_path)
     log = tmp_path / "worker.log"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])}
+    pythonpath = os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": pythonpath}
     with open(log, "w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "polewatch.cli", "worker", "--mode", "client", "--connect", rig.endpoint,
                                  "--db", f"sqlite:///{tmp_path / 'w.db'}", "--register", "auto", "--queue-mb", "16",

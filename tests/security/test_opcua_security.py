@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from datetime import UTC
 
 import pytest
 from asyncua import Client, ua
@@ -108,7 +109,7 @@ def test_only_signed_and_encrypted_endpoints_are_offered(setup):
         assert {e.SecurityMode for e in endpoints} == {ua.MessageSecurityMode.Sign, ua.MessageSecurityMode.SignAndEncrypt}
         tokens = {p.TokenType for e in endpoints for p in e.UserIdentityTokens}
         assert tokens == {ua.UserTokenType.UserName}
-        with pytest.raises(Exception):  # asyncua raises different errors for a channel with no security
+        with pytest.raises(Exception):  # noqa: B017 (asyncua raises different errors for a channel with no security)
             async with Client(setup["endpoint"], timeout=5):
                 pass
 
@@ -184,7 +185,7 @@ def test_the_update_loop_recreates_nodes_that_are_gone(setup):
 
 @pytest.mark.timeout(120)
 def test_a_revoked_token_is_refused(setup):
-    from datetime import datetime, timezone
+    from datetime import datetime
 
     from sqlalchemy import update
 
@@ -193,7 +194,7 @@ def test_a_revoked_token_is_refused(setup):
 
     with setup["sf"]() as s:
         s.execute(update(ApiToken).where(ApiToken.token_hash == hash_token(setup["tokens"]["revoked"]))
-                  .values(revoked_at=datetime.now(timezone.utc)))
+                  .values(revoked_at=datetime.now(UTC)))
         s.commit()
 
     async def scenario() -> None:

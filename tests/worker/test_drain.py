@@ -6,12 +6,12 @@ import threading
 
 import pytest
 from sqlalchemy import func, select
-from tests.worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 
 from schemas.alarms import AlarmRuleIn, RuleKind, RuleSpec
 from service.alarms import create_rule
 from service.store import models as m
 from service.worker import BatchedSink, DrainPolicy, Worker
+from tests.worker.test_fast_path import IDENT, Bus, ar2, dump, frame
 
 
 def test_slow_start_after_idle_then_doubling_up_to_the_batch_size():
@@ -61,11 +61,11 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
     stored: list[int] = []    # store rounds (transactions)
     prepare, finish = worker.pipeline.prepare, worker.pipeline.finish
 
-    def record(frames):  # noqa: ANN001, ANN202
+    def record(frames):
         sizes.append(len(frames))
         return prepare(frames)
 
-    def record_store(prepared):  # noqa: ANN001, ANN202
+    def record_store(prepared):
         stored.append(len(prepared.slots))
         return finish(prepared)
 
@@ -91,14 +91,14 @@ def test_a_queued_burst_is_processed_in_growing_batches_and_stores_what_one_batc
         assert s.scalar(select(func.count()).select_from(m.Window)) == len(burst)
 
 
-def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):  # noqa: ANN001
+def test_linger_waits_for_a_batch_to_fill_and_stops_at_the_stop_sentinel(db):
     """Frames trickling in within the linger time form one batch; without linger each its own."""
     data = ar2(0.05, 3)
     for linger, expected in ((30.0, [3]), (0.0, [1, 1, 1])):
         worker = Worker(Bus(), BatchedSink(db), ident=IDENT, min_batch=3, linger_s=linger)
         sizes: list[int] = []
         prepare = worker.pipeline.prepare
-        worker.pipeline.prepare = lambda frames, p=prepare: (sizes.append(len(frames)), p(frames))[1]
+        worker.pipeline.prepare = lambda frames, p=prepare, s=sizes: (s.append(len(frames)), p(frames))[1]
         t = threading.Thread(target=worker.run)
         t.start()
         for seq in range(3):

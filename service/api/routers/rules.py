@@ -1,7 +1,7 @@
 """Alarm rules CRUD: read with a viewer token, write with an engineer token."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
@@ -20,7 +20,8 @@ def _unknown_machine(exc: LookupError) -> HTTPException:
     return HTTPException(422, f"rule refers to a machine that does not exist: {exc}")
 
 
-@router.get("/rules", response_model=list[AlarmRuleOut], summary="Alarm rules (those applying to a machine: its own and fleet-wide)")
+@router.get("/rules", response_model=list[AlarmRuleOut],
+            summary="Alarm rules (those applying to a machine: its own and fleet-wide)")
 def list_rules(
     session: SessionDep, _: Viewer,
     machine_id: Annotated[int | None, Query(ge=1, le=2_147_483_647)] = None,
@@ -55,7 +56,7 @@ def update_rule(rule_id: IdPath, body: AlarmRuleIn, session: SessionDep, _: Engi
     if alarm_store.get_rule(session, rule_id) is None:
         raise not_found(f"rule {rule_id}")
     try:
-        out = alarm_store.update_rule(session, rule_id, body, now=datetime.now(timezone.utc))
+        out = alarm_store.update_rule(session, rule_id, body, now=datetime.now(UTC))
     except LookupError as exc:
         session.rollback()
         raise _unknown_machine(exc) from None

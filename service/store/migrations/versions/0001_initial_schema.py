@@ -1,7 +1,7 @@
 """initial schema
 
 Revision ID: 0001
-Revises: 
+Revises:
 Create Date: 2026-12-14
 
 On PostgreSQL the pole table is range-partitioned on t_ns (weekly partitions are created on demand
@@ -11,9 +11,8 @@ INCLUDE (f, zeta) for single-machine history and a (mode, zeta, time) btree for 
 """
 from __future__ import annotations
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 POLE_COLUMNS = """
     id BIGSERIAL NOT NULL,
