@@ -29,6 +29,7 @@ from service.physics.jeffcott import Jeffcott, JeffcottStream, cycle_speed
 from service.store.db import make_engine, session_factory
 from service.store.repository import ensure_point
 from tests.edge.procs import Proc, wait_for_log
+from tests.helpers.wait import wait_until as _wait
 
 pytestmark = [pytest.mark.postgres, pytest.mark.timeout(400)]
 FS = 512.0
@@ -80,15 +81,6 @@ class SseClient(threading.Thread):
                 pass
             self.reconnects += 1
             self.stop.wait(0.3)
-
-
-def _wait(pred, timeout: float, step: float = 0.2) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
 
 
 def test_kill_everything_once_and_restart_postgres(tmp_path, migrated_pg_database):

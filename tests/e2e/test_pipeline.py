@@ -1,8 +1,6 @@
 """Walking skeleton end to end: simulated rotor -> Zenoh (loopback) -> worker -> store."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import zenoh
@@ -17,6 +15,7 @@ from service.store import models
 from service.store.db import init_db, make_engine, session_factory
 from service.worker import BatchedSink, Worker, worker_path
 from tests.edge.conftest import wait_matched
+from tests.helpers.wait import wait_until as _wait
 
 FS, N = 512.0, 512
 
@@ -53,15 +52,6 @@ def store(tmp_path):
     init_db(engine)
     yield session_factory(engine)
     engine.dispose()
-
-
-def _wait(pred, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_windows_flow_to_store_with_the_simulated_natural_frequency(bus, store):

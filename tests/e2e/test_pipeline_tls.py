@@ -6,7 +6,6 @@ the edge; a window the edge publishes under another machine's key is dropped by 
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from service.physics.jeffcott import Jeffcott, JeffcottStream
 from service.store import models
 from service.store.db import init_db, make_engine, session_factory
 from service.worker import BatchedSink, Worker
+from tests.helpers.wait import wait_until as _wait
 
 FS, N = 512.0, 512
 
@@ -35,15 +35,6 @@ def _windows(site: str, machine: str, count: int, f_n: float = 44.0, rpm: float 
                               channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=rpm,
                               state=TransientState.steady)
         yield encode_window(header, np.vstack([c["x"], c["y"], c["angle"]]))
-
-
-def _wait(pred, timeout=30.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return bool(pred())
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -11,6 +10,7 @@ from schemas import keys
 from schemas.bus import free_tcp_port, open_session
 from schemas.epoch import frame_digest
 from schemas.wire import AckFrame, decode_window
+from tests.helpers.wait import wait_until
 
 
 def startup_arrays(seconds=20.0, fs=1024.0, rpm1=3000.0, rest=1.0, seed=0):
@@ -24,15 +24,6 @@ def startup_arrays(seconds=20.0, fs=1024.0, rpm1=3000.0, rest=1.0, seed=0):
     x = 1e-3 + 20e-6 * np.cos(phi) + 1e-7 * rng.standard_normal(len(t))
     y = 1e-3 + 20e-6 * np.sin(phi) + 1e-7 * rng.standard_normal(len(t))
     return {"t": t, "x": x, "y": y, "key": key}
-
-
-def wait_until(cond, timeout: float, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(step)
-    return bool(cond())
 
 
 def wait_matched(session, key: str, timeout: float = 60.0) -> None:

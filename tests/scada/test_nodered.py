@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import subprocess
 import threading
-import time
 
 import pytest
 import uvicorn
@@ -17,6 +16,7 @@ from service.api.auth import create_token
 from service.api.settings import Settings
 from service.store.db import init_db, make_engine, session_factory
 from service.store.repository import find_machine
+from tests.helpers.wait import wait_until as _wait
 from tests.scada.nodered import node_red_bin, scada_flow
 from tests.scada.seeding import store_window
 
@@ -25,15 +25,6 @@ def _lines(path):
     if not path.exists():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _wait(pred, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.1)
-    return False
 
 
 @pytest.mark.timeout(900)

@@ -6,24 +6,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
 
 from schemas.bus import free_tcp_port
+from tests.helpers.wait import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def wait_until(cond, timeout: float = 20.0, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(step)
-    return bool(cond())
 
 
 @dataclass

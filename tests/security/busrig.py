@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import struct
-import time
 
 import numpy as np
 import zenoh
@@ -20,18 +19,10 @@ from service.ingest.known import known_loader
 from service.store import models
 from service.store.db import init_db, make_engine, session_factory
 from service.worker import BatchedSink, Worker
+from tests.helpers.wait import wait_until
 
 FS, N = 512.0, 128
 T0 = 1_700_000_000_000_000_000
-
-
-def wait_until(cond, timeout: float = 30.0, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(step)
-    return bool(cond())
 
 
 def samples(n: int = N, seed: int = 0, channels: int = 2) -> np.ndarray:
