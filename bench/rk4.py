@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 import tempfile
 import time
@@ -33,7 +34,9 @@ from service.balance.methods import estimate, fit_influence
 from service.diagnosis.bode.diagnose import diagnose_bode
 from service.diagnosis.bode.io import read_bode
 
-DATA = Path("/work/shared/data/measured/rk4")
+ROOT = Path(__file__).resolve().parents[1]
+# shared/ lies beside the checkout (CI clones it so); POLEWATCH_SHARED overrides
+DATA = Path(os.environ.get("POLEWATCH_SHARED", ROOT.parent / "shared")) / "data" / "measured" / "rk4"
 
 
 def _sealed(src: Path, dst: Path) -> None:

@@ -1,7 +1,7 @@
 """The balancing campaign's features table: conditions with their averaged 1X response vectors.
 
 A row is one 8 s acquisition (columns as ``features_dev.csv``, see
-/work/shared/data/measured/rk4/README.md). A condition (``condition_id``: one mounting of given
+shared/data/measured/rk4/README.md). A condition (``condition_id``: one mounting of given
 masses) is the independent unit: its repeats at one dwell speed (``speed_id``) are averaged as
 complex numbers. Used per probe: ``<probe>_resp_re/_im`` [mil], the 1X minus the balanced
 condition's mean at that speed (the response to the added masses). Labels ``U1_re, U1_im, U2_re,

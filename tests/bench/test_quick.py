@@ -40,6 +40,11 @@ def _simulate(d):
     assert 0 <= d["linear"]["err_rms"] < 1 and 0 <= d["nonlinear_short"]["err_rms"] < 1
 
 
+def _rk4(d):
+    assert d["sealed_prediction_s"]["conditions"] > 0
+    assert set(d["heldout"]) >= {"nominal", "extended", "empirical"}
+
+
 # script -> (extra arguments, top-level keys, further checks)
 BENCHES = {
     "api.py": ((), {"repeats", "presence", "alarm"}, None),
@@ -50,6 +55,7 @@ BENCHES = {
                       "ratio_core_ar2_50ch_vs_padasip_rls"}, None),
     "ident_many.py": ((), {"points", "windows", "many_ms_per_window", "window_ms_per_window", "speedup"}, None),
     "measured.py": (("--no-figures",), {"cwru", "wuhan", "cwru_cross_size", "seconds"}, None),
+    "rk4.py": ((), {"modes", "cause", "gain", "heldout", "study", "sealed_prediction_s", "total_s"}, _rk4),
     "simulate.py": ((), {"resonance_s", "window_s", "linear", "nonlinear_short", "ross"}, _simulate),
     "store.py": ((), {"sqlite_save_window_rows_s", "sqlite_save_windows_rows_s_batch50"}, None),
     "worker.py": ((), {"machines", "windows", "sqlite"}, _worker),
@@ -64,6 +70,8 @@ def test_every_bench_script_has_a_smoke_run():
 @pytest.mark.parametrize("script", sorted(BENCHES))
 def test_quick_run_prints_one_json_line_with_its_keys(script, tmp_path):
     args, keys, check = BENCHES[script]
+    if script == "rk4.py" and not (SHARED / "data" / "measured" / "rk4").is_dir():
+        pytest.skip(f"RK-4 data not present in {SHARED}/data/measured (set POLEWATCH_SHARED)")
     if script == "measured.py" and not (SHARED / "data" / "measured" / "cwru").is_dir():
         pytest.skip(f"measured data not present in {SHARED}/data/measured (set POLEWATCH_SHARED)")
     env = dict(os.environ, PYTHONPATH=str(ROOT), POLEWATCH_SHARED=str(SHARED))

@@ -5,8 +5,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("POLEWATCH_SHARED", ROOT.parent / "shared")) / "data" / "measured" / "rk4"
-if not DATA.is_dir():  # worktrees live beside /work/shared
-    DATA = Path("/work/shared/data/measured/rk4")
 
 
 @pytest.fixture(scope="session")
