@@ -82,8 +82,13 @@ class Rig:
         self.publishers.append(p)
         return p
 
-    def raw_publisher(self, session, key: str):
-        return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    def raw_publisher(self, session, key: str, matched: bool = False):
+        """A publisher on ``key``; ``matched``: return once Zenoh reports a subscriber for it (the
+        condition a fixed "let the subscription propagate" sleep only hoped for)."""
+        pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        if matched:
+            assert wait_until(lambda: pub.matching_status.matching, 60), f"no subscriber for {key}"
+        return pub
 
     def count(self, model, *where) -> int:
         with self.sf() as s:

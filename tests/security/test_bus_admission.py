@@ -42,8 +42,8 @@ def test_spoofed_frames_are_refused_counted_and_the_real_machine_loses_nothing(r
     rig.edge("s", "intruder")  # its own machine exists on the bus too
     time.sleep(0.5)
     # header names the victim, key the attacker's machine; and the victim's key with another header
-    own_key = rig.raw_publisher(attacker, keys.window_key("s", "intruder", "p1"))
-    victim_key = rig.raw_publisher(attacker, keys.window_key("s", "victim", "p1"))
+    own_key = rig.raw_publisher(attacker, keys.window_key("s", "intruder", "p1"), matched=True)
+    victim_key = rig.raw_publisher(attacker, keys.window_key("s", "victim", "p1"), matched=True)
     for seq in range(20):
         own_key.put(frame("s", "victim", "p1", seq))
         victim_key.put(frame("s", "intruder", "p1", seq))
@@ -69,7 +69,7 @@ def test_forged_acks_delete_nothing(rig):
     assert wait_until(lambda: len(sniffed) >= 40)
     epoch = decode_window(sniffed[0])[0].epoch
     assert epoch != 0, decode_window(sniffed[0])[0]
-    ack = rig.raw_publisher(attacker, keys.ack_key("s", "m", "p1"))
+    ack = rig.raw_publisher(attacker, keys.ack_key("s", "m", "p1"), matched=True)
     from schemas.epoch import frame_digest
     from schemas.wire import AckFrame
 
@@ -220,7 +220,7 @@ def test_poison_frames_cost_only_themselves(rig, per_edge):
     w = rig.start_worker()
     edges = [rig.edge("s", f"good-{i}") for i in range(3)]
     attacker = rig.session()
-    bad = rig.raw_publisher(attacker, keys.window_key("s", "bad", "p1"))
+    bad = rig.raw_publisher(attacker, keys.window_key("s", "bad", "p1"), matched=True)
     time.sleep(0.5)
     stop = threading.Event()
     sent = []
@@ -237,11 +237,15 @@ def test_poison_frames_cost_only_themselves(rig, per_edge):
     th = threading.Thread(target=poison, daemon=True)
     th.start()
     try:
+        # the valid windows go out while the poison flows: it has started before them and goes on
+        # until at least 20 bad frames are out, however fast this machine publishes
+        assert wait_until(lambda: len(sent) >= 8, 60)
         for seq in range(per_edge):
             for e in edges:
                 e.publish("p1", fields(seq), samples(seed=seq))
             time.sleep(0.02)
         assert all(drain(e) for e in edges), [e.stats for e in edges]
+        assert wait_until(lambda: len(sent) >= 20, 60)
     finally:
         stop.set()
         th.join()

@@ -123,8 +123,8 @@ def test_big_frames_stay_under_the_byte_budget_and_other_edges_flow(rig, count, 
     rng = np.random.default_rng(0)
     huge = frame("s", "big", "p1", 0, n=1_966_080, data=rng.standard_normal((2, 1_966_080)))  # 2 x 1 966 080 float32 = 15 MiB
     near = frame("s", "big", "p2", 0, n=480_000, data=rng.standard_normal((2, 480_000)))  # 3.7 MiB: under the frame limit
-    big_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p1"))
-    near_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p2"))
+    big_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p1"), matched=True)
+    near_pub = rig.raw_publisher(attacker, keys.window_key("s", "big", "p2"), matched=True)
     stop = threading.Event()
 
     def flood():  # each near-limit frame is admitted and identified (2 x 480 000 samples): a few will do
