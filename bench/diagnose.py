@@ -39,6 +39,9 @@ def one(args):
     harm = {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4) for c in d.candidates}
     harm["calibrated"] = round(error(residuals(d.meas, d.calibrated), held, HARMONIC_FAMILIES), 4)
     return {"seed": seed, "hidden": cause, "diagnosed": d.cause, "gain": d.gain, "seconds": sec,
+            "fit": {k: v for k, v in d.info["fit"].items() if k != "residuals"},
+            "heldout_calibrated": d.calibration["heldout_error"], "heldout_nominal": d.calibration["nominal_heldout_error"],
+            "after": {c.cause: c.heldout_error_after for c in d.candidates},
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
             "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
             "before": d.candidates[0].heldout_error_before if d.candidates else None,
@@ -46,14 +49,14 @@ def one(args):
 
 
 def timing(duration: float, warm: bool = True) -> dict:
-    from service.diagnosis.diagnose import _prepare
+    from service.diagnosis.diagnose import prepare_record
     from service.diagnosis.model import Run, nominal_reduced
 
     if warm:
         one((1, "none", 20.0))  # compile and warm caches
     case = draw_case(2024, "support_anisotropy", duration=duration, exact_duration=True)
     rec = measure(case)
-    t, x, y, phi, om, fs, bands = _prepare(rec["t"], rec["x"], rec["y"], rec["key"], 2.0)
+    t, x, y, phi, om, fs, bands, _ = prepare_record(rec["t"], rec["x"], rec["y"], rec["key"], 2.0)
     run = Run(t, phi, om, fs, bands)
     m = nominal_reduced("seed-a")
     t0 = time.perf_counter()

@@ -7,24 +7,39 @@ from pathlib import Path
 import typer
 
 
-def _record(path: Path) -> dict:
+def load_record(path: Path, units: str = "m") -> dict:
+    """t [s], x, y [m], key of a record file whose x, y are in ``units`` (m|mm|um|mil).
+
+    Refuses (ValueError naming the file) a record whose amplitude contradicts its units or whose
+    time base is not uniform (:mod:`service.diagnosis.checks`); NaN gaps are kept for the diagnosis.
+    """
+    from service.diagnosis.checks import check_amplitude, check_time, gap_mask, to_metres
     from service.ident.io import read_record
 
     cols = read_record(path)
     missing = [c for c in ("t", "x", "y", "key") if c not in cols]
     if missing:
-        raise ValueError(f"{path}: missing column(s) {missing} (need t [s], x, y [m], key)")
-    return {c: cols[c] for c in ("t", "x", "y", "key")}
+        raise ValueError(f"{path}: missing column(s) {missing} (need t [s], x, y [{units}], key)")
+    rec = {c: cols[c] for c in ("t", "x", "y", "key")}
+    rec["x"], rec["y"] = to_metres(rec["x"], units), to_metres(rec["y"], units)
+    try:
+        check_time(rec["t"])
+        ok = ~gap_mask(rec["x"], rec["y"])
+        check_amplitude(rec["x"][ok], rec["y"][ok], units)
+    except ValueError as e:
+        raise ValueError(f"{path.name}: {e}") from None
+    return rec
 
 
 def register(app: typer.Typer) -> None:
     @app.command("diagnose")
     def diagnose(
-        measured: Path = typer.Option(None, "--measured", help="measured run: CSV/NPZ/Parquet with t [s], x, y [m], key"),
+        measured: Path = typer.Option(None, "--measured", help="measured run: CSV/NPZ/Parquet with t [s], x, y [--units], key"),
         measured_poles: Path = typer.Option(None, "--measured-poles", help="measured poles CSV (condition, direction, f_hz), e.g. seed_poles.csv"),
         bode: Path = typer.Option(None, "--bode", help="measured 1X Bode CSV: rpm, amp_1x_um|amp_1x (mil)|amp_1x_m, phase_1x_deg"),
         rig: str = typer.Option("seed-a", "--rig", help="shipped rig name (seed-a, seed-b) or a rig TOML path"),
         reference: Path = typer.Option(None, "--reference", help="healthy run of the same machine (record mode)"),
+        units: str = typer.Option("m", "--units", help="record mode: units of x, y in the file(s): m, mm, um or mil"),
         condition: str = typer.Option("reference", "--condition", help="poles mode: the condition to diagnose"),
         reference_condition: str = typer.Option(None, "--reference-condition", help="poles mode: healthy condition to calibrate on (e.g. reference)"),
         f_sd: float = typer.Option(0.1, "--f-sd", help="poles mode: standard deviation of a measured frequency [Hz]"),
@@ -56,8 +71,8 @@ def register(app: typer.Typer) -> None:
             else:
                 from service.diagnosis.diagnose import diagnose_record
 
-                rec = _record(measured)
-                ref = _record(reference) if reference is not None else None
+                rec = load_record(measured, units)
+                ref = load_record(reference, units) if reference is not None else None
                 with working(f"diagnosing {measured.name} against {rig}"):
                     diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref)
                 result = diag.to_dict()

@@ -49,7 +49,7 @@ def angle_from_key(t: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarr
     the angle is unknown are NaN.
     """
     t = np.asarray(t, float)
-    key = np.asarray(key, float)
+    key = _stretch_pulses(np.asarray(key, float))
     try:  # the identification engineer's decoder is the reference one
         from service.ident.angle import keyphasor_angle
     except ImportError:  # pragma: no cover - only before service.ident.angle existed
@@ -74,6 +74,30 @@ def angle_from_key(t: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return ang, spd
 
 
+def _stretch_pulses(key: np.ndarray, duty: float = 0.03) -> np.ndarray:
+    """Widen short pulses (forward in time, so the rising edges stay) until they fill ~``duty`` of
+    the record: at 10 kHz a one-sample notch fills < 1 % of the samples and a percentile-based
+    threshold (the decoder's 1st-99th percentile span) then sees no pulses at all."""
+    fin = np.isfinite(key)
+    if fin.sum() < 2:
+        return key
+    lo, hi = np.min(key[fin]), np.max(key[fin])
+    if not hi > lo:
+        return key
+    high = np.where(fin, key, lo) > 0.5 * (lo + hi)
+    n_high = int(high.sum())
+    rises = int((high[1:] & ~high[:-1]).sum())
+    if rises < 2 or n_high >= duty * key.size:
+        return key
+    width = int(np.ceil(duty * key.size / rises))
+    gaps = np.diff(np.flatnonzero(high[1:] & ~high[:-1]))
+    width = min(width, max(1, int(np.min(gaps)) // 3))
+    out = high.copy()
+    for s in range(1, width):
+        out[s:] |= high[:-s]
+    return np.where(out, hi, lo)
+
+
 @dataclass(frozen=True)
 class Bands:
     """Speed bands: sample slices [start, stop) and the mean running speed of each [rad/s]."""
@@ -86,8 +110,12 @@ class Bands:
         return int(self.start.size)
 
 
-def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: float = 8.0) -> Bands:
+def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: float = 8.0,
+               valid: np.ndarray | None = None) -> Bands:
     """Cut the record into bands of ``band_s`` seconds with a known running speed >= ``min_hz``.
+
+    ``valid`` (bool per sample): a window holding any invalid sample (a NaN gap) is skipped; the
+    other windows keep their places, so the layout is the same as without gaps.
 
     The seed skips the first 10 s of a startup (contact at low speed); a minimum running speed
     does the same for any speed profile.
@@ -98,7 +126,7 @@ def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: fl
     starts, stops, om = [], [], []
     for i0 in range(0, t.size - n + 1, n):
         w = omega[i0:i0 + n]
-        if not np.all(np.isfinite(w)):
+        if not np.all(np.isfinite(w)) or (valid is not None and not np.all(valid[i0:i0 + n])):
             continue
         wm = float(np.mean(w))
         if wm < 2 * np.pi * min_hz:
