@@ -9,8 +9,9 @@ tried the nominal model is calibrated on the fit bands:
    (:func:`service.diagnosis.model.fit_linear`), then re-simulated with e <- alpha e;
 4. force noise: scaled by median(rms_meas / rms_mod) of the harmonic-free residual over the
    lower half of the speed range (a self-excited whirl would inflate the upper half);
-5. damping: a 1-D search of zeta on the 1X, pole-frequency and damping features (x0.6, 1, 1.6,
-   then x0.8 / x1.25 about the best); when the best lies at an end of that grid the search walks
+5. damping: a 1-D search of zeta on the 1X, pole-frequency and damping features (x0.6, 1, 1.6
+   and, when off that grid, zeta_model x median(zeta_meas / zeta_model) of the pole damping, then
+   x0.8 / x1.25 about the best; the force noise follows as sqrt(zeta) so the noise-driven rms is kept); when the best lies at an end of that grid the search walks
    on in steps of x1.6 while the error drops, up to the bounds.
 
 Bounds (:class:`Bounds`, relative to the nominal model): first-mode frequency x0.7-1.3 (stiffness
@@ -31,7 +32,13 @@ import numpy as np
 from service.diagnosis.features import Features
 from service.diagnosis.model import Linear, Run, apply_linear, fit_linear
 from service.diagnosis.reduced import Reduced
-from service.diagnosis.score import error, residuals
+from service.diagnosis.score import error, realisation_scales, residuals
+
+# the sqrt(zeta) search replaces the held-noise one only when it fits the fit bands 25 % better:
+# on one FE healthy record the two differed by -18 % on the fit and +24 % on the held-out bands
+# (noise), while at a real rig's damping (x7.6) the held-noise search is 4x worse
+FOLLOW_EDGE = 0.75
+DAMPING_FAMILIES = ("H1", "f", "zeta", "noise")  # what the damping search fits
 
 __all__ = ["Bounds", "Calibration", "calibrate", "refit", "anisotropy_from_poles"]
 
@@ -129,34 +136,26 @@ def calibrate(run: Run, meas: Features, nominal: Reduced, mask: np.ndarray,
     r = _median_ratio(meas.rms[:, low].ravel(), feat.rms[:, low].ravel())
     if abs(r - 1) > 0.05:
         model = model.with_(force_noise=model.force_noise * r)
-    fams = ("H1", "f", "zeta", "noise")
-
-    def trial(zeta):
-        m = model.with_(zeta=float(np.clip(zeta, *z_range)))
-        m, lin_, feat_ = refit(run, meas, m, mask, iterations=1, f0_range=f0_range)
-        return error(residuals(meas, feat_), mask, fams), m, lin_, feat_
-
-    z0 = model.zeta
-    grid = (0.6, 1.0, 1.6)
-    tried = [trial(z0 * sc) for sc in grid]
-    k = int(np.argmin([e for e, *_ in tried]))
-    best = tried[k]
-    if k in (0, len(grid) - 1):  # at an end of the grid: walk on while the error drops
-        step = 1.6 if k else 1 / 1.6
-        while z_range[0] * 1.0001 < best[1].zeta < z_range[1] * 0.9999:
-            nxt = trial(best[1].zeta * step)
-            if not nxt[0] < best[0]:
-                break
-            best = nxt
-    e0, model, lin, feat = best
-    for scale in (0.8, 1.25):
-        e, m2, lin2, feat2 = trial(model.zeta * scale)
-        if e < e0:
-            e0, model, lin, feat = e, m2, lin2, feat2
-    r = _median_ratio(meas.rms[:, low].ravel(), feat.rms[:, low].ravel())
-    if abs(r - 1) > 0.05:  # the damping changed the noise-driven response: rescale the force noise
-        model = model.with_(force_noise=model.force_noise * r)
-    model, lin, feat = refit(run, meas, model, mask, f0_range=f0_range)
+    # two damping searches: with the force noise held (the noise-driven rms then anchors zeta near
+    # the model's) and with it following sqrt(zeta) (the noise-driven rms kept; reaches a real rig's
+    # x7.6); the second is kept when its fit-band error over all feature families is FOLLOW_EDGE x
+    # the first's or lower, each judged
+    # with its own realisation spread as the yardstick of the noise-driven features (as the
+    # held-out scoring does: service.diagnosis.score.realisation_scales)
+    best = None
+    own_scales = meas.scales
+    for follow in (False, True):
+        m, _, _ = _damping_search(run, meas, model, mask, z_range, f0_range, follow)
+        r = _median_ratio(meas.rms[:, low].ravel(), run.features(m).rms[:, low].ravel())
+        if abs(r - 1) > 0.05:  # the damping changed the noise-driven response: rescale the force noise
+            m = m.with_(force_noise=m.force_noise * r)
+        m, lin, feat = refit(run, meas, m, mask, f0_range=f0_range)
+        meas.scales = realisation_scales(run.features(m, seed=run.seed + 1), feat)
+        e = error(residuals(meas, feat), mask)
+        meas.scales = own_scales
+        if best is None or e < FOLLOW_EDGE * best[0]:
+            best = (e, m, lin, feat)
+    _, model, lin, feat = best
     want = _median_ratio(meas.f[:, mask].ravel(), feat.f[:, mask].ravel()) * model.f0
     at = []
     if want < f0_range[0] * 1.001 or want > f0_range[1] * 0.999:
@@ -166,6 +165,45 @@ def calibrate(run: Run, meas: Features, nominal: Reduced, mask: np.ndarray,
     return Calibration(model=model, linear=lin, features=feat, nominal=nominal,
                        stiffness_scale=(model.f0 / nominal.f0) ** 2, damping_scale=model.zeta / nominal.zeta,
                        unbalance_scale=complex(model.ecc / nominal.ecc) * lin.alpha, at_bound=tuple(at))
+
+
+def _damping_search(run: Run, meas: Features, model: Reduced, mask: np.ndarray, z_range, f0_range,
+                    follow: bool) -> tuple[Reduced, Linear, Features]:
+    """1-D search of zeta on DAMPING_FAMILIES (module docstring, step 5); ``follow``: the force
+    noise follows sqrt(zeta) (white force noise drives an rms ~ sigma / sqrt(zeta)), and the
+    pole-damping start is tried as well."""
+    def trial(base: Reduced, zeta: float):
+        zeta = float(np.clip(zeta, *z_range))
+        m = base.with_(zeta=zeta, force_noise=base.force_noise * (np.sqrt(zeta / base.zeta) if follow else 1.0))
+        m, lin_, feat_ = refit(run, meas, m, mask, iterations=1, f0_range=f0_range)
+        return error(residuals(meas, feat_), mask, DAMPING_FAMILIES), m, lin_, feat_
+
+    z_m = model.zeta
+    zs = [z_m * sc for sc in (0.6, 1.0, 1.6)]
+    if follow:
+        # where the poles put it: model zeta x median(measured / model pole damping) (one
+        # estimator for both, so its bias on 2 s bands cancels)
+        feat = run.features(model)
+        z_p = float(np.clip(z_m * _median_ratio(meas.zeta[:, mask].ravel(), feat.zeta[:, mask].ravel()), *z_range))
+        if min(abs(np.log(z_p / z)) for z in zs) > np.log(1.3):
+            zs.append(z_p)
+    zs.sort()
+    tried = [trial(model, z) for z in zs]
+    k = int(np.argmin([e for e, *_ in tried]))
+    best = tried[k]
+    if k in (0, len(zs) - 1):  # at an end of the tried values: walk on while the error drops
+        step = 1.6 if k else 1 / 1.6
+        while z_range[0] * 1.0001 < best[1].zeta < z_range[1] * 0.9999:
+            nxt = trial(best[1], best[1].zeta * step)
+            if not nxt[0] < best[0]:
+                break
+            best = nxt
+    e0, m0, lin0, feat0 = best
+    for scale in (0.8, 1.25):
+        e, m2, lin2, feat2 = trial(m0, m0.zeta * scale)
+        if e < e0:
+            e0, m0, lin0, feat0 = e, m2, lin2, feat2
+    return m0, lin0, feat0
 
 
 def anisotropy_from_poles(meas: Features, max_abs: float = 0.3) -> float:

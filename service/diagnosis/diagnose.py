@@ -32,6 +32,7 @@ from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbi
 from service.diagnosis.features import Features, angle_from_key, extract, make_bands
 from service.diagnosis.model import Run, apply_linear, nominal_reduced
 from service.diagnosis.reduced import simulate
+from service.diagnosis.modes import stable_mode
 from service.diagnosis.resample import decimate, decimation_stages
 from service.diagnosis.score import error, realisation_scales, residuals, split, summarise
 
@@ -226,7 +227,13 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     """
     t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s)
     run = Run(t, phi, omega, fs, bands, seed=seed)
-    meas = extract(t, x, y, phi, omega, bands, spectra_every=max(1, len(bands) // 6))
+    meas = extract(t, x, y, phi, omega, bands, spectra_every=max(1, len(bands) // 6), keep_residual=True)
+    mode = stable_mode(meas.resid, fs, meas.f_rot)
+    meas.resid = None
+    prep["first_mode"] = {"f_hz": {c: float(v) for c, v in zip("xy", mode["f_hz"])},
+                          "se_hz": {c: float(v) for c, v in zip("xy", mode["se_hz"])},
+                          "bands": {c: int(v) for c, v in zip("xy", mode["bands"])},
+                          "method": "AR poles stable across orders 4-12 (service.diagnosis.modes)"}
     nominal = nominal_reduced(rig)
     nom_feat = run.features(nominal)
     fit, held = split(len(bands))
@@ -255,7 +262,8 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     e_nom = error(residuals(meas, nom_feat), held)
     cal_dict["heldout_error"] = e_cal
     cal_dict["nominal_heldout_error"] = e_nom
-    cal_dict["worse_than_nominal"] = bool(e_cal > e_nom)
+    # failed: worse than the nominal model by more than the held-out error's own scatter
+    cal_dict["worse_than_nominal"] = bool(e_cal > e_nom + max(DELTA_MIN, 0.1 * e_nom))
     cal_dict["reference"] = reference is not None
     # absolute fit test: what a perfect model scores on this record, a second noise realisation of
     # the calibrated model against the first (same yardstick as the measurement)
@@ -309,6 +317,11 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
 def _explain_fit(text: str, cause: str, why: str, cal: dict, fit: dict, best, prep: dict) -> str:
     """Sentences on the input, the calibration's own test and the absolute fit test."""
     s = []
+    fm = prep.get("first_mode")
+    if fm and np.isfinite(fm["f_hz"]["x"]) and np.isfinite(fm["f_hz"]["y"]):
+        s.append(f"First mode from the record (stable across AR orders): {fm['f_hz']['x']:.1f} +- {fm['se_hz']['x']:.1f} Hz (x), "
+                 f"{fm['f_hz']['y']:.1f} +- {fm['se_hz']['y']:.1f} Hz (y); model {cal['nominal_f0_hz']:.1f} Hz nominal, "
+                 f"{cal['f0_hz']:.1f} Hz calibrated.")
     if prep.get("decimation", 1) > 1:
         s.append(f"Record decimated x{prep['decimation']} ({prep['fs_input_hz']:.0f} -> {prep['fs_hz']:.0f} Hz).")
     if prep.get("windows_dropped_nan"):

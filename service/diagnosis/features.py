@@ -158,6 +158,7 @@ class Features:
     # realisation spread of the noise-driven features, per family and direction (set on the measured
     # features by :func:`service.diagnosis.score.realisation_scales`; empty: analytic sd only)
     scales: dict = field(default_factory=dict)
+    resid: np.ndarray | None = field(default=None, repr=False)  # (2, B, n) band residuals [m] (keep_residual)
 
     @property
     def f_rot(self) -> np.ndarray:
@@ -166,7 +167,7 @@ class Features:
 
 def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omega: np.ndarray,
             bands: Bands | None = None, *, K: int = 3, order: int = 4, band_s: float = 2.0,
-            spectra_every: int = 0) -> Features:
+            spectra_every: int = 0, keep_residual: bool = False) -> Features:
     """Features of a run with known shaft angle [rad] and speed [rad/s] per sample.
 
     ``bands`` fixes the band layout (pass the measured run's bands when extracting the simulated
@@ -243,7 +244,8 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
                 pk = S[d][:, np.abs(fq - k * fp) <= NL_HALF].sum(-1)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     nl[d, j] = np.log10(pk / p1)
-    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, dc, dc_sd, spectra)
+    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, dc, dc_sd, spectra,
+                    resid=resid if keep_residual else None)
 
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
