@@ -120,6 +120,15 @@ def _plots_poles(result: dict, stem: Path) -> list[tuple[str, str]]:
 def _markdown(result: dict, figs: list[tuple[str, str]]) -> str:
     L = ["# PoleWatch diagnosis: model vs measurement", "",
          f"**Cause: `{result['cause']}`**, held-out gain {result['gain']:.2f}", "", result["explanation"], ""]
+    fit = result.get("info", {}).get("fit")
+    if fit and fit.get("residuals"):
+        L += [f"## Absolute fit: largest held-out residuals of the {fit.get('residuals_of', 'calibrated')} model", "",
+              f"Noise yardstick {fit['noise_yardstick_error']:.2f}; `none` needs the calibrated model within "
+              f"{fit['explained_below']:.2f}, a named cause its candidate within {fit['candidate_explained_below']:.2f}.", "",
+              "| feature | error | worst speed [rpm] | worst [sigma] | direction |", "|---|---|---|---|---|"]
+        L += [f"| {r['feature']} | {r['error']:.2f} | {r['worst_speed_rpm']:.0f} | {r['worst_sigma']:+.1f} | {r['direction']} |"
+              for r in fit["residuals"]]
+        L.append("")
     L += ["## Residuals of the nominal model", "", "```json", json.dumps(result["residuals_nominal"], indent=1, default=float), "```", ""]
     L += ["## Baseline calibration", "", "| parameter | value |", "|---|---|"]
     L += [f"| {k} | {_fmt(v)} |" for k, v in result["calibration"].items()]

@@ -38,6 +38,7 @@ def test_record_mode_contract(tmp_path):
     assert named["cause"] == d["cause"] and d["gain"] == named["gain"]
     assert d["gain"] >= GAIN_MIN and named["heldout_error_before"] - named["heldout_error_after"] >= DELTA_MIN
     text = rep.read_text()
+    assert "Absolute fit" in text and "| feature | error |" in text
     assert "Bode" in text and (tmp_path / "rep_poles.png").is_file() and (tmp_path / "rep_bode.png").is_file()
 
 
