@@ -3,7 +3,7 @@
     .venv/bin/python bench/diagnose.py                 # time diagnose_record on 140 s (target < 60 s)
     .venv/bin/python bench/diagnose.py --hidden 3      # 3 random cases per cause: confusion table
     .venv/bin/python bench/diagnose.py --hidden 30 --duration 60 --workers 2
-    .venv/bin/python bench/diagnose.py --quick         # smoke run: a 20 s record, no warm-up
+    .venv/bin/python bench/diagnose.py --quick         # smoke run: a 26 s record (just above the 10-band minimum), no warm-up
 
 The timing is also given as a ratio against a peer measured in the same run: one model
 evaluation (simulate 140 s + extract its features), which is what the diagnosis repeats.
@@ -53,7 +53,7 @@ def timing(duration: float, warm: bool = True) -> dict:
     from service.diagnosis.model import Run, nominal_reduced
 
     if warm:
-        one((1, "none", 20.0))  # compile and warm caches
+        one((1, "none", 26.0))  # compile and warm caches (>= 10 bands: the minimum length)
     case = draw_case(2024, "support_anisotropy", duration=duration, exact_duration=True)
     rec = measure(case)
     t, x, y, phi, om, fs, bands, _ = prepare_record(rec["t"], rec["x"], rec["y"], rec["key"], 2.0)
@@ -79,10 +79,10 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=10_000)
     ap.add_argument("--causes", default=",".join(FAULTS))
     ap.add_argument("--out", type=Path, default=None, help="write the per-case results as JSON")
-    ap.add_argument("--quick", action="store_true", help="timing on a 20 s record without warm-up (smoke run)")
+    ap.add_argument("--quick", action="store_true", help="timing on a 26 s record without warm-up (smoke run)")
     a = ap.parse_args()
     if a.quick:
-        print(json.dumps(timing(20.0, warm=False) | {"quick": True}))
+        print(json.dumps(timing(26.0, warm=False) | {"quick": True}))
         return
     if not a.hidden:
         print(json.dumps(timing(a.duration)))
