@@ -11,7 +11,8 @@ tried the nominal model is calibrated on the fit bands:
    lower half of the speed range (a self-excited whirl would inflate the upper half);
 5. damping: a 1-D search of zeta on the 1X, pole-frequency and damping features (x0.6, 1, 1.6
    and, when off that grid, zeta_model x median(zeta_meas / zeta_model) of the pole damping, then
-   x0.8 / x1.25 about the best; the force noise follows as sqrt(zeta) so the noise-driven rms is kept); when the best lies at an end of that grid the search walks
+   x0.8 / x1.25 about the best; the force noise follows as sqrt(zeta) so the noise-driven rms is
+   kept, or is held: see ``FOLLOW_EDGE``); when the best lies at an end of that grid the search walks
    on in steps of x1.6 while the error drops, up to the bounds.
 
 Bounds (:class:`Bounds`, relative to the nominal model): first-mode frequency x0.7-1.3 (stiffness

@@ -26,13 +26,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.diagnosis.checks import check_amplitude, check_time, gap_mask
 from service.diagnosis.calibrate import Bounds, Calibration, anisotropy_from_poles, calibrate, refit
 from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbit_scale
+from service.diagnosis.checks import check_amplitude, check_time, gap_mask
 from service.diagnosis.features import Features, angle_from_key, extract, make_bands
 from service.diagnosis.model import Run, apply_linear, nominal_reduced
-from service.diagnosis.reduced import simulate
 from service.diagnosis.modes import stable_mode
+from service.diagnosis.reduced import simulate
 from service.diagnosis.resample import decimate, decimation_stages
 from service.diagnosis.score import error, realisation_scales, residuals, split, summarise
 
@@ -219,12 +219,13 @@ def _residual_text(items: list[dict]) -> str:
 
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True,
-                    refine: bool = REFINE, bounds: Bounds = Bounds()) -> Diagnosis:
+                    refine: bool = REFINE, bounds: Bounds | None = None) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.
     bounds: calibration ranges relative to the nominal model (:class:`service.diagnosis.calibrate.Bounds`).
     """
+    bounds = Bounds() if bounds is None else bounds
     t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s)
     run = Run(t, phi, omega, fs, bands, seed=seed)
     meas = extract(t, x, y, phi, omega, bands, spectra_every=max(1, len(bands) // 6), keep_residual=True)
@@ -339,7 +340,8 @@ def _explain_fit(text: str, cause: str, why: str, cal: dict, fit: dict, best, pr
                  f"yardstick {max(fit['noise_yardstick_error'], YARD_FLOOR):.2f}): unexplained. Largest residuals: {res}.")
     elif why == "no_model":
         s.append(f"Neither the calibrated model (held-out error {cal['heldout_error']:.2f} > {fit['explained_below']:.2f}, "
-                 f"{FIT_RATIO:g} x the noise yardstick {max(fit['noise_yardstick_error'], YARD_FLOOR):.2f}) nor any candidate explains "
+                 f"{FIT_RATIO:g} x the noise yardstick {max(fit['noise_yardstick_error'], YARD_FLOOR):.2f}) "
+                 "nor any candidate explains "
                  f"the record: unexplained. Largest residuals: {res}.")
     elif why == "calibrated":
         s.append(f"Absolute fit: the calibrated nominal model explains the record (held-out error {cal['heldout_error']:.2f} "

@@ -26,7 +26,8 @@ ORDERS = (4, 6, 8, 10, 12)
 
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, p: int):
-    from service.ident import batch, poles as pm
+    from service.ident import batch
+    from service.ident import poles as pm
 
     fit = batch.ar_fit(resid, p, method="covariance", demean=True)
     z = pm.ar_roots(fit.phi)                                     # (B, p)

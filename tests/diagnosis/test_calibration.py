@@ -83,7 +83,7 @@ def test_first_mode_is_the_same_at_512_2560_and_10240_hz(split, seed):
         got[fs] = (s["f_hz"], s["se_hz"])
     fd = 43.0 * np.sqrt(1 - 0.05**2)  # damped natural frequency
     truth = np.array([fd * (1 + split), fd * (1 - split)])
-    for fs, (med, se) in got.items():
+    for fs, (med, _) in got.items():
         assert np.all(np.abs(med - truth) < 1.0), (fs, med)
     for a in got:
         for b in got:
