@@ -50,8 +50,32 @@ def angle_from_key(t: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """
     t = np.asarray(t, float)
     fs = 1.0 / float(np.median(np.diff(t)))
-    kp = keyphasor_angle(np.asarray(key, float), fs)
+    kp = keyphasor_angle(_stretch_pulses(np.asarray(key, float)), fs)
     return np.asarray(kp.angle, float), np.asarray(kp.speed_rpm, float) * 2 * np.pi / 60
+
+
+def _stretch_pulses(key: np.ndarray, duty: float = 0.03) -> np.ndarray:
+    """Widen short pulses (forward in time, so the rising edges stay) until they fill ~``duty`` of
+    the record: at 10 kHz a one-sample notch fills < 1 % of the samples and a percentile-based
+    threshold (the decoder's 1st-99th percentile span) then sees no pulses at all."""
+    fin = np.isfinite(key)
+    if fin.sum() < 2:
+        return key
+    lo, hi = np.min(key[fin]), np.max(key[fin])
+    if not hi > lo:
+        return key
+    high = np.where(fin, key, lo) > 0.5 * (lo + hi)
+    n_high = int(high.sum())
+    rises = int((high[1:] & ~high[:-1]).sum())
+    if rises < 2 or n_high >= duty * key.size:
+        return key
+    width = int(np.ceil(duty * key.size / rises))
+    gaps = np.diff(np.flatnonzero(high[1:] & ~high[:-1]))
+    width = min(width, max(1, int(np.min(gaps)) // 3))
+    out = high.copy()
+    for s in range(1, width):
+        out[s:] |= high[:-s]
+    return np.where(out, hi, lo)
 
 
 @dataclass(frozen=True)
@@ -66,8 +90,12 @@ class Bands:
         return int(self.start.size)
 
 
-def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: float = 8.0) -> Bands:
+def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: float = 8.0,
+               valid: np.ndarray | None = None) -> Bands:
     """Cut the record into bands of ``band_s`` seconds with a known running speed >= ``min_hz``.
+
+    ``valid`` (bool per sample): a window holding any invalid sample (a NaN gap) is skipped; the
+    other windows keep their places, so the layout is the same as without gaps.
 
     The seed skips the first 10 s of a startup (contact at low speed); a minimum running speed
     does the same for any speed profile.
@@ -78,7 +106,7 @@ def make_bands(t: np.ndarray, omega: np.ndarray, band_s: float = 2.0, min_hz: fl
     starts, stops, om = [], [], []
     for i0 in range(0, t.size - n + 1, n):
         w = omega[i0:i0 + n]
-        if not np.all(np.isfinite(w)):
+        if not np.all(np.isfinite(w)) or (valid is not None and not np.all(valid[i0:i0 + n])):
             continue
         wm = float(np.mean(w))
         if wm < 2 * np.pi * min_hz:
@@ -110,6 +138,7 @@ class Features:
     # realisation spread of the noise-driven features, per family and direction (set on the measured
     # features by :func:`service.diagnosis.score.realisation_scales`; empty: analytic sd only)
     scales: dict = field(default_factory=dict)
+    resid: np.ndarray | None = field(default=None, repr=False)  # (2, B, n) band residuals [m] (keep_residual)
 
     @property
     def f_rot(self) -> np.ndarray:
@@ -118,7 +147,7 @@ class Features:
 
 def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omega: np.ndarray,
             bands: Bands | None = None, *, K: int = 3, order: int = 4, band_s: float = 2.0,
-            spectra_every: int = 0) -> Features:
+            spectra_every: int = 0, keep_residual: bool = False) -> Features:
     """Features of a run with known shaft angle [rad] and speed [rad/s] per sample.
 
     ``bands`` fixes the band layout (pass the measured run's bands when extracting the simulated
@@ -195,7 +224,8 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
                 pk = S[d][:, np.abs(fq - k * fp) <= NL_HALF].sum(-1)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     nl[d, j] = np.log10(pk / p1)
-    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, dc, dc_sd, spectra)
+    return Features(bands.omega.copy(), H, H_sd, f, f_sd, zeta, zeta_sd, sub, rms, floor, nl, dc, dc_sd, spectra,
+                    resid=resid if keep_residual else None)
 
 
 def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
