@@ -40,7 +40,6 @@ def test_spoofed_frames_are_refused_counted_and_the_real_machine_loses_nothing(r
     attacker = rig.session()
     victim = rig.edge("s", "victim")
     rig.edge("s", "intruder")  # its own machine exists on the bus too
-    time.sleep(0.5)
     # header names the victim, key the attacker's machine; and the victim's key with another header
     own_key = rig.raw_publisher(attacker, keys.window_key("s", "intruder", "p1"), matched=True)
     victim_key = rig.raw_publisher(attacker, keys.window_key("s", "victim", "p1"), matched=True)
@@ -221,7 +220,6 @@ def test_poison_frames_cost_only_themselves(rig, per_edge):
     edges = [rig.edge("s", f"good-{i}") for i in range(3)]
     attacker = rig.session()
     bad = rig.raw_publisher(attacker, keys.window_key("s", "bad", "p1"), matched=True)
-    time.sleep(0.5)
     stop = threading.Event()
     sent = []
 

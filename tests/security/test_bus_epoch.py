@@ -118,7 +118,6 @@ def test_big_frames_stay_under_the_byte_budget_and_other_edges_flow(rig, count, 
     w = rig.start_worker()
     good = rig.edge("s", "good")
     attacker = rig.session()
-    time.sleep(0.5)
     rss0 = _rss_mib()
     rng = np.random.default_rng(0)
     huge = frame("s", "big", "p1", 0, n=1_966_080, data=rng.standard_normal((2, 1_966_080)))  # 2 x 1 966 080 float32 = 15 MiB
