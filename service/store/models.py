@@ -26,6 +26,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     String,
     Text,
     UniqueConstraint,
@@ -113,6 +114,9 @@ class Run(Base):
     t_end_ns: Mapped[int] = mapped_column(BigInteger)
     rpm_min: Mapped[float] = mapped_column(Float)
     rpm_max: Mapped[float] = mapped_column(Float)
+    # 0009 (issue #16): set once the run is over (a window of another run or state, or silence);
+    # a closed run is what a diagnosis job is queued for
+    closed: Mapped[bool] = mapped_column(Boolean, default=False)
 
 
 class Window(Base):
@@ -134,6 +138,143 @@ class Window(Base):
     quality: Mapped[list[Any]] = mapped_column(JSON, default=list)
     ok: Mapped[bool] = mapped_column(Boolean)
     run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+
+
+class WindowSamples(Base):
+    """The archived samples of one stored window (migration 0009, issue #16): every window of a
+    startup or coastdown, steady-state windows at a configurable decimation. ``data`` is the
+    window's float32 block (channel-major, as on the wire) compressed with ``codec``; it reads back
+    bit-identical. ``raw_bytes`` is the float32 size, for the size cap and the bench."""
+
+    __tablename__ = "window_samples"
+    __table_args__ = (
+        UniqueConstraint("window_id", name="uq_window_samples_window"),
+        Index("ix_window_samples_run", "run_id", "t0_ns"),
+        Index("ix_window_samples_point_t", "point_id", "t0_ns"),
+        Index("ix_window_samples_t", "t0_ns"),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    window_id: Mapped[int] = mapped_column(ForeignKey("windows.id", ondelete="CASCADE"))
+    machine_id: Mapped[int] = mapped_column(Integer)
+    point_id: Mapped[int] = mapped_column(Integer)
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+    kind: Mapped[str] = mapped_column(String(16))  # "transient" | "steady"
+    t0_ns: Mapped[int] = mapped_column(BigInteger)
+    fs: Mapped[float] = mapped_column(Float)  # [Hz]
+    n: Mapped[int] = mapped_column(Integer)
+    channels: Mapped[list[Any]] = mapped_column(JSON)
+    units: Mapped[list[Any]] = mapped_column(JSON)
+    codec: Mapped[str] = mapped_column(String(32))
+    raw_bytes: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class WindowOrder(Base):
+    """1X/2X (order ``order_n``) amplitude and phase of one channel of one window (migration 0009,
+    issue #16): the complex amplitude ``re + j im`` [m] of the order's component referred to the
+    keyphasor (phase lag convention in docs), its amplitude [m] and phase [rad], with their standard
+    deviations. Machine, point, run, time and speed are copied from the window (no joins)."""
+
+    __tablename__ = "window_orders"
+    __table_args__ = (
+        UniqueConstraint("window_id", "channel", "order_n", name="uq_window_orders_window_channel_order"),
+        Index("ix_window_orders_run", "run_id", "t_ns"),
+        Index("ix_window_orders_point_t", "point_id", "t_ns"),
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    window_id: Mapped[int] = mapped_column(BigInteger)  # no FK, as poles: cheap bulk loads
+    machine_id: Mapped[int] = mapped_column(Integer)
+    point_id: Mapped[int] = mapped_column(Integer)
+    run_id: Mapped[int | None] = mapped_column(Integer, default=None)
+    t_ns: Mapped[int] = mapped_column(BigInteger)
+    speed_rpm: Mapped[float] = mapped_column(Float)
+    ok: Mapped[bool] = mapped_column(Boolean)
+    channel: Mapped[str] = mapped_column(String(16))
+    order_n: Mapped[int] = mapped_column(Integer)
+    re: Mapped[float] = mapped_column(Float)  # [m]
+    im: Mapped[float] = mapped_column(Float)  # [m]
+    amp_m: Mapped[float] = mapped_column(Float)
+    phase_rad: Mapped[float] = mapped_column(Float)
+    amp_sd: Mapped[float | None] = mapped_column(Float, default=None)
+    phase_sd: Mapped[float | None] = mapped_column(Float, default=None)
+
+
+class Runout(Base):
+    """Slow-roll runout vector of one order of one channel of a point (migration 0009, issue #16):
+    learned at low speed by the worker or set by an engineer; subtracted from the order vectors
+    where a caller asks (``?compensate=true``)."""
+
+    __tablename__ = "runouts"
+    __table_args__ = (UniqueConstraint("point_id", "channel", "order_n", name="uq_runouts_point_channel_order"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    point_id: Mapped[int] = mapped_column(ForeignKey("points.id", ondelete="CASCADE"))
+    channel: Mapped[str] = mapped_column(String(16))
+    order_n: Mapped[int] = mapped_column(Integer)
+    re: Mapped[float] = mapped_column(Float)  # [m]
+    im: Mapped[float] = mapped_column(Float)  # [m]
+    speed_rpm: Mapped[float | None] = mapped_column(Float, default=None)
+    n: Mapped[int] = mapped_column(Integer, default=0)  # windows averaged (0: set by hand)
+    source: Mapped[str] = mapped_column(String(16))  # "learned" | "set"
+    set_by: Mapped[str | None] = mapped_column(String(128), default=None)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class MachineModel(Base):
+    """One version of the first-principle model bound to a machine (migration 0009, issue #16):
+    a shipped rig (``rig`` = seed-a, seed-b, rk4, ...) or an engineer's TOML (``rig_toml``), and the
+    baseline calibration learned from its first healthy runs. Versions are never edited: a change
+    is a new row (the audit trail); ``active`` marks the one in use."""
+
+    __tablename__ = "machine_models"
+    __table_args__ = (
+        UniqueConstraint("machine_id", "version", name="uq_machine_models_machine_version"),
+        Index("ix_machine_models_active", "machine_id", "active"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    version: Mapped[int] = mapped_column(Integer)
+    rig: Mapped[str] = mapped_column(String(128))
+    rig_toml: Mapped[str | None] = mapped_column(Text, default=None)
+    calibration: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    calibration_runs: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    reference_run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+    active: Mapped[bool] = mapped_column(Boolean, default=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(128))
+    comment: Mapped[str] = mapped_column(Text, default="")
+
+
+class DiagnosisJob(Base):
+    """A diagnosis of one closed run, queued in the database (migration 0009, issue #16).
+    Idempotent by run (unique ``run_id``); claimed with a lease (``lease_owner``, ``lease_until``)
+    so a job whose process died is taken again after the lease; one running job per machine.
+    ``state``: queued | running | done | failed."""
+
+    __tablename__ = "diagnosis_jobs"
+    __table_args__ = (
+        UniqueConstraint("run_id", name="uq_diagnosis_jobs_run"),
+        Index("ix_diagnosis_jobs_state", "state", "id"),
+        Index("ix_diagnosis_jobs_machine_state", "machine_id", "state"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    machine_id: Mapped[int] = mapped_column(ForeignKey("machines.id", ondelete="CASCADE"))
+    state: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    model_version: Mapped[int | None] = mapped_column(Integer, default=None)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    lease_owner: Mapped[str | None] = mapped_column(String(128), default=None)
+    lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    report_id: Mapped[int | None] = mapped_column(ForeignKey("diagnosis_reports.id", ondelete="SET NULL"), default=None)
 
 
 class Pole(Base):
@@ -323,6 +464,7 @@ class DiagnosisReport(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     kind: Mapped[str] = mapped_column(String(32))
     cause: Mapped[str | None] = mapped_column(String(128), default=None)
+    gain: Mapped[float | None] = mapped_column(Float, default=None)  # 0009: held-out gain of the named cause
     summary: Mapped[str] = mapped_column(Text, default="")
     body: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
 
