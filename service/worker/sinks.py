@@ -27,6 +27,7 @@ from service.ident import IdentConfig
 from service.ident.frame import PointCarry, PointKey, identify_each, identify_frames
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
+from service.worker.archive import Archiver, archiver_of
 
 __all__ = ["Identified", "Stored", "Sink", "BatchedSink", "ReferenceSink", "BatchIdentifier", "worker_path",
            "PATHS"]
@@ -37,10 +38,11 @@ BatchIdentifier = Callable[[Sequence[tuple[WindowHeader, np.ndarray]], IdentConf
 
 
 class Identified(NamedTuple):
-    """A decoded window and its pole frames, ready to store."""
+    """A decoded window, its pole frames and its samples (float32, for the archive), ready to store."""
 
     header: WindowHeader
     frames: list[PoleFrame]
+    samples: np.ndarray | None = None
 
 
 class Stored(NamedTuple):
@@ -56,10 +58,12 @@ class Sink(Protocol):
 
 
 class ReferenceSink:
-    """Window by window: ``save_window`` then ``evaluate``, one transaction per call."""
+    """Window by window: ``save_window`` then ``evaluate``, one transaction per call. ``archive``:
+    the transient archive's hook (:mod:`service.worker.archive`; True: default policy, False: off)."""
 
-    def __init__(self, session_factory: SessionFactory) -> None:
+    def __init__(self, session_factory: SessionFactory, archive: Archiver | bool = True) -> None:
         self.session_factory = session_factory
+        self.archive = archiver_of(archive)
 
     def store(self, items: Sequence[Identified]) -> list[Stored]:
         if not items:
@@ -67,19 +71,22 @@ class ReferenceSink:
         out = []
         with self.session_factory() as session:
             now = datetime.now(UTC)
-            for header, frames in items:
-                new = save_window(session, header, frames)
-                out.append(Stored(new, evaluate_alarms(session, frames, now=now) if new else []))
+            for it in items:
+                new = save_window(session, it.header, it.frames)
+                if new and self.archive is not None:
+                    self.archive.store(session, [it])
+                out.append(Stored(new, evaluate_alarms(session, it.frames, now=now) if new else []))
             session.commit()
         return out
 
 
 class BatchedSink:
     """A few statements per batch: bulk ingest with cached ids, then the alarm rules of all new
-    windows at once with cached rules (see the module docstring)."""
+    windows at once with cached rules (see the module docstring); ``archive`` as ReferenceSink's."""
 
-    def __init__(self, session_factory: SessionFactory) -> None:
+    def __init__(self, session_factory: SessionFactory, archive: Archiver | bool = True) -> None:
         self.session_factory = session_factory
+        self.archive = archiver_of(archive)
         self.ids = PointIds()      # site/machine/point ids, kept once committed
         self.rules = RuleCache()   # enabled rules, re-read when alarm_rules changes
 
@@ -99,8 +106,11 @@ class BatchedSink:
         with self.session_factory() as session:
             try:
                 now = datetime.now(UTC)
-                saved = save_windows_cached(session, items, self.ids)
+                saved = save_windows_cached(session, [(it.header, it.frames) for it in items], self.ids)
                 new = [(it.frames, mid, pid) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
+                if self.archive is not None:
+                    fresh = [(it, (mid, pid)) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
+                    self.archive.store(session, [f[0] for f in fresh], [f[1] for f in fresh])
                 events = iter(evaluate_batch(session, new, now=now, rules=self.rules))
                 out = [Stored(is_new, next(events) if is_new else []) for is_new, _, _ in saved]
                 session.commit()
@@ -114,12 +124,12 @@ class BatchedSink:
 PATHS = ("fast", "legacy")
 
 
-def worker_path(name: str, session_factory: SessionFactory) -> dict[str, Any]:
+def worker_path(name: str, session_factory: SessionFactory, archive: Archiver | bool = True) -> dict[str, Any]:
     """The ``sink`` and ``identify`` arguments of :class:`service.worker.Worker` for a named path:
     ``fast`` (batched sink, identification stacked across points) or ``legacy`` (reference sink,
-    window after window)."""
+    window after window); ``archive`` goes to the sink."""
     if name == "fast":
-        return {"sink": BatchedSink(session_factory), "identify": identify_frames}
+        return {"sink": BatchedSink(session_factory, archive), "identify": identify_frames}
     if name == "legacy":
-        return {"sink": ReferenceSink(session_factory), "identify": identify_each}
+        return {"sink": ReferenceSink(session_factory, archive), "identify": identify_each}
     raise ValueError(f"worker path must be one of {', '.join(PATHS)}, not {name!r}")

@@ -1,0 +1,76 @@
+"""The worker's hook into the transient archive (issue #16): which new windows keep their samples.
+
+:class:`Archiver` is called by both sinks inside the transaction that stores the windows (so a
+stored window of a transient always has its samples, and a failed transaction leaves neither):
+
+* every window of a startup or coastdown, or carrying a run_id, is archived (kind ``transient``);
+* any other window when its seq is a multiple of ``steady_every`` (kind ``steady``; 0 = none).
+  By seq, not by a counter: stateless, the same windows after a restart or a replay, and one in N
+  per point whatever the batching.
+
+The cost on the hot path is the selection (a few attribute reads per window), and for the archived
+windows one SELECT of their ids per batch, the codec (~0.1 ms per 3 x 512 samples) and one INSERT.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from schemas.wire import TransientState, WindowHeader
+from service.store.archive import STEADY, TRANSIENT, ArchiveItem, save_samples
+
+__all__ = ["ArchivePolicy", "Archiver", "archiver_of", "DEFAULT_STEADY_EVERY"]
+
+DEFAULT_STEADY_EVERY = 60  # one steady window a minute at the edge's 1 s windows
+_TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
+
+
+@dataclass(frozen=True)
+class ArchivePolicy:
+    steady_every: int = DEFAULT_STEADY_EVERY  # archive a non-transient window when seq % N == 0; 0: never
+
+    def __post_init__(self) -> None:
+        if self.steady_every < 0:
+            raise ValueError(f"steady_every must be >= 0 (0 = no steady windows), not {self.steady_every}")
+
+    def kind(self, header: WindowHeader) -> str | None:
+        """``transient``, ``steady`` or None (not archived) for a window."""
+        if header.run_id or header.state in _TRANSIENT_STATES:
+            return TRANSIENT
+        if self.steady_every and header.seq % self.steady_every == 0:
+            return STEADY
+        return None
+
+
+class Archiver:
+    """Archives the chosen windows of a stored batch (see the module docstring)."""
+
+    def __init__(self, policy: ArchivePolicy | None = None) -> None:
+        self.policy = policy or ArchivePolicy()
+        self.written = 0  # rows written (counted before the commit: a failed batch is retried)
+
+    def store(self, session: Any, items: Sequence[Any], ids: Sequence[tuple[int, int] | None] | None = None) -> int:
+        """Archive what the policy chooses among ``items`` (:class:`service.worker.sinks.Identified`
+        of windows new in this transaction, with their samples). ``ids``: per item (machine_id,
+        point_id) when the caller knows them, else looked up. Returns the rows written."""
+        todo = []
+        for i, it in enumerate(items):
+            kind = self.policy.kind(it.header)
+            if kind is None or it.samples is None:
+                continue
+            mid_pid = ids[i] if ids is not None else None
+            todo.append(ArchiveItem(it.header, it.samples, kind, point_id=mid_pid[1] if mid_pid else None,
+                                    machine_id=mid_pid[0] if mid_pid else None))
+        n = save_samples(session, todo) if todo else 0
+        self.written += n
+        return n
+
+
+def archiver_of(archive: Archiver | bool | None) -> Archiver | None:
+    """A sink's ``archive`` argument: True (the default policy), False/None (off) or an Archiver."""
+    if archive is True:
+        return Archiver()
+    if archive is False or archive is None:
+        return None
+    return archive
