@@ -13,6 +13,12 @@ from polewatch import options
 from polewatch.logs import setup_logging
 
 
+def _archive_note(on: bool, steady_every: int) -> str:
+    if not on:
+        return "off"
+    return f"transients + 1/{steady_every} steady" if steady_every else "transients only"
+
+
 def register(app: typer.Typer) -> None:
     @app.command("worker")
     def worker(
@@ -46,6 +52,15 @@ def register(app: typer.Typer) -> None:
         register_burst: int = typer.Option(50, min=0, help="new machines/points registered in one burst at most"),
         max_frame_kb: int = typer.Option(4096, min=1, help="largest window frame accepted [KiB]"),
         queue_mb: int = typer.Option(64, min=1, help="frames queued or in process at most [MiB]; then back-pressure"),
+        archive: bool = typer.Option(True, "--archive/--no-archive", help="keep the samples of every transient window "
+                                     "(and of every N-th steady one) in the store, with the window (issue #16)"),
+        archive_steady_every: int = typer.Option(60, min=0, help="archive a steady window when its seq is a multiple "
+                                                 "of N (0: no steady windows)"),
+        keep_days: float = typer.Option(None, min=0.0, help="prune archived samples older than this many days "
+                                        "(periodically, in a thread beside the worker; default: keep)"),
+        archive_max_mb: float = typer.Option(None, min=0.0, help="prune the oldest archived samples beyond this many "
+                                             "MB compressed (periodically; default: no cap)"),
+        prune_every_s: float = typer.Option(600.0, min=1.0, help="seconds between two prune rounds"),
     ) -> None:
         """Subscribe to windows, estimate poles, store them, evaluate alarms, publish."""
         from schemas.bus import open_session
@@ -54,6 +69,7 @@ def register(app: typer.Typer) -> None:
         from service.ingest.known import known_loader
         from service.store.db import init_db, make_engine, session_factory
         from service.worker import PATHS, Worker, worker_path
+        from service.worker.archive import ArchivePolicy, Archiver, Pruner
         from service.worker.metrics import serve_metrics
 
         if not batch_ms > 0:
@@ -80,7 +96,12 @@ def register(app: typer.Typer) -> None:
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
                    admission=admission,
-                   **worker_path(path, session_factory(engine))).start()
+                   **worker_path(path, session_factory(engine),
+                                 Archiver(ArchivePolicy(archive_steady_every)) if archive else False)).start()
+        pruner = None
+        if keep_days is not None or archive_max_mb is not None:
+            pruner = Pruner(session_factory(engine), keep_days,
+                            None if archive_max_mb is None else int(archive_max_mb * 1e6), prune_every_s).start()
         metrics = serve_metrics(w.stats, metrics_port) if metrics_port else None
         # what start-up allocated (modules, compiled kernels, cached statements) lives as long as
         # the process: keep it out of the collector's full passes, which stall whole batches
@@ -88,12 +109,15 @@ def register(app: typer.Typer) -> None:
         gc.freeze()
         typer.echo(f"worker serving {keys} -> {db} (batch {min_batch}..{batch_size}, linger {linger_ms:g} ms, "
                    f"budget {batch_ms:g} ms, "
-                   f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''}, register {register})", err=True)
+                   f"{path} path{f', metrics on 127.0.0.1:{metrics_port}' if metrics else ''}, register {register}, "
+                   f"archive {_archive_note(archive, archive_steady_every)})", err=True)
         try:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
                 logging.getLogger("polewatch.worker").info("admission %s", admission.stats.as_dict())
         finally:
+            if pruner is not None:
+                pruner.stop()
             w.stop()
             zs.close()
             if metrics is not None:

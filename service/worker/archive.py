@@ -13,14 +13,19 @@ windows one SELECT of their ids per batch, the codec (~0.1 ms per 3 x 512 sample
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+import logging
+import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from schemas.wire import TransientState, WindowHeader
 from service.store.archive import STEADY, TRANSIENT, ArchiveItem, save_samples
+from service.store.retention import PruneResult, prune
 
-__all__ = ["ArchivePolicy", "Archiver", "archiver_of", "DEFAULT_STEADY_EVERY"]
+__all__ = ["ArchivePolicy", "Archiver", "archiver_of", "Pruner", "DEFAULT_STEADY_EVERY"]
+
+log = logging.getLogger("polewatch.worker")
 
 DEFAULT_STEADY_EVERY = 60  # one steady window a minute at the edge's 1 s windows
 _TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
@@ -74,3 +79,49 @@ def archiver_of(archive: Archiver | bool | None) -> Archiver | None:
     if archive is False or archive is None:
         return None
     return archive
+
+
+class Pruner:
+    """Periodic retention beside the worker (``polewatch worker --keep-days/--archive-max-mb``): a
+    thread of its own running :func:`service.store.retention.prune` every ``every_s`` seconds in
+    its own transaction, so the window path never waits on it. A failed round is logged and the
+    next one tried; it never stops the worker."""
+
+    def __init__(self, session_factory: Callable[[], Any], keep_days: float | None, max_bytes: int | None,
+                 every_s: float = 600.0) -> None:
+        if not every_s > 0:
+            raise ValueError(f"prune interval must be > 0 s, not {every_s}")
+        self.session_factory, self.keep_days, self.max_bytes, self.every_s = session_factory, keep_days, max_bytes, every_s
+        self.last: PruneResult | None = None
+        self.rounds = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def run_once(self) -> PruneResult:
+        with self.session_factory() as s:
+            res = prune(s, keep_days=self.keep_days, max_bytes=self.max_bytes)
+            s.commit()
+        self.last, self.rounds = res, self.rounds + 1
+        if res.deleted_rows or not res.cap_met:
+            log.info("archive pruned %s", res.as_dict())
+        return res
+
+    def _loop(self) -> None:
+        while True:
+            try:
+                self.run_once()
+            except Exception:  # retention must never take the worker down: log, try again next round
+                log.exception("archive prune failed; trying again in %g s", self.every_s)
+            if self._stop.wait(self.every_s):
+                return
+
+    def start(self) -> Pruner:
+        self._thread = threading.Thread(target=self._loop, name="polewatch-archive-prune", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
