@@ -18,6 +18,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("POLEWATCH_SHARED", ROOT.parent / "shared"))
 
 
+def _archive(d):
+    on = d["sqlite"]
+    assert on["stored"] == on["archived"] == d["windows"] and on["archived_off"] == 0 and on["failed"] == 0
+    assert on["bit_identical"] and 0 < on["ratio"] < 1 and 0 < d["codec"]["ratio"] < 1
+
+
 def _cluster(d):
     [step] = d["steps"]
     assert step["machines"] == 2 and step["windows_published"] > 0
@@ -48,6 +54,7 @@ def _rk4(d):
 # script -> (extra arguments, top-level keys, further checks)
 BENCHES = {
     "api.py": ((), {"repeats", "presence", "alarm"}, None),
+    "archive.py": ((), {"machines", "windows", "codec", "sqlite"}, _archive),
     "cluster.py": ((), {"path", "steps", "sustained_machines", "lag_grows_at", "target"}, _cluster),
     "diagnose.py": ((), {"record_s", "samples", "diagnose_s", "model_evaluation_s", "ratio_to_one_evaluation", "cause"}, None),
     "edge.py": ((), {"publish", "pipeline", "latency_at_50_per_s"}, _edge),
