@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
@@ -78,7 +79,7 @@ def save_samples(session: Session, items: Sequence[ArchiveItem]) -> int:
         else:
             ids.append((it.machine_id, it.point_id))
     found = window_ids(session, [(pid, it.header.epoch, it.header.seq) for it, (_, pid) in zip(items, ids)])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for it, (mid, pid) in zip(items, ids):
         hit = found.get((pid, it.header.epoch, it.header.seq))
         if hit is None:

@@ -71,14 +71,16 @@ def _unprotected():
 def _delete_ids(session: Session, ids: Sequence[int]) -> int:
     n = 0
     for i in range(0, len(ids), _CHUNK):
-        n += session.execute(delete(S).where(S.id.in_(ids[i:i + _CHUNK]), _unprotected())).rowcount or 0
+        res: Any = session.execute(delete(S).where(S.id.in_(ids[i:i + _CHUNK]), _unprotected()))
+        n += res.rowcount or 0
     return n
 
 
 def _delete_runs(session: Session, run_ids: Sequence[int]) -> int:
     n = 0
     for i in range(0, len(run_ids), _CHUNK):
-        n += session.execute(delete(S).where(S.run_id.in_(run_ids[i:i + _CHUNK]), _unprotected())).rowcount or 0
+        res: Any = session.execute(delete(S).where(S.run_id.in_(run_ids[i:i + _CHUNK]), _unprotected()))
+        n += res.rowcount or 0  # a CursorResult: rows the DELETE removed
     return n
 
 
