@@ -12,7 +12,8 @@ window is a transient's, so every one is archived: the worst case for the hot pa
 
 1. ``codec``: the codec alone (:mod:`service.store.archive_codec`) over every window: samples
    (channels x n) encoded and decoded per CPU second, and the stored bytes per second of signal
-   against raw float32 (channels x fs x 4 B/s), with zlib alone for comparison;
+   against raw float32 (channels x fs x 4 B/s), with the other codec (zlib after the same delta
+   and shuffle) and zlib alone for comparison;
 2. per database, the worker (``Worker.process_batch``, batched sink, batches of ``--batch``) over
    the same frames on two fresh databases, archive off and on, alternated ``--repeats`` times:
    CPU ms per window each way (this process; PostgreSQL's server CPU not in it) and the difference,
@@ -73,8 +74,15 @@ def frames(machines: int, windows: list[tuple[dict, np.ndarray]]) -> list[bytes]
     return out
 
 
+def _alternative(blocks: list[np.ndarray], fn) -> dict:
+    raw = sum(b.nbytes for b in blocks)
+    c = time.process_time()
+    size = sum(len(fn(b)) for b in blocks)
+    return {"ratio": round(size / raw, 4), "encode_ms_per_window": round((time.process_time() - c) / len(blocks) * 1e3, 4)}
+
+
 def codec_figures(blocks: list[np.ndarray]) -> dict:
-    from service.store.archive_codec import CODEC, decode, encode
+    from service.store.archive_codec import CODEC, CODECS, decode, encode
 
     samples = sum(b.size for b in blocks)
     raw = sum(b.nbytes for b in blocks)
@@ -86,13 +94,14 @@ def codec_figures(blocks: list[np.ndarray]) -> dict:
         assert decode(e, *b.shape).tobytes() == b.tobytes()
     t_dec = time.process_time() - c
     stored = sum(len(e) for e in enc)
-    zl = sum(len(zlib.compress(b.tobytes(), 6)) for b in blocks)
+    others = {c: _alternative(blocks, lambda b, c=c: encode(b, c)) for c in CODECS if c != CODEC}
+    others["zlib6 alone"] = _alternative(blocks, lambda b: zlib.compress(b.tobytes(), 6))
     per_s = blocks[0].shape[0] * FS * 4  # raw float32 bytes per second of signal
     return {"codec": CODEC, "windows": len(blocks), "samples": samples,
             "encode_samples_per_cpu_s": round(samples / t_enc), "decode_samples_per_cpu_s": round(samples / t_dec),
             "encode_ms_per_window": round(t_enc / len(blocks) * 1e3, 4),
             "raw_bytes_per_s": per_s, "stored_bytes_per_s": round(per_s * stored / raw, 1),
-            "ratio": round(stored / raw, 4), "zlib6_alone_ratio": round(zl / raw, 4)}
+            "ratio": round(stored / raw, 4), "alternatives": others}
 
 
 def run_worker(db_url: str, data: list[bytes], archive: bool, batch: int) -> dict:

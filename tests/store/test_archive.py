@@ -10,7 +10,7 @@ from sqlalchemy import func, select
 from schemas.wire import TransientState, WindowHeader
 from service.store import models as m
 from service.store.archive import ArchiveItem, run_record, save_samples, window_samples
-from service.store.archive_codec import CODEC, CodecError, decode, encode
+from service.store.archive_codec import CODEC, CODECS, CodecError, decode, encode
 from service.store.writes import save_windows
 from tests.store.archive_helpers import T_START, edge_windows
 
@@ -23,7 +23,8 @@ def bits(a: np.ndarray) -> np.ndarray:
 
 # -- codec ---------------------------------------------------------------------------------
 
-def test_random_bit_patterns_read_back_identical_nan_payloads_and_infinities_included():
+@pytest.mark.parametrize("codec", CODECS)
+def test_random_bit_patterns_read_back_identical_nan_payloads_and_infinities_included(codec):
     rng = np.random.default_rng(7)
     u = rng.integers(0, 2**32, size=(3, 4096), dtype=np.uint64).astype(np.uint32)
     # the special patterns at fixed places: quiet/signalling NaNs with payloads, +-inf, -0, subnormals, max
@@ -32,7 +33,7 @@ def test_random_bit_patterns_read_back_identical_nan_payloads_and_infinities_inc
     u[1, :special.size] = special
     a = u.view("<f4")
     assert np.isnan(a).sum() > 5
-    back = decode(encode(a), 3, 4096)
+    back = decode(encode(a, codec), 3, 4096, codec)
     assert back.dtype == np.dtype("<f4") and back.shape == (3, 4096)
     assert np.array_equal(bits(back), u)
 
@@ -43,19 +44,23 @@ def test_random_bit_patterns_read_back_identical_nan_payloads_and_infinities_inc
     np.full((3, 100), np.float32(np.nan)),
     np.linspace(-1, 1, 2 * 999, dtype=np.float32).reshape(2, 999),
 ])
-def test_edge_cases_round_trip(block):
-    assert np.array_equal(bits(decode(encode(block), *block.shape)), bits(block))
+@pytest.mark.parametrize("codec", CODECS)
+def test_edge_cases_round_trip(block, codec):
+    assert np.array_equal(bits(decode(encode(block, codec), *block.shape, codec)), bits(block))
 
 
-def test_real_windows_round_trip_and_compress():
+@pytest.mark.parametrize("codec", CODECS)
+def test_real_windows_round_trip_and_compress(codec):
+    import zlib
+
     windows = edge_windows()
-    raw = stored = 0
+    raw = stored = plain = 0
     for _, s in windows:
-        data = encode(s)
-        assert np.array_equal(bits(decode(data, *s.shape)), bits(s))
-        raw, stored = raw + s.nbytes, stored + len(data)
-    # x, y with probe noise and the angle ramp: measured ~0.6 of raw float32; zlib alone ~0.71
-    assert stored / raw < 0.7
+        data = encode(s, codec)
+        assert np.array_equal(bits(decode(data, *s.shape, codec)), bits(s))
+        raw, stored, plain = raw + s.nbytes, stored + len(data), plain + len(zlib.compress(s.tobytes(), 6))
+    # x, y with probe noise and the angle ramp: ~0.65 of raw float32 (delta + shuffle), zlib alone ~0.8
+    assert stored / raw < 0.72 and stored < 0.9 * plain
 
 
 def test_a_float64_block_is_stored_as_its_float32_values():
@@ -64,13 +69,19 @@ def test_a_float64_block_is_stored_as_its_float32_values():
 
 
 def test_bad_blocks_are_refused_naming_the_problem():
-    data = encode(np.ones((2, 8), np.float32))
+    block = np.random.default_rng(1).standard_normal((2, 64)).astype(np.float32)
+    data = encode(block)
     with pytest.raises(CodecError, match="unknown sample codec 'lz9'"):
-        decode(data, 2, 8, "lz9")
-    with pytest.raises(CodecError, match="expected 96"):
-        decode(data, 3, 8)
-    with pytest.raises(CodecError, match="corrupt"):
-        decode(data[:-5] + b"xxxxx", 2, 8)
+        decode(data, 2, 64, "lz9")
+    with pytest.raises(CodecError, match="unknown sample codec 'lz9'"):
+        encode(block, "lz9")
+    with pytest.raises(CodecError, match="expected 768"):
+        decode(data, 3, 64)
+    for codec in CODECS:  # a flipped byte in the middle: an error (zstd's checksum), never other samples
+        d = bytearray(encode(block, codec))
+        d[len(d) // 2] ^= 0x55
+        with pytest.raises(CodecError, match="corrupt"):
+            decode(bytes(d), 2, 64, codec)
 
 
 # -- rows ----------------------------------------------------------------------------------
