@@ -2,9 +2,10 @@
 (:mod:`service.store.archive_codec`), in table ``window_samples`` on SQLite and PostgreSQL alike.
 
 Write side (the worker, in the transaction that stores the windows, so a stored window always
-has its samples): :func:`save_samples` with :class:`ArchiveItem` s of windows just stored; it
-finds their window ids (and run ids) with one SELECT (:func:`window_ids`) and inserts the rows,
-idempotent by window (``ON CONFLICT (window_id) DO NOTHING``). Nothing here commits.
+has its samples): :func:`save_samples` with :class:`ArchiveItem` s of windows just stored; one
+INSERT ... SELECT finds their window ids (and run ids) by (point_id, epoch, seq) and inserts the
+rows, idempotent by window (``ON CONFLICT (window_id) DO NOTHING``). :func:`window_ids` is the
+same lookup for other writers beside the window (the order vectors). Nothing here commits.
 
 Read side: :func:`window_samples` (one window's block, bit-identical to what the edge sent) and
 :func:`run_record` (one point of a run as a uniform record, the ``polewatch identify`` /
@@ -24,7 +25,7 @@ from schemas.units import DISPLACEMENT_TO_M
 from schemas.wire import WindowHeader
 from service.store import models as m
 from service.store.archive_codec import CODEC, decode, encode
-from service.store.sql import cached_insert
+from service.store.archive_sql import insert_samples
 from service.store.writes import ensure_point
 
 __all__ = ["ArchiveItem", "WindowBlock", "RunRecord", "save_samples", "window_ids", "window_samples", "run_record",
@@ -55,47 +56,33 @@ def window_ids(session: Session, keys: Iterable[Key]) -> dict[Key, tuple[int, in
     if not want:
         return {}
     W = m.Window.__table__.c
-    rows = session.execute(
+    rows = session.execute(  # epoch too: (point_id, epoch) is the prefix of the unique index
         select(W.id, W.point_id, W.epoch, W.seq, W.run_id)
-        .where(W.point_id.in_({k[0] for k in want}), W.seq.in_({k[2] for k in want})))
+        .where(W.point_id.in_({k[0] for k in want}), W.epoch.in_({k[1] for k in want}),
+               W.seq.in_({k[2] for k in want})))
     return {(pid, ep, seq): (wid, rid) for wid, pid, ep, seq, rid in rows if (pid, ep, seq) in want}
-
-
-def _insert(ins):
-    # RETURNING yields only the rows ON CONFLICT let in (a replayed window's samples are there already)
-    return ins.on_conflict_do_nothing(index_elements=["window_id"]).returning(ins.table.c.window_id)
 
 
 def save_samples(session: Session, items: Sequence[ArchiveItem]) -> int:
     """Archive the samples of windows stored in this transaction; returns the rows written (a
-    window archived before, or not stored, writes nothing). The caller commits."""
+    window archived before, or not stored, writes nothing). One INSERT ... SELECT that finds the
+    window and run ids itself (:mod:`service.store.archive_sql`). The caller commits."""
     if not items:
         return 0
-    ids: list[tuple[int, int]] = []
-    for it in items:
-        if it.point_id is None or it.machine_id is None:
-            _, mid, pid = ensure_point(session, it.header.site, it.header.machine, it.header.point)
-            ids.append((mid, pid))
-        else:
-            ids.append((it.machine_id, it.point_id))
-    found = window_ids(session, [(pid, it.header.epoch, it.header.seq) for it, (_, pid) in zip(items, ids)])
     rows: list[dict[str, Any]] = []
-    for it, (mid, pid) in zip(items, ids):
-        hit = found.get((pid, it.header.epoch, it.header.seq))
-        if hit is None:
-            continue
+    for it in items:
         h, block = it.header, np.asarray(it.samples)
         if block.shape != (len(h.channels), h.n):
             raise ValueError(f"samples of {h.site}/{h.machine}/{h.point}#{h.seq} have shape {block.shape}, "
                              f"the header says ({len(h.channels)}, {h.n})")
-        rows.append(dict(window_id=hit[0], machine_id=mid, point_id=pid, run_id=hit[1], kind=it.kind, t0_ns=h.t0_ns,
+        if it.point_id is None or it.machine_id is None:
+            _, mid, pid = ensure_point(session, h.site, h.machine, h.point)
+        else:
+            mid, pid = it.machine_id, it.point_id
+        rows.append(dict(point_id=pid, epoch=h.epoch, seq=h.seq, machine_id=mid, kind=it.kind, t0_ns=h.t0_ns,
                          fs=h.fs, n=h.n, channels=list(h.channels), units=list(h.units), codec=CODEC,
                          raw_bytes=4 * block.size, data=encode(block)))
-    if not rows:
-        return 0
-    rows.sort(key=lambda r: r["window_id"])  # one lock order for every writer
-    return len(session.execute(cached_insert(session, "window_samples", m.WindowSamples.__table__, _insert),
-                               rows).all())
+    return insert_samples(session, rows)
 
 
 @dataclass(frozen=True)
