@@ -16,7 +16,8 @@ window is a transient's, so every one is archived: the worst case for the hot pa
    and shuffle) and zlib alone for comparison;
 2. per database, the worker (``Worker.process_batch``, batched sink, batches of ``--batch``) over
    the same frames on two fresh databases, archive off and on, alternated ``--repeats`` times:
-   CPU ms per window each way (this process; PostgreSQL's server CPU not in it) and the difference,
+   CPU ms per window each way (this process) and the difference, on PostgreSQL also the server's
+   CPU per window (its backends' utime + stime from /proc, a local server only),
    samples archived per wall second with the archive on, and what the database holds: stored
    bytes per second of signal (``length(data)``) against raw float32, and every window's samples
    read back bit-identical.
@@ -104,6 +105,25 @@ def codec_figures(blocks: list[np.ndarray]) -> dict:
             "ratio": round(stored / raw, 4), "alternatives": others}
 
 
+def server_cpu_s(engine) -> dict[int, float] | None:
+    """{backend pid: CPU seconds} of the PostgreSQL backends serving this database (local server,
+    read from /proc; None elsewhere): the server's share, which the worker's CPU time leaves out."""
+    if engine.dialect.name != "postgresql":
+        return None
+    from sqlalchemy import text
+
+    with engine.connect() as c:
+        pids = c.execute(text("SELECT pid FROM pg_stat_activity WHERE datname = current_database()")).scalars().all()
+    tick, out = os.sysconf("SC_CLK_TCK"), {}
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return None  # not a local server
+        out[pid] = (int(fields[11]) + int(fields[12])) / tick  # utime + stime
+    return out
+
+
 def run_worker(db_url: str, data: list[bytes], archive: bool, batch: int) -> dict:
     from sqlalchemy import func, select
 
@@ -130,12 +150,18 @@ def run_worker(db_url: str, data: list[bytes], archive: bool, batch: int) -> dic
     w = Worker(NullBus(), ident=IdentConfig(order=2, harmonics=2, forgetting=0.99), batch_size=batch,
                **worker_path("fast", sf, archive))
     w.pipeline.warm_up()
+    with sf() as s:  # the pool's connection is open before the server's CPU is read
+        s.execute(select(1))
+    srv0 = server_cpu_s(engine)
     t, c = time.perf_counter(), time.process_time()
     for i in range(0, len(data), batch):
         w.process_batch(data[i:i + batch])
     dt, dc = time.perf_counter() - t, time.process_time() - c
+    srv1 = server_cpu_s(engine)
     out = {"cpu_ms_per_window": round(dc / len(data) * 1e3, 4), "ms_per_window": round(dt / len(data) * 1e3, 4),
            "stored": w.stats.stored, "failed": w.stats.failed}
+    if srv0 is not None and srv1 is not None:
+        out["server_cpu_ms_per_window"] = round(sum(v - srv0.get(p, 0.0) for p, v in srv1.items()) / len(data) * 1e3, 4)
     with sf() as s:
         out["archived"] = int(s.scalar(select(func.count()).select_from(models.WindowSamples)))
         if archive:
@@ -173,8 +199,13 @@ def one_db(db: str, data: list[bytes], args) -> dict:
     med = {k: statistics.median(r["cpu_ms_per_window"] for r in v) for k, v in runs.items()}
     last_on = runs["on"][-1]
     raw_per_s = 3 * FS * 4
+    server = {}
+    if all("server_cpu_ms_per_window" in r for v in runs.values() for r in v):
+        srv = {k: statistics.median(r["server_cpu_ms_per_window"] for r in v) for k, v in runs.items()}
+        server = {"server_cpu_ms_per_window_off": srv["off"], "server_cpu_ms_per_window_on": srv["on"],
+                  "archive_server_cpu_ms_per_window": round(srv["on"] - srv["off"], 4)}
     return {"windows": len(data), "cpu_ms_per_window_off": med["off"], "cpu_ms_per_window_on": med["on"],
-            "archive_cpu_ms_per_window": round(med["on"] - med["off"], 4),
+            "archive_cpu_ms_per_window": round(med["on"] - med["off"], 4), **server,
             "samples_archived_per_s": statistics.median(r["samples_archived_per_s"] for r in runs["on"]),
             "raw_bytes_per_s": raw_per_s, "stored_bytes_per_s": round(raw_per_s * last_on["db_ratio"], 1),
             "ratio": last_on["db_ratio"], "stored": last_on["stored"], "archived": last_on["archived"],
