@@ -18,7 +18,7 @@ The caller commits (``polewatch archive prune``, the worker's periodic pruning).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -68,84 +68,107 @@ def _unprotected():
     return (S.run_id.is_(None)) | (S.run_id.not_in(_protected_run_ids()))
 
 
-def _delete_ids(session: Session, ids: Sequence[int]) -> int:
-    n = 0
-    for i in range(0, len(ids), _CHUNK):
-        res: Any = session.execute(delete(S).where(S.id.in_(ids[i:i + _CHUNK]), _unprotected()))
-        n += res.rowcount or 0
-    return n
+def _delete(session: Session, where) -> tuple[int, int]:
+    """DELETE the unprotected rows matching ``where``; (rows, compressed bytes) it removed."""
+    res = session.execute(delete(S).where(where, _unprotected()).returning(func.length(S.data)))
+    sizes = res.scalars().all()
+    return len(sizes), int(sum(sizes))
 
 
-def _delete_runs(session: Session, run_ids: Sequence[int]) -> int:
-    n = 0
-    for i in range(0, len(run_ids), _CHUNK):
-        res: Any = session.execute(delete(S).where(S.run_id.in_(run_ids[i:i + _CHUNK]), _unprotected()))
-        n += res.rowcount or 0  # a CursorResult: rows the DELETE removed
-    return n
+def _delete_units(session: Session, runs: Sequence[int], ids: Sequence[int]) -> tuple[int, int]:
+    """Delete whole runs and single steady rows (ids); (rows, bytes)."""
+    rows = size = 0
+    for col, keys in ((S.run_id, list(runs)), (S.id, list(ids))):
+        for i in range(0, len(keys), _CHUNK):
+            n, b = _delete(session, col.in_(keys[i:i + _CHUNK]))
+            rows, size = rows + n, size + b
+    return rows, size
 
 
-def _sizes(session: Session) -> tuple[int, int, int]:
-    """(rows, compressed bytes, protected compressed bytes) of the archive."""
+def _sizes(session: Session) -> tuple[int, int]:
+    """(rows, compressed bytes) of the archive: one scan, done once per prune."""
     rows, size = session.execute(select(func.count(S.id), func.coalesce(func.sum(func.length(S.data)), 0))).one()
-    prot = session.scalar(select(func.coalesce(func.sum(func.length(S.data)), 0))
-                          .where(S.run_id.in_(_protected_run_ids())))
-    return int(rows), int(size), int(prot or 0)
+    return int(rows), int(size)
 
 
-def _units_oldest_first(session: Session, cutoff_ns: int | None = None):
-    """Deletable units, oldest first, as (first t0_ns, kind, id, compressed bytes, rows): kind
-    'run' (id = run id) or 'window' (id = window_samples id). With ``cutoff_ns`` only units whose
-    every sample is older than it."""
+def _protected_bytes(session: Session) -> int:
+    return int(session.scalar(select(func.coalesce(func.sum(func.length(S.data)), 0))
+                              .where(S.run_id.in_(_protected_run_ids()))) or 0)
+
+
+def _runs_oldest_first(session: Session) -> list[tuple[int, int, int, int]]:
+    """Unprotected runs as (first t0_ns, last t0_ns, run id, compressed bytes), oldest first (a
+    few per machine and day: loaded at once)."""
     prot = protected_runs(session)
-    runs = session.execute(select(S.run_id, func.min(S.t0_ns), func.max(S.t0_ns), func.sum(func.length(S.data)),
-                                  func.count(S.id)).where(S.run_id.is_not(None)).group_by(S.run_id)).all()
-    units = [(t_first, "run", rid, int(size), int(n)) for rid, t_first, t_last, size, n in runs
-             if rid not in prot and (cutoff_ns is None or t_last < cutoff_ns)]
-    q = select(S.t0_ns, S.id, func.length(S.data)).where(S.run_id.is_(None))
-    if cutoff_ns is not None:
-        q = q.where(S.t0_ns < cutoff_ns)
-    units += [(t, "window", i, int(size), 1) for t, i, size in session.execute(q)]
-    units.sort()
-    return units
+    rows = session.execute(select(func.min(S.t0_ns), func.max(S.t0_ns), S.run_id, func.sum(func.length(S.data)))
+                           .where(S.run_id.is_not(None)).group_by(S.run_id)).all()
+    return sorted((int(a), int(b), int(r), int(n)) for a, b, r, n in rows if r not in prot)
 
 
-def _delete_units(session: Session, units) -> tuple[int, int]:
-    """Delete the units; (rows deleted, runs touched)."""
-    runs = [u[2] for u in units if u[1] == "run"]
-    ids = [u[2] for u in units if u[1] == "window"]
-    return _delete_runs(session, runs) + _delete_ids(session, ids), len(runs)
+def _steady_oldest_first(session: Session, page: int = 5000) -> Iterator[tuple[int, int, int]]:
+    """Rows outside any run as (t0_ns, id, compressed bytes), oldest first, paged on the t0 index
+    (millions of them: never loaded at once)."""
+    after: tuple[int, int] | None = None
+    while True:
+        q = select(S.t0_ns, S.id, func.length(S.data)).where(S.run_id.is_(None))
+        if after is not None:
+            q = q.where((S.t0_ns > after[0]) | ((S.t0_ns == after[0]) & (S.id > after[1])))
+        rows = session.execute(q.order_by(S.t0_ns, S.id).limit(page)).all()
+        yield from ((int(t), int(i), int(n)) for t, i, n in rows)
+        if len(rows) < page:
+            return
+        after = (rows[-1][0], rows[-1][1])
+
+
+def _oldest_first(session: Session) -> Iterator[tuple[int, str, int, int]]:
+    """Deletable units, oldest first by their first sample: (t0_ns, 'run' | 'window', id, bytes)."""
+    runs = iter(_runs_oldest_first(session))
+    steady = _steady_oldest_first(session)
+    r, w = next(runs, None), next(steady, None)
+    while r is not None or w is not None:
+        if w is None or (r is not None and r[0] <= w[0]):
+            assert r is not None
+            yield r[0], "run", r[2], r[3]
+            r = next(runs, None)
+        else:
+            yield w[0], "window", w[1], w[2]
+            w = next(steady, None)
 
 
 def prune(session: Session, keep_days: float | None = None, max_bytes: int | None = None,
           now: datetime | None = None) -> PruneResult:
     """Delete archived samples older than ``keep_days`` days, then the oldest until the archive's
     compressed size is at most ``max_bytes``; never protected ones (module docstring). None: no
-    limit of that kind. The caller commits."""
+    limit of that kind. Sizes are those seen by this transaction. The caller commits."""
     if keep_days is not None and not keep_days >= 0:
         raise ValueError(f"keep_days must be >= 0, not {keep_days}")
     if max_bytes is not None and max_bytes < 0:
         raise ValueError(f"max_bytes must be >= 0, not {max_bytes}")
-    rows0, size0, _ = _sizes(session)
-    deleted_rows = deleted_runs = 0
+    rows, size = _sizes(session)
+    deleted_rows = deleted_bytes = deleted_runs = 0
     if keep_days is not None:
         now_ns = to_ns(now or datetime.now(UTC))
         assert now_ns is not None
-        n, r = _delete_units(session, _units_oldest_first(session, now_ns - int(keep_days * NS_PER_DAY)))
-        deleted_rows, deleted_runs = deleted_rows + n, deleted_runs + r
-    rows, size, prot = _sizes(session)
-    if max_bytes is not None and size > max_bytes:
-        excess, take = size - max_bytes, []
-        for u in _units_oldest_first(session):
+        cutoff = now_ns - int(keep_days * NS_PER_DAY)
+        old_runs = [r[2] for r in _runs_oldest_first(session) if r[1] < cutoff]  # every sample older
+        n, b = _delete_units(session, old_runs, [])
+        n2, b2 = _delete(session, S.run_id.is_(None) & (S.t0_ns < cutoff))  # on the t0 index
+        deleted_rows, deleted_bytes, deleted_runs = n + n2, b + b2, len(old_runs)
+    if max_bytes is not None and size - deleted_bytes > max_bytes:
+        excess = size - deleted_bytes - max_bytes
+        runs: list[int] = []
+        ids: list[int] = []
+        for _, kind, key, nbytes in _oldest_first(session):
             if excess <= 0:
                 break
-            take.append(u)
-            excess -= u[3]
-        n, r = _delete_units(session, take)
-        deleted_rows, deleted_runs = deleted_rows + n, deleted_runs + r
-        rows, size, prot = _sizes(session)
-    return PruneResult(deleted_rows=deleted_rows, deleted_bytes=size0 - size, deleted_runs=deleted_runs,
-                       kept_rows=rows, kept_bytes=size, protected_bytes=prot,
-                       cap_met=max_bytes is None or size <= max_bytes)
+            (runs if kind == "run" else ids).append(key)
+            excess -= nbytes
+        n, b = _delete_units(session, runs, ids)
+        deleted_rows, deleted_bytes, deleted_runs = deleted_rows + n, deleted_bytes + b, deleted_runs + len(runs)
+    kept = size - deleted_bytes
+    return PruneResult(deleted_rows=deleted_rows, deleted_bytes=deleted_bytes, deleted_runs=deleted_runs,
+                       kept_rows=rows - deleted_rows, kept_bytes=kept, protected_bytes=_protected_bytes(session),
+                       cap_met=max_bytes is None or kept <= max_bytes)
 
 
 @dataclass(frozen=True)
@@ -172,7 +195,8 @@ def archive_stats(session: Session) -> ArchiveStats:
     raw, oldest, newest, runs = session.execute(
         select(func.coalesce(func.sum(S.raw_bytes), 0), func.min(S.t0_ns), func.max(S.t0_ns),
                func.count(S.run_id.distinct()))).one()
-    rows, size, prot = _sizes(session)
+    rows, size = _sizes(session)
+    prot = _protected_bytes(session)
     held = set(session.scalars(select(S.run_id).where(S.run_id.is_not(None)).distinct()))
     return ArchiveStats(rows=rows, transient_rows=int(by_kind.get("transient", 0)),
                         steady_rows=int(by_kind.get("steady", 0)), runs=int(runs), raw_bytes=int(raw),

@@ -156,3 +156,20 @@ def test_soak_many_runs_the_cap_holds_and_protected_runs_survive(Session):
                 s.commit()
             protected.add(kept[0])
     assert len(p.runs) == 61 and len(_held(Session)) < 61  # the cap did delete
+
+
+def test_steady_windows_are_paged_oldest_first_and_pruned_one_by_one(Session):
+    from service.store.retention import _steady_oldest_first
+
+    p = Plant(Session)
+    p.add(10, None)
+    p.add(3, "r")
+    with Session() as s:
+        got = list(_steady_oldest_first(s, page=3))  # 4 pages, the last one short
+        assert [t for t, _, _ in got] == [T0 + k * 10**9 for k in range(10)]
+        one = got[0][2]
+        res = prune(s, max_bytes=_size(Session) - int(2.5 * one))  # three windows' worth must go
+        s.commit()
+    assert res.deleted_rows == 3 and res.deleted_runs == 0 and res.deleted_bytes == 3 * one
+    with Session() as s:
+        assert [t for t, _, _ in _steady_oldest_first(s)] == [T0 + k * 10**9 for k in range(3, 10)]
