@@ -122,7 +122,8 @@ class RunRecord:
     ``x``, ``y`` [m], ``key`` (keyphasor pulse train: 1 on the sample where the archived angle
     wraps, else 0), ``angle`` [rad] unwrapped, all float64 of one length. Samples between archived
     windows (a window not archived or lost) are NaN in x, y and angle, 0 in key; t stays uniform
-    (what ``polewatch diagnose --measured`` wants: a missing stretch is NaN, not a jump in t)."""
+    (what ``polewatch diagnose --measured`` wants: a missing stretch is NaN, not a jump in t).
+    Windows without an ``angle`` channel (an edge without keyphasor) give key 0 and angle NaN."""
 
     run_id: int
     point: str

@@ -241,3 +241,18 @@ def test_run_record_of_a_simulated_edge_run(Session):
     # the edge's keyphasor: the angle's wraps are the pulses; count matches the turns of the run
     turns = (rec.angle[-1] - rec.angle[0]) / (2 * np.pi)
     assert abs(rec.key.sum() - turns) <= 1.5
+
+
+def test_run_record_of_windows_without_an_angle_channel(Session):
+    hs = [WindowHeader(site="s1", machine="m1", point="p1", seq=q, t0_ns=T_START + q * 10**9, fs=FS, n=N,
+                       channels=["x", "y"], units=["um", "um"], speed_rpm=900.0, state=TransientState.coastdown,
+                       run_id="m1:coastdown:0") for q in range(2)]
+    xs = [_samples(q)[:2] * np.float32(1e6) for q in range(2)]  # in um on the wire
+    with Session() as s:
+        save_windows(s, [(h, []) for h in hs])
+        save_samples(s, [ArchiveItem(h, x) for h, x in zip(hs, xs)])
+        s.commit()
+    with Session() as s:
+        rec = run_record(s, _run_id(Session))
+    assert (rec.key == 0).all() and np.isnan(rec.angle).all()
+    assert np.array_equal(rec.x, np.hstack(xs)[0].astype(float) * 1e-6)  # converted to metres
