@@ -12,6 +12,7 @@ Rows go in sorted by (point_id, epoch, seq), the windows' lock order.
 """
 from __future__ import annotations
 
+import functools
 import json
 import struct
 import weakref
@@ -79,6 +80,12 @@ def _cursor(session: Session):
     return cursor_of(session)
 
 
+@functools.lru_cache(maxsize=256)
+def _json(names: tuple[str, ...]) -> str:
+    """The JSON text of a channel or unit list (the same few lists on every row)."""
+    return json.dumps(list(names))
+
+
 def insert_samples(session: Session, rows: list[dict[str, Any]]) -> int:
     """Insert ``rows`` (dicts with point_id, epoch, seq and the :data:`_COLS`; channels and units
     as lists) whose window exists; returns the rows written."""
@@ -86,7 +93,7 @@ def insert_samples(session: Session, rows: list[dict[str, Any]]) -> int:
         return 0
     rows = sorted(rows, key=lambda r: (r["point_id"], r["epoch"], r["seq"]))
     for r in rows:
-        r["channels"], r["units"] = json.dumps(r["channels"]), json.dumps(r["units"])
+        r["channels"], r["units"] = _json(tuple(r["channels"])), _json(tuple(r["units"]))
     if session.get_bind().dialect.name == "postgresql":
         with _cursor(session) as cur:
             cur.execute(_PG, [*arrays(rows, _PG_COLS), Bytea([r["data"] for r in rows])])
