@@ -73,7 +73,7 @@ _registered: weakref.WeakSet = weakref.WeakSet()
 def _cursor(session: Session):
     """A cursor on the session's connection that knows the array wrappers and :class:`Bytea`
     (registered on the connection before the cursor copies its adapters)."""
-    conn = session.connection().connection.driver_connection
+    conn: Any = session.connection().connection.driver_connection  # a psycopg Connection
     if conn not in _registered:  # once per connection, as pgarrays.register
         conn.adapters.register_dumper(Bytea, _BytesDumper)
         _registered.add(conn)
