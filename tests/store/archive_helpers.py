@@ -12,12 +12,19 @@ T_START = 1_800_000_000_000_000_000  # 2027-01-15T08:00:00Z [ns]
 
 
 @lru_cache(maxsize=4)
+def simulated_run(profile: str = "startup", seconds: float = 12.0, fs: float = 512.0, seed: int = 1):
+    """The simulator's record (t, x, y, key: the raw once-per-turn pulse train, speed_rpm)."""
+    from service.physics import simulate_run
+
+    return simulate_run(profile=profile, duration=seconds, fs=fs, seed=seed, noise=0.02, rpm_max=3000.0)
+
+
+@lru_cache(maxsize=4)
 def _drafts(profile: str, seconds: float, fs: float, size: int, seed: int):
     from edge.pipeline import Frontend
     from edge.sources.base import Chunk
-    from service.physics import simulate_run
 
-    rec = simulate_run(profile=profile, duration=seconds, fs=fs, seed=seed, noise=0.02, rpm_max=3000.0)
+    rec = simulated_run(profile, seconds, fs, seed)
     fe = Frontend(fs, machine="m1", start_ns=T_START, size=size)
     out = []
     for i in range(0, rec.x.size, size):

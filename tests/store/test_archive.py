@@ -256,3 +256,31 @@ def test_run_record_of_windows_without_an_angle_channel(Session):
         rec = run_record(s, _run_id(Session))
     assert (rec.key == 0).all() and np.isnan(rec.angle).all()
     assert np.array_equal(rec.x, np.hstack(xs)[0].astype(float) * 1e-6)  # converted to metres
+
+
+def test_the_rebuilt_keyphasor_is_the_probes_keyphasor(Session):
+    """The key column rebuilt from the edge's angle decodes, as the diagnosis decodes a record
+    (``angle_from_key``), to the same shaft speed as the simulator's raw pulse train, and its
+    pulses sit on the raw train's rising edges (within a sample)."""
+    from service.diagnosis.features import angle_from_key
+    from tests.store.archive_helpers import simulated_run
+
+    windows = edge_windows()
+    with Session() as s:
+        save_windows(s, [(h, []) for h, _ in windows])
+        save_samples(s, [ArchiveItem(h, x) for h, x in windows])
+        s.commit()
+    with Session() as s:
+        rec = run_record(s, _run_id(Session))
+    raw = np.asarray(simulated_run().key, float)[: rec.t.size]
+    _, om_rebuilt = angle_from_key(rec.t, rec.key)
+    _, om_raw = angle_from_key(rec.t, raw)
+    ok = np.isfinite(om_raw)
+    assert ok.mean() > 0.9 and np.isfinite(om_rebuilt[ok]).all()
+    assert np.allclose(om_rebuilt[ok], om_raw[ok], rtol=0.005)
+    high = raw > 0.5 * (raw.min() + raw.max())
+    rises = np.flatnonzero(high[1:] & ~high[:-1]) + 1
+    pulses = np.flatnonzero(rec.key)
+    assert abs(len(pulses) - len(rises)) <= 1
+    near = np.abs(pulses[:, None] - rises[None, :]).min(axis=1)
+    assert (near <= 1).all(), near.max()
