@@ -146,9 +146,39 @@ def _invert(grid: np.ndarray, pred: np.ndarray, target: float) -> float:
     return float(grid[i] + (grid[i + 1] - grid[i]) * d[i] / (d[i] - d[i + 1]))
 
 
+SD_SWEEP_HZ = (0.1, 0.15, 0.2, 0.25)  # the range of AR frequency uncertainty the seed's 80 s records allow
+
+
 def diagnose_poles(path, rig="seed-a", *, condition: str = "reference", reference: str | None = None,
-                   setup: str | None = None, f_sd: float = 0.1) -> dict:
-    """Diagnose a measured pole pair against the FE rig (see module docstring); the JSON contract."""
+                   setup: str | None = None, f_sd: float = 0.1, sweep: tuple[float, ...] = SD_SWEEP_HZ) -> dict:
+    """Diagnose a measured pole pair against the FE rig (see module docstring); the JSON contract.
+
+    The verdict is taken at ``f_sd`` and again at every assumed uncertainty of ``sweep`` [Hz]: a
+    pole table carries no uncertainty of its own, so a verdict that flips inside that range is not
+    one the data can make. ``info["sd_sweep"]`` lists the cause at each value, ``info["decided"]``
+    says whether they agree, and the explanation says so when they do not (the cause stays the one
+    at ``f_sd``).
+    """
+    result = _diagnose_at(path, rig, condition=condition, reference=reference, setup=setup, f_sd=f_sd)
+    sds = sorted({float(v) for v in sweep} | {float(f_sd)})
+    verdicts = [(v, result["cause"] if v == f_sd else
+                 _diagnose_at(path, rig, condition=condition, reference=reference, setup=setup, f_sd=v)["cause"])
+                for v in sds]
+    causes = {c for _, c in verdicts}
+    result["info"]["sd_sweep"] = [{"f_sd_hz": v, "cause": c} for v, c in verdicts]
+    result["info"]["decided"] = len(causes) == 1
+    span = f"{sds[0]:.2f}-{sds[-1]:.2f} Hz"
+    if len(causes) == 1:
+        result["explanation"] += f" The verdict holds for an assumed frequency uncertainty of {span}."
+    else:
+        each = ", ".join(f"{c} at {v:.2f} Hz" for v, c in verdicts)
+        result["explanation"] += (f" The data cannot decide: over an assumed frequency uncertainty of {span} the "
+                                  f"verdict changes ({each}); a pole table states no uncertainty of its own.")
+    return result
+
+
+def _diagnose_at(path, rig, *, condition: str, reference: str | None, setup: str | None, f_sd: float) -> dict:
+    """The verdict at one assumed frequency uncertainty ``f_sd`` [Hz]."""
     from service.physics.faults import Preload, SupportAnisotropy
 
     rows = read_poles_csv(path)

@@ -53,3 +53,23 @@ def test_bad_file_is_a_clear_error(tmp_path):
     p.write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match="columns"):
         diagnose_poles(p, "seed-a")
+
+
+def test_seed_table_verdicts_over_the_uncertainty_sweep():
+    """Issue #14: the verdict holds for f_sd 0.1-0.25 Hz, or the report says the data cannot decide.
+    The reference split (0.65 Hz rms off the isotropic model) is 6.5 sd at 0.1 Hz but 2.6 sd at 0.25 Hz,
+    below the 3-sd bar: undecided. Looseness against the reference (5.42 Hz) holds at every value."""
+    ref = diagnose_poles(CSV, "seed-a")
+    sweep = {row["f_sd_hz"]: row["cause"] for row in ref["info"]["sd_sweep"]}
+    assert sweep[0.1] == "support_anisotropy" and sweep[0.25] == "none"
+    assert ref["info"]["decided"] is False
+    assert "cannot decide" in ref["explanation"]
+    loose = diagnose_poles(CSV, "seed-a", condition="looseness", reference="reference")
+    assert {row["cause"] for row in loose["info"]["sd_sweep"]} == {"looseness"}
+    assert loose["info"]["decided"] is True and "holds" in loose["explanation"]
+
+
+def test_sweep_includes_the_given_uncertainty():
+    r = diagnose_poles(CSV, "seed-a", f_sd=0.3, sweep=(0.1,))
+    assert [row["f_sd_hz"] for row in r["info"]["sd_sweep"]] == [0.1, 0.3]
+    assert r["cause"] == "none" and r["info"]["decided"] is False
