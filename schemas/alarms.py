@@ -97,7 +97,7 @@ class RuleSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     kind: RuleKind
-    mode: int | None = Field(None, description="tracked mode id; None: every pole, the worst counts")
+    mode: int | None = Field(None, description="tracked mode id; None: every pole (see f_band, pick), the worst counts")
     point: str | None = Field(None, description="only this point; None: every point of the machine")
     channel: str | None = Field(None, description="only this channel ('x', 'y', 'xy'); None: every channel")
     rpm_min: float | None = Field(None, ge=0, description="speed band, lower edge [rpm]")
@@ -112,6 +112,15 @@ class RuleSpec(BaseModel):
     inhibit_not_ok: bool = Field(True, description="windows with quality flags are not evaluated")
     suppress_in_transient: bool = Field(False, description="suppressed by design during startup/coastdown")
     transient_multiplier: float = Field(1.0, gt=0, description="setpoint multiplier in transients (high rules x m, low / m)")
+    # which poles stand for the mode when ``mode`` is None: a tracker's ids start again after a gap in
+    # the window sequence, so "mode 0" can be any pole; a frequency band says which mode is meant
+    f_band: tuple[float, float] | None = Field(None, description="with mode None: only poles with f_hz in "
+                                               "[lo, hi] [Hz] count")
+    include_harmonics: bool = Field(True, description="poles flagged as k x running speed count (forced "
+                                    "responses, not modes)")
+    pick: Literal["worst", "nearest"] = Field("worst", description="with mode None: the worst pole counts, or "
+                                              "(region rules) the one nearest the region (smallest value): "
+                                              "'left the region' then means no pole of the band is in it")
     # region
     plane: Literal["fz", "z"] = Field("fz", description="(f [Hz], zeta) or (Re z, Im z)")
     region: Ellipse | Polygon | None = Field(None, discriminator="shape")
@@ -127,6 +136,12 @@ class RuleSpec(BaseModel):
     def _check(self) -> RuleSpec:
         if self.rpm_min is not None and self.rpm_max is not None and self.rpm_min > self.rpm_max:
             raise ValueError(f"rpm_min {self.rpm_min} > rpm_max {self.rpm_max}")
+        if self.f_band is not None and not 0 <= self.f_band[0] < self.f_band[1]:
+            raise ValueError(f"f_band must be 0 <= lo < hi [Hz], got {self.f_band}")
+        if self.mode is not None and (self.f_band is not None or self.pick != "worst"):
+            raise ValueError("f_band and pick select poles when mode is None; a rule on one mode id takes that pole")
+        if self.pick == "nearest" and self.kind is not RuleKind.region:
+            raise ValueError("pick 'nearest' needs a region rule (nearest to its region)")
         if self.kind is RuleKind.region and self.region is None:
             raise ValueError("a region rule needs a region (ellipse or polygon)")
         if self.kind is RuleKind.distance and not self.class_name:

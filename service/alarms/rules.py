@@ -98,24 +98,36 @@ def measure(
 ) -> tuple[Measurement | None, dict]:
     """(measurement or None when the frame has no pole the rule looks at, new rule memory).
 
-    With ``spec.mode`` None every pole is measured and the worst one (largest value for a high
-    rule, smallest for a low rule) counts. Memory (JSON-able) carries the previous values a rate
-    rule needs: {"rate": {mode: [t_s, x]}}.
+    With ``spec.mode`` None every pole of ``spec.f_band`` (all when None) is measured and the worst
+    one (largest value for a high rule, smallest for a low rule) counts, or with ``pick="nearest"``
+    the one nearest the region (smallest value). Harmonic-flagged poles count only with
+    ``include_harmonics``. Memory (JSON-able) carries the previous values a rate rule needs:
+    {"rate": {mode: [t_s, x]}}.
     """
     modes = [spec.mode] if spec.mode is not None else sorted(obs.poles)
     memory = {k: dict(v) if isinstance(v, dict) else v for k, v in memory.items()}
     found: list[Measurement] = []
     for mode in modes:
         pole = obs.poles.get(mode)
-        if pole is None:
+        if pole is None or not candidate(spec, pole):
             continue
         m = _measure_one(spec, obs, mode, pole, memory, classes)
         if m is not None:
             found.append(m)
     if not found:
         return None, memory
-    worst = max(found, key=lambda m: m.value) if spec.direction == "high" else min(found, key=lambda m: m.value)
-    return worst, memory
+    if spec.pick == "nearest" or spec.direction == "low":
+        return min(found, key=lambda m: m.value), memory
+    return max(found, key=lambda m: m.value), memory
+
+
+def candidate(spec: RuleSpec, pole: Pole) -> bool:
+    """Whether ``pole`` is one the rule looks at: in its frequency band, and not a harmonic of the
+    running speed unless the rule includes those."""
+    if pole.harmonic and not spec.include_harmonics:
+        return False
+    band = spec.f_band
+    return band is None or band[0] <= pole.f_hz <= band[1]
 
 
 def _measure_one(spec, obs, mode, pole, memory, classes) -> Measurement | None:

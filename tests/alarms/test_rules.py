@@ -18,9 +18,10 @@ from schemas.wire import TransientState
 from service.alarms.rules import Condition, Observation, classify, debounce, ellipse_radius, inside_polygon, step
 
 
-def pole(mode=1, f=44.0, zeta=0.05, re=0.9, im=0.3, cov_fz=((0.04, 0.0), (0.0, 1e-4))) -> Pole:
+def pole(mode=1, f=44.0, zeta=0.05, re=0.9, im=0.3, cov_fz=((0.04, 0.0), (0.0, 1e-4)), harmonic=0) -> Pole:
     return Pole(mode=mode, f_hz=f, zeta=zeta, re=re, im=im, f_sd=math.sqrt(cov_fz[0][0]),
-                zeta_sd=math.sqrt(cov_fz[1][1]), cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[list(r) for r in cov_fz])
+                zeta_sd=math.sqrt(cov_fz[1][1]), cov_z=[[1e-6, 0], [0, 1e-6]], cov_fz=[list(r) for r in cov_fz],
+                harmonic=harmonic)
 
 
 def obs(t=0.0, *poles: Pole, speed=3000.0, state=TransientState.steady, ok=True, point="p1", channel="x") -> Observation:
@@ -202,6 +203,79 @@ def test_not_ok_window_is_inhibited_and_holds():
 def test_missing_mode_holds_the_condition():
     spec = RuleSpec(kind="damping_floor", mode=1, alert=0.02)
     assert run(spec, [obs(0, pole(zeta=0.01)), obs(1, pole(mode=2, zeta=0.05))]) == [1, 1]
+
+
+# ---------------------------------------------------------------------------------------------- pole selection
+
+
+def test_region_nearest_in_band_ignores_a_spurious_pole_that_took_the_mode_id():
+    # the demo's fan-1 after a tracker restart (#16): id 0 went to a restarted estimator's f 28 Hz,
+    # zeta 0.37 pole, the real first mode (37.4 Hz) came back as id 1; a second mode at 170 Hz
+    healthy = Ellipse(center=(37.4, 0.012), axes=(2.0, 0.03))
+    by_id = RuleSpec(kind="region", mode=0, region=healthy)
+    nearest = RuleSpec(kind="region", region=healthy, f_band=(18.7, 56.1), pick="nearest")
+    o = obs(0, pole(0, f=28.06, zeta=0.373), pole(1, f=37.43, zeta=0.008), pole(2, f=170.0, zeta=0.08))
+    assert step(by_id, o, Condition(), {}, {}).measurement.value == pytest.approx(math.hypot(9.34 / 2, 0.361 / 0.03))
+    m = step(nearest, o, Condition(), {}, {}).measurement
+    assert (m.mode, m.value) == (1, pytest.approx(math.hypot(0.03 / 2, 0.004 / 0.03)))
+    # the worst pick over the same band takes the spurious pole: nearest is what 'leave' means here
+    worst = nearest.model_copy(update={"pick": "worst"})
+    assert step(worst, o, Condition(), {}, {}).measurement.mode == 0
+
+
+def test_region_nearest_alarms_when_no_pole_of_the_band_is_inside():
+    # mill-3: the preload moves the y mode to 44.3 Hz; the 170 Hz pole is outside the band
+    healthy = Ellipse(center=(37.4, 0.012), axes=(2.0, 0.03))
+    spec = RuleSpec(kind="region", region=healthy, f_band=(18.7, 56.1), pick="nearest")
+    r = step(spec, obs(0, pole(3, f=44.3, zeta=0.009), pole(4, f=170.0, zeta=0.08)), Condition(), {}, {})
+    assert r.measurement.mode == 3 and r.measurement.value == pytest.approx(math.hypot(6.9 / 2, 0.003 / 0.03))
+    assert r.condition.level == 1
+    # no pole in the band: nothing measured, the condition holds
+    held = step(spec, obs(1, pole(4, f=170.0, zeta=0.08)), r.condition, r.memory, {})
+    assert held.measurement is None and held.condition.level == 1
+
+
+def test_harmonic_poles_are_left_out_when_asked():
+    # a forced 1X response looks like an undamped pole: not a stability problem of the mode
+    spec = RuleSpec(kind="damping_floor", alert=0.002, f_band=(18.7, 56.1), include_harmonics=False)
+    o = obs(0, pole(0, f=37.5, zeta=0.009), pole(1, f=40.0, zeta=0.0001, harmonic=1))
+    assert step(spec, o, Condition(), {}, {}).measurement.value == pytest.approx(0.009)
+    with_h = spec.model_copy(update={"include_harmonics": True})
+    assert step(with_h, o, Condition(), {}, {}).measurement.value == pytest.approx(0.0001)
+    # and on a rule by mode id: the flagged pole is not measured at all
+    by_id = RuleSpec(kind="damping_floor", mode=1, alert=0.002, include_harmonics=False)
+    assert step(by_id, o, Condition(), {}, {}).measurement is None
+
+
+def test_damping_floor_in_band_takes_the_lowest_damping_of_the_band():
+    spec = RuleSpec(kind="damping_floor", alert=0.002, f_band=(18.7, 56.1))
+    o = obs(0, pole(0, f=30.0, zeta=0.4), pole(1, f=37.4, zeta=0.001), pole(2, f=170.0, zeta=0.0005))
+    r = step(spec, o, Condition(), {}, {})
+    assert (r.measurement.mode, r.measurement.value, r.condition.level) == (1, 0.001, 1)
+
+
+def test_band_edges_are_inclusive():
+    spec = RuleSpec(kind="damping_floor", alert=0.002, f_band=(20.0, 50.0))
+    assert step(spec, obs(0, pole(0, f=20.0, zeta=0.001)), Condition(), {}, {}).measurement is not None
+    assert step(spec, obs(0, pole(0, f=50.0, zeta=0.001)), Condition(), {}, {}).measurement is not None
+    assert step(spec, obs(0, pole(0, f=50.01, zeta=0.001)), Condition(), {}, {}).measurement is None
+
+
+def test_pole_selection_specs_are_validated():
+    e = Ellipse(center=(37.4, 0.012), axes=(2.0, 0.03))
+    with pytest.raises(ValueError, match="f_band"):
+        RuleSpec(kind="region", region=e, f_band=(50.0, 20.0))
+    with pytest.raises(ValueError, match="f_band"):
+        RuleSpec(kind="region", region=e, f_band=(-1.0, 20.0))
+    with pytest.raises(ValueError, match="mode is None"):
+        RuleSpec(kind="region", region=e, mode=0, f_band=(20.0, 50.0))
+    with pytest.raises(ValueError, match="mode is None"):
+        RuleSpec(kind="region", region=e, mode=0, pick="nearest")
+    with pytest.raises(ValueError, match="region rule"):
+        RuleSpec(kind="damping_floor", alert=0.002, pick="nearest")
+    # stored rules without the new fields read back as before
+    old = RuleSpec.model_validate({"kind": "region", "mode": 0, "region": e.model_dump()})
+    assert (old.f_band, old.include_harmonics, old.pick) == (None, True, "worst")
 
 
 def test_rule_specs_are_validated():
