@@ -176,11 +176,12 @@ def _default_rules(sf, cfg: DemoConfig) -> None:
         create_rule(s, AlarmRuleIn(name="first mode: healthy region", spec=RuleSpec(
             kind=RuleKind.region, f_band=band, include_harmonics=False, pick="nearest", rpm_min=600.0,
             region=Ellipse(center=(f1, 0.012), axes=(2.0, 0.03)), sense="leave", on_delay_s=2.0, off_delay_s=5.0)))
-        # the lowest damping of the band counts; 5 s (6 windows): single estimates of a healthy first
-        # mode dip below 0.002 (sd ~0.005 around ~0.009), runs of 2 windows were seen, never 6
+        # the lowest damping of the band counts, at its 3-sigma upper bound: one window's zeta of a
+        # healthy first mode has sd ~0.005 around ~0.0095 and dips below 0.002 in ~3 % of windows
+        # (runs of 3, and the on-delay bridges not-OK gaps); zeta + 3 zeta_sd stayed >= 0.0033
         create_rule(s, AlarmRuleIn(name="first mode: damping floor", spec=RuleSpec(
-            kind=RuleKind.damping_floor, f_band=band, include_harmonics=False, rpm_min=600.0, alert=0.002,
-            on_delay_s=5.0)))
+            kind=RuleKind.damping_floor, f_band=band, include_harmonics=False, zeta_sigma=3.0, rpm_min=600.0,
+            alert=0.002, on_delay_s=2.0)))
         s.commit()
 
 

@@ -11,7 +11,7 @@ danger setpoints, in the rule's ``direction``:
     region/polygon  1 outside the polygon, 0 inside                 leave: high, enter: low
     distance        Mahalanobis distance d = sqrt(d^2) [sigma]      high; low with approach=True
     rate            |d quantity / dt| [Hz/s or 1/s]                 high
-    damping_floor   zeta [-]                                        low
+    damping_floor   zeta [-] (+ zeta_sigma * zeta_sd)               low
 
 so "left the healthy region" is a ``region`` rule with sense ``leave`` and "entered a fault-class
 region" one with sense ``enter``; defaults: ellipse/polygon alert at the boundary.
@@ -121,6 +121,8 @@ class RuleSpec(BaseModel):
     pick: Literal["worst", "nearest"] = Field("worst", description="with mode None: the worst pole counts, or "
                                               "(region rules) the one nearest the region (smallest value): "
                                               "'left the region' then means no pole of the band is in it")
+    zeta_sigma: float = Field(0.0, ge=0, description="damping_floor: the value is zeta + k zeta_sd, the "
+                              "estimate's upper bound at k sigma, so one uncertain estimate does not cross the floor")
     # region
     plane: Literal["fz", "z"] = Field("fz", description="(f [Hz], zeta) or (Re z, Im z)")
     region: Ellipse | Polygon | None = Field(None, discriminator="shape")
@@ -142,6 +144,8 @@ class RuleSpec(BaseModel):
             raise ValueError("f_band and pick select poles when mode is None; a rule on one mode id takes that pole")
         if self.pick == "nearest" and self.kind is not RuleKind.region:
             raise ValueError("pick 'nearest' needs a region rule (nearest to its region)")
+        if self.zeta_sigma and self.kind is not RuleKind.damping_floor:
+            raise ValueError("zeta_sigma is for damping_floor rules")
         if self.kind is RuleKind.region and self.region is None:
             raise ValueError("a region rule needs a region (ellipse or polygon)")
         if self.kind is RuleKind.distance and not self.class_name:

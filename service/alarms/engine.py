@@ -30,7 +30,8 @@ def event_message(spec: RuleSpec, frame: PoleFrame, value: float | None, mode: i
     where = f"{frame.machine}/{frame.point}/{frame.channel}"
     if value is None:
         return where
-    what = {RuleKind.damping_floor: "zeta", RuleKind.region: "region r", RuleKind.distance: f"d({spec.class_name})",
+    zeta = f"zeta + {spec.zeta_sigma:g} sd" if spec.zeta_sigma else "zeta"
+    what = {RuleKind.damping_floor: zeta, RuleKind.region: "region r", RuleKind.distance: f"d({spec.class_name})",
             RuleKind.rate: f"|d{spec.quantity}/dt|"}[spec.kind]
     text = f"{where} mode {mode}: {what} = {value:.4g}"
     if level:

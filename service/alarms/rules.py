@@ -132,7 +132,7 @@ def candidate(spec: RuleSpec, pole: Pole) -> bool:
 
 def _measure_one(spec, obs, mode, pole, memory, classes) -> Measurement | None:
     if spec.kind is RuleKind.damping_floor:
-        return Measurement(pole.zeta, mode)
+        return Measurement(pole.zeta + spec.zeta_sigma * pole.zeta_sd, mode)
     if spec.kind is RuleKind.region:
         return Measurement(region_value(spec, pole), mode)
     if spec.kind is RuleKind.rate:

@@ -261,6 +261,20 @@ def test_band_edges_are_inclusive():
     assert step(spec, obs(0, pole(0, f=50.01, zeta=0.001)), Condition(), {}, {}).measurement is None
 
 
+def test_damping_floor_on_the_upper_confidence_bound():
+    # zeta 0.001 +- 0.004 (one window's estimate): not surely below a 0.002 floor; 0.001 +- 0.0002 is
+    spec = RuleSpec(kind="damping_floor", mode=1, alert=0.002, zeta_sigma=3.0)
+    unsure = pole(zeta=0.001, cov_fz=((0.04, 0.0), (0.0, 0.004 ** 2)))
+    sure = pole(zeta=0.001, cov_fz=((0.04, 0.0), (0.0, 0.0002 ** 2)))
+    r = step(spec, obs(0, unsure), Condition(), {}, {})
+    assert r.measurement.value == pytest.approx(0.013) and r.condition.level == 0
+    r = step(spec, obs(1, sure), Condition(), {}, {})
+    assert r.measurement.value == pytest.approx(0.0016) and r.condition.level == 1
+    assert step(spec.model_copy(update={"zeta_sigma": 0.0}), obs(0, unsure), Condition(), {}, {}).condition.level == 1
+    with pytest.raises(ValueError, match="zeta_sigma"):
+        RuleSpec(kind="region", region=Ellipse(center=(37.4, 0.012), axes=(2.0, 0.03)), zeta_sigma=3.0)
+
+
 def test_pole_selection_specs_are_validated():
     e = Ellipse(center=(37.4, 0.012), axes=(2.0, 0.03))
     with pytest.raises(ValueError, match="f_band"):
@@ -275,7 +289,7 @@ def test_pole_selection_specs_are_validated():
         RuleSpec(kind="damping_floor", alert=0.002, pick="nearest")
     # stored rules without the new fields read back as before
     old = RuleSpec.model_validate({"kind": "region", "mode": 0, "region": e.model_dump()})
-    assert (old.f_band, old.include_harmonics, old.pick) == (None, True, "worst")
+    assert (old.f_band, old.include_harmonics, old.pick, old.zeta_sigma) == (None, True, "worst", 0.0)
 
 
 def test_rule_specs_are_validated():
