@@ -5,8 +5,9 @@
 
 ``--run S`` runs the demo first (``run_demo``, API off, ``--speedup``) into ``--var``; then every
 stored window of every machine, in sequence order, goes through the engine's pure ``step`` for
-each rule stored in the demo (its ``_default_rules``) and for the rules before #16 (the same
-ellipse and floor on tracked mode id 0, 2 s on-delays), each also without its delays. Prints per
+each rule of this tree's demo (``polewatch.demo.default_rules``, FE model; whatever the store was
+run with) and for the rules before #16 (the same ellipse and floor on tracked mode id 0, zeta
+itself, 2 s on-delays), each also without its delays. Prints per
 machine, channel and rule: windows evaluated, activations (debounced rises), the final level and
 the extreme value; then the first-mode poles (non-harmonic, in the region rule's band, zeta < 0.1)
 per machine and channel: n, f and zeta mean and sd, the median reported zeta_sd, and the nearest
@@ -16,11 +17,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from sqlalchemy import select
+
+# the repository first: bench/edge.py would shadow the edge package the demo imports
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from schemas.alarms import RuleSpec
 from schemas.poles import Pole
@@ -47,7 +52,6 @@ def variants(stored: dict[str, RuleSpec]) -> dict[str, RuleSpec]:
 def load(db_url: str):
     sf = session_factory(make_engine(db_url))
     with sf() as s:
-        rules = {r.name: RuleSpec.model_validate(r.spec) for r in s.scalars(select(m.AlarmRule))}
         wins = s.execute(select(m.Window.id, m.Machine.name, m.Window.t0_ns, m.Window.speed_rpm, m.Window.state,
                                 m.Window.ok).join(m.Point, m.Point.id == m.Window.point_id)
                          .join(m.Machine, m.Machine.id == m.Point.machine_id)
@@ -58,7 +62,7 @@ def load(db_url: str):
                 mode=p.mode, f_hz=p.f_hz, zeta=p.zeta, re=p.re, im=p.im, f_sd=p.f_sd, zeta_sd=p.zeta_sd,
                 harmonic=p.harmonic, cov_z=[[p.cov_z_rr, p.cov_z_ri], [p.cov_z_ri, p.cov_z_ii]],
                 cov_fz=[[p.cov_fz_ff, p.cov_fz_fz], [p.cov_fz_fz, p.cov_fz_zz]]))
-    return rules, wins, poles
+    return wins, poles
 
 
 def replay(specs: dict[str, RuleSpec], wins, poles) -> dict:
@@ -123,7 +127,10 @@ def main() -> None:
     if not a.db:
         ap.error("--db or --run")
     url = a.db if "://" in a.db else f"sqlite:///{a.db}"
-    rules, wins, poles = load(url)
+    from polewatch.demo import DemoConfig, default_rules
+
+    rules = {r.name: r.spec for r in default_rules(DemoConfig())}
+    wins, poles = load(url)
     for (machine, ch, name), row in sorted(replay(variants(rules), wins, poles).items()):
         print(f"{machine:7s} {ch}  {name:44s} evaluated {row['evaluated']:5d}  activations {row['activations']:3d}  "
               f"final level {row['level']}  extreme {row['extreme']:.4g}")

@@ -154,16 +154,25 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
 
 
 def _default_rules(sf, cfg: DemoConfig) -> None:
-    """What a plant gets out of the box: a healthy region around the model's first mode, and a
-    damping floor (stability). Fleet-wide rules, first mode only, above slow roll.
+    """Store :func:`default_rules` (the demo starts from an empty store)."""
+    from service.alarms import create_rule
+
+    with sf() as s:
+        for rule in default_rules(cfg):
+            create_rule(s, rule)
+        s.commit()
+
+
+def default_rules(cfg: DemoConfig) -> list:
+    """What a plant gets out of the box (``AlarmRuleIn``s): a healthy region around the model's
+    first mode, and a damping floor (stability). Fleet-wide rules, first mode only, above slow roll.
 
     "First mode" is the band 0.5..1.5 x the model's f1 (harmonics of the running speed left out),
     not tracked mode id 0: a tracker starts its ids again after a gap in the window sequence (a
     not-OK window), and then id 0 can be a spurious, heavily damped pole of the restarted
     estimator (fan-1 raised the region alert on f 28-32 Hz, zeta 0.3-0.5 at ~5000 rpm). The region
-    alarms when no pole of the band is inside it. Figures: docs/store-and-alarms.md, demo rules."""
+    alarms when no pole of the band is inside it. Figures: docs/store-and-alarms.md, "The demo's rules"."""
     from schemas.alarms import AlarmRuleIn, Ellipse, RuleKind, RuleSpec
-    from service.alarms import create_rule
 
     f1 = 37.4
     if cfg.model == "fe":
@@ -172,17 +181,17 @@ def _default_rules(sf, cfg: DemoConfig) -> None:
         c = campbell("seed-a", [0.0])
         f1 = float(c.freq_hz[0, 0])
     band = (0.5 * f1, 1.5 * f1)  # the first pair only: the second is at 4.6 x f1 (171-187 Hz, seed-a)
-    with sf() as s:
-        create_rule(s, AlarmRuleIn(name="first mode: healthy region", spec=RuleSpec(
+    return [
+        AlarmRuleIn(name="first mode: healthy region", spec=RuleSpec(
             kind=RuleKind.region, f_band=band, include_harmonics=False, pick="nearest", rpm_min=600.0,
-            region=Ellipse(center=(f1, 0.012), axes=(2.0, 0.03)), sense="leave", on_delay_s=2.0, off_delay_s=5.0)))
+            region=Ellipse(center=(f1, 0.012), axes=(2.0, 0.03)), sense="leave", on_delay_s=2.0, off_delay_s=5.0)),
         # the lowest damping of the band counts, at its 3-sigma upper bound: one window's zeta of a
         # healthy first mode has sd ~0.005 around ~0.0095 and dips below 0.002 in ~3 % of windows
         # (runs of 3, and the on-delay bridges not-OK gaps); zeta + 3 zeta_sd stayed >= 0.0033
-        create_rule(s, AlarmRuleIn(name="first mode: damping floor", spec=RuleSpec(
+        AlarmRuleIn(name="first mode: damping floor", spec=RuleSpec(
             kind=RuleKind.damping_floor, f_band=band, include_harmonics=False, zeta_sigma=3.0, rpm_min=600.0,
-            alert=0.002, on_delay_s=2.0)))
-        s.commit()
+            alert=0.002, on_delay_s=2.0)),
+    ]
 
 
 def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):
