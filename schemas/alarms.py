@@ -11,7 +11,7 @@ danger setpoints, in the rule's ``direction``:
     region/polygon  1 outside the polygon, 0 inside                 leave: high, enter: low
     distance        Mahalanobis distance d = sqrt(d^2) [sigma]      high; low with approach=True
     rate            |d quantity / dt| [Hz/s or 1/s]                 high
-    damping_floor   zeta [-] (+ zeta_sigma * zeta_sd)               low
+    damping_floor   zeta [-]                                        low
 
 so "left the healthy region" is a ``region`` rule with sense ``leave`` and "entered a fault-class
 region" one with sense ``enter``; defaults: ellipse/polygon alert at the boundary.
