@@ -303,3 +303,15 @@ def test_rule_specs_are_validated():
         RuleSpec(kind="damping_floor", alert=0.02, rpm_min=5000, rpm_max=1000)
     with pytest.raises(ValueError, match="semi-axes"):
         Ellipse(center=(0, 0), axes=(0, 1))
+
+
+def test_event_message_says_what_a_confidence_floor_measured():
+    from schemas.poles import PoleFrame
+    from service.alarms.engine import event_message
+
+    frame = PoleFrame(site="s", machine="fan-1", point="brg", channel="y", seq=1, t0_ns=0, t1_ns=1, speed_rpm=3000.0,
+                      order=4)
+    spec = RuleSpec(kind="damping_floor", alert=0.002, zeta_sigma=3.0)
+    assert event_message(spec, frame, 0.0016, 2, 1, None) == "fan-1/brg/y mode 2: zeta + 3 sd = 0.0016 (alert)"
+    plain = spec.model_copy(update={"zeta_sigma": 0.0})
+    assert event_message(plain, frame, 0.0016, 2, 1, None) == "fan-1/brg/y mode 2: zeta = 0.0016 (alert)"
