@@ -1,7 +1,7 @@
 """Which poles the demo's rules see, and what they would have raised: replay a demo store.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/demo_alarms.py --run 150 --speedup 5 --var /tmp/demo-a
-    PYTHONPATH=$PWD .venv/bin/python bench/demo_alarms.py --db /tmp/demo-a/demo.db
+    PYTHONPATH=$PWD .venv/bin/python scripts/demo_alarms.py --run 150 --speedup 5 --var /tmp/demo-a
+    PYTHONPATH=$PWD .venv/bin/python scripts/demo_alarms.py --db /tmp/demo-a/demo.db
 
 ``--run S`` runs the demo first (``run_demo``, API off, ``--speedup``) into ``--var``; then every
 stored window of every machine, in sequence order, goes through the engine's pure ``step`` for
