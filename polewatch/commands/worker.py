@@ -92,12 +92,12 @@ def register(app: typer.Typer) -> None:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         admission = Admission(admission_config, known_loader(session_factory(engine)))
+        archiver = Archiver(ArchivePolicy(archive_steady_every)) if archive else None
         w = Worker(zs, keys_expr=keys, ident=ident, queue_size=queue_size,
                    batch_size=batch_size, min_batch=min_batch, batch_time_s=batch_ms / 1e3, stages=stages,
                    linger_s=linger_ms / 1e3,
                    admission=admission,
-                   **worker_path(path, session_factory(engine),
-                                 Archiver(ArchivePolicy(archive_steady_every)) if archive else False)).start()
+                   **worker_path(path, session_factory(engine), archiver or False)).start()
         pruner = None
         if keep_days is not None or archive_max_mb is not None:
             pruner = Pruner(session_factory(engine), keep_days,
@@ -115,6 +115,8 @@ def register(app: typer.Typer) -> None:
             while not stop.wait(5.0):
                 logging.getLogger("polewatch.worker").info("stats %s", w.stats.as_dict())
                 logging.getLogger("polewatch.worker").info("admission %s", admission.stats.as_dict())
+                if archiver is not None:
+                    logging.getLogger("polewatch.worker").info("archive rows written %d", archiver.written)
         finally:
             if pruner is not None:
                 pruner.stop()

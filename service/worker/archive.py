@@ -62,7 +62,7 @@ class Archiver:
         todo = []
         for i, it in enumerate(items):
             kind = self.policy.kind(it.header)
-            if kind is None or it.samples is None:
+            if kind is None or it.samples is None:  # no samples: an item built without them (not the pipeline's)
                 continue
             mid_pid = ids[i] if ids is not None else None
             todo.append(ArchiveItem(it.header, it.samples, kind, point_id=mid_pid[1] if mid_pid else None,
