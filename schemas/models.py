@@ -1,0 +1,74 @@
+"""A machine's first-principle model at the API edge: ``PUT/GET /api/v1/machines/{id}/model``.
+
+A machine binds a rig, either a shipped one by name (``seed-a``, ``seed-b``, ``rk4``) or a rig TOML
+written by an engineer (the format of ``service/physics/rigs/seed-a.toml``), and learns a baseline
+calibration from its first healthy runs (``baseline_runs``: how many, or which run ids). Every PUT
+makes a new version; versions are never edited (the calibration of a version is written once, by
+the diagnoser, when its baseline runs are in).
+"""
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+SHIPPED_RIGS = ("seed-a", "seed-b", "rk4")
+MAX_TOML_BYTES = 256 * 1024  # a rig file is a few KiB; this refuses an accidental upload of anything else
+DEFAULT_BASELINE_RUNS = 2
+
+
+class MachineModelIn(BaseModel):
+    """Bind a model: exactly one of ``rig`` (a shipped rig's name) and ``rig_toml`` (a rig file's text)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rig: str | None = Field(None, description=f"shipped rig: {', '.join(SHIPPED_RIGS)}")
+    rig_toml: str | None = Field(None, max_length=MAX_TOML_BYTES, description="rig TOML text (SI units)")
+    comment: str = Field("", max_length=2000)
+    baseline_runs: int | list[int] = Field(
+        DEFAULT_BASELINE_RUNS, description="baseline calibration: the first N runs diagnosed healthy (`none`) "
+        "against this model (0: no baseline, every run calibrated on its own), or explicit run ids")
+    reference_run_id: int | None = Field(None, ge=1, le=2_147_483_647,
+                                         description="a healthy run of this machine: every diagnosis calibrates on "
+                                         "it (as `polewatch diagnose --reference`)")
+
+    @model_validator(mode="after")
+    def _check(self) -> MachineModelIn:
+        if (self.rig is None) == (self.rig_toml is None):
+            raise ValueError("give exactly one of rig (a shipped rig name) and rig_toml (a rig TOML text)")
+        if self.rig is not None and self.rig not in SHIPPED_RIGS:
+            raise ValueError(f"rig {self.rig!r} is not a shipped rig ({', '.join(SHIPPED_RIGS)}); "
+                             "upload a TOML as rig_toml instead")
+        b = self.baseline_runs
+        if isinstance(b, int) and not 0 <= b <= 50:
+            raise ValueError(f"baseline_runs must be 0..50 runs or a list of run ids, got {b}")
+        if isinstance(b, list):
+            if not 1 <= len(b) <= 50 or any(not 1 <= i <= 2_147_483_647 for i in b) or len(set(b)) != len(b):
+                raise ValueError("baseline_runs as run ids: 1..50 distinct positive ids")
+        return self
+
+
+class MachineModelOut(BaseModel):
+    """One version of a machine's model."""
+
+    id: int
+    machine_id: int
+    version: int
+    active: bool
+    rig: str = Field(description="shipped rig name, or the name given in the uploaded TOML")
+    rig_toml: str | None = None
+    baseline_runs: int | list[int] = Field(description="what the baseline calibration is learned from")
+    calibration_status: Literal["none", "pending", "calibrated"] = Field(
+        description="none: no baseline asked; pending: waiting for its healthy runs; calibrated: learned")
+    calibration: dict[str, Any] | None = Field(None, description="the baseline (stiffness, damping scales, bounds)")
+    calibration_runs: list[int] = Field(default_factory=list, description="runs the baseline was learned from")
+    reference_run_id: int | None = None
+    created_at: datetime
+    created_by: str
+    comment: str
+
+
+class MachineModelVersions(BaseModel):
+    machine_id: int
+    items: list[MachineModelOut] = Field(description="every version, newest first (the audit trail)")
