@@ -12,9 +12,15 @@ danger setpoints, in the rule's ``direction``:
     distance        Mahalanobis distance d = sqrt(d^2) [sigma]      high; low with approach=True
     rate            |d quantity / dt| [Hz/s or 1/s]                 high
     damping_floor   zeta [-]                                        low
+    diagnosis       held-out gain of a run's named cause [-]        high (advisory: one per run, not per window)
 
 so "left the healthy region" is a ``region`` rule with sense ``leave`` and "entered a fault-class
 region" one with sense ``enter``; defaults: ellipse/polygon alert at the boundary.
+
+A ``diagnosis`` rule is not evaluated on windows: the diagnoser (``service.jobs``) steps it once per
+diagnosed run. A named cause (not ``none`` / ``unexplained``) whose gain exceeds the alert setpoint
+(default 0) activates it at level alert (an ISA-18.2 advisory), the cause in ``class_name``; a later
+run diagnosed ``none`` clears it; ``unexplained`` holds it.
 """
 from __future__ import annotations
 
@@ -65,6 +71,7 @@ class RuleKind(str, Enum):
     distance = "distance"
     rate = "rate"
     damping_floor = "damping_floor"
+    diagnosis = "diagnosis"
 
 
 class Ellipse(BaseModel):
@@ -156,6 +163,8 @@ class RuleSpec(BaseModel):
     def alert_setpoint(self) -> float:
         if self.alert is not None:
             return self.alert
+        if self.kind is RuleKind.diagnosis:
+            return 0.0  # any named cause (its gain passed the diagnosis' own significance test)
         # Only region rules may omit it: the boundary itself.
         return 1.0 if isinstance(self.region, Ellipse) else 0.5
 

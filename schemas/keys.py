@@ -5,6 +5,7 @@
     pw/<site>/<machine>/<point>/ack     store confirmations (worker -> edge store-and-forward)
     pw/<site>/<machine>/<point>/gap     seqs the edge gave up on (buffer full), JSON GapFrame
     pw/<site>/<machine>/alarms          alarm events (service -> SCADA, dashboard)
+    pw/<site>/<machine>/diagnosis       run diagnoses (diagnoser -> anyone), JSON DiagnosisMessage
     pw/<site>/<machine>/@alive          liveliness token of an edge agent
 """
 from __future__ import annotations
@@ -42,6 +43,10 @@ def alarms_key(site: str, machine: str) -> str:
     return f"{ROOT}/{site}/{machine}/alarms"
 
 
+def diagnosis_key(site: str, machine: str) -> str:
+    return f"{ROOT}/{site}/{machine}/diagnosis"
+
+
 def alive_key(site: str, machine: str) -> str:
     return f"{ROOT}/{site}/{machine}/@alive"
 
@@ -49,6 +54,7 @@ def alive_key(site: str, machine: str) -> str:
 ALL_WINDOWS = f"{ROOT}/**/win"
 ALL_POLES = f"{ROOT}/**/poles"
 ALL_ALARMS = f"{ROOT}/**/alarms"
+ALL_DIAGNOSES = f"{ROOT}/**/diagnosis"
 ALL_ALIVE = f"{ROOT}/**/@alive"
 ALL_GAPS = f"{ROOT}/**/gap"
 

@@ -72,3 +72,21 @@ class MachineModelOut(BaseModel):
 class MachineModelVersions(BaseModel):
     machine_id: int
     items: list[MachineModelOut] = Field(description="every version, newest first (the audit trail)")
+
+
+class DiagnosisMessage(BaseModel):
+    """A finished run diagnosis as published on ``pw/<site>/<machine>/diagnosis`` (JSON)."""
+
+    report_id: int
+    run_id: int
+    run_key: str
+    run_state: str = Field(description="startup or coastdown")
+    machine_id: int
+    site: str
+    machine: str
+    point: str | None
+    cause: str = Field(description="a named cause, or none / unexplained")
+    gain: float = Field(description="held-out gain of the verdict [-]")
+    summary: str
+    model_version: int | None = Field(None, description="the machine model version diagnosed against")
+    t: datetime = Field(description="UTC time the diagnosis finished")

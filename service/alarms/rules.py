@@ -213,6 +213,8 @@ def in_speed_band(spec: RuleSpec, speed_rpm: float) -> bool:
 
 
 def applies_to(spec: RuleSpec, obs: Observation) -> bool:
+    if spec.kind is RuleKind.diagnosis:  # stepped per diagnosed run (service.alarms.diagnosis), never per window
+        return False
     return (spec.point is None or spec.point == obs.point) and (spec.channel is None or spec.channel == obs.channel)
 
 
