@@ -161,7 +161,12 @@ class Keyphasor:
         else:
             s1, s2 = 1.0 / self._prev_period, 1.0 / self._period
             r = per * max(2.0 * s2 - s1, 0.5 * s2)
-        if r < 1.0 - self.tol:
+        # a pulse time is known to about one sample (a rectangular pulse gives no sub-sample
+        # crossing), and r extrapolates two such periods: at a few samples per turn (fs 512 Hz,
+        # 5000-7000 rpm: 4-6) that alone moves r by +-0.3-0.5. Widen the tolerance by two samples
+        # of the period, or every revolution there is flagged and the speed estimate collapses.
+        tol = self.tol + 2.0 / max(per, 1.0)
+        if r < 1.0 - tol:
             self.pulses -= 1
             self.extra += 1
             self._span_flags |= EXTRA_PULSE
@@ -175,10 +180,10 @@ class Keyphasor:
         self._rejected = 0
         m = 1
         flags = self._span_flags
-        if r > 1.0 + self.tol:
+        if r > 1.0 + tol:
             flags |= MISSING_PULSE
             m = max(1, int(round(r)))
-            if abs(r - m) >= self.tol:
+            if abs(r - m) >= tol:
                 m = 1
             self.missing += max(m - 1, 1)
         sub = per / m

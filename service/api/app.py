@@ -28,6 +28,7 @@ from service.api.hardening import RequestGuard, SecurityHeaders, install_log_red
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
+from service.api.routers import models as machine_models_router  # issue #16 (jobs)
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -189,6 +190,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
+    app.include_router(machine_models_router.router, responses=COMMON_RESPONSES)  # issue #16 (jobs)
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():

@@ -22,7 +22,7 @@ from sqlalchemy import select
 
 from schemas.alarms import AlarmEventOut
 from schemas.models import DiagnosisMessage
-from service.jobs import baseline, queue
+from service.jobs import baseline, queue, record
 from service.jobs.alarm import raise_or_clear
 from service.jobs.body import report_body
 from service.jobs.rigs import rig_argument
@@ -49,14 +49,7 @@ class Outcome:
 
 
 def _record(loader, session, run_id: int) -> dict:
-    rec = loader(session, run_id)
-    return {"t": rec.t, "x": rec.x, "y": rec.y, "key": rec.key, "point": getattr(rec, "point", None)}
-
-
-def _default_loader(session, run_id):
-    from service.store.archive import run_record  # the transient archive (helper H1's part of #16)
-
-    return run_record(session, run_id)
+    return record.load(session, run_id, loader)
 
 
 def _point_id(session, machine_id: int, point: str | None) -> tuple[int, str]:
@@ -90,7 +83,6 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
 
     from service.diagnosis.diagnose import diagnose_record
 
-    loader = loader or _default_loader
     t_start = time.perf_counter()
     with session_factory() as s:
         run = s.get(m.Run, c.run_id)
@@ -120,7 +112,8 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
            "reference_run_id": ref_id if ref is not None else None, "baseline": bounds is not None,
            "bounds": ({"f0": list(bounds.f0), "zeta": list(bounds.zeta)} if bounds is not None else None),
            "rig": version.rig if version is not None else str(default_rig), "point": rec["point"],
-           "attempt": c.attempts, "seconds": seconds}
+           "attempt": c.attempts, "seconds": seconds,
+           "windows": rec["windows"], "windows_masked": rec["windows_masked"]}
     body = report_body(diag, job)
     t_done = now()
     summary = f"{diag.cause} (gain {diag.gain:.2f})"
