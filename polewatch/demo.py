@@ -45,6 +45,8 @@ class DemoConfig:
     seed: int = 1
     api: bool = True
     model: str = "fe"  # "fe": FE rotor of rig seed-a (service.physics); "jeffcott": disk on a shaft
+    diagnoser: bool = True  # `polewatch diagnoser` beside the demo: every run diagnosed against seed-a
+    drain_s: float = 0.0  # at the end, wait up to this long for the queued diagnoses before stopping
 
 
 @dataclass
@@ -55,6 +57,8 @@ class DemoSummary:
     alarms_raised: int = 0
     malformed: int = 0
     per_machine: dict = field(default_factory=dict)
+    diagnoses: dict = field(default_factory=dict)  # machine -> ["startup 63-7005 rpm: preload (gain 0.74)", ...]
+    diagnosis_jobs: dict = field(default_factory=dict)  # state -> jobs
 
 
 def _issued(counters: dict) -> int:
@@ -92,6 +96,8 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     sf = session_factory(engine)
 
     _default_rules(sf, cfg)
+    if cfg.diagnoser:
+        _bind_models(sf, cfg)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     hub = open_session("peer", listen=[endpoint])
     # The probe sees more than one mode of the FE rotor: over-order and let MDL pick (design.md sec. 2)
@@ -102,6 +108,7 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
     worker = Worker(hub, BatchedSink(sf), ident=IdentConfig(order="auto", harmonics=2, forgetting=0.998),
                     admission=admission).start()
 
+    diagnoser = _start_diagnoser(cfg, db_url, endpoint) if cfg.diagnoser else None
     server = token = api_thread = None
     if cfg.api:
         server, api_thread, token = _start_api(cfg, db_url, endpoint, sf)
@@ -131,6 +138,8 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
         for _, th, _ in agents:
             th.join(15)
         worker.wait_idle(30)
+        if diagnoser is not None:
+            _stop_diagnoser(diagnoser, sf, cfg.drain_s)
         summary = DemoSummary(
             windows_published=sum(_issued(c) for _, _, c in agents),
             windows_stored=_count(sf, models.Window),
@@ -139,6 +148,8 @@ def run_demo(cfg: DemoConfig, stop: threading.Event | None = None, on_ready=None
             malformed=worker.stats.malformed + admission.stats.malformed,  # refused before the queue
             per_machine={name: _issued(c) for name, _, c in agents},
         )
+        if cfg.diagnoser:
+            summary.diagnoses, summary.diagnosis_jobs = _diagnoses(sf)
         if server is not None and api_thread is not None:
             from service.api.app import stop_streams
 
@@ -172,6 +183,79 @@ def _default_rules(sf, cfg: DemoConfig) -> None:
         create_rule(s, AlarmRuleIn(name="first mode: damping floor", spec=RuleSpec(
             kind=RuleKind.damping_floor, mode=0, rpm_min=600.0, alert=0.002, on_delay_s=2.0)))
         s.commit()
+
+
+def _bind_models(sf, cfg: DemoConfig) -> None:
+    """Register the demo's machines and bind each the seed-a model (what an engineer does with
+    ``PUT /api/v1/machines/{id}/model``), so their runs are diagnosed from the first one."""
+    from datetime import UTC, datetime
+
+    from service.store.machine_models import bind_model
+    from service.store.writes import ensure_point
+
+    with sf() as s:
+        for name, _, _ in demo_machines()[: cfg.machines]:
+            _, machine_id, _ = ensure_point(s, cfg.site, name, POINT)
+            bind_model(s, machine_id, rig="seed-a", rig_toml=None, created_by="demo", baseline_runs=2,
+                       comment="demo: the machines are built like the seed's rig A", now=datetime.now(UTC))
+        s.commit()
+
+
+def _start_diagnoser(cfg: DemoConfig, db_url: str, endpoint: str):
+    """`polewatch diagnoser` as its own process: a diagnosis is ~30 s of CPU in numba code that holds
+    the GIL, which in this process would stall the worker and the simulated agents."""
+    import subprocess
+    import sys
+
+    log_file = open(cfg.var_dir / "diagnoser.log", "wb")
+    cmd = [sys.executable, "-m", "polewatch.cli", "diagnoser", "--db", db_url, "--mode", "client", "--connect", endpoint,
+           "--pool", "1", "--poll-s", "1", "--lease-s", "120", "--log-level", "info"]
+    try:
+        return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
+    finally:
+        log_file.close()
+
+
+def _stop_diagnoser(proc, sf, drain_s: float) -> None:
+    """Wait up to ``drain_s`` for the queued diagnoses, then SIGTERM (a job in hand finishes or its
+    lease runs out: it is taken again at the next start)."""
+    from sqlalchemy import func, select
+
+    from service.store import models
+
+    deadline = time.monotonic() + drain_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        with sf() as s:
+            left = s.scalar(select(func.count()).select_from(models.DiagnosisJob)
+                            .where(models.DiagnosisJob.state.in_(("queued", "running"))))
+        if not left:
+            break
+        time.sleep(1.0)
+    proc.terminate()
+    try:
+        proc.wait(60)
+    except Exception:  # noqa: BLE001 (it would not stop: kill it)
+        proc.kill()
+        proc.wait(10)
+
+
+def _diagnoses(sf) -> tuple[dict, dict]:
+    """{machine: ["<state> <rpm range>: <cause> (gain g)" per done run, oldest first]}, {job state: n}."""
+    from sqlalchemy import func, select
+
+    from service.store import models
+
+    J, R, D, M = models.DiagnosisJob, models.Run, models.DiagnosisReport, models.Machine
+    out: dict = {}
+    with sf() as s:
+        q = (select(M.name, R.state, R.rpm_min, R.rpm_max, J.state, D.cause, D.gain, J.error)
+             .join(R, R.id == J.run_id).join(M, M.id == J.machine_id).outerjoin(D, D.id == J.report_id)
+             .order_by(M.name, R.t_start_ns))
+        for name, rstate, lo, hi, jstate, cause, gain, err in s.execute(q):
+            what = f"{cause} (gain {gain:.2f})" if jstate == "done" else jstate + (f": {err[:60]}" if err else "")
+            out.setdefault(name, []).append(f"{rstate} {lo:.0f}-{hi:.0f} rpm: {what}")
+        states = dict(s.execute(select(J.state, func.count()).group_by(J.state)).all())
+    return out, states
 
 
 def _start_api(cfg: DemoConfig, db_url: str, endpoint: str, sf):

@@ -19,6 +19,9 @@ def register(app: typer.Typer) -> None:
         port: int = options.api_port("API port on 127.0.0.1"),
         var: Path = typer.Option(Path("var"), help="folder for the SQLite file"),
         model: str = typer.Option("fe", help="simulated rotor: fe (FE model of the seed rig) or jeffcott"),
+        diagnoser: bool = typer.Option(True, help="run `polewatch diagnoser` beside it (every run diagnosed)"),
+        drain: float = typer.Option(0.0, help="with --duration: then wait up to this many seconds for the "
+                                    "queued diagnoses before the summary"),
         log_level: str = options.log_level("warning"),
     ) -> None:
         """Simulated machines -> Zenoh -> RLS worker -> SQLite -> API on http://127.0.0.1:PORT."""
@@ -35,7 +38,8 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"  try        curl -H 'Authorization: Bearer {info['token']}' {info['api']}/api/v1/machines")
             typer.echo(f"  zenoh      {info['zenoh']}   store {info['db']}")
 
-        cfg = DemoConfig(duration=duration, speedup=speedup, machines=machines, port=port, var_dir=var, model=model)
+        cfg = DemoConfig(duration=duration, speedup=speedup, machines=machines, port=port, var_dir=var, model=model,
+                         diagnoser=diagnoser, drain_s=drain)
         summary = run_demo(cfg, on_ready=ready)
         typer.echo("summary " + json.dumps(summary.__dict__))
         if summary.windows_published != summary.windows_stored:
