@@ -1,5 +1,5 @@
 # PoleWatch at plant scale: one Zenoh router, PostgreSQL, the API, two workers sharded by key
-# expression, and simulated edge agents. Host ports are published on 127.0.0.1 only.
+# expression, the diagnoser, and simulated edge agents. Host ports are published on 127.0.0.1 only.
 # Validated against the compose specification by tests/deploy/test_compose.py (no daemon runs here).
 # Settings reach the PoleWatch processes as POLEWATCH_* variables (schemas/settings.py), never as
 # command-line arguments: the database password comes from POLEWATCH_PG_PASSWORD in the operator's
@@ -72,6 +72,19 @@ services:
     environment: *polewatch_env
     command: ["--mode", "client", "--keys", "pw/site-b/**",
               "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
+    depends_on:
+      postgres:
+        condition: service_healthy
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+
+  diagnoser:  # issue #16: every finished startup/coastdown diagnosed against its machine's model
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.diagnoser
+    environment: *polewatch_env
+    command: ["--mode", "client", "--pool", "1", "--lease-s", "120"]
     depends_on:
       postgres:
         condition: service_healthy

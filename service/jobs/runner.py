@@ -101,7 +101,7 @@ class Diagnoser:
         while not self._stop.is_set():
             try:
                 self.step()
-            except Exception:  # noqa: BLE001 (the database may be away for a while: log and poll again)
+            except Exception:  # the database may be away for a while: log and poll again
                 log.exception("diagnoser loop step failed; retrying in %.1f s", self.cfg.poll_s)
             self._wake.wait(self.cfg.poll_s)
             self._wake.clear()
@@ -138,7 +138,7 @@ class Diagnoser:
                 if not queue.renew(self.sf, c, lease_s=self.cfg.lease_s, now=_now()):
                     log.warning("job %s (run %s): lease lost", c.id, c.run_id)
                     return
-            except Exception as exc:  # noqa: BLE001 (try again at the next beat, the lease has margin)
+            except Exception as exc:  # try again at the next beat, the lease has margin
                 log.warning("job %s: lease renewal failed: %s", c.id, exc)
 
     def _run(self, c: queue.Claim) -> None:
@@ -159,7 +159,7 @@ class Diagnoser:
                     self.publisher.publish(out.message, out.events)
         except (BadRun, ValueError, LookupError) as exc:  # the run itself: no retry can help
             self._fail(c, f"{type(exc).__name__}: {exc}", retry=False)
-        except Exception as exc:  # noqa: BLE001 (never let one run take the process down)
+        except Exception as exc:  # never let one run take the process down
             log.exception("job %s (run %s) failed", c.id, c.run_id)
             self._fail(c, f"{type(exc).__name__}: {exc}", retry=True)
         finally:
@@ -172,7 +172,7 @@ class Diagnoser:
     def _fail(self, c: queue.Claim, error: str, *, retry: bool) -> None:
         try:
             state = queue.fail(self.sf, c, error, now=_now(), retry=retry, max_attempts=self.cfg.max_attempts)
-        except Exception:  # noqa: BLE001 (the lease will run out and the job be taken again)
+        except Exception:  # the lease will run out and the job be taken again
             log.exception("job %s: recording the failure failed", c.id)
             return
         if state == "failed":

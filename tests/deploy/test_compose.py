@@ -42,7 +42,7 @@ def test_published_ports_are_loopback_only(compose):
             assert str(port).startswith("127.0.0.1:"), f"{name} publishes {port} beyond loopback"
 
 
-IMAGE_EXTRAS = {"api": {"api"}, "worker": set(), "edge": {"replay"}}
+IMAGE_EXTRAS = {"api": {"api"}, "worker": set(), "edge": {"replay"}, "diagnoser": set()}
 
 
 def test_dockerfiles_install_the_project_like_make():
@@ -53,7 +53,7 @@ def test_dockerfiles_install_the_project_like_make():
     assert "pip install -q -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'" in makefile
     made = set(re.search(r"^EXTRAS\s*:=\s*(\S+)$", makefile, flags=re.M).group(1).split(","))
     assert made == extras, f"make venv installs {made}, pyproject has {extras}"
-    for role in ("api", "worker", "edge"):
+    for role in IMAGE_EXTRAS:
         text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
         copied = set(re.findall(r"^COPY (\w+) \./\1$", text, flags=re.M))
         assert copied == packages, f"Dockerfile.{role} copies {copied}, pyproject packages {packages}"
@@ -106,7 +106,7 @@ def test_compose_commands_are_real_cli_commands(compose):
     from polewatch.cli import app
 
     runner = CliRunner()
-    for role in ("api", "worker", "edge"):
+    for role in IMAGE_EXTRAS:
         text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
         entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
         result = runner.invoke(app, entry[1:2] + ["--help"], terminal_width=200)
