@@ -138,7 +138,7 @@ class Diagnoser:
                 if not queue.renew(self.sf, c, lease_s=self.cfg.lease_s, now=_now()):
                     log.warning("job %s (run %s): lease lost", c.id, c.run_id)
                     return
-            except Exception as exc:  # try again at the next beat, the lease has margin
+            except Exception as exc:  # noqa: BLE001 (try again at the next beat, the lease has margin)
                 log.warning("job %s: lease renewal failed: %s", c.id, exc)
 
     def _run(self, c: queue.Claim) -> None:
