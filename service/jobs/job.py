@@ -102,9 +102,15 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
     cal = version.calibration if version is not None else None
     bounds = baseline.bounds(cal)
     ref_id = version.reference_run_id if version is not None else None
+    ref_error = None
     with session_factory() as s:  # a short read transaction: the diagnosis holds none
         rec = _record(loader, s, c.run_id)
-        ref = _record(loader, s, ref_id) if ref_id is not None and ref_id != c.run_id else None
+        ref = None
+        if ref_id is not None and ref_id != c.run_id:
+            try:
+                ref = _record(loader, s, ref_id)
+            except (LookupError, ValueError) as exc:  # e.g. its samples were pruned: diagnose without it, say so
+                ref_error = f"reference run {ref_id} not used: {exc}"
     diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref, bounds=bounds,
                            **(diagnose_kw or {}))
     seconds = time.perf_counter() - t_start
@@ -113,7 +119,7 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
            "bounds": ({"f0": list(bounds.f0), "zeta": list(bounds.zeta)} if bounds is not None else None),
            "rig": version.rig if version is not None else str(default_rig), "point": rec["point"],
            "attempt": c.attempts, "seconds": seconds,
-           "windows": rec["windows"], "windows_masked": rec["windows_masked"]}
+           "windows": rec["windows"], "windows_masked": rec["windows_masked"], "reference_error": ref_error}
     body = report_body(diag, job)
     t_done = now()
     summary = f"{diag.cause} (gain {diag.gain:.2f})"

@@ -10,6 +10,7 @@ from service.store import machine_models as mm
 from service.store import models as m
 from tests.edge.procs import Proc
 from tests.helpers.wait import wait_until
+from tests.jobs.conftest import HEAVY_DBS
 from tests.jobs.simruns import store_run
 
 LEASE_S = 3.0
@@ -20,6 +21,7 @@ def _job(Session, run_id):
         return s.scalar(select(m.DiagnosisJob).where(m.DiagnosisJob.run_id == run_id))
 
 
+@HEAVY_DBS
 def test_kill_9_during_a_job_then_restart_completes_it_once(tmp_path, db_url, Session):
     run_id = store_run(Session, "healthy", ramp_s=30.0)
     with Session() as s:
