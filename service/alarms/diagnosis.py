@@ -61,14 +61,22 @@ def message(v: RunVerdict, level: int) -> str:
     return f"{where} {run}: diagnosis names {v.cause} (held-out gain {v.gain:.2f})" + (" (alert)" if level else "")
 
 
+# The default rule annunciates a named cause only with a margin over the diagnosis' own naming
+# threshold (gain_min 0.10, service.diagnosis.diagnose): a verdict within 1.5 x that threshold is
+# in the report but not an alarm (alarm management: an advisory should be worth an operator's
+# look; on the demo's healthy fan-1 one coastdown of four was named rub at gain 0.11).
+DEFAULT_ALERT_GAIN = 0.15
+
+
 def ensure_default_rule(session: Session) -> int | None:
-    """Create the fleet-wide ``diagnosis`` rule when no diagnosis rule exists at all (so a named
-    cause alarms out of the box); an engineer may disable or replace it. Its id, or None when
-    diagnosis rules exist already."""
+    """Create the fleet-wide ``diagnosis`` rule (alert at gain ``DEFAULT_ALERT_GAIN``) when no
+    diagnosis rule exists at all, so a named cause alarms out of the box; an engineer may disable,
+    edit or replace it. Its id, or None when diagnosis rules exist already."""
     found = session.execute(select(m.AlarmRule.id).where(m.AlarmRule.kind == RuleKind.diagnosis.value).limit(1)).first()
     if found is not None:
         return None
-    return st.create_rule(session, AlarmRuleIn(name=DEFAULT_RULE, spec=RuleSpec(kind=RuleKind.diagnosis))).id
+    spec = RuleSpec(kind=RuleKind.diagnosis, alert=DEFAULT_ALERT_GAIN)
+    return st.create_rule(session, AlarmRuleIn(name=DEFAULT_RULE, spec=spec)).id
 
 
 def evaluate_run(session: Session, v: RunVerdict, *, now: datetime) -> list[AlarmEventOut]:

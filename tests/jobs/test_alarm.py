@@ -41,6 +41,7 @@ def _verdict(Session, mid, pid, cause, gain, run_id=None, t=NOW):
 def test_named_cause_raises_an_advisory_naming_it_and_none_clears_it(Session):
     mid, pid = _setup(Session)
     assert _verdict(Session, mid, pid, "none", 0.02) == []  # healthy: no alarm
+    assert _verdict(Session, mid, pid, "rub", 0.11) == []  # named, but within the default rule's margin (0.15)
     ev = _verdict(Session, mid, pid, "preload", 0.74)
     assert [(e.event, e.to_state.value, e.level.value, e.class_name, e.kind) for e in ev] == \
         [("activate", "unack", "alert", "preload", RuleKind.diagnosis)]
