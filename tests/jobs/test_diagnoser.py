@@ -166,22 +166,21 @@ def test_the_baseline_is_learned_once_from_the_first_healthy_runs(Session):
 
 
 @HEAVY_DBS
-def test_a_calibrated_version_bounds_the_diagnosis(Session):
+def test_explicit_baseline_runs_are_calibrated_first_then_bound_the_diagnosis(Session):
     run_id = store_run(Session, "healthy", ramp_s=30.0)
-    mid, version = _bind(Session, run_id, baseline_runs=1)
-    with Session() as s:
-        v = mm.active_model(s, mid)
-        mm.set_baseline(s, v.id, baseline.aggregate([{"stiffness_scale": 1.0, "damping_scale": 1.0}], [run_id],
-                                                    now=NOW), [run_id])
-        s.commit()
+    mid, version = _bind(Session, run_id, baseline_runs=[run_id])
     closing.close_runs(Session, now=NOW)
     out = run_job(Session, queue.claim(Session, "t", lease_s=60, now=datetime.now(UTC)))
+    with Session() as s:
+        v = mm.active_model(s, mid)
+    assert v.calibration["status"] == "calibrated" and v.calibration_runs == [run_id] and v.version == version
+    f_base = v.calibration["stiffness_scale"] ** 0.5
     body = _report(Session, run_id).body
     assert out.state == "done" and body["job"]["baseline"] is True
     lo, hi = body["job"]["bounds"]["f0"]
-    assert (lo, hi) == pytest.approx((0.97, 1.03))
+    assert (lo, hi) == pytest.approx((f_base * 0.97, f_base * 1.03))  # one run: no spread, +-3 %
     f = body["calibration"]["stiffness_scale"] ** 0.5
-    assert lo - 1e-9 <= f <= hi + 1e-9  # the calibration stayed inside the baseline's bounds
+    assert lo - 1e-9 <= f <= hi + 1e-9  # the run's own calibration stayed inside the baseline's bounds
 
 
 @pytest.mark.slow
