@@ -51,17 +51,19 @@ def is_over(run: m.Run, latest: list[tuple[int, int | None]], *, now_ns: int, cl
 
 
 def close_runs(session_factory, *, close_after_s: float = 120.0, now: datetime, default_rig: str | None = None,
-               now_ns: int | None = None, limit: int = 500) -> list[Closed]:
+               now_ns: int | None = None) -> list[Closed]:
     """Close the runs that are over and queue their diagnoses; what was closed (oldest first).
 
     Runs are looked at in start order, so a machine's jobs queue in the order its runs happened
-    (the baseline learns from the first ones).
+    (the baseline learns from the first ones). Every open run is looked at (about one per machine:
+    a limit could starve a finished run behind unfinished older ones); the newest window of each
+    point costs one index lookup (``ix_windows_point_id``), per machine with an open run.
     """
     now_ns = time.time_ns() if now_ns is None else now_ns
     out: list[Closed] = []
     with session_factory() as s:
         runs = list(s.execute(select(m.Run).where(m.Run.closed.is_(False))
-                              .order_by(m.Run.t_start_ns, m.Run.id).limit(limit)).scalars())
+                              .order_by(m.Run.t_start_ns, m.Run.id)).scalars())
         latest: dict[int, list] = {}
         modelled: dict[int, bool] = {}
         for run in runs:
