@@ -45,7 +45,7 @@ def _latest_windows(session: Session, machine_id: int) -> list[tuple[int, int | 
 
 def is_over(run: m.Run, latest: list[tuple[int, int | None]], *, now_ns: int, close_after_s: float) -> bool:
     """The closing rule of the module docstring, on the newest windows of the machine's points."""
-    if any(rid != run.id and t0 > run.t_end_ns for t0, rid in latest):
+    if any(rid != run.id and t0 >= run.t_end_ns for t0, rid in latest):  # t_end: end of its last window
         return True
     return now_ns - run.t_end_ns > close_after_s * 1e9
 
