@@ -105,10 +105,10 @@ def evaluate_run(session: Session, v: RunVerdict, *, now: datetime) -> list[Alar
                          "memory": {"run_id": v.run_id, "cause": v.cause, "gain": v.gain}}
         if v.cause != "unexplained":
             row.value, row.class_name = float(v.gain), v.cause
-        pending.append((row, audits, dict(value=row.value, class_name=row.class_name,
-                                          names=(rule.name, rule.kind, *v.names), message=message(v, level))))
+        pending.append((row, audits, (rule.name, rule.kind, *v.names), message(v, level)))
     # audit rows after every alarm row is locked (the event-id counter lock comes last: see engine.evaluate)
     events: list[AlarmEventOut] = []
-    for row, audits, kw in pending:
-        events += st.record_audit(session, row, audits, **kw)
+    for row, audits, names, text in pending:
+        events += st.record_audit(session, row, audits, value=row.value, class_name=row.class_name, message=text,
+                                  names=names)
     return events

@@ -21,7 +21,7 @@ class DiagnosisPublisher:
     """One declared Zenoh publisher per key, reused; ``bus`` None publishes nothing."""
 
     def __init__(self, bus: Any | None) -> None:
-        self._bus = bus
+        self._bus: Any = bus
         self._pubs: dict[str, Any] = {}
 
     def _pub(self, key: str) -> Any:

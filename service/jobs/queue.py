@@ -21,8 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from typing import cast
 
-from sqlalchemy import and_, exists, or_, select, update
+from sqlalchemy import CursorResult, and_, exists, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from service.store import models as m
@@ -44,6 +45,11 @@ class Claim:
     attempts: int
     owner: str
     lease_until: datetime
+
+
+def _rows(result) -> int:
+    """Rows an UPDATE matched (a Core UPDATE's result is a CursorResult)."""
+    return cast(CursorResult, result).rowcount
 
 
 def enqueue(session: Session, run_id: int, machine_id: int, *, now: datetime) -> bool:
@@ -94,8 +100,8 @@ def _claim_sqlite(s: Session, owner, until, now, max_attempts, machines):
     pick = select(J.id).where(_claimable(now, max_attempts), ~_machine_busy(now, J.id, J.machine_id))
     if machines is not None:
         pick = pick.where(J.machine_id.in_(list(machines)))
-    pick = pick.order_by(J.id).limit(1).scalar_subquery()
-    stmt = (update(J).where(J.id == pick).values(**_claim_values(owner, until, now))
+    oldest = pick.order_by(J.id).limit(1).scalar_subquery()
+    stmt = (update(J).where(J.id == oldest).values(**_claim_values(owner, until, now))
             .returning(J.id, J.run_id, J.machine_id, J.attempts))
     row = s.execute(stmt).first()
     return tuple(row) if row is not None else None
@@ -123,17 +129,17 @@ def _claim_pg(s: Session, owner, until, now, max_attempts, machines):
             continue
         row = s.execute(update(J).where(J.id == job_id).values(**_claim_values(owner, until, now))
                         .returning(J.id, J.run_id, J.machine_id, J.attempts)).first()
-        return tuple(row)
+        return tuple(row) if row is not None else None
     return None
 
 
 def expire_dead(session_factory, *, now: datetime, max_attempts: int = MAX_ATTEMPTS) -> int:
     """Fail the jobs whose lease ran out ``max_attempts`` times (their process died each time)."""
     with session_factory() as s:
-        n = s.execute(update(J).where(J.state == RUNNING, J.lease_until < now, J.attempts >= max_attempts)
+        n = _rows(s.execute(update(J).where(J.state == RUNNING, J.lease_until < now, J.attempts >= max_attempts)
                       .values(state=FAILED, finished_at=now, lease_owner=None, lease_until=None,
                               error=f"the diagnosing process died or stalled {max_attempts} times (lease expired)")
-                      ).rowcount
+                      ))
         s.commit()
     return n
 
@@ -145,7 +151,7 @@ def _mine(c: Claim):
 def renew(session_factory, c: Claim, *, lease_s: float, now: datetime) -> bool:
     """Extend the lease; False when the job is no longer this process's (it must stop)."""
     with session_factory() as s:
-        n = s.execute(update(J).where(_mine(c)).values(lease_until=now + timedelta(seconds=lease_s))).rowcount
+        n = _rows(s.execute(update(J).where(_mine(c)).values(lease_until=now + timedelta(seconds=lease_s))))
         s.commit()
     return n == 1
 
@@ -153,9 +159,9 @@ def renew(session_factory, c: Claim, *, lease_s: float, now: datetime) -> bool:
 def take_for_finish(session: Session, c: Claim, *, model_version: int | None, now: datetime) -> bool:
     """In the caller's transaction: mark the job done if it is still this process's (row locked until
     commit); False when the lease was lost: the caller must roll back and store nothing."""
-    n = session.execute(update(J).where(_mine(c)).values(state=DONE, finished_at=now, lease_owner=None,
+    n = _rows(session.execute(update(J).where(_mine(c)).values(state=DONE, finished_at=now, lease_owner=None,
                                                          lease_until=None, model_version=model_version,
-                                                         error=None)).rowcount
+                                                         error=None)))
     return n == 1
 
 
@@ -169,9 +175,9 @@ def fail(session_factory, c: Claim, error: str, *, now: datetime, retry: bool,
     The new state, or None when the job was no longer this process's."""
     state = QUEUED if retry and c.attempts < max_attempts else FAILED
     with session_factory() as s:
-        n = s.execute(update(J).where(_mine(c)).values(
+        n = _rows(s.execute(update(J).where(_mine(c)).values(
             state=state, error=error[:4000], lease_owner=None, lease_until=None, model_version=model_version,
-            finished_at=now if state == FAILED else None)).rowcount
+            finished_at=now if state == FAILED else None)))
         s.commit()
     return state if n == 1 else None
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Any
 
 from fastapi import APIRouter, HTTPException
 
@@ -12,9 +13,10 @@ from service.store import machine_models as mm
 from service.store import models as m
 
 router = APIRouter(prefix=API_PREFIX, tags=["models"])
-_404 = {404: {"description": "no such machine, or no model bound to it"}}
-_422 = {422: {"description": "invalid model: unknown rig, a rig TOML the physics loader refuses (the detail names "
-              "the problem), or runs that are not this machine's"}}
+_404: dict[int | str, dict[str, Any]] = {404: {"description": "no such machine, or no model bound to it"}}
+_422: dict[int | str, dict[str, Any]] = {422: {
+    "description": "invalid model: unknown rig, a rig TOML the physics loader refuses (the detail names the problem), "
+                   "or runs that are not this machine's"}}
 
 
 def _machine(session, machine_id: int) -> None:
