@@ -128,13 +128,15 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
             s.rollback()
             log.warning("job %s (run %s): lease lost while diagnosing; result discarded", c.id, c.run_id)
             return Outcome("lost", seconds=seconds)
-        rid = diagnoses.save_run_report(s, machine_id=machine_id, run_id=c.run_id, cause=diag.cause, gain=diag.gain,
-                                        summary=summary, body=body, now=t_done)
-        queue.set_report(s, c.id, rid)
         point_id, point = _point_id(s, machine_id, rec["point"])
         events = raise_or_clear(s, machine_id=machine_id, point_id=point_id, run_id=c.run_id, cause=diag.cause,
                                 gain=diag.gain, names=(site, machine, point), run_label=f"{run_state} {run_key}",
                                 now=t_done)
+        # the report goes in late: on PostgreSQL its id comes from a counter row locked until the
+        # commit (migration 0010, report ids in commit order for the streams)
+        rid = diagnoses.save_run_report(s, machine_id=machine_id, run_id=c.run_id, cause=diag.cause, gain=diag.gain,
+                                        summary=summary, body=body, now=t_done)
+        queue.set_report(s, c.id, rid)
         if version is not None and bounds is None:
             _maybe_learn_baseline(s, version, t_done)
         s.commit()
