@@ -27,7 +27,7 @@ from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_erro
 from service.api.hardening import RequestGuard, SecurityHeaders, install_log_redaction
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
-from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
+from service.api.routers import agents, alarms, classes, diagnosis_stream, fleet, machines, poles, rules, runs, stream, tokens
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -46,6 +46,8 @@ TAGS = [
     {"name": "classes", "description": "Reference classes (healthy / fault Gaussians) used by distance rules (engineer role)."},
     {"name": "stream", "description": "Live alarm events: Server-Sent Events with Last-Event-ID resume, and WebSocket. "
      "Both read the database event log, so a resumed stream misses nothing and repeats nothing."},
+    {"name": "runs", "description": "Runs (startups, coastdowns) with their diagnosis status, cause and gain; a run's "
+     "diagnosis report (the `polewatch diagnose` JSON). New diagnoses stream on GET /stream/diagnoses."},
     {"name": "agents", "description": "Edge agents present on the Zenoh bus (liveliness tokens)."},
     {"name": "tokens", "description": "Bearer tokens and roles: viewer < operator < engineer < admin (admin role)."},
     {"name": "ops", "description": "Health and Prometheus metrics."},
@@ -189,6 +191,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
+    app.include_router(runs.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(diagnosis_stream.router, responses=COMMON_RESPONSES)  # issue #16, publish
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():

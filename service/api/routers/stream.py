@@ -7,37 +7,27 @@ the readers at once; otherwise they look every ``Settings.stream_poll_s`` second
 
 A browser opens a stream with a single-use ticket (``POST /stream/tickets``), never its token in the
 URL. Each stream re-checks its token whenever it reads the log: a revoked or expired token ends it
-(SSE: a final ``event: revoked``; WebSocket: close code 4401).
+(SSE: a final ``event: revoked``; WebSocket: close code 4401). The machinery is shared with the
+diagnosis streams in :mod:`service.api.streaming`.
 """
 from __future__ import annotations
 
 import asyncio
-import logging
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, WebSocket, WebSocketDisconnect
-from fastapi.responses import JSONResponse
+from fastapi import APIRouter, Depends, Header, Query, Request, WebSocket
 from pydantic import BaseModel, Field
 from sqlalchemy import func, select
-from sse_starlette.sse import EventSourceResponse, ServerSentEvent
-from starlette.requests import HTTPConnection
 
-from schemas.alarms import AlarmEventOut
 from service.alarms import store as alarm_store
-from service.api.auth import TICKET_TTL_S, Principal, Viewer, authenticate_stream, create_ticket, token_live
+from service.api.auth import TICKET_TTL_S, Principal, Viewer, create_ticket
 from service.api.db import Database, get_database
 from service.api.deps import API_PREFIX
-from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable
+from service.api.streaming import BATCH, Log, parse_last_event_id, sse_response, sse_viewer, ws_serve
 from service.store.models import AlarmEvent
 
-log = logging.getLogger("polewatch.api.stream")
 router = APIRouter(prefix=API_PREFIX, tags=["stream"])
-
-BATCH = 500
-RETRY_MS = 1000  # what SSE clients wait before reconnecting
-INT64_MAX = 2**63 - 1
-WS_REVOKED = 4401  # WebSocket close code: the token behind the stream is revoked or expired
 
 
 class TicketOut(BaseModel):
@@ -46,72 +36,17 @@ class TicketOut(BaseModel):
     expires_in_s: float
 
 
-class Revoked(Exception):
-    """The stream's token was revoked or expired while the stream was open."""
-
 MachineFilter = Annotated[int | None, Query(ge=1, le=2_147_483_647, description="only this machine's events")]
 CursorQuery = Annotated[int | None, Query(ge=0, le=2**63 - 1, description="resume after this event id "
                                           "(the Last-Event-ID header wins); omitted: only new events")]
+LastEventId = Annotated[str | None, Header(alias="Last-Event-ID", max_length=32)]
 
 
-def _latest_id(db: Database) -> int:
-    with db.session() as s:
-        return s.scalar(select(func.max(AlarmEvent.id))) or 0
-
-
-def _after(db: Database, cursor: int, machine_id: int | None, token_id: int | None = None) -> list[AlarmEventOut]:
-    with db.session() as s:
-        if token_id is not None and not token_live(s, token_id):
-            raise Revoked
-        return alarm_store.list_events(s, after_id=cursor, machine_id=machine_id, limit=BATCH)
-
-
-async def _start_cursor(db: Database, explicit: int | None) -> int:
-    return explicit if explicit is not None else await asyncio.to_thread(_latest_id, db)
-
-
-class _Streams:
-    """Counts open streams for /metrics."""
-
-    def __init__(self) -> None:
-        self.open = 0
-
-
-def streams(conn: HTTPConnection) -> _Streams:
-    st = getattr(conn.app.state, "streams", None)
-    if st is None:
-        st = conn.app.state.streams = _Streams()
-        conn.app.state.metrics.gauge("polewatch_alarm_streams_open", "Open SSE and WebSocket alarm streams.",
-                                     lambda: st.open)
-    return st
-
-
-async def follow(conn: HTTPConnection, cursor: int, machine_id: int | None, token_id: int | None = None):
-    """Yield event batches after ``cursor`` forever; DB outages pause it (cursor kept), never end it.
-
-    With ``token_id`` the token is checked at every read; :class:`Revoked` ends the stream."""
-    db: Database = get_database(conn)
-    notifier = conn.app.state.notifier
-    poll = conn.app.state.settings.stream_poll_s
-    closing: asyncio.Event = conn.app.state.closing
-    while not closing.is_set():
-        wake = notifier.snapshot()
-        try:
-            events = await asyncio.to_thread(_after, db, cursor, machine_id, token_id)
-        except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
-            log.warning("alarm stream paused, database unavailable: %s", exc)
-            yield None
-            await asyncio.sleep(poll)
-            continue
-        if events:
-            cursor = events[-1].id
-            yield events
-        if len(events) < BATCH:
-            await notifier.wait(poll, wake)
-
-
-def _sse_viewer(request: Request) -> Principal:
-    return authenticate_stream(request, "viewer")
+def alarm_log(machine_id: int | None) -> Log:
+    """The alarm event log (``alarm_events``, ids in commit order: migration 0003)."""
+    return Log("alarm", lambda s, cursor: alarm_store.list_events(s, after_id=cursor, machine_id=machine_id,
+                                                                   limit=BATCH),
+               lambda s: s.scalar(select(func.max(AlarmEvent.id))) or 0, "event")
 
 
 def _new_ticket(db: Database, token_id: int) -> tuple[str, datetime]:
@@ -141,39 +76,13 @@ async def post_ticket(request: Request, principal: Viewer) -> TicketOut:
 )
 async def sse_alarms(
     request: Request,
-    principal: Annotated[Principal, Depends(_sse_viewer)],
+    principal: Annotated[Principal, Depends(sse_viewer)],
     machine_id: MachineFilter = None,
     last_event_id: CursorQuery = None,
-    last_event_id_header: Annotated[str | None, Header(alias="Last-Event-ID", max_length=32)] = None,
+    last_event_id_header: LastEventId = None,
 ):
-    explicit = last_event_id
-    if last_event_id_header is not None and last_event_id_header.strip():
-        try:
-            explicit = int(last_event_id_header)
-            if not 0 <= explicit <= INT64_MAX:
-                raise ValueError
-        except ValueError:
-            raise HTTPException(400, f"Last-Event-ID must be a non-negative event id, got {last_event_id_header!r}") from None
-    cursor = await _start_cursor(get_database(request), explicit)
-    counter = streams(request)
-
-    async def gen():
-        counter.open += 1
-        try:
-            yield ServerSentEvent(comment=f"polewatch alarm stream after id {cursor}", retry=RETRY_MS)
-            async for batch in follow(request, cursor, machine_id, principal.token_id):
-                if batch is None:
-                    yield ServerSentEvent(comment="database unavailable, retrying")
-                    continue
-                for ev in batch:
-                    yield ServerSentEvent(data=ev.model_dump_json(), id=str(ev.id), event="alarm")
-        except Revoked:
-            yield ServerSentEvent(data='{"detail":"token revoked or expired"}', event="revoked", retry=60_000)
-        finally:
-            counter.open -= 1
-
-    return EventSourceResponse(gen(), ping=request.app.state.settings.stream_ping_s,
-                               headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+    return await sse_response(request, principal, alarm_log(machine_id),
+                              parse_last_event_id(last_event_id_header, last_event_id))
 
 
 @router.websocket("/stream/alarms/ws")
@@ -182,45 +91,4 @@ async def ws_alarms(websocket: WebSocket, machine_id: MachineFilter = None, last
 
     Resume with ``?last_event_id=<id of the last event received>``. Token: Authorization header, or
     a single-use ``?ticket=`` from POST /stream/tickets. Closed with code 4401 when the token is revoked."""
-    try:
-        principal = await asyncio.to_thread(authenticate_stream, websocket, "viewer")
-    except HTTPException as exc:
-        await websocket.send_denial_response(JSONResponse({"detail": exc.detail}, status_code=exc.status_code,
-                                                          headers=exc.headers))
-        return
-    except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
-        await websocket.send_denial_response(JSONResponse({"detail": f"database unavailable: {exc}"}, status_code=503))
-        return
-    await websocket.accept()
-    counter = streams(websocket)
-    counter.open += 1
-    cursor = await _start_cursor(get_database(websocket), last_event_id)
-    # The client may say nothing; a pending receive() is how a closed socket is noticed while idle.
-    closed = asyncio.ensure_future(_until_closed(websocket))
-    try:
-        async for batch in follow(websocket, cursor, machine_id, principal.token_id):
-            if closed.done():
-                break
-            if batch is None:
-                await websocket.send_json({"type": "status", "database": "unavailable"})
-                continue
-            for ev in batch:
-                await websocket.send_text('{"type":"alarm","event":' + ev.model_dump_json() + "}")
-    except Revoked:
-        try:
-            await websocket.close(code=WS_REVOKED, reason="token revoked or expired")
-        except RuntimeError:  # the client left at the same moment
-            pass
-    except (WebSocketDisconnect, RuntimeError):
-        pass
-    finally:
-        counter.open -= 1
-        closed.cancel()
-
-
-async def _until_closed(websocket: WebSocket) -> None:
-    try:
-        while (await websocket.receive())["type"] != "websocket.disconnect":
-            pass
-    except (WebSocketDisconnect, RuntimeError):
-        return
+    await ws_serve(websocket, alarm_log(machine_id), last_event_id)
