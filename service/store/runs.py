@@ -65,8 +65,10 @@ def _run_reports(session: Session, runs: Sequence[m.Run], jobs: dict[int, m.Diag
             out[by_job[rep.id]] = rep
     rest = [r.id for r in runs if r.id not in out]
     if rest:
-        newest = (select(func.max(Rep.id)).where(Rep.run_id.in_(rest), Rep.kind == REPORT_KIND)
-                  .group_by(Rep.run_id))
+        # reports have no run_id index: go through the (machine_id, created_at) one
+        machines = {r.machine_id for r in runs}
+        newest = (select(func.max(Rep.id)).where(Rep.machine_id.in_(machines), Rep.run_id.in_(rest),
+                                                 Rep.kind == REPORT_KIND).group_by(Rep.run_id))
         for rep in session.execute(select(Rep).where(Rep.id.in_(newest))).scalars():
             out[rep.run_id] = rep
     return out
@@ -116,7 +118,8 @@ def run_page(session: Session, machine_id: int, *, limit: int = 100, cursor: str
         else:
             q = q.where(select(J.id).where(J.run_id == R.id, J.state == status.value).exists())
     if cause is not None:
-        q = q.where(select(Rep.id).where(Rep.run_id == R.id, Rep.kind == REPORT_KIND, Rep.cause == cause).exists())
+        q = q.where(select(Rep.id).where(Rep.machine_id == machine_id, Rep.run_id == R.id, Rep.kind == REPORT_KIND,
+                                         Rep.cause == cause).exists())
     if cursor is not None:
         ct, cid = decode_cursor(cursor)
         q = q.where(R.t_start_ns <= ct, or_(R.t_start_ns < ct, and_(R.t_start_ns == ct, R.id < cid)))
