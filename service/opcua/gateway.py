@@ -6,6 +6,7 @@ Address space (namespace ``urn:polewatch``)::
         Status (String: ok | alert | danger | not_ok | no_data), ActiveAlarms, UnacknowledgedAlarms (Int32),
         WorstAlarm (String), LastUpdate (DateTime, UTC)
         Modes/<point>.<channel>.mode<k>/  F_Hz, Zeta, F_Sd, Zeta_Sd (Double, SI: Hz and -)
+        LastDiagnosis/  Cause (String), Gain (Double), Time (DateTime), RunId (Int32)  (service.opcua.diagnosis)
 
 Every stored alarm transition is fired as an ``AlarmConditionType`` event from its machine's
 object (and therefore seen by subscribers of the Server object too), with Severity 800 for danger,
@@ -30,6 +31,7 @@ from asyncua import Server, ua
 from schemas.alarms import ACTIVE_STATES, AlarmEventOut
 from service.alarms import list_events
 from service.api.state import machine_states
+from service.opcua.diagnosis import DiagnosisNodes, LastDiagnoses, add_diagnosis_nodes, write_diagnosis
 from service.opcua.security import SECURITY_POLICIES, ReadOnlyRuleset, TokenUserManager
 from service.store.machines import list_machines
 
@@ -47,6 +49,7 @@ class _MachineNodes:
     vars: dict[str, object]
     modes_folder: object
     modes: dict[str, dict[str, object]] = field(default_factory=dict)
+    diagnosis: DiagnosisNodes | None = None
 
 
 @dataclass
@@ -65,6 +68,7 @@ class Gateway:
         self._machines: dict[int, _MachineNodes] = {}
         self._generators: dict[int, object] = {}
         self._last_event_id: int | None = None
+        self._diagnoses = LastDiagnoses()
         self.ready = asyncio.Event()
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -103,6 +107,7 @@ class Gateway:
         with self.session_factory() as s:
             states = machine_states(s, list_machines(s), None)
             events = list_events(s, after_id=self._last_event_id, limit=1000)
+            self._diagnoses.refresh(s)
         for st in states:
             try:
                 await self._update_machine(st)
@@ -137,6 +142,8 @@ class Gateway:
             mvars = nodes.modes.get(name) or await self._add_mode(nodes, name)
             for var, value in (("F_Hz", mode.f_hz), ("Zeta", mode.zeta), ("F_Sd", mode.f_sd), ("Zeta_Sd", mode.zeta_sd)):
                 await mvars[var].write_value(float(value))
+        if nodes.diagnosis is not None:
+            await write_diagnosis(nodes.diagnosis, self._diagnoses.get(st.machine_id))
 
     async def _add_machine(self, machine_id: int, name: str) -> _MachineNodes:
         obj = await self._root.add_object(self._idx, name)
@@ -148,7 +155,8 @@ class Gateway:
             "LastUpdate": await obj.add_variable(self._idx, "LastUpdate", datetime.fromtimestamp(0, UTC),
                                                  ua.VariantType.DateTime),
         }
-        nodes = _MachineNodes(obj, variables, await obj.add_folder(self._idx, "Modes"))
+        nodes = _MachineNodes(obj, variables, await obj.add_folder(self._idx, "Modes"),
+                              diagnosis=await add_diagnosis_nodes(obj, self._idx))
         self._machines[machine_id] = nodes
         self._generators[machine_id] = await self._server.get_event_generator(ua.ObjectIds.AlarmConditionType, obj)
         return nodes
