@@ -27,7 +27,10 @@ from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_erro
 from service.api.hardening import RequestGuard, SecurityHeaders, install_log_redaction
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
-from service.api.routers import agents, alarms, classes, diagnosis_stream, fleet, machines, poles, rules, runs, stream, tokens
+from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
+from service.api.routers import diagnosis_stream as diagnosis_stream_router  # issue #16, publish
+from service.api.routers import runs as runs_router  # issue #16, publish
+from service.api.routers import samples as samples_router  # issue #16, archive
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -191,8 +194,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
-    app.include_router(runs.router, responses=COMMON_RESPONSES)  # issue #16, publish
-    app.include_router(diagnosis_stream.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(runs_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(diagnosis_stream_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(samples_router.router, responses=COMMON_RESPONSES)  # issue #16, archive
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():
