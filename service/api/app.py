@@ -29,6 +29,7 @@ from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
 from service.api.routers import diagnosis_stream as diagnosis_stream_router  # issue #16, publish
+from service.api.routers import models as machine_models_router  # issue #16 (jobs)
 from service.api.routers import runs as runs_router  # issue #16, publish
 from service.api.routers import samples as samples_router  # issue #16, archive
 from service.api.settings import Settings
@@ -197,6 +198,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(runs_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
     app.include_router(diagnosis_stream_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
     app.include_router(samples_router.router, responses=COMMON_RESPONSES)  # issue #16, archive
+    app.include_router(machine_models_router.router, responses=COMMON_RESPONSES)  # issue #16 (jobs)
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():
