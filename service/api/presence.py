@@ -1,4 +1,4 @@
-"""The API's Zenoh session: which edge agents are alive, and a wake-up when alarms are published.
+"""The API's Zenoh session: which edge agents are alive, and a wake-up when alarms or diagnoses are published.
 
 Agents declare liveliness tokens ``pw/<site>/<machine>/@alive`` (:mod:`schemas.keys`); a token
 disappears when its session closes or dies, so the table here follows agents within the Zenoh
@@ -84,6 +84,8 @@ class Presence:
             self.session = open_session(mode, listen, connect, config_file)
             self._subs.append(self.session.liveliness().declare_subscriber(ALIVE_PATTERN, self._on_alive, history=True))
             self._subs.append(self.session.declare_subscriber(keys.ALL_ALARMS, self._on_alarm))
+            # a diagnoser's pw/<site>/<machine>/diagnosis: the diagnosis streams read the reports now
+            self._subs.append(self.session.declare_subscriber(keys.ALL_DIAGNOSES, self._on_alarm))
         except Exception as exc:  # noqa: BLE001 (a bad endpoint must not keep the API down; /healthz says so)
             self.error = f"zenoh session failed: {exc}"
             log.error(self.error)
