@@ -7,7 +7,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from asyncua import Client
+from asyncua import Client, ua
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
 from polewatch.commands.certs import issue_opcua
@@ -53,8 +53,21 @@ async def client(endpoint: str, tmp: Path, user: str, token: str) -> Client:
     return c
 
 
+async def child(c: Client, path: list[str], timeout: float = 30.0):
+    """The node at ``path`` under Objects, waiting for the gateway to create it (its first poll runs
+    after it is ready, and a machine's nodes appear at the poll after its first row)."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while True:
+        try:
+            return await c.nodes.objects.get_child(path)
+        except ua.UaStatusCodeError:
+            if asyncio.get_running_loop().time() > deadline:
+                raise
+            await asyncio.sleep(0.05)
+
+
 async def read_last_diagnosis(c: Client, site: str, machine: str) -> dict:
     """{Cause, Gain, Time, RunId} of one machine's LastDiagnosis object."""
     idx = await c.get_namespace_index("urn:polewatch")
-    obj = await c.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:{site}.{machine}", f"{idx}:LastDiagnosis"])
+    obj = await child(c, [f"{idx}:PoleWatch", f"{idx}:{site}.{machine}", f"{idx}:LastDiagnosis"])
     return {name: await (await obj.get_child(f"{idx}:{name}")).read_value() for name in ("Cause", "Gain", "Time", "RunId")}

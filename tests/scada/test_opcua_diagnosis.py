@@ -12,9 +12,19 @@ from asyncua import ua
 from service.api.auth import create_token
 from tests.helpers.diagnoses import NOW, T0, diagnosed, seed_run
 from tests.helpers.store import Session, db_url, engine  # noqa: F401 (both databases)
-from tests.scada.opcclient import client, read_last_diagnosis, running_gateway
+from tests.scada.opcclient import child, client, read_last_diagnosis, running_gateway
 
 S = 1_000_000_000
+
+
+async def _until(c, machine: str, cond, timeout: float = 30.0) -> dict:
+    """LastDiagnosis of ``machine`` once ``cond`` holds on it (the gateway polls every 0.1 s)."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while not cond(got := await read_last_diagnosis(c, "plant", machine)):
+        if asyncio.get_running_loop().time() > deadline:
+            break
+        await asyncio.sleep(0.05)
+    return got
 
 
 @pytest.mark.timeout(90)
@@ -31,14 +41,13 @@ def test_client_reads_the_last_diagnosis_and_sees_a_newer_one(Session, tmp_path)
 
     async def scenario(endpoint, tmp):
         async with await client(endpoint, tmp, "scada", token) as c:
-            got = await read_last_diagnosis(c, "plant", "mill-3")
+            got = await _until(c, "mill-3", lambda g: g["RunId"] != 0)  # nodes are made, then written
             assert got["Cause"] == "preload" and got["Gain"] == pytest.approx(0.42) and got["RunId"] == run_id
             assert got["Time"].replace(tzinfo=UTC) == NOW + timedelta(minutes=3)
             assert await read_last_diagnosis(c, "plant", "fan-1") == {
                 "Cause": "", "Gain": 0.0, "Time": datetime(1970, 1, 1, tzinfo=UTC), "RunId": 0}
             idx = await c.get_namespace_index("urn:polewatch")
-            cause = await c.nodes.objects.get_child([f"{idx}:PoleWatch", f"{idx}:plant.mill-3", f"{idx}:LastDiagnosis",
-                                                     f"{idx}:Cause"])
+            cause = await child(c, [f"{idx}:PoleWatch", f"{idx}:plant.mill-3", f"{idx}:LastDiagnosis", f"{idx}:Cause"])
             with pytest.raises(ua.UaStatusCodeError):
                 await cause.write_value("none")
             # the next run of mill-3 is diagnosed healthy: the nodes follow within a poll or two
@@ -47,11 +56,7 @@ def test_client_reads_the_last_diagnosis_and_sees_a_newer_one(Session, tmp_path)
                 diagnosed(s, newer, "none", 0.03, created_at=NOW + timedelta(minutes=9))
                 s.commit()
                 newer_id = newer.id
-            for _ in range(200):
-                got = await read_last_diagnosis(c, "plant", "mill-3")
-                if got["RunId"] == newer_id:
-                    break
-                await asyncio.sleep(0.05)
+            got = await _until(c, "mill-3", lambda g: g["RunId"] == newer_id)
             assert got["Cause"] == "none" and got["RunId"] == newer_id and got["Gain"] == pytest.approx(0.03)
 
     with running_gateway(Session, tmp_path) as (gw, endpoint, tmp):
