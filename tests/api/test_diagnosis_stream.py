@@ -2,6 +2,7 @@
 uvicorn server, tickets and bad cursors, the machine filter, and the WebSocket replaying then following."""
 from __future__ import annotations
 
+import json
 from datetime import timedelta
 
 import httpx
@@ -134,3 +135,39 @@ def test_websocket_refuses_a_missing_or_used_ticket(api):
     with pytest.raises(WebSocketDenialResponse):
         with api.client.websocket_connect(f"/api/v1/ws/diagnoses?ticket={ticket}"):
             pass
+
+
+def _revoke(sessions, token: str) -> None:
+    from datetime import UTC, datetime
+
+    from service.api.auth import lookup_token
+
+    with sessions() as s:
+        lookup_token(s, token).revoked_at = datetime.now(UTC)
+        s.commit()
+
+
+def test_revoking_the_token_ends_both_diagnosis_streams(db_url, sessions):  # noqa: F811
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect as ws_connect
+
+    from service.api.auth import create_token
+
+    with sessions() as s:
+        token = create_token(s, "viewer", "to-revoke")
+    h = {"Authorization": f"Bearer {token}"}
+    with serve(Settings(db_url=db_url, presence=False, stream_poll_s=0.1)) as (base, _app):
+        ws_url = base.replace("http://", "ws://") + "/api/v1/ws/diagnoses"
+        with httpx.Client(base_url=base, timeout=20) as http, ws_connect(ws_url, additional_headers=h,
+                                                                         open_timeout=10) as ws, \
+                http.stream("GET", "/api/v1/stream/diagnoses", headers=h) as r:
+            msgs = sse_messages(r)
+            _until_open(msgs)
+            first = _diagnose(sessions, 1)
+            assert json.loads(ws.recv(timeout=20))["diagnosis"]["id"] == first
+            assert [int(m.id) for m in _next(msgs, 1)] == [first]
+            _revoke(sessions, token)
+            assert next(m for m in msgs if m.event).event == "revoked"
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=20)
+            assert closed.value.rcvd is not None and closed.value.rcvd.code == 4401
