@@ -112,11 +112,17 @@ def run_page(session: Session, machine_id: int, *, limit: int = 100, cursor: str
     limit = check_limit(limit)
     q = select(R).where(R.machine_id == machine_id)
     if status is not None:
+        # as _diagnosis: a run with a report but no job (a report written outside the queue) is done
         has_job = select(J.id).where(J.run_id == R.id).exists()
+        has_report = select(Rep.id).where(Rep.machine_id == machine_id, Rep.run_id == R.id,
+                                          Rep.kind == REPORT_KIND).exists()
+        in_state = select(J.id).where(J.run_id == R.id, J.state == status.value).exists()
         if status is DiagnosisStatus.none:
-            q = q.where(~has_job)
+            q = q.where(~has_job, ~has_report)
+        elif status is DiagnosisStatus.done:
+            q = q.where(or_(in_state, and_(~has_job, has_report)))
         else:
-            q = q.where(select(J.id).where(J.run_id == R.id, J.state == status.value).exists())
+            q = q.where(in_state)
     if cause is not None:
         q = q.where(select(Rep.id).where(Rep.machine_id == machine_id, Rep.run_id == R.id, Rep.kind == REPORT_KIND,
                                          Rep.cause == cause).exists())

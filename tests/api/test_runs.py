@@ -138,6 +138,9 @@ def test_report_without_job_still_counts_as_done(api, fleet):
         s.commit()
     d = api.get(f"/api/v1/runs/{run.id}").json()["diagnosis"]
     assert d["status"] == "done" and d["cause"] == "looseness" and d["report_id"] == rep.id
+    pages = {st: [i["run_key"] for i in api.get(f"/api/v1/machines/{run.machine_id}/runs",
+                                                params={"status": st}).json()["items"]] for st in ("done", "none")}
+    assert pages == {"done": ["manual", "p0"], "none": []}
 
 
 def test_fleet_last_diagnosis_per_machine_and_cause_filter(api, fleet):
