@@ -14,7 +14,9 @@ each new id from the one-row table ``diagnosis_report_counter``; the row lock it
 held until the writer commits, so ids become visible in increasing order. A report is one row per
 diagnosed run, so serialising its writers costs nothing measurable. SQLite needs no trigger (one
 writer at a time holds the database lock until commit); the counter table exists there too so both
-schemas have the same tables.
+schemas have the same tables. As with 0003, one transaction inserting very many reports (a bulk
+backfill) slows down with every row, since each takes the counter row again: backfill in batches of
+commits, or with the trigger disabled while nothing else writes reports.
 """
 from __future__ import annotations
 
