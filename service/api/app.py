@@ -28,8 +28,10 @@ from service.api.hardening import RequestGuard, SecurityHeaders, install_log_red
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
-from service.api.routers import samples as samples_router  # issue #16, archive
+from service.api.routers import diagnosis_stream as diagnosis_stream_router  # issue #16, publish
 from service.api.routers import models as machine_models_router  # issue #16 (jobs)
+from service.api.routers import runs as runs_router  # issue #16, publish
+from service.api.routers import samples as samples_router  # issue #16, archive
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -48,6 +50,8 @@ TAGS = [
     {"name": "classes", "description": "Reference classes (healthy / fault Gaussians) used by distance rules (engineer role)."},
     {"name": "stream", "description": "Live alarm events: Server-Sent Events with Last-Event-ID resume, and WebSocket. "
      "Both read the database event log, so a resumed stream misses nothing and repeats nothing."},
+    {"name": "runs", "description": "Runs (startups, coastdowns) with their diagnosis status, cause and gain; a run's "
+     "diagnosis report (the `polewatch diagnose` JSON). New diagnoses stream on GET /stream/diagnoses."},
     {"name": "agents", "description": "Edge agents present on the Zenoh bus (liveliness tokens)."},
     {"name": "tokens", "description": "Bearer tokens and roles: viewer < operator < engineer < admin (admin role)."},
     {"name": "ops", "description": "Health and Prometheus metrics."},
@@ -191,6 +195,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
+    app.include_router(runs_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(diagnosis_stream_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
     app.include_router(samples_router.router, responses=COMMON_RESPONSES)  # issue #16, archive
     app.include_router(machine_models_router.router, responses=COMMON_RESPONSES)  # issue #16 (jobs)
 
