@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.ident.angle import keyphasor_angle
+from service.ident.synchronous import complex_orders, order_lsq
 
 __all__ = ["Bands", "Features", "angle_from_key", "make_bands", "extract"]
 
@@ -170,16 +171,10 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
     n = int(bands.stop[0] - bands.start[0])
     idx = bands.start[:, None] + np.arange(n)[None, :]          # (B, n)
     phi = angle[idx]                                             # (B, n)
-    cols = [np.ones_like(phi)]
-    for k in range(1, K + 1):
-        cols += [np.cos(k * phi), np.sin(k * phi)]
-    A = np.stack(cols, axis=-1)                                  # (B, n, 1 + 2K)
     seg = sig[:, idx]                                            # (2, B, n)
-    G = np.einsum("bti,btj->bij", A, A)
-    rhs = np.einsum("bti,dbt->dbi", A, seg)
-    coef = np.linalg.solve(G[None], rhs[..., None])[..., 0]     # (2, B, 1 + 2K)
-    resid = seg - np.einsum("bti,dbi->dbt", A, coef)
-    H = np.moveaxis(coef[..., 1::2] - 1j * coef[..., 2::2], -1, 1).copy()   # (2, K, B)
+    # the order fit the worker runs per window (service.ident.synchronous), here per band
+    coef, resid = order_lsq(phi, seg, K)                         # (2, B, 1 + 2K), (2, B, n)
+    H = np.moveaxis(complex_orders(coef), -1, 1).copy()          # (2, K, B)
     T = n / fs
     fr = bands.omega / (2 * np.pi)
     w = np.hanning(n)
