@@ -28,6 +28,7 @@ from service.api.hardening import RequestGuard, SecurityHeaders, install_log_red
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
+from service.api.routers import orders as orders_router
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -189,6 +190,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
+    app.include_router(orders_router.router, responses=COMMON_RESPONSES)  # issue #16 (H2 orders)
+    app.openapi_tags = [*(app.openapi_tags or []), orders_router.TAG]
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():

@@ -105,8 +105,8 @@ class Pipeline:
             todo.append((len(slots), header, samples))
             slots.append(None)  # filled below
         pole_frames = self.identify([(h, s) for _, h, s in todo], self.ident, self.points.carries)
-        for (i, header, _), pf in zip(todo, pole_frames):
-            slots[i] = Identified(header, pf)
+        for (i, header, samples), pf in zip(todo, pole_frames):
+            slots[i] = Identified(header, pf, samples)
         return Prepared(slots, resent)
 
     def finish(self, prepared: Prepared) -> list[Outcome]:

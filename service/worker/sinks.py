@@ -27,6 +27,8 @@ from service.ident import IdentConfig
 from service.ident.frame import PointCarry, PointKey, identify_each, identify_frames
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
+from service.store.writes import ensure_point
+from service.worker.orders import write_orders
 
 __all__ = ["Identified", "Stored", "Sink", "BatchedSink", "ReferenceSink", "BatchIdentifier", "worker_path",
            "PATHS"]
@@ -37,10 +39,12 @@ BatchIdentifier = Callable[[Sequence[tuple[WindowHeader, np.ndarray]], IdentConf
 
 
 class Identified(NamedTuple):
-    """A decoded window and its pole frames, ready to store."""
+    """A decoded window and its pole frames, ready to store; ``samples`` the decoded (channels, n)
+    float32 block (issue #16: the order vectors and the archive are made from it)."""
 
     header: WindowHeader
     frames: list[PoleFrame]
+    samples: np.ndarray | None = None
 
 
 class Stored(NamedTuple):
@@ -67,8 +71,11 @@ class ReferenceSink:
         out = []
         with self.session_factory() as session:
             now = datetime.now(UTC)
-            for header, frames in items:
+            for header, frames, samples in items:
                 new = save_window(session, header, frames)
+                if new:  # issue #16: the window's order vectors, same transaction
+                    write_orders(session, [(header, samples, *ensure_point(session, header.site, header.machine,
+                                                                           header.point)[1:])])
                 out.append(Stored(new, evaluate_alarms(session, frames, now=now) if new else []))
             session.commit()
         return out
@@ -99,8 +106,11 @@ class BatchedSink:
         with self.session_factory() as session:
             try:
                 now = datetime.now(UTC)
-                saved = save_windows_cached(session, items, self.ids)
+                saved = save_windows_cached(session, [(it.header, it.frames) for it in items], self.ids)
                 new = [(it.frames, mid, pid) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
+                # issue #16: the new windows' order vectors, same transaction
+                write_orders(session, [(it.header, it.samples, mid, pid)
+                                       for it, (is_new, mid, pid) in zip(items, saved) if is_new])
                 events = iter(evaluate_batch(session, new, now=now, rules=self.rules))
                 out = [Stored(is_new, next(events) if is_new else []) for is_new, _, _ in saved]
                 session.commit()
