@@ -17,15 +17,16 @@ The fit uses the angle itself, not a frequency: a speed ramp within the window i
 regressors follow the shaft), and the window need not hold an integer number of turns. At constant
 speed over an integer number of turns it equals the FFT bin (``H_k = 2 X[m] / n``, tests).
 
-Standard deviations: each of Re H_k and Im H_k has sd ``sqrt(S_r(k f_rot) / T)`` with ``S_r`` the
-one-sided PSD [m^2/Hz] of the fit residual near ``k f_rot`` and ``T`` the window length [s] (the free bins within 3 Hz, at least the 16 nearest; a
-sinusoid of known frequency in coloured noise: the noise-driven free vibration of a lightly damped
-rotor near its critical is far from white, and the residual's overall variance would understate
-the error there). The bins within 2 bins of ``k f_rot`` are left out: the fit has removed the
-residual's content there. For white noise this equals the ordinary least-squares sd,
-``sqrt(2 sigma^2 / n)``; the coverage of +-2 sd is 93-95 % (the PSD is itself estimated from ~16
-bins). Limitation: noise power within 2 bins of ``k f_rot`` (a resonance sitting on the order, 1 Hz
-in a 1 s window) is in the notch and not seen; the sd is then too small. ``sd(A_k) ~ sd``, ``sd(phi_k) ~ sd / A_k`` (first order, capped at pi).
+Standard deviations: each of Re H_k and Im H_k has sd ``sqrt(S_r(k f_rot) / T)``, with ``S_r`` the
+one-sided PSD [m^2/Hz] of the fit residual near ``k f_rot`` (the free bins within 3 Hz, at least
+the 16 nearest) and ``T`` the window length [s]: a sinusoid of known frequency in coloured noise.
+The noise-driven free vibration of a lightly damped rotor is far from white, and the residual's
+overall variance would understate the error near a resonance. Bins within 2 bins of 0 and of every
+fitted order are not free: the fit has emptied them. For white noise this equals the ordinary
+least-squares sd ``sqrt(2 sigma^2 / n)``; +-2 sd covers 93-95 % (the PSD is itself estimated from
+~16 bins). Limitation: noise within 2 bins of ``k f_rot`` (a resonance sitting on the order, 2 Hz
+in a 1 s window) is in that notch and not seen, so the sd is then too small. ``sd(A_k) ~ sd`` and
+``sd(phi_k) ~ sd / A_k`` (first order, capped at pi).
 """
 from __future__ import annotations
 
