@@ -8,7 +8,7 @@ from scipy.linalg import lstsq
 from scipy.signal import lfilter
 
 from service.ident.poles import fzeta_to_z
-from service.ident.synchronous import lag_phase, synchronous
+from service.ident.synchronous import lag_phase, synchronous, synchronous_batch
 
 FS, N = 512.0, 512
 T = np.arange(N) / FS
@@ -131,3 +131,25 @@ def test_no_vectors_without_turns_and_no_order_above_aliasing():
     assert ov.valid[:, 0].all() and not ov.valid[:, 1].any() and (ov.H[:, 1] == 0).all()
     with pytest.raises(ValueError, match="angle has shape"):
         synchronous(x, np.zeros(N - 1), FS)
+
+
+def test_the_batch_of_windows_equals_window_by_window():
+    rng = np.random.default_rng(6)
+    speeds = [0.5, 7.0, 25.0, 37.7, 150.0]  # 0.5 Hz: one turn, no vectors; 150 Hz: no 2X (aliasing)
+    sig, ang = [], []
+    for f in speeds:
+        theta = 2 * np.pi * (f * T + 0.3 * T**2) + rng.uniform(0, 2 * np.pi)
+        sig.append(np.vstack([signal(1e-6, 2e-6j, theta, 0.2e-6, rng), signal(-1e-6, 0.5e-6, theta, 0.2e-6, rng)]))
+        ang.append(np.mod(theta, 2 * np.pi))
+    bv = synchronous_batch(np.array(sig), np.array(ang), FS)
+    assert bv.has.tolist() == [False, True, True, True, True]
+    for b, (s, a) in enumerate(zip(sig, ang)):
+        ov = synchronous(s, a, FS)
+        if ov is None:
+            assert not bv.valid[b].any()
+            continue
+        assert np.allclose(bv.H[b], ov.H, rtol=1e-9, atol=1e-18) and np.allclose(bv.sd[b], ov.sd, rtol=1e-9)
+        assert (bv.valid[b] == ov.valid).all() and bv.speed_rpm[b] == pytest.approx(ov.speed_rpm, rel=1e-9)
+    assert not bv.valid[4, :, 1].any()
+    with pytest.raises(ValueError, match="finite"):
+        synchronous_batch(np.full((1, 2, N), np.nan), np.zeros((1, N)), FS)
