@@ -161,3 +161,38 @@ def test_both_sinks_write_orders_once_per_new_window_and_learn_runout(sessions, 
     x1 = next(i for i in ro.items if (i.channel, i.order) == ("x", 1))
     assert (x1.source, x1.n) == ("learned", 2)  # seq 0 and 1; the clipped one and 3000 rpm are not slow roll
     assert x1.amp_m == pytest.approx(1e-6, rel=1e-3) and x1.speed_rpm == pytest.approx(350.0)
+
+
+def test_batched_and_reference_sinks_write_the_same_order_rows(db_pair):
+    """The batched fit (chunks of windows) and the reference path (window by window) agree row by row."""
+    class NoBus:
+        def declare_publisher(self, key, **_):
+            return type("P", (), {"put": lambda self, payload: None})()
+
+    rng = np.random.default_rng(7)
+    frames = [frame(i, rpm, rng=rng) for i, rpm in enumerate(np.linspace(250.0, 4000.0, 40))]
+    gap = WindowHeader(site="s1", machine="m1", point="p1", seq=40, t0_ns=T0 + 40 * 10**9, fs=FS, n=SIZE,
+                       channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1200.0, quality=[Quality.nan])
+    data = np.vstack([np.cos(np.arange(SIZE) * 0.1) * 1e-6, np.sin(np.arange(SIZE) * 0.1) * 1e-6,
+                      np.mod(np.arange(SIZE) * 0.1, 2 * np.pi)])
+    data[0, 100:120] = np.nan  # a window with a gap goes through the one-window fit on both paths
+    frames.append(encode_window(gap, data))
+    dumps = []
+    for path, sf in zip(("fast", "legacy"), db_pair):
+        w = Worker(NoBus(), ident=IDENT, **worker_path(path, sf))
+        for i in range(0, len(frames), 13):
+            assert all(w.process_batch(frames[i:i + 13]))
+        with sf() as s:
+            dumps.append(s.execute(select(m.Window.seq, m.WindowOrder.channel, m.WindowOrder.order_n, m.WindowOrder.ok,
+                                          m.WindowOrder.re, m.WindowOrder.im, m.WindowOrder.amp_sd,
+                                          m.WindowOrder.speed_rpm)
+                                   .join(m.Window, m.Window.id == m.WindowOrder.window_id)
+                                   .order_by(m.Window.seq, m.WindowOrder.channel, m.WindowOrder.order_n)).all())
+            dumps.append(sorted((o.channel, o.order_n, o.n, round(o.re, 15), round(o.im, 15))
+                                for o in s.scalars(select(m.Runout))))
+    fast, fast_ro, ref, ref_ro = dumps
+    assert len(fast) == 41 * 4 and [r[:4] for r in fast] == [r[:4] for r in ref]
+    for a, b in zip(fast, ref):
+        assert a[4:] == pytest.approx(b[4:], rel=1e-9, abs=1e-18)
+    assert fast_ro == ref_ro and len(fast_ro) == 4
+    assert [r.ok for r in fast if r.seq == 40] == [False] * 4
