@@ -64,10 +64,10 @@ def order_lsq(phi: np.ndarray, sig: np.ndarray, orders: int | tuple[int, ...] = 
     for k in range(2, max(ks) + 1):
         ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
         harm[k] = (ck, sk)
-    cols = [np.ones_like(phi)]
-    for k in ks:
-        cols += list(harm[k])
-    A = np.stack(cols, axis=-1)                                  # (B, n, p), p = 1 + 2K
+    A = np.empty(phi.shape + (1 + 2 * len(ks),))                # (B, n, p), p = 1 + 2K
+    A[..., 0] = 1.0
+    for j, k in enumerate(ks):
+        A[..., 1 + 2 * j], A[..., 2 + 2 * j] = harm[k]
     At = np.swapaxes(A, -1, -2)                                  # (B, p, n)
     # batched BLAS products (matmul), not einsum: the worker fits a whole transaction's windows at once
     if weight is None:

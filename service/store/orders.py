@@ -41,6 +41,7 @@ from schemas.orders import (
     RunoutVector,
 )
 from service.store import models as m
+from service.store.pgbulk import arrays, cursor_of
 
 __all__ = ["insert_order_rows", "learn_from_rows", "learn_runouts", "get_runouts", "set_runouts", "runout_vectors",
            "bode_series", "orbit", "RUNOUT_CAP"]
@@ -58,9 +59,24 @@ def _lag(re: float, im: float) -> float:
     return (-math.atan2(im, re)) % (2 * math.pi)
 
 
+_ORDER_COLS = (("window_id", "int8"), ("machine_id", "int4"), ("point_id", "int4"), ("run_id", "int4"),
+               ("t_ns", "int8"), ("speed_rpm", "float8"), ("ok", "bool"), ("channel", "text"), ("order_n", "int4"),
+               ("re", "float8"), ("im", "float8"), ("amp_m", "float8"), ("phase_rad", "float8"),
+               ("amp_sd", "float8"), ("phase_sd", "float8"))
+_ORDER_NAMES = ", ".join(c for c, _ in _ORDER_COLS)
+# PostgreSQL: one array statement of constant text (prepared once per connection), as the poles
+_INSERT_ORDERS_PG = (f"INSERT INTO window_orders ({_ORDER_NAMES}) SELECT {_ORDER_NAMES} "
+                     f"FROM unnest({', '.join(f'%b::{t}[]' for _, t in _ORDER_COLS)}) AS v({_ORDER_NAMES})")
+
+
 def insert_order_rows(session: Session, rows: list[dict]) -> None:
     """Insert ``window_orders`` rows (dicts of its columns) of new windows."""
-    if rows:
+    if not rows:
+        return
+    if session.get_bind().dialect.name == "postgresql":
+        with cursor_of(session) as cur:
+            cur.execute(_INSERT_ORDERS_PG, arrays(rows, _ORDER_COLS))
+    else:
         session.execute(WO.__table__.insert(), rows)
 
 
