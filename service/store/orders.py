@@ -24,9 +24,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from datetime import UTC, datetime
+from typing import cast
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import Table, delete, func, insert, select
 from sqlalchemy.orm import Session
 
 from schemas.orders import (
@@ -48,6 +49,7 @@ __all__ = ["insert_order_rows", "learn_from_rows", "learn_runouts", "get_runouts
 
 RUNOUT_CAP = 50  # slow-roll windows the learned mean remembers (weight 1 / min(n, cap))
 WO = m.WindowOrder
+_WO_TABLE = cast(Table, WO.__table__)
 
 
 def _deg(rad: float) -> float:
@@ -77,7 +79,7 @@ def insert_order_rows(session: Session, rows: list[dict]) -> None:
         with cursor_of(session) as cur:
             cur.execute(_INSERT_ORDERS_PG, arrays(rows, _ORDER_COLS))
     else:
-        session.execute(WO.__table__.insert(), rows)
+        session.execute(insert(_WO_TABLE), rows)  # Core executemany, not the ORM bulk path
 
 
 def _in_band(speed_rpm: float, band: tuple[float, float]) -> bool:
@@ -122,8 +124,7 @@ def learn_runouts(session: Session, machine_id: int, band: tuple[float, float] =
                   cap: int = RUNOUT_CAP) -> int:
     """Learn the machine's runout again from every stored slow-roll vector (oldest first), as the
     worker would have; vectors an engineer set are kept. Returns the number of vectors learned."""
-    session.execute(m.Runout.__table__.delete().where(m.Runout.machine_id == machine_id,
-                                                      m.Runout.source == "learned"))
+    session.execute(delete(m.Runout).where(m.Runout.machine_id == machine_id, m.Runout.source == "learned"))
     q = (select(WO.machine_id, WO.point_id, WO.channel, WO.order_n, WO.t_ns, WO.speed_rpm, WO.ok, WO.re, WO.im)
          .where(WO.machine_id == machine_id, WO.ok.is_(True), WO.speed_rpm >= band[0], WO.speed_rpm <= band[1])
          .order_by(WO.t_ns, WO.id))

@@ -14,6 +14,7 @@ overhead, not arithmetic, is what a per-window fit would cost (bench/worker.py, 
 """
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,6 +29,8 @@ from service.store import models as m
 from service.store.orders import RUNOUT_CAP, insert_order_rows, learn_from_rows
 
 __all__ = ["OrdersConfig", "NewWindow", "order_rows", "batch_rows", "write_orders"]
+
+log = logging.getLogger("polewatch.worker")
 
 # (header, samples (channels, n) or None, machine_id, point_id) of one window just stored
 NewWindow = tuple[WindowHeader, "np.ndarray | None", int, int]
@@ -95,7 +98,11 @@ def batch_rows(windows: Sequence[tuple[WindowHeader, np.ndarray, tuple[int, int,
     chunks = [(key, idx[i:i + CHUNK]) for key, idx in groups.items() for i in range(0, len(idx), CHUNK)]
     for (chans, ang, fs, _), idx in chunks:
         blk = np.stack([windows[i][1] for i in idx])
-        bv = synchronous_batch(blk[:, list(chans)], blk[:, ang], fs, orders)
+        try:
+            bv = synchronous_batch(blk[:, list(chans)], blk[:, ang], fs, orders)
+        except Exception:  # noqa: BLE001 (a fit never costs a window its storage: try them one by one)
+            single += idx
+            continue
         phase, phase_sd = bv.phase, bv.phase_sd
         for b, i in enumerate(idx):
             if bv.has[b]:
@@ -106,7 +113,12 @@ def batch_rows(windows: Sequence[tuple[WindowHeader, np.ndarray, tuple[int, int,
         header, samples, ids = windows[i]
         lay = _layout(header)
         assert lay is not None
-        ov = synchronous(samples[lay[0]], samples[lay[1]], header.fs, orders)
+        try:
+            ov = synchronous(samples[lay[0]], samples[lay[1]], header.fs, orders)
+        except Exception as exc:  # noqa: BLE001 (the window is stored without order vectors, and that is said)
+            log.warning("no order vectors for %s/%s/%s seq %d: %s", header.site, header.machine, header.point,
+                        header.seq, exc)
+            continue
         if ov is not None:
             rows += _rows(header, [header.channels[c] for c in lay[0]], ids, ov.orders, ov.H, ov.sd, ov.valid,
                           ov.phase, ov.phase_sd)
