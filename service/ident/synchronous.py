@@ -24,9 +24,13 @@ The noise-driven free vibration of a lightly damped rotor is far from white, and
 overall variance would understate the error near a resonance. Bins within 2 bins of 0 and of every
 fitted order are not free: the fit has emptied them. For white noise this equals the ordinary
 least-squares sd ``sqrt(2 sigma^2 / n)``; +-2 sd covers 93-95 % (the PSD is itself estimated from
-~16 bins). Limitation: noise within 2 bins of ``k f_rot`` (a resonance sitting on the order, 2 Hz
-in a 1 s window) is in that notch and not seen, so the sd is then too small. ``sd(A_k) ~ sd`` and
-``sd(phi_k) ~ sd / A_k`` (first order, capped at pi).
+~16 bins). ``sd(A_k) ~ sd`` and ``sd(phi_k) ~ sd / A_k`` (first order, capped at pi).
+
+Measured against the scatter of 16 simulated startups of rig seed-a (tests, slow): the sd is 0.8-1.3
+times the scatter when 1X is more than ~10 Hz from the first mode. Nearer, the mode's free vibration
+is inside the PSD band (+-8 bins for a 1 s window) and the sd is up to 5x too large; at the critical
+the mode sits on 1X, within the fit's notch, and the sd is ~3x too small. One window cannot tell
+noise at 1X from 1X; the scatter of neighbouring windows along a Bode curve shows it there.
 """
 from __future__ import annotations
 

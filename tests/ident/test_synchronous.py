@@ -153,3 +153,33 @@ def test_the_batch_of_windows_equals_window_by_window():
     assert not bv.valid[4, :, 1].any()
     with pytest.raises(ValueError, match="finite"):
         synchronous_batch(np.full((1, 2, N), np.nan), np.zeros((1, N)), FS)
+
+
+@pytest.mark.slow
+def test_sd_matches_the_scatter_over_simulated_startups_away_from_the_critical():
+    """16 startups of rig seed-a (same unbalance, new noise each): the scatter of the stored 1X at each
+    speed is the truth the sd must match. Away from the critical (2242 rpm) it does (measured 0.8-1.3);
+    within ~25 % of it the sd is up to 5x high (the mode's free vibration is in the PSD band) and at
+    the critical 3x low (it sits on 1X, in the fit's notch): said in the module docstring."""
+    from service import physics
+
+    H, sd, rpm = [], [], None
+    for seed in range(16):
+        r = physics.simulate_run("seed-a", "startup", rpm_max=4000.0, duration=60.0, fs=FS, seed=seed, noise=0.02)
+        B = r.x.size // N
+        sig = np.stack([np.vstack([r.x[b * N:(b + 1) * N], r.y[b * N:(b + 1) * N]]) for b in range(B)])
+        ang = np.stack([np.mod(r.angle[b * N:(b + 1) * N], 2 * np.pi) for b in range(B)])
+        bv = synchronous_batch(sig, ang, FS)
+        H.append(bv.H[:, :, 0])
+        sd.append(bv.sd[:, :, 0])
+        rpm = bv.speed_rpm
+    H, sd = np.array(H), np.array(sd)                                   # (seeds, B, 2)
+    scatter = np.sqrt(np.mean(np.abs(H - H.mean(0)) ** 2, 0) / 2 * 16 / 15)
+    ratio = np.median(sd, 0) / scatter
+    # the PSD band is ~+-9 Hz wide: the mode (37.4 Hz) is in it for 1X within ~10 Hz of it
+    away = ((rpm > 150) & (rpm < 0.65 * 2242)) | (rpm > 1.4 * 2242)
+    assert away.sum() >= 20
+    assert 0.75 < np.median(ratio[away]) < 1.3, np.median(ratio[away])
+    # each speed: the scatter of 16 realisations is itself uncertain by ~15 %
+    bad = [(round(r), np.round(q, 2).tolist()) for r, q in zip(rpm[away], ratio[away]) if not ((q > 0.5) & (q < 2.0)).all()]
+    assert not bad, bad
