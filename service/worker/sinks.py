@@ -71,12 +71,12 @@ class ReferenceSink:
         out = []
         with self.session_factory() as session:
             now = datetime.now(UTC)
-            for header, frames, samples in items:
-                new = save_window(session, header, frames)
+            for it in items:
+                new = save_window(session, it.header, it.frames)
                 if new:  # issue #16: the window's order vectors, same transaction
-                    write_orders(session, [(header, samples, *ensure_point(session, header.site, header.machine,
-                                                                           header.point)[1:])])
-                out.append(Stored(new, evaluate_alarms(session, frames, now=now) if new else []))
+                    h = it.header
+                    write_orders(session, [(h, it.samples, *ensure_point(session, h.site, h.machine, h.point)[1:])])
+                out.append(Stored(new, evaluate_alarms(session, it.frames, now=now) if new else []))
             session.commit()
         return out
 
