@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from typing import cast
 
 import numpy as np
-from sqlalchemy import Table, delete, func, insert, select
+from sqlalchemy import Table, delete, func, insert, select, text
 from sqlalchemy.orm import Session
 
 from schemas.orders import (
@@ -44,8 +44,8 @@ from schemas.orders import (
 from service.store import models as m
 from service.store.pgbulk import arrays, cursor_of
 
-__all__ = ["insert_order_rows", "learn_from_rows", "learn_runouts", "get_runouts", "set_runouts", "runout_vectors",
-           "bode_series", "orbit", "RUNOUT_CAP"]
+__all__ = ["insert_order_rows", "insert_window_order_rows", "learn_from_rows", "learn_runouts", "get_runouts",
+           "set_runouts", "runout_vectors", "bode_series", "orbit", "RUNOUT_CAP"]
 
 RUNOUT_CAP = 50  # slow-roll windows the learned mean remembers (weight 1 / min(n, cap))
 WO = m.WindowOrder
@@ -80,6 +80,37 @@ def insert_order_rows(session: Session, rows: list[dict]) -> None:
             cur.execute(_INSERT_ORDERS_PG, arrays(rows, _ORDER_COLS))
     else:
         session.execute(insert(_WO_TABLE), rows)  # Core executemany, not the ORM bulk path
+
+
+# rows of windows stored in this transaction, named by (point_id, epoch, seq): the window id and run
+# id are taken from the window row inside the INSERT (no SELECT round trip to find them first)
+_KEY_COLS = (("point_id", "int4"), ("epoch", "int8"), ("seq", "int8"))
+_VALUE_COLS = tuple(c for c in _ORDER_COLS if c[0] not in ("window_id", "run_id", "point_id"))
+_VALUE_NAMES = [c for c, _ in _VALUE_COLS]
+_KEYED_COLS = _KEY_COLS + _VALUE_COLS
+_INSERT_KEYED_PG = (
+    f"INSERT INTO window_orders (window_id, run_id, point_id, {', '.join(_VALUE_NAMES)}) "
+    f"SELECT w.id, w.run_id, v.point_id, {', '.join(f'v.{c}' for c in _VALUE_NAMES)} "
+    f"FROM unnest({', '.join(f'%b::{t}[]' for _, t in _KEYED_COLS)}) "
+    f"AS v({', '.join(c for c, _ in _KEYED_COLS)}) "
+    "JOIN windows w ON w.point_id = v.point_id AND w.epoch = v.epoch AND w.seq = v.seq")
+_INSERT_KEYED = text(
+    f"INSERT INTO window_orders (window_id, run_id, point_id, {', '.join(_VALUE_NAMES)}) "
+    f"SELECT w.id, w.run_id, w.point_id, {', '.join(f':{c}' for c in _VALUE_NAMES)} FROM windows w "
+    "WHERE w.point_id = :point_id AND w.epoch = :epoch AND w.seq = :seq")
+
+
+def insert_window_order_rows(session: Session, rows: list[dict]) -> None:
+    """Insert ``window_orders`` rows of windows just stored, each naming its window by
+    ``point_id, epoch, seq`` (instead of ``window_id, run_id``): ids are read from the window row
+    by the INSERT itself. A row whose window is not there is not inserted."""
+    if not rows:
+        return
+    if session.get_bind().dialect.name == "postgresql":
+        with cursor_of(session) as cur:
+            cur.execute(_INSERT_KEYED_PG, arrays(rows, _KEYED_COLS))
+    else:
+        session.execute(_INSERT_KEYED, rows)
 
 
 def _in_band(speed_rpm: float, band: tuple[float, float]) -> bool:

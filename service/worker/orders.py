@@ -8,9 +8,10 @@ point, run, time and speed; a quality-flagged window's rows say ``ok=False`` (ke
 left out of Bode series by default and never learned as runout). A window with fewer than 2 known
 turns (stopped, no keyphasor) gets no rows: there is no order component to store.
 
-The window ids and run ids are read back with one ``SELECT`` per batch (the writers do not return
-them). The fit is batched over the windows of a transaction (:func:`batch_rows`): per-call numpy
-overhead, not arithmetic, is what a per-window fit would cost (bench/worker.py, docs/api.md).
+The rows name their window by (point, epoch, seq); the INSERT takes the window id and run id from
+the window row (the writers do not return them). The fit is batched over the windows of a
+transaction (:func:`batch_rows`): per-call numpy overhead, not arithmetic, is what a per-window fit
+would cost (bench/worker.py, docs/api.md).
 """
 from __future__ import annotations
 
@@ -19,16 +20,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import select, tuple_
 from sqlalchemy.orm import Session
 
 from schemas.orders import SLOW_ROLL_RPM
 from schemas.wire import WindowHeader
 from service.ident.synchronous import ORDERS, synchronous, synchronous_batch
-from service.store import models as m
-from service.store.orders import RUNOUT_CAP, insert_order_rows, learn_from_rows
+from service.store.orders import RUNOUT_CAP, insert_window_order_rows, learn_from_rows
 
-__all__ = ["OrdersConfig", "NewWindow", "order_rows", "batch_rows", "write_orders"]
+__all__ = ["OrdersConfig", "NewWindow", "batch_rows", "write_orders"]
 
 log = logging.getLogger("polewatch.worker")
 
@@ -56,11 +55,12 @@ def _layout(header: WindowHeader) -> tuple[list[int], int] | None:
     return (chans, header.channels.index("angle")) if chans else None
 
 
-def _rows(header: WindowHeader, names: list[str], ids: tuple[int, int, int, int | None], orders: tuple[int, ...],
+def _rows(header: WindowHeader, names: list[str], ids: tuple[int, int], orders: tuple[int, ...],
           H: np.ndarray, sd: np.ndarray, valid: np.ndarray, phase: np.ndarray, phase_sd: np.ndarray) -> list[dict]:
-    """Rows of one window from its (C, K) arrays; ids = (window_id, machine_id, point_id, run_id)."""
-    wid, mid, pid, rid = ids
-    ok, t_ns, rpm = header.ok, header.t0_ns, header.speed_rpm
+    """Rows of one window from its (C, K) arrays; ids = (machine_id, point_id). The window is named
+    by (point_id, epoch, seq): :func:`service.store.orders.insert_window_order_rows` finds its id."""
+    mid, pid = ids
+    ok, t_ns, rpm, epoch, seq = header.ok, header.t0_ns, header.speed_rpm, header.epoch, header.seq
     # plain Python floats, converted once per array (numpy scalars one by one cost more than the fit)
     re, im, amp = H.real.tolist(), H.imag.tolist(), np.abs(H).tolist()
     ph, sdl, psd, vl = phase.tolist(), sd.tolist(), phase_sd.tolist(), valid.tolist()
@@ -68,19 +68,13 @@ def _rows(header: WindowHeader, names: list[str], ids: tuple[int, int, int, int 
     for c, name in enumerate(names):
         for j, k in enumerate(orders):
             if vl[c][j]:
-                rows.append(dict(window_id=wid, machine_id=mid, point_id=pid, run_id=rid, t_ns=t_ns, speed_rpm=rpm,
+                rows.append(dict(point_id=pid, epoch=epoch, seq=seq, machine_id=mid, t_ns=t_ns, speed_rpm=rpm,
                                  ok=ok, channel=name, order_n=k, re=re[c][j], im=im[c][j], amp_m=amp[c][j],
                                  phase_rad=ph[c][j], amp_sd=sdl[c][j], phase_sd=psd[c][j]))
     return rows
 
 
-def order_rows(header: WindowHeader, samples: np.ndarray, window_id: int, machine_id: int, point_id: int,
-               run_id: int | None, orders: tuple[int, ...] = ORDERS) -> list[dict]:
-    """The ``window_orders`` rows of one window (none without an angle channel or turns)."""
-    return batch_rows([(header, samples, (window_id, machine_id, point_id, run_id))], orders)
-
-
-def batch_rows(windows: Sequence[tuple[WindowHeader, np.ndarray, tuple[int, int, int, int | None]]],
+def batch_rows(windows: Sequence[tuple[WindowHeader, np.ndarray, tuple[int, int]]],
                orders: tuple[int, ...] = ORDERS) -> list[dict]:
     """The rows of many windows: those with the same layout, fs and size and no NaN are fitted in
     one :func:`synchronous_batch` call (the cost is per call, not per window); the rest one by one."""
@@ -125,29 +119,13 @@ def batch_rows(windows: Sequence[tuple[WindowHeader, np.ndarray, tuple[int, int,
     return rows
 
 
-def _stored_ids(session: Session, new: Sequence[NewWindow]) -> dict[tuple[int, int, int], tuple[int, int | None]]:
-    """(point_id, epoch, seq) -> (window id, run id) of the windows just stored, one SELECT."""
-    keys = sorted({(pid, h.epoch, h.seq) for h, _, _, pid in new})
-    W = m.Window
-    q = select(W.point_id, W.epoch, W.seq, W.id, W.run_id).where(tuple_(W.point_id, W.epoch, W.seq).in_(keys))
-    return {(p, e, s): (wid, rid) for p, e, s, wid, rid in session.execute(q)}
-
-
 def write_orders(session: Session, new: Sequence[NewWindow], config: OrdersConfig = DEFAULT) -> int:
     """Order rows of the new windows that carry an angle channel and their samples, in the
     caller's transaction, and the learned runout updated from them. Returns the rows written."""
-    todo = [w for w in new if w[1] is not None and "angle" in w[0].channels]
-    if not todo:
-        return 0
-    ids = _stored_ids(session, todo)
-    windows = []
-    for header, samples, mid, pid in todo:
-        got = ids.get((pid, header.epoch, header.seq))
-        if got is None or samples is None:  # not ours to write (cannot happen for a window stored here)
-            continue
-        windows.append((header, samples, (got[0], mid, pid, got[1])))
+    windows = [(h, samples, (mid, pid)) for h, samples, mid, pid in new
+               if samples is not None and "angle" in h.channels]
     rows = batch_rows(windows, config.orders)
-    insert_order_rows(session, rows)
+    insert_window_order_rows(session, rows)
     if config.learn:
         learn_from_rows(session, rows, config.slow_roll_rpm, config.runout_cap)
     return len(rows)
