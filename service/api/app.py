@@ -30,6 +30,7 @@ from service.api.presence import Notifier, Presence
 from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
 from service.api.routers import diagnosis_stream as diagnosis_stream_router  # issue #16, publish
 from service.api.routers import models as machine_models_router  # issue #16 (jobs)
+from service.api.routers import orders as orders_router
 from service.api.routers import runs as runs_router  # issue #16, publish
 from service.api.routers import samples as samples_router  # issue #16, archive
 from service.api.settings import Settings
@@ -199,6 +200,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(diagnosis_stream_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
     app.include_router(samples_router.router, responses=COMMON_RESPONSES)  # issue #16, archive
     app.include_router(machine_models_router.router, responses=COMMON_RESPONSES)  # issue #16 (jobs)
+    app.include_router(orders_router.router, responses=COMMON_RESPONSES)  # issue #16 (H2 orders)
+    app.openapi_tags = [*(app.openapi_tags or []), orders_router.TAG]
 
     # --- dashboard hook (owner: dashboard, issue #8): its data routes + the built app at "/" (last: catch-all)
     if settings.dashboard_dir is None and (DEFAULT_DASHBOARD / "__init__.py").is_file():

@@ -27,7 +27,9 @@ from service.ident import IdentConfig
 from service.ident.frame import PointCarry, PointKey, identify_each, identify_frames
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
+from service.store.writes import ensure_point
 from service.worker.archive import Archiver, archiver_of
+from service.worker.orders import write_orders
 
 __all__ = ["Identified", "Stored", "Sink", "BatchedSink", "ReferenceSink", "BatchIdentifier", "worker_path",
            "PATHS"]
@@ -38,7 +40,8 @@ BatchIdentifier = Callable[[Sequence[tuple[WindowHeader, np.ndarray]], IdentConf
 
 
 class Identified(NamedTuple):
-    """A decoded window, its pole frames and its samples (float32, for the archive), ready to store."""
+    """A decoded window and its pole frames, ready to store; ``samples`` the decoded (channels, n)
+    float32 block (issue #16: the order vectors and the archive are made from it)."""
 
     header: WindowHeader
     frames: list[PoleFrame]
@@ -75,6 +78,9 @@ class ReferenceSink:
                 new = save_window(session, it.header, it.frames)
                 if new and self.archive is not None:
                     self.archive.store(session, [it])
+                if new:  # issue #16: the window's order vectors, same transaction
+                    h = it.header
+                    write_orders(session, [(h, it.samples, *ensure_point(session, h.site, h.machine, h.point)[1:])])
                 out.append(Stored(new, evaluate_alarms(session, it.frames, now=now) if new else []))
             session.commit()
         return out
@@ -111,6 +117,9 @@ class BatchedSink:
                 if self.archive is not None:
                     fresh = [(it, (mid, pid)) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
                     self.archive.store(session, [f[0] for f in fresh], [f[1] for f in fresh])
+                # issue #16: the new windows' order vectors, same transaction
+                write_orders(session, [(it.header, it.samples, mid, pid)
+                                       for it, (is_new, mid, pid) in zip(items, saved) if is_new])
                 events = iter(evaluate_batch(session, new, now=now, rules=self.rules))
                 out = [Stored(is_new, next(events) if is_new else []) for is_new, _, _ in saved]
                 session.commit()
