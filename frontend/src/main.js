@@ -1,21 +1,12 @@
-// PoleWatch dashboard: fleet overview, machine page (pole maps with 3-sigma ellipses, f and zeta vs
-// speed and time per run, waterfall, orbit), alarms with acknowledge/shelve, live over SSE.
+// PoleWatch dashboard: fleet overview (with each machine's last diagnosis), machine page (pole maps
+// with 3-sigma ellipses, f and zeta vs speed and time per run, runs and their diagnoses, bound model,
+// waterfall, 1X orbit), run page (measured vs model: run.js), alarms with acknowledge/shelve, live over SSE.
 import Plotly from "plotly.js-cartesian-dist-min";
 import { api, auth, ApiError } from "./api.js";
 import { ellipseTrace, ellipsePoints, axesEllipse } from "./ellipse.js";
-
-const $ = (sel, root = document) => root.querySelector(sel);
-const el = (tag, attrs = {}, ...kids) => {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "class") e.className = v;
-    else if (k === "dataset") Object.assign(e.dataset, v);
-    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
-    else if (v !== undefined && v !== null && v !== false) e.setAttribute(k, v === true ? "" : v);
-  }
-  for (const k of kids.flat()) if (k !== null && k !== undefined) e.append(k instanceof Node ? k : String(k));
-  return e;
-};
+import { $, el, fmtTime, fmtNum, setStatus, statusBadge } from "./util.js";
+import { renderRun } from "./run.js";
+import { renderRuns, renderModel, renderMachineOrbit, fleetDiagnoses, lastDiagnosisCell } from "./diagnosis.js";
 
 const ACKABLE = new Set(["unack", "rtn_unack", "latched"]);
 const ACTIVE = new Set(["unack", "ack", "rtn_unack", "latched"]);
@@ -24,17 +15,9 @@ const RUN_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c
 const ELLIPSE_LIMIT = 60; // newest poles that get an ellipse drawn (all get a point)
 const PLOT_CFG = { displaylogo: false, responsive: true };
 
-const state = { me: null, view: null, machineId: null, stream: null, streamGen: 0, streamTimer: null, lastEventId: null,
+const state = { me: null, view: null, machineId: null, runId: null, stream: null, streamGen: 0, streamTimer: null, lastEventId: null,
   refreshTimer: null, liveTimer: null };
 
-const fmtTime = (t) => (t ? new Date(t).toISOString().replace("T", " ").slice(0, 19) + "Z" : "–");
-const fmtNum = (v, d = 3) => (v === null || v === undefined || !Number.isFinite(v) ? "–" : Number(v).toFixed(d));
-
-function setStatus(text, kind = "info") {
-  const s = $("#status");
-  s.textContent = text;
-  s.className = `status ${kind}`;
-}
 
 // ---------------------------------------------------------------------------------- login
 async function login(token) {
@@ -59,6 +42,7 @@ function showLogin(msg) {
   $("#login-view").hidden = false;
   $("#fleet-view").hidden = true;
   $("#machine-view").hidden = true;
+  $("#run-view").hidden = true;
   $("#events-view").hidden = true;
   $("#who").textContent = "";
   $("#logout").hidden = true;
@@ -150,19 +134,25 @@ async function route() {
     try { await login(auth.token); } catch (e) { return showLogin(e instanceof ApiError && e.status === 401 ? "token refused" : String(e)); }
   }
   const m = location.hash.match(/^#\/machine\/(\d+)/);
+  const r = location.hash.match(/^#\/run\/(\d+)/);
   clearInterval(state.refreshTimer);
   clearInterval(state.liveTimer);
-  if (m) {
+  for (const v of ["#fleet-view", "#machine-view", "#run-view"]) $(v).hidden = true;
+  if (r) {
+    state.view = "run";
+    state.runId = Number(r[1]);
+    $("#run-view").hidden = false;
+    await renderRun(state.runId);
+    return; // a finished run does not change: no periodic refresh
+  } else if (m) {
     state.view = "machine";
     state.machineId = Number(m[1]);
-    $("#fleet-view").hidden = true;
     $("#machine-view").hidden = false;
     await renderMachine(true);
-    // waterfall and orbit follow the window frames (about one per second per point)
+    // the waterfall follows the window frames (about one per second per point)
     state.liveTimer = setInterval(() => api(`/dashboard/machines/${state.machineId}/live`).then(drawLive).catch(() => {}), 2000);
   } else {
     state.view = "fleet";
-    $("#machine-view").hidden = true;
     $("#fleet-view").hidden = false;
     await renderFleet();
   }
@@ -183,12 +173,8 @@ async function refreshCurrent(withPlots = false) {
   }
 }
 
-function statusBadge(s) {
-  return el("span", { class: `badge ${s}` }, s.replace("_", " "));
-}
-
 async function renderFleet() {
-  const [states, alarms] = await Promise.all([api("/state"), api("/alarms/active")]);
+  const [states, alarms, diags] = await Promise.all([api("/state"), api("/alarms/active"), fleetDiagnoses()]);
   const tbody = $("#fleet tbody");
   tbody.replaceChildren(...states.items.map((s) =>
     el("tr", { class: "machine-row", dataset: { machineId: s.machine_id, status: s.status } },
@@ -200,6 +186,7 @@ async function renderFleet() {
       el("td", {}, s.worst_alarm ? `${s.worst_alarm.rule_name ?? s.worst_alarm.rule} (${s.worst_alarm.level ?? s.worst_alarm.state})` : ""),
       el("td", {}, s.modes.filter((md) => !md.harmonic).slice(0, 3)
         .map((md) => `${md.channel}:${fmtNum(md.f_hz, 2)} Hz ζ ${fmtNum(md.zeta, 3)}`).join("  ")),
+      lastDiagnosisCell(diags.get(s.machine_id)),
       el("td", {}, s.present === null ? "–" : s.present ? "online" : "offline"),
       el("td", {}, fmtTime(s.last_update)))));
   $("#fleet-empty").hidden = states.items.length > 0;
@@ -260,8 +247,10 @@ async function renderMachine(withPlots) {
     `${ms.points.map((p) => `${p.point}: ${fmtNum(p.speed_rpm, 0)} rpm, ${p.state}${p.ok ? "" : " (" + p.quality.join(", ") + ")"}`).join("; ")}` +
     ` — last update ${fmtTime(ms.last_update)}`;
   renderAlarms($("#machine-alarms"), alarms.items.filter((a) => a.machine_id === id));
+  await renderRuns(id);
   if (!withPlots) return;
-  const [pm, live] = await Promise.all([api(`/dashboard/machines/${id}/polemap`), api(`/dashboard/machines/${id}/live`)]);
+  const [pm, live] = await Promise.all([api(`/dashboard/machines/${id}/polemap`), api(`/dashboard/machines/${id}/live`),
+    renderModel(id, state.me), renderMachineOrbit(id)]);
   drawPoleMaps(pm);
   drawTrajectories(pm);
   drawLive(live);
@@ -411,9 +400,8 @@ function drawLive(live) {
   const pt = live.available ? live.points.find((p) => p.rows.length) : null;
   if (!pt) {
     note.textContent = live.available ? "waiting for window frames from this machine (live only: the store keeps poles, not samples)"
-      : `live waterfall and orbit unavailable: ${live.reason}`;
+      : `live waterfall unavailable: ${live.reason}`;
     Plotly.purge("waterfall");
-    Plotly.purge("orbit");
     $("#live-plots").hidden = true;
     return;
   }
@@ -431,11 +419,7 @@ function drawLive(live) {
     title: { text: "waterfall: spectrum vs speed" }, margin: { t: 40 }, xaxis: { title: { text: "frequency [Hz]" }, range: [pt.freqs_hz[0], pt.freqs_hz[pt.freqs_hz.length - 1]] },
     yaxis: { title: { text: "running speed [rpm]" }, range: [keys[0], keys[keys.length - 1]] }, showlegend: false,
   }, PLOT_CFG);
-  const o = pt.orbit;
-  Plotly.react("orbit", [{ x: o.x_um, y: o.y_um, mode: "lines", line: { width: 1 }, name: "orbit" }], {
-    title: { text: `orbit at ${fmtNum(o.speed_rpm, 0)} rpm` }, margin: { t: 40 },
-    xaxis: { title: { text: "x [µm]" } }, yaxis: { title: { text: "y [µm]" }, scaleanchor: "x", scaleratio: 1 },
-  }, PLOT_CFG);
+  // the orbit is the 1X-filtered one of a stored window (diagnosis.js), not this frame's raw samples
 }
 
 // ---------------------------------------------------------------------------------- start

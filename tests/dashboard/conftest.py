@@ -30,6 +30,7 @@ def browser_missing() -> str | None:
 def store(tmp_path_factory):
     from service.store.db import init_db, make_engine, session_factory
     from tests.dashboard.seed import seed_fleet
+    from tests.dashboard.seed_runs import seed_runs
 
     path = tmp_path_factory.mktemp("dash") / "store.db"
     url = f"sqlite:///{path}"
@@ -38,6 +39,7 @@ def store(tmp_path_factory):
     sf = session_factory(engine)
     with sf() as s:
         written = seed_fleet(s)
+        written["runs"] = seed_runs(s)
     yield {"url": url, "sessions": sf, "written": written}
     engine.dispose()
 

@@ -1,6 +1,7 @@
 """Live waterfall and orbit: window frames published on a real Zenoh session (loopback) reach the
 dashboard's per-machine subscriber; the spectrum peak sits at the whirl frequency with its sign, the
-orbit radius is the amplitude."""
+orbit radius is the amplitude (the live route still carries the raw orbit; the page draws the
+1X-filtered orbit of a stored window instead)."""
 from __future__ import annotations
 
 import threading
@@ -101,7 +102,11 @@ def test_published_windows_feed_waterfall_and_orbit(live_server, tokens):
             page.goto(f"{base}/#/machine/{mid}")
             page.wait_for_function("() => { const d = document.getElementById('waterfall').data;"
                                    " return d && d.some(t => t.type === 'heatmap'); }", timeout=10_000)
-            assert page.evaluate("() => document.getElementById('orbit').data[0].x.length") > 100
+            # the page's orbit is the 1X-filtered one of a stored window (test_run_page_browser.py), no
+            # longer these frames' raw samples: fan-2's stored windows have no 1X vectors, so it says so
+            page.wait_for_function("() => document.getElementById('machine-orbit-note').textContent.includes('window')",
+                                   timeout=10_000)
+            assert page.locator("#machine-orbit-window option").count() >= 1
             shot(page, "machine-live")
             b.close()
     finally:

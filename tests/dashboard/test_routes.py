@@ -56,7 +56,7 @@ def test_polemap_returns_covariances_runs_classes_and_regions(server, tokens, st
 def test_me_reports_the_role(server, tokens):
     for role, can in (("viewer", False), ("operator", True), ("engineer", True)):
         me = httpx.get(server + "/api/v1/dashboard/me", headers=_h(tokens[role])).json()
-        assert me == {"name": f"{role}-user", "role": role, "can_ack": can}
+        assert me == {"name": f"{role}-user", "role": role, "can_ack": can, "can_engineer": role == "engineer"}
 
 
 def test_live_without_zenoh_says_why(server, tokens):

@@ -7,6 +7,7 @@
   window's transient state and run, plus the reference classes that apply to the machine.
 * ``GET /api/v1/dashboard/machines/{id}/live``: recent window spectra (waterfall) and the latest
   orbit per point, from window frames seen on the Zenoh bus (:mod:`.live`); empty without Zenoh.
+* run context and window lists for the run page and the 1X orbit chooser: :mod:`.windows`.
 """
 from __future__ import annotations
 
@@ -37,7 +38,8 @@ router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
 @router.get("/me", summary="Name and role of the calling token")
 def me(principal: Viewer) -> dict:
-    return {"name": principal.name, "role": principal.role, "can_ack": principal.can("operator")}
+    return {"name": principal.name, "role": principal.role, "can_ack": principal.can("operator"),
+            "can_engineer": principal.can("engineer")}
 
 
 @router.get("/machines/{machine_id}/polemap", summary="Poles with covariances, runs and reference classes")
@@ -104,6 +106,9 @@ def mount(app: FastAPI, settings=None) -> None:
         return
     app.state.dashboard_mounted = True
     app.include_router(router, prefix="/api/v1")
+    from service.api.dashboard.windows import router as windows_router
+
+    app.include_router(windows_router, prefix="/api/v1")
     from service.api.dashboard.live import install as install_live
 
     install_live(app)

@@ -1,0 +1,91 @@
+"""Runs, 1X vectors, a bound model and a stored diagnosis for the run page, on top of seed_fleet.
+
+pump-1's second startup (run key ``pump-1-r2``) gets per window 1X vectors of a Jeffcott rotor
+(known answers: amplitude ``E r^2 / sqrt((1 - r^2)^2 + (2 zeta r)^2)``, phase lag
+``atan2(2 zeta r, 1 - r^2)``, r = running speed / natural frequency), a done diagnosis job and a
+report whose body is a real ``diagnose_record`` output (tests/dashboard/diagnosis_body.json: a
+hidden preload on seed-a, seed 3) plus ``curves`` and ``job`` as the #16 contract says. The first
+startup (``pump-1-r1``) has a queued job and no report.
+"""
+from __future__ import annotations
+
+import copy
+import json
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import select
+
+from service.store import models as m
+
+BODY = json.loads((Path(__file__).with_name("diagnosis_body.json")).read_text())
+E_M = 5e-6  # unbalance response scale [m]
+MEAS = {"f0_hz": 40.0, "zeta": 0.05}  # what the 1X vectors of the run are built from
+MODEL = {"f0_hz": 44.0, "zeta": 0.04}  # the calibrated model's curve (a visible mismatch)
+CAND = {"f0_hz": 40.5, "zeta": 0.05}  # the named cause's extension: close to the measurement
+BAND_RPM = [800.0 + 400.0 * i for i in range(13)]  # 800 ... 5600 rpm
+
+
+def jeffcott(rpm, f0_hz: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(amplitude [m], phase lag [deg] in [0, 180)) of the 1X unbalance response."""
+    r = np.asarray(rpm, float) / 60.0 / f0_hz
+    amp = E_M * r**2 / np.sqrt((1 - r**2) ** 2 + (2 * zeta * r) ** 2)
+    return amp, np.degrees(np.arctan2(2 * zeta * r, 1 - r**2))
+
+
+def _side(p: dict, f_slope: float = 0.0) -> dict:
+    amp, ph = jeffcott(BAND_RPM, p["f0_hz"], p["zeta"])
+    return {"amp_1x_m": amp.tolist(), "phase_1x_deg": ph.tolist(),
+            "f1_hz": [p["f0_hz"] + f_slope * (r - 800.0) for r in BAND_RPM], "zeta1": [p["zeta"]] * len(BAND_RPM)}
+
+
+def curves() -> dict:
+    meas = _side(MEAS, 2e-4)
+    meas["f1_hz"][3] = None  # a band without an estimate (NaN -> null): the page must leave a gap
+    return {"speed_rpm": BAND_RPM, "measured": meas, "model": _side(MODEL), "candidate": _side(CAND)}
+
+
+def _run(session, key: str) -> m.Run:
+    return session.execute(select(m.Run).where(m.Run.run_key == key)).scalar_one()
+
+
+def seed_runs(session) -> dict:
+    """Writes 1X vectors of pump-1-r2, a model version, jobs and the r2 report; returns what the
+    tests compare against."""
+    r1, r2 = _run(session, "pump-1-r1"), _run(session, "pump-1-r2")
+    r1.closed = r2.closed = True
+    windows = session.execute(select(m.Window).where(m.Window.run_id == r2.id).order_by(m.Window.t0_ns)).scalars().all()
+    orders = []
+    for w in windows:
+        amp, ph = (float(v) for v in jeffcott(w.speed_rpm, MEAS["f0_hz"], MEAS["zeta"]))
+        for ch, scale in (("x", 1.0), ("y", 0.8)):
+            a, lag = amp * scale, np.radians(ph + (0.0 if ch == "x" else 90.0))
+            h = a * np.exp(-1j * lag)  # phase lag: phi = -arg H
+            row = m.WindowOrder(window_id=w.id, machine_id=r2.machine_id, point_id=w.point_id, run_id=r2.id, t_ns=w.t0_ns,
+                                speed_rpm=w.speed_rpm, ok=True, channel=ch, order_n=1, re=h.real, im=h.imag, amp_m=a,
+                                phase_rad=float(lag % (2 * np.pi)), amp_sd=0.02 * a, phase_sd=0.01)
+            session.add(row)
+            orders.append({"window_id": w.id, "channel": ch, "speed_rpm": w.speed_rpm, "amp_m": a,
+                           "phase_deg": float(np.degrees(lag % (2 * np.pi)))})
+            h2 = 0.1 * a * np.exp(-2j * lag)
+            session.add(m.WindowOrder(window_id=w.id, machine_id=r2.machine_id, point_id=w.point_id, run_id=r2.id,
+                                      t_ns=w.t0_ns, speed_rpm=w.speed_rpm, ok=True, channel=ch, order_n=2, re=h2.real,
+                                      im=h2.imag, amp_m=abs(h2), phase_rad=float(-np.angle(h2) % (2 * np.pi))))
+    now = datetime(2027, 1, 15, 8, 0, tzinfo=UTC)
+    model = m.MachineModel(machine_id=r2.machine_id, version=1, rig="seed-a", calibration=None, calibration_runs=[],
+                           active=True, created_at=now, created_by="seed-engineer", comment="seeded for the dashboard")
+    session.add(model)
+    body = copy.deepcopy(BODY)
+    body["curves"] = curves()
+    body["job"] = {"run_id": r2.id, "model_version": 1, "reference_run_id": None}
+    report = m.DiagnosisReport(machine_id=r2.machine_id, run_id=r2.id, kind="run", cause=body["cause"], gain=body["gain"],
+                               summary=f"{body['cause']} (gain {body['gain']:.2f})", body=body, created_at=now)
+    session.add(report)
+    session.flush()
+    session.add(m.DiagnosisJob(run_id=r2.id, machine_id=r2.machine_id, state="done", attempts=1, model_version=1,
+                               created_at=now, started_at=now, finished_at=now, report_id=report.id))
+    session.add(m.DiagnosisJob(run_id=r1.id, machine_id=r1.machine_id, state="queued", model_version=1, created_at=now))
+    session.commit()
+    return {"r1": r1.id, "r2": r2.id, "machine_id": r2.machine_id, "orders": orders, "body": body,
+            "windows": [w.id for w in windows], "report_id": report.id}
