@@ -1,0 +1,198 @@
+"""The run page in headless Chromium against the real API: measured vs model Bode, polar and poles
+vs speed, the named cause with its gain, the report, the 1X orbit; the machine page's runs and model
+control (viewers cannot change the model: disabled control and a 403 from the API); the fleet's last
+diagnosis. Data from tests/dashboard/seed_runs.py (known answers); screenshots in
+test-artifacts/dashboard/."""
+from __future__ import annotations
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.dashboard.conftest import shot
+
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
+
+TRACES_JS = """(id) => document.getElementById(id).data.map(t => ({
+    meta: t.meta || {}, name: t.name || '', yaxis: t.yaxis || 'y',
+    x: Array.from(t.x || []), y: Array.from(t.y || [])}))"""
+
+
+def _h(token):
+    return {"Authorization": f"Bearer {token}"}
+
+
+def _traces(page, div, kind, quantity, **meta):
+    out = [t for t in page.evaluate(TRACES_JS, div) if t["meta"].get("kind") == kind and t["meta"].get("quantity") == quantity
+           and all(t["meta"].get(k) == v for k, v in meta.items())]
+    return out
+
+
+def _one(page, div, kind, quantity, **meta):
+    ts = _traces(page, div, kind, quantity, **meta)
+    assert len(ts) == 1, (div, kind, quantity, meta, [t["meta"] for t in page.evaluate(TRACES_JS, div)])
+    return ts[0]
+
+
+def _um(values):
+    return [None if v is None else v * 1e6 for v in values]
+
+
+def _open_run(page, server, run_id):
+    page.goto(f"{server}/#/run/{run_id}")
+    page.wait_for_function("() => { const b = document.getElementById('run-bode').data, p = document.getElementById('run-poles').data;"
+                           " return b && p && b.some(t => t.meta && t.meta.kind === 'measured')"
+                           " && b.some(t => t.meta && t.meta.kind === 'model') && p.some(t => t.meta && t.meta.kind === 'model'); }",
+                           timeout=15_000)
+
+
+def test_run_page_bode_measured_vs_model(page_for, server, store):
+    runs = store["written"]["runs"]
+    curves = runs["body"]["curves"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["r2"])
+    for ch in ("x", "y"):
+        seeded = [o for o in runs["orders"] if o["channel"] == ch]  # in time order
+        amp = _one(page, "run-bode", "measured", "amp", channel=ch)
+        np.testing.assert_allclose(amp["x"], [o["speed_rpm"] for o in seeded])
+        np.testing.assert_allclose(amp["y"], [o["amp_m"] * 1e6 for o in seeded], rtol=1e-9)  # [um]
+        phase = _one(page, "run-bode", "measured", "phase", channel=ch)
+        d = (np.array(phase["y"]) - [o["phase_deg"] for o in seeded] + 180) % 360 - 180  # [deg], any wrap
+        np.testing.assert_allclose(d, 0, atol=1e-6)
+        polar = _one(page, "run-polar", "measured", "polar", channel=ch)
+        a = np.array([o["amp_m"] for o in seeded]) * 1e6
+        ph = np.radians(phase["y"])
+        np.testing.assert_allclose(np.c_[polar["x"], polar["y"]], np.c_[a * np.cos(ph), a * np.sin(ph)], rtol=1e-9, atol=1e-12)
+    for side in ("model", "candidate"):
+        amp = _one(page, "run-bode", side, "amp")
+        np.testing.assert_allclose(amp["x"], curves["speed_rpm"])
+        np.testing.assert_allclose(amp["y"], _um(curves[side]["amp_1x_m"]), rtol=1e-12)
+        phase = _one(page, "run-bode", side, "phase")
+        np.testing.assert_allclose(phase["y"], curves[side]["phase_1x_deg"], rtol=1e-12)
+        assert phase["yaxis"] == "y2"
+        _one(page, "run-polar", side, "polar")
+    # and the measurement is not the model: at the measured resonance the two differ visibly
+    meas = _one(page, "run-bode", "measured", "amp", channel="x")
+    model = _one(page, "run-bode", "model", "amp")
+    assert max(meas["y"]) > 1.5 * np.interp(meas["x"][int(np.argmax(meas["y"]))], model["x"], model["y"])
+    axes = page.evaluate("() => { const l = document.getElementById('run-bode').layout;"
+                         " return [l.xaxis.title.text, l.yaxis.title.text, l.yaxis2.title.text]; }")
+    assert axes == ["running speed [rpm]", "1X amplitude [µm]", "1X phase [deg]"]
+    assert page.locator("#run-bode .scatterlayer .trace").count() >= 6  # Plotly drew them
+    assert not page.errors, page.errors
+    shot(page, "run-page")
+
+
+def test_run_page_poles_vs_speed_measured_vs_model(page_for, server, store):
+    runs = store["written"]["runs"]
+    curves = runs["body"]["curves"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["r2"])
+    for ch in ("x", "y"):
+        seeded = [p for c, p in store["written"]["pump-1"]["r2"] if c == ch]
+        f = _one(page, "run-poles", "measured", "f", channel=ch)
+        np.testing.assert_allclose(f["y"], [p.f_hz for p in seeded], rtol=1e-12)  # only this run's poles
+        np.testing.assert_allclose(f["x"], [1000.0 + 800.0 * i for i in range(6)])
+        z = _one(page, "run-poles", "measured", "zeta", channel=ch)
+        np.testing.assert_allclose(z["y"], [p.zeta for p in seeded], rtol=1e-12)
+    for side in ("model", "candidate"):
+        f = _one(page, "run-poles", side, "f")
+        np.testing.assert_allclose(f["x"], curves["speed_rpm"])
+        np.testing.assert_allclose(f["y"], curves[side]["f1_hz"], rtol=1e-12)
+        np.testing.assert_allclose(_one(page, "run-poles", side, "zeta")["y"], curves[side]["zeta1"], rtol=1e-12)
+    bands = _one(page, "run-poles", "bands", "f")
+    assert bands["y"][3] is None  # the band without an estimate is a gap, not a zero
+    assert page.evaluate("() => document.getElementById('run-poles').layout.yaxis.title.text") == "natural frequency f [Hz]"
+    assert not page.errors, page.errors
+
+
+def test_run_page_names_the_cause_with_gain_explanation_and_report(page_for, server, store):
+    runs = store["written"]["runs"]
+    body = runs["body"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["r2"])
+    assert page.get_attribute("#run-cause", "data-cause") == body["cause"] == "preload"
+    assert page.inner_text("#run-cause .badge.cause") == "preload"
+    assert page.inner_text("#run-gain") == f"{body['gain']:.2f}"
+    assert page.inner_text("#run-explanation") == body["explanation"]
+    cands = page.locator("#run-candidates tbody tr")
+    assert cands.count() == len(body["candidates"])
+    gains = [float(cands.nth(i).locator("td").nth(4).inner_text()) for i in range(cands.count())]
+    assert gains == sorted(gains, reverse=True)
+    assert page.locator("#run-candidates tr.chosen").get_attribute("data-cause") == "preload"
+    assert "stiffness_scale" in page.inner_text("#run-calibration")
+    assert page.locator("#run-fit-residuals tbody tr").count() == len(body["info"]["fit"]["residuals"])
+    assert page.locator("#run-residuals tbody tr").count() == len(body["residuals_nominal"]["families"])
+    # 1X orbit of the window nearest the measured resonance (64 points over one turn, closed)
+    page.wait_for_function("() => { const d = document.getElementById('run-orbit').data; return d && d.length; }", timeout=10_000)
+    orbit = _one(page, "run-orbit", "orbit", None)
+    peak = max((o for o in runs["orders"] if o["channel"] == "x"), key=lambda o: o["amp_m"])
+    assert page.input_value("#run-orbit-window") == str(peak["window_id"])
+    assert len(orbit["x"]) == 65 and orbit["x"][0] == orbit["x"][-1]
+    r_x = (max(orbit["x"]) - min(orbit["x"])) / 2  # [um]: the x 1X amplitude of that window
+    assert r_x == pytest.approx(peak["amp_m"] * 1e6, rel=0.02)
+    shot(page, "run-page-report")
+    assert not page.errors, page.errors
+
+
+def test_machine_page_lists_runs_with_diagnosis_and_links_to_the_run(page_for, server, store):
+    runs = store["written"]["runs"]
+    page = page_for("viewer")
+    page.goto(f"{server}/#/machine/{runs['machine_id']}")
+    r2 = page.locator(f"#machine-runs tr.run-row[data-run-id='{runs['r2']}']")
+    r2.wait_for(timeout=10_000)
+    assert r2.get_attribute("data-status") == "done" and r2.get_attribute("data-cause") == "preload"
+    text = r2.inner_text()
+    assert "startup" in text and "1000 – 5000" in text and "0.62" in text
+    r1 = page.locator(f"#machine-runs tr.run-row[data-run-id='{runs['r1']}']")
+    assert r1.get_attribute("data-status") == "queued" and r1.get_attribute("data-cause") == ""
+    assert "rig seed-a version 1" in page.inner_text("#model-current")
+    shot(page, "machine-runs")
+    r2.locator("a").first.click()
+    page.wait_for_function("() => document.getElementById('run-cause').dataset.cause === 'preload'", timeout=10_000)
+    assert not page.errors, page.errors
+
+
+def test_fleet_shows_each_machines_last_diagnosis(page_for, store):
+    page = page_for("viewer")
+    page.wait_for_selector("#fleet td.last-diagnosis[data-cause='preload']", timeout=10_000)
+    row = page.locator("#fleet tr.machine-row", has_text="pump-1")
+    assert row.locator("td.last-diagnosis").get_attribute("data-run-id") == str(store["written"]["runs"]["r2"])
+    assert "gain 0.62" in row.inner_text()
+    fan = page.locator("#fleet tr.machine-row", has_text="fan-2")
+    assert fan.locator("td.last-diagnosis").inner_text() == "none yet"
+    shot(page, "fleet-diagnoses")
+
+
+def test_viewer_cannot_change_a_machines_model(page_for, server, tokens, store):
+    mid = store["written"]["runs"]["machine_id"]
+    page = page_for("viewer")
+    page.goto(f"{server}/#/machine/{mid}")
+    page.wait_for_function("() => document.getElementById('model-current').dataset.rig === 'seed-a'", timeout=10_000)
+    for sel in ("#model-save", "#model-rig", "#model-comment"):
+        assert page.is_disabled(sel), sel
+    assert "only an engineer" in page.inner_text("#model-hint")
+    shot(page, "model-viewer")
+    for role in ("viewer", "operator"):
+        r = httpx.put(f"{server}/api/v1/machines/{mid}/model", headers=_h(tokens[role]), json={"rig": "seed-b"}, timeout=10)
+        assert r.status_code == 403, (role, r.text)
+    got = httpx.get(f"{server}/api/v1/machines/{mid}/model", headers=_h(tokens["viewer"]), timeout=10).json()
+    assert (got["rig"], got["version"]) == ("seed-a", 1)  # unchanged
+
+
+def test_engineer_changes_the_model_with_the_control(page_for, server, tokens, store):
+    mid = store["written"]["runs"]["machine_id"]
+    page = page_for("engineer")
+    page.goto(f"{server}/#/machine/{mid}")
+    page.wait_for_function("() => document.getElementById('model-current').dataset.rig === 'seed-a'", timeout=10_000)
+    assert not page.is_disabled("#model-save")
+    page.select_option("#model-rig", "seed-b")
+    page.fill("#model-comment", "rebuilt bearing housing")
+    page.click("#model-save")
+    page.wait_for_function("() => document.getElementById('model-current').dataset.rig === 'seed-b'", timeout=10_000)
+    got = httpx.get(f"{server}/api/v1/machines/{mid}/model", headers=_h(tokens["viewer"]), timeout=10).json()
+    assert (got["rig"], got["version"], got["created_by"]) == ("seed-b", 2, "engineer-user")
+    assert got["comment"] == "rebuilt bearing housing"
+    assert page.get_attribute("#model-current", "data-version") == "2"
+    shot(page, "model-engineer")
+    assert not page.errors, page.errors
