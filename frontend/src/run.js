@@ -40,6 +40,7 @@ function curve(curves, side, key) {
 }
 
 export async function renderRun(runId) {
+  delete $("#run-view").dataset.loaded;
   const run = await api(`/dashboard/runs/${runId}`);
   $("#run-title").replaceChildren(
     el("a", { href: `#/machine/${run.machine_id}` }, `${run.site} / ${run.machine}`), ` — run ${run.id} `, statusBadge(run.state));
@@ -58,7 +59,8 @@ export async function renderRun(runId) {
   const bodes = [bodeX, bodeY].filter((b) => !b._missing);
   drawBode(bodes, curves, body, bodeX._missing);
   drawReport(body);
-  setupOrbit(run, bodes[0]);
+  await setupOrbit(run, bodes[0]);
+  $("#run-view").dataset.loaded = String(run.id); // everything above is drawn (tests wait on it)
   setStatus(`run ${run.id}: ${poles.length} first-mode poles, ${bodes.reduce((n, b) => n + b.points.length, 0)} 1X vectors, ` +
     (body ? `diagnosis ${body.cause}` : "no diagnosis yet"));
 }

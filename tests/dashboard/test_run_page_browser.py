@@ -40,10 +40,7 @@ def _um(values):
 
 def _open_run(page, server, run_id):
     page.goto(f"{server}/#/run/{run_id}")
-    page.wait_for_function("() => { const b = document.getElementById('run-bode').data, p = document.getElementById('run-poles').data;"
-                           " return b && p && b.some(t => t.meta && t.meta.kind === 'measured')"
-                           " && b.some(t => t.meta && t.meta.kind === 'model') && p.some(t => t.meta && t.meta.kind === 'model'); }",
-                           timeout=15_000)
+    page.wait_for_selector(f"#run-view[data-loaded='{run_id}']", state="attached", timeout=15_000)
 
 
 def test_run_page_bode_measured_vs_model(page_for, server, store):
@@ -123,6 +120,14 @@ def test_run_page_names_the_cause_with_gain_explanation_and_report(page_for, ser
     assert "stiffness_scale" in page.inner_text("#run-calibration")
     assert page.locator("#run-fit-residuals tbody tr").count() == len(body["info"]["fit"]["residuals"])
     assert page.locator("#run-residuals tbody tr").count() == len(body["residuals_nominal"]["families"])
+    shot(page, "run-page-report")
+    assert not page.errors, page.errors
+
+
+def test_run_page_orbit_is_1x_filtered_at_the_resonance(page_for, server, store):
+    runs = store["written"]["runs"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["r2"])
     # 1X orbit of the window nearest the measured resonance (64 points over one turn, closed)
     page.wait_for_function("() => { const d = document.getElementById('run-orbit').data; return d && d.length; }", timeout=10_000)
     orbit = _one(page, "run-orbit", "orbit", None)
@@ -131,7 +136,6 @@ def test_run_page_names_the_cause_with_gain_explanation_and_report(page_for, ser
     assert len(orbit["x"]) == 65 and orbit["x"][0] == orbit["x"][-1]
     r_x = (max(orbit["x"]) - min(orbit["x"])) / 2  # [um]: the x 1X amplitude of that window
     assert r_x == pytest.approx(peak["amp_m"] * 1e6, rel=0.02)
-    shot(page, "run-page-report")
     assert not page.errors, page.errors
 
 
@@ -146,7 +150,6 @@ def test_machine_page_lists_runs_with_diagnosis_and_links_to_the_run(page_for, s
     assert "startup" in text and "1000 – 5000" in text and "0.62" in text
     r1 = page.locator(f"#machine-runs tr.run-row[data-run-id='{runs['r1']}']")
     assert r1.get_attribute("data-status") == "queued" and r1.get_attribute("data-cause") == ""
-    assert "rig seed-a version 1" in page.inner_text("#model-current")
     shot(page, "machine-runs")
     r2.locator("a").first.click()
     page.wait_for_function("() => document.getElementById('run-cause').dataset.cause === 'preload'", timeout=10_000)
@@ -169,6 +172,7 @@ def test_viewer_cannot_change_a_machines_model(page_for, server, tokens, store):
     page = page_for("viewer")
     page.goto(f"{server}/#/machine/{mid}")
     page.wait_for_function("() => document.getElementById('model-current').dataset.rig === 'seed-a'", timeout=10_000)
+    assert "rig seed-a version 1" in page.inner_text("#model-current")
     for sel in ("#model-save", "#model-rig", "#model-comment"):
         assert page.is_disabled(sel), sel
     assert "only an engineer" in page.inner_text("#model-hint")
