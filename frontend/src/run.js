@@ -222,7 +222,7 @@ function setupOrbit(run, bode) {
   let pick = ws[Math.floor(ws.length / 2)];
   if (bode && bode.points.length) {
     const peak = bode.points.reduce((a, b) => (num(b.amp_m) > num(a.amp_m) ? b : a));
-    pick = ws.reduce((a, b) => (Math.abs(b.t_ns - peak.t_ns) < Math.abs(a.t_ns - peak.t_ns) ? b : a));
+    pick = ws.find((w) => w.id === peak.window_id) || ws.reduce((a, b) => (Math.abs(b.t_ns - peak.t_ns) < Math.abs(a.t_ns - peak.t_ns) ? b : a));
   }
   sel.replaceChildren(...ws.map((w) => el("option", { value: w.id, selected: w.id === pick.id },
     `${w.point} ${fmtTime(w.t)} ${fmtNum(w.speed_rpm, 0)} rpm`)));
