@@ -28,6 +28,7 @@ from service.ident.frame import PointCarry, PointKey, identify_each, identify_fr
 from service.store.ingest import PointIds, save_windows_cached
 from service.store.repository import save_window
 from service.store.writes import ensure_point
+from service.worker.archive import Archiver, archiver_of
 from service.worker.orders import write_orders
 
 __all__ = ["Identified", "Stored", "Sink", "BatchedSink", "ReferenceSink", "BatchIdentifier", "worker_path",
@@ -39,8 +40,8 @@ BatchIdentifier = Callable[[Sequence[tuple[WindowHeader, np.ndarray]], IdentConf
 
 
 class Identified(NamedTuple):
-    """A decoded window and its pole frames, ready to store; ``samples`` the decoded (channels, n)
-    float32 block (issue #16: the order vectors and the archive are made from it)."""
+    """A decoded window, its pole frames and its samples (float32, for the archive and the order
+    vectors of issue #16), ready to store."""
 
     header: WindowHeader
     frames: list[PoleFrame]
@@ -60,10 +61,12 @@ class Sink(Protocol):
 
 
 class ReferenceSink:
-    """Window by window: ``save_window`` then ``evaluate``, one transaction per call."""
+    """Window by window: ``save_window`` then ``evaluate``, one transaction per call. ``archive``:
+    the transient archive's hook (:mod:`service.worker.archive`; True: default policy, False: off)."""
 
-    def __init__(self, session_factory: SessionFactory) -> None:
+    def __init__(self, session_factory: SessionFactory, archive: Archiver | bool = True) -> None:
         self.session_factory = session_factory
+        self.archive = archiver_of(archive)
 
     def store(self, items: Sequence[Identified]) -> list[Stored]:
         if not items:
@@ -71,22 +74,25 @@ class ReferenceSink:
         out = []
         with self.session_factory() as session:
             now = datetime.now(UTC)
-            for header, frames, samples in items:
-                new = save_window(session, header, frames)
+            for it in items:
+                new = save_window(session, it.header, it.frames)
                 if new:  # issue #16: the window's order vectors, same transaction
-                    write_orders(session, [(header, samples, *ensure_point(session, header.site, header.machine,
-                                                                           header.point)[1:])])
-                out.append(Stored(new, evaluate_alarms(session, frames, now=now) if new else []))
+                    h = it.header
+                    write_orders(session, [(h, it.samples, *ensure_point(session, h.site, h.machine, h.point)[1:])])
+                if new and self.archive is not None:
+                    self.archive.store(session, [it])
+                out.append(Stored(new, evaluate_alarms(session, it.frames, now=now) if new else []))
             session.commit()
         return out
 
 
 class BatchedSink:
     """A few statements per batch: bulk ingest with cached ids, then the alarm rules of all new
-    windows at once with cached rules (see the module docstring)."""
+    windows at once with cached rules (see the module docstring); ``archive`` as ReferenceSink's."""
 
-    def __init__(self, session_factory: SessionFactory) -> None:
+    def __init__(self, session_factory: SessionFactory, archive: Archiver | bool = True) -> None:
         self.session_factory = session_factory
+        self.archive = archiver_of(archive)
         self.ids = PointIds()      # site/machine/point ids, kept once committed
         self.rules = RuleCache()   # enabled rules, re-read when alarm_rules changes
 
@@ -111,6 +117,9 @@ class BatchedSink:
                 # issue #16: the new windows' order vectors, same transaction
                 write_orders(session, [(it.header, it.samples, mid, pid)
                                        for it, (is_new, mid, pid) in zip(items, saved) if is_new])
+                if self.archive is not None:
+                    fresh = [(it, (mid, pid)) for it, (is_new, mid, pid) in zip(items, saved) if is_new]
+                    self.archive.store(session, [f[0] for f in fresh], [f[1] for f in fresh])
                 events = iter(evaluate_batch(session, new, now=now, rules=self.rules))
                 out = [Stored(is_new, next(events) if is_new else []) for is_new, _, _ in saved]
                 session.commit()
@@ -124,12 +133,12 @@ class BatchedSink:
 PATHS = ("fast", "legacy")
 
 
-def worker_path(name: str, session_factory: SessionFactory) -> dict[str, Any]:
+def worker_path(name: str, session_factory: SessionFactory, archive: Archiver | bool = True) -> dict[str, Any]:
     """The ``sink`` and ``identify`` arguments of :class:`service.worker.Worker` for a named path:
     ``fast`` (batched sink, identification stacked across points) or ``legacy`` (reference sink,
-    window after window)."""
+    window after window); ``archive`` goes to the sink."""
     if name == "fast":
-        return {"sink": BatchedSink(session_factory), "identify": identify_frames}
+        return {"sink": BatchedSink(session_factory, archive), "identify": identify_frames}
     if name == "legacy":
-        return {"sink": ReferenceSink(session_factory), "identify": identify_each}
+        return {"sink": ReferenceSink(session_factory, archive), "identify": identify_each}
     raise ValueError(f"worker path must be one of {', '.join(PATHS)}, not {name!r}")
