@@ -18,6 +18,9 @@ import numpy as np
 from sqlalchemy import select
 
 from service.store import models as m
+from service.store.diagnoses import save_run_report
+from service.store.machine_models import bind_model
+from service.store.orders import insert_order_rows
 
 BODY = json.loads((Path(__file__).with_name("diagnosis_body.json")).read_text())
 E_M = 5e-6  # unbalance response scale [m]
@@ -56,36 +59,31 @@ def seed_runs(session) -> dict:
     r1, r2 = _run(session, "pump-1-r1"), _run(session, "pump-1-r2")
     r1.closed = r2.closed = True
     windows = session.execute(select(m.Window).where(m.Window.run_id == r2.id).order_by(m.Window.t0_ns)).scalars().all()
-    orders = []
+    orders, rows = [], []
     for w in windows:
         amp, ph = (float(v) for v in jeffcott(w.speed_rpm, MEAS["f0_hz"], MEAS["zeta"]))
         for ch, scale in (("x", 1.0), ("y", 0.8)):
             a, lag = amp * scale, np.radians(ph + (0.0 if ch == "x" else 90.0))
-            h = a * np.exp(-1j * lag)  # phase lag: phi = -arg H
-            row = m.WindowOrder(window_id=w.id, machine_id=r2.machine_id, point_id=w.point_id, run_id=r2.id, t_ns=w.t0_ns,
-                                speed_rpm=w.speed_rpm, ok=True, channel=ch, order_n=1, re=h.real, im=h.imag, amp_m=a,
-                                phase_rad=float(lag % (2 * np.pi)), amp_sd=0.02 * a, phase_sd=0.01)
-            session.add(row)
+            common = dict(window_id=w.id, machine_id=r2.machine_id, point_id=w.point_id, run_id=r2.id, t_ns=w.t0_ns,
+                          speed_rpm=w.speed_rpm, ok=True, channel=ch)
+            for k, ak in ((1, a), (2, 0.1 * a)):
+                h = ak * np.exp(-1j * k * lag)  # phase lag: phi = -arg H (schemas/orders.py)
+                rows.append(dict(common, order_n=k, re=h.real, im=h.imag, amp_m=ak, phase_rad=float(k * lag % (2 * np.pi)),
+                                 amp_sd=0.02 * ak, phase_sd=0.01))
             orders.append({"window_id": w.id, "channel": ch, "speed_rpm": w.speed_rpm, "amp_m": a,
                            "phase_deg": float(np.degrees(lag % (2 * np.pi)))})
-            h2 = 0.1 * a * np.exp(-2j * lag)
-            session.add(m.WindowOrder(window_id=w.id, machine_id=r2.machine_id, point_id=w.point_id, run_id=r2.id,
-                                      t_ns=w.t0_ns, speed_rpm=w.speed_rpm, ok=True, channel=ch, order_n=2, re=h2.real,
-                                      im=h2.imag, amp_m=abs(h2), phase_rad=float(-np.angle(h2) % (2 * np.pi))))
+    insert_order_rows(session, rows)
     now = datetime(2027, 1, 15, 8, 0, tzinfo=UTC)
-    model = m.MachineModel(machine_id=r2.machine_id, version=1, rig="seed-a", calibration=None, calibration_runs=[],
-                           active=True, created_at=now, created_by="seed-engineer", comment="seeded for the dashboard")
-    session.add(model)
+    bind_model(session, r2.machine_id, rig="seed-a", rig_toml=None, created_by="seed-engineer",
+               comment="seeded for the dashboard", now=now)
     body = copy.deepcopy(BODY)
     body["curves"] = curves()
     body["job"] = {"run_id": r2.id, "model_version": 1, "reference_run_id": None}
-    report = m.DiagnosisReport(machine_id=r2.machine_id, run_id=r2.id, kind="run", cause=body["cause"], gain=body["gain"],
-                               summary=f"{body['cause']} (gain {body['gain']:.2f})", body=body, created_at=now)
-    session.add(report)
-    session.flush()
+    report_id = save_run_report(session, machine_id=r2.machine_id, run_id=r2.id, cause=body["cause"], gain=body["gain"],
+                                summary=f"{body['cause']} (gain {body['gain']:.2f})", body=body, now=now)
     session.add(m.DiagnosisJob(run_id=r2.id, machine_id=r2.machine_id, state="done", attempts=1, model_version=1,
-                               created_at=now, started_at=now, finished_at=now, report_id=report.id))
+                               created_at=now, started_at=now, finished_at=now, report_id=report_id))
     session.add(m.DiagnosisJob(run_id=r1.id, machine_id=r1.machine_id, state="queued", model_version=1, created_at=now))
     session.commit()
     return {"r1": r1.id, "r2": r2.id, "machine_id": r2.machine_id, "orders": orders, "body": body,
-            "windows": [w.id for w in windows], "report_id": report.id}
+            "windows": [w.id for w in windows], "report_id": report_id}

@@ -68,10 +68,15 @@ def test_run_page_bode_measured_vs_model(page_for, server, store):
         np.testing.assert_allclose(phase["y"], curves[side]["phase_1x_deg"], rtol=1e-12)
         assert phase["yaxis"] == "y2"
         _one(page, "run-polar", side, "polar")
-    # and the measurement is not the model: at the measured resonance the two differ visibly
+    # what the page shows is what the seed means: the named cause's curve follows the measurement
+    # (f0 40.5 vs 40 Hz) better than the calibrated model (44 Hz), as a diagnosis that names it says
     meas = _one(page, "run-bode", "measured", "amp", channel="x")
-    model = _one(page, "run-bode", "model", "amp")
-    assert max(meas["y"]) > 1.5 * np.interp(meas["x"][int(np.argmax(meas["y"]))], model["x"], model["y"])
+
+    def misfit(side):
+        t = _one(page, "run-bode", side, "amp")
+        return np.abs(np.log(np.array(meas["y"]) / np.interp(meas["x"], t["x"], t["y"]))).sum()
+
+    assert misfit("candidate") < 0.5 * misfit("model")
     axes = page.evaluate("() => { const l = document.getElementById('run-bode').layout;"
                          " return [l.xaxis.title.text, l.yaxis.title.text, l.yaxis2.title.text]; }")
     assert axes == ["running speed [rpm]", "1X amplitude [µm]", "1X phase [deg]"]
