@@ -31,13 +31,20 @@ async function runPoles(run) {
   return items.filter((p) => !p.harmonic);
 }
 
-// curves.<side>.<key>: one value per speed band; tolerate [x[], y[]] (per direction) by taking x.
-function curve(curves, side, key) {
+// curves.<side>.<key>: one value per speed band, direction x under the plain key and y under the
+// `_y` one (service/jobs/body.py); null when the side or the key is absent.
+const CURVE_KEYS = { amp: ["amp_1x_m", "amp_1x_y_m"], phase: ["phase_1x_deg", "phase_1x_y_deg"], f: ["f1_hz", "f1_y_hz"], zeta: ["zeta1", "zeta1_y"] };
+function curve(curves, side, quantity, ch = "x") {
   const c = curves && curves[side];
-  if (!c || !c[key]) return null;
-  const v = c[key];
-  return Array.isArray(v[0]) ? v[0] : v;
+  const v = c ? c[CURVE_KEYS[quantity][ch === "y" ? 1 : 0]] : null;
+  return Array.isArray(v) ? v : null;
 }
+const SIDES = (body) => [
+  ["measured", "measured (diagnosis bands)", { color: C.bands, dash: "dot" }, "lines+markers"],
+  ["model", "model (calibrated)", { color: C.model, width: 2 }, "lines"],
+  ["candidate", `model + ${body ? body.cause : "candidate"}`, { color: C.candidate, dash: "dash", width: 2 }, "lines"]];
+// direction y drawn thinner and lighter than x, same colour family
+const yLine = (line) => ({ ...line, width: 1, dash: line.dash || "solid" });
 
 export async function renderRun(runId) {
   delete $("#run-view").dataset.loaded;
@@ -56,7 +63,7 @@ export async function renderRun(runId) {
   const curves = body ? body.curves : null;
   drawCause(body, diag._missing);
   drawPolesVsSpeed(poles, curves, body);
-  const bodes = [bodeX, bodeY].filter((b) => !b._missing);
+  const bodes = [bodeX, bodeY].filter((b) => !b._missing && b.points.length);
   drawBode(bodes, curves, body, bodeX._missing);
   drawReport(body);
   await setupOrbit(run, bodes[0]);
@@ -93,13 +100,14 @@ function drawPolesVsSpeed(poles, curves, body) {
       x: ps.map((p) => p.speed_rpm), y: ps.map((p) => p.zeta), error_y: { array: ps.map((p) => 3 * p.zeta_sd), thickness: 0.6, width: 0 } });
   }
   const rpm = curves ? curves.speed_rpm.map(num) : [];
-  const lines = [["measured", "measured (diagnosis bands)", { color: C.bands, dash: "dot" }, "lines+markers"],
-    ["model", "model (calibrated)", { color: C.model, width: 2 }, "lines"],
-    ["candidate", `model + ${body ? body.cause : "candidate"}`, { color: C.candidate, dash: "dash", width: 2 }, "lines"]];
-  for (const [side, name, line, mode] of lines) {
-    const f = curve(curves, side, "f1_hz"), z = curve(curves, side, "zeta1");
-    if (f) tr.push({ x: rpm, y: f.map(num), mode, name, legendgroup: side, line, marker: { size: 4, color: line.color }, meta: { kind: side === "measured" ? "bands" : side, quantity: "f" } });
-    if (z) tr.push({ x: rpm, y: z.map(num), mode, name, showlegend: !f, legendgroup: side, line, marker: { size: 4, color: line.color }, yaxis: "y2", meta: { kind: side === "measured" ? "bands" : side, quantity: "zeta" } });
+  for (const [side, label, line0, mode] of SIDES(body)) {
+    for (const ch of ["x", "y"]) {
+      const line = ch === "x" ? line0 : yLine(line0), name = `${label} ${ch}`, kind = side === "measured" ? "bands" : side;
+      const f = curve(curves, side, "f", ch), z = curve(curves, side, "zeta", ch);
+      const common = { x: rpm, mode, legendgroup: `${side}-${ch}`, line, marker: { size: 4, color: line.color, symbol: SYMBOL[ch] } };
+      if (f) tr.push({ ...common, y: f.map(num), name, meta: { kind, quantity: "f", channel: ch } });
+      if (z) tr.push({ ...common, y: z.map(num), name, showlegend: !f, yaxis: "y2", meta: { kind, quantity: "zeta", channel: ch } });
+    }
   }
   $("#run-poles-note").textContent = (poles.length ? `${poles.length} first-mode poles of the run from the pole history` : "no first-mode poles stored in this run's time range") +
     (curves ? "; model lines from the diagnosis" : "; no model curves (no diagnosis yet)");
@@ -124,14 +132,15 @@ function drawBode(bodes, curves, body, missing) {
       text: rpm.map((r) => `${fmtNum(r, 0)} rpm`), hovertemplate: "%{text}<extra></extra>" });
   }
   const rpm = curves ? curves.speed_rpm.map(num) : [];
-  for (const [side, name, line] of [["model", "model (calibrated)", { color: C.model, width: 2 }],
-    ["candidate", `model + ${body ? body.cause : "candidate"}`, { color: C.candidate, dash: "dash", width: 2 }]]) {
-    const a = curve(curves, side, "amp_1x_m"), ph = curve(curves, side, "phase_1x_deg");
-    if (!a) continue;
-    amp.push({ x: rpm, y: a.map(um), mode: "lines", name, legendgroup: side, line, meta: { kind: side, quantity: "amp" } });
-    if (ph) {
-      amp.push({ x: rpm, y: ph.map(num), mode: "lines", showlegend: false, legendgroup: side, line, yaxis: "y2", meta: { kind: side, quantity: "phase" } });
-      polar.push({ ...polarXY(a, ph), mode: "lines", name, line, meta: { kind: side, quantity: "polar" },
+  for (const [side, label, line0] of SIDES(body).slice(1)) {
+    for (const ch of ["x", "y"]) {
+      const a = curve(curves, side, "amp", ch), ph = curve(curves, side, "phase", ch);
+      if (!a) continue;
+      const line = ch === "x" ? line0 : yLine(line0), name = `${label} ${ch}`, group = `${side}-${ch}`;
+      amp.push({ x: rpm, y: a.map(um), mode: "lines", name, legendgroup: group, line, meta: { kind: side, quantity: "amp", channel: ch } });
+      if (!ph) continue;
+      amp.push({ x: rpm, y: ph.map(num), mode: "lines", showlegend: false, legendgroup: group, line, yaxis: "y2", meta: { kind: side, quantity: "phase", channel: ch } });
+      polar.push({ ...polarXY(a, ph), mode: "lines", name, legendgroup: group, line, meta: { kind: side, quantity: "polar", channel: ch },
         text: rpm.map((r) => `${fmtNum(r, 0)} rpm`), hovertemplate: "%{text}<extra></extra>" });
     }
   }

@@ -38,9 +38,13 @@ def jeffcott(rpm, f0_hz: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _side(p: dict, f_slope: float = 0.0) -> dict:
+    """x under the plain keys, y (0.8 x the amplitude, 90 deg more lag, first mode 1.3 Hz lower, as
+    the seeded y vectors and poles) under the ``_y`` keys: service/jobs/body.py's layout."""
     amp, ph = jeffcott(BAND_RPM, p["f0_hz"], p["zeta"])
-    return {"amp_1x_m": amp.tolist(), "phase_1x_deg": ph.tolist(),
-            "f1_hz": [p["f0_hz"] + f_slope * (r - 800.0) for r in BAND_RPM], "zeta1": [p["zeta"]] * len(BAND_RPM)}
+    f = [p["f0_hz"] + f_slope * (r - 800.0) for r in BAND_RPM]
+    return {"amp_1x_m": amp.tolist(), "phase_1x_deg": ph.tolist(), "f1_hz": f, "zeta1": [p["zeta"]] * len(BAND_RPM),
+            "amp_1x_y_m": (0.8 * amp).tolist(), "phase_1x_y_deg": (ph + 90.0).tolist(), "f1_y_hz": [v - 1.3 for v in f],
+            "zeta1_y": [p["zeta"] - 0.005] * len(BAND_RPM)}
 
 
 def curves() -> dict:

@@ -61,19 +61,20 @@ def test_run_page_bode_measured_vs_model(page_for, server, store):
         ph = np.radians(phase["y"])
         np.testing.assert_allclose(np.c_[polar["x"], polar["y"]], np.c_[a * np.cos(ph), a * np.sin(ph)], rtol=1e-9, atol=1e-12)
     for side in ("model", "candidate"):
-        amp = _one(page, "run-bode", side, "amp")
-        np.testing.assert_allclose(amp["x"], curves["speed_rpm"])
-        np.testing.assert_allclose(amp["y"], _um(curves[side]["amp_1x_m"]), rtol=1e-12)
-        phase = _one(page, "run-bode", side, "phase")
-        np.testing.assert_allclose(phase["y"], curves[side]["phase_1x_deg"], rtol=1e-12)
-        assert phase["yaxis"] == "y2"
-        _one(page, "run-polar", side, "polar")
+        for ch, sfx in (("x", ""), ("y", "_y")):
+            amp = _one(page, "run-bode", side, "amp", channel=ch)
+            np.testing.assert_allclose(amp["x"], curves["speed_rpm"])
+            np.testing.assert_allclose(amp["y"], _um(curves[side][f"amp_1x{sfx}_m"]), rtol=1e-12)
+            phase = _one(page, "run-bode", side, "phase", channel=ch)
+            np.testing.assert_allclose(phase["y"], curves[side][f"phase_1x{sfx}_deg"], rtol=1e-12)
+            assert phase["yaxis"] == "y2"
+            _one(page, "run-polar", side, "polar", channel=ch)
     # what the page shows is what the seed means: the named cause's curve follows the measurement
     # (f0 40.5 vs 40 Hz) better than the calibrated model (44 Hz), as a diagnosis that names it says
     meas = _one(page, "run-bode", "measured", "amp", channel="x")
 
     def misfit(side):
-        t = _one(page, "run-bode", side, "amp")
+        t = _one(page, "run-bode", side, "amp", channel="x")
         return np.abs(np.log(np.array(meas["y"]) / np.interp(meas["x"], t["x"], t["y"]))).sum()
 
     assert misfit("candidate") < 0.5 * misfit("model")
@@ -98,11 +99,13 @@ def test_run_page_poles_vs_speed_measured_vs_model(page_for, server, store):
         z = _one(page, "run-poles", "measured", "zeta", channel=ch)
         np.testing.assert_allclose(z["y"], [p.zeta for p in seeded], rtol=1e-12)
     for side in ("model", "candidate"):
-        f = _one(page, "run-poles", side, "f")
-        np.testing.assert_allclose(f["x"], curves["speed_rpm"])
-        np.testing.assert_allclose(f["y"], curves[side]["f1_hz"], rtol=1e-12)
-        np.testing.assert_allclose(_one(page, "run-poles", side, "zeta")["y"], curves[side]["zeta1"], rtol=1e-12)
-    bands = _one(page, "run-poles", "bands", "f")
+        for ch, sfx in (("x", ""), ("y", "_y")):
+            f = _one(page, "run-poles", side, "f", channel=ch)
+            np.testing.assert_allclose(f["x"], curves["speed_rpm"])
+            np.testing.assert_allclose(f["y"], curves[side][f"f1{sfx}_hz"], rtol=1e-12)
+            z = _one(page, "run-poles", side, "zeta", channel=ch)
+            np.testing.assert_allclose(z["y"], curves[side][f"zeta1{sfx}"], rtol=1e-12)
+    bands = _one(page, "run-poles", "bands", "f", channel="x")
     assert bands["y"][3] is None  # the band without an estimate is a gap, not a zero
     assert page.evaluate("() => document.getElementById('run-poles').layout.yaxis.title.text") == "natural frequency f [Hz]"
     assert not page.errors, page.errors
@@ -204,4 +207,19 @@ def test_engineer_changes_the_model_with_the_control(page_for, server, tokens, s
     assert got["comment"] == "rebuilt bearing housing"
     assert page.get_attribute("#model-current", "data-version") == "2"
     shot(page, "model-engineer")
+    assert not page.errors, page.errors
+
+
+def test_run_page_of_an_undiagnosed_run_says_why_and_still_shows_its_poles(page_for, server, store):
+    runs = store["written"]["runs"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["r1"])
+    assert page.get_attribute("#run-cause", "data-cause") == ""
+    assert "queued" in page.inner_text("#run-cause")  # the job's status, from the API's 404 detail
+    seeded = [p for c, p in store["written"]["pump-1"]["r1"] if c == "x"]
+    f = _one(page, "run-poles", "measured", "f", channel="x")
+    np.testing.assert_allclose(f["y"], [p.f_hz for p in seeded], rtol=1e-12)  # r1's poles, not r2's
+    assert not _traces(page, "run-poles", "model", "f", channel="x")
+    assert not _traces(page, "run-bode", "measured", "amp", channel="x")  # r1 has no 1X vectors
+    assert "no measured 1X vectors" in page.inner_text("#run-bode-note")
     assert not page.errors, page.errors
