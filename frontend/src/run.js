@@ -16,12 +16,12 @@ async function optional(path) {
   }
 }
 
-// All pages of the run's first-mode poles (the pole history is paged by cursor).
+// All pages of the run's poles from the pole history (paged by cursor), harmonics left out.
 async function runPoles(run) {
   const items = [];
   let cursor = null;
   for (let i = 0; i < 20; i++) {
-    const q = new URLSearchParams({ start: run.t_start, end: run.t_end_query, mode: "1", limit: "1000" });
+    const q = new URLSearchParams({ start: run.t_start, end: run.t_end_query, limit: "1000" });
     if (cursor) q.set("cursor", cursor);
     const page = await api(`/machines/${run.machine_id}/poles?${q}`);
     items.push(...page.items);
@@ -29,6 +29,19 @@ async function runPoles(run) {
     if (!cursor) break;
   }
   return items.filter((p) => !p.harmonic);
+}
+
+// The first mode of a window is its lowest-frequency free-vibration pole per point and channel: the
+// store's `mode` is a tracking id (first track seen = 0), not the order of the mode.
+export function splitFirstMode(poles) {
+  const first = new Map();
+  for (const p of poles) {
+    const k = `${p.t_ns}|${p.point}|${p.channel}`;
+    const q = first.get(k);
+    if (!q || p.f_hz < q.f_hz) first.set(k, p);
+  }
+  const chosen = new Set(first.values());
+  return { first: poles.filter((p) => chosen.has(p)), other: poles.filter((p) => !chosen.has(p)) };
 }
 
 // curves.<side>.<key>: one value per speed band, direction x under the plain key and y under the
@@ -68,7 +81,7 @@ export async function renderRun(runId) {
   drawReport(body);
   await setupOrbit(run, bodes[0]);
   $("#run-view").dataset.loaded = String(run.id); // everything above is drawn (tests wait on it)
-  setStatus(`run ${run.id}: ${poles.length} first-mode poles, ${bodes.reduce((n, b) => n + b.points.length, 0)} 1X vectors, ` +
+  setStatus(`run ${run.id}: ${poles.length} poles, ${bodes.reduce((n, b) => n + b.points.length, 0)} 1X vectors, ` +
     (body ? `diagnosis ${body.cause}` : "no diagnosis yet"));
 }
 
@@ -87,13 +100,19 @@ function drawCause(body, missing) {
     el("p", { id: "run-explanation", class: "explanation" }, body.explanation || ""));
 }
 
-function drawPolesVsSpeed(poles, curves, body) {
+function drawPolesVsSpeed(all, curves, body) {
+  const { first: poles, other } = splitFirstMode(all);
   const tr = [];
+  if (other.length) {
+    const common = { mode: "markers", name: `other poles (n=${other.length})`, legendgroup: "other", marker: { color: "#bbb", size: 4 } };
+    tr.push({ ...common, x: other.map((p) => p.speed_rpm), y: other.map((p) => p.f_hz), meta: { kind: "other", quantity: "f" } });
+    tr.push({ ...common, showlegend: false, x: other.map((p) => p.speed_rpm), y: other.map((p) => p.zeta), yaxis: "y2", meta: { kind: "other", quantity: "zeta" } });
+  }
   for (const ch of [...new Set(poles.map((p) => p.channel))].sort()) {
     const ps = poles.filter((p) => p.channel === ch);
     const common = { mode: "markers", legendgroup: `m-${ch}`, marker: { color: C[ch] || "#444", size: 6, symbol: SYMBOL[ch] || "circle" } };
     const text = ps.map((p) => `${p.point} ${ch}, ${fmtNum(p.speed_rpm, 0)} rpm<br>f ${fmtNum(p.f_hz, 2)} ± ${fmtNum(p.f_sd, 2)} Hz, ζ ${fmtNum(p.zeta, 4)}`);
-    tr.push({ ...common, name: `measured ${ch} (poles, ±3σ)`, meta: { kind: "measured", quantity: "f", channel: ch },
+    tr.push({ ...common, name: `measured ${ch} (first-mode poles, ±3σ)`, meta: { kind: "measured", quantity: "f", channel: ch },
       x: ps.map((p) => p.speed_rpm), y: ps.map((p) => p.f_hz), error_y: { array: ps.map((p) => 3 * p.f_sd), thickness: 0.6, width: 0 },
       text, hovertemplate: "%{text}<extra></extra>" });
     tr.push({ ...common, showlegend: false, meta: { kind: "measured", quantity: "zeta", channel: ch }, yaxis: "y2",
@@ -109,7 +128,7 @@ function drawPolesVsSpeed(poles, curves, body) {
       if (z) tr.push({ ...common, y: z.map(num), name, showlegend: !f, yaxis: "y2", meta: { kind, quantity: "zeta", channel: ch } });
     }
   }
-  $("#run-poles-note").textContent = (poles.length ? `${poles.length} first-mode poles of the run from the pole history` : "no first-mode poles stored in this run's time range") +
+  $("#run-poles-note").textContent = (poles.length ? `${poles.length} first-mode poles of the run from the pole history (lowest f per window and channel)` : "no poles stored in this run's time range") +
     (curves ? "; model lines from the diagnosis" : "; no model curves (no diagnosis yet)");
   Plotly.react("run-poles", tr, {
     title: { text: "first mode vs speed: measured vs model" }, margin: { t: 40, r: 10 }, grid: { rows: 2, columns: 1, pattern: "coupled" },

@@ -18,6 +18,35 @@ TRACES_JS = """(id) => document.getElementById(id).data.map(t => ({
     x: Array.from(t.x || []), y: Array.from(t.y || [])}))"""
 
 
+SECOND_MODE_HZ = 120.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def more_poles(store):
+    """A second, higher tracked mode (tracking id 0, as the worker numbers its first track) and a 1X
+    harmonic pole in every window of pump-1-r2's x channel: the run page must keep them out of the
+    first-mode trace (lowest f per window and channel; harmonics never)."""
+    from sqlalchemy import select
+
+    from service.store import models as m
+    from tests.dashboard.seed import make_pole
+
+    with store["sessions"]() as s:
+        ws = s.scalars(select(m.Window).where(m.Window.run_id == store["written"]["runs"]["r2"])).all()
+        rows = []
+        for w in ws:
+            for p in (make_pole(SECOND_MODE_HZ, 0.02, np.diag([0.04, 1e-6]), mode=0),
+                      make_pole(w.speed_rpm / 60, 0.001, np.diag([0.01, 1e-8]), mode=5).model_copy(update={"harmonic": 1})):
+                rows.append(dict(window_id=w.id, machine_id=store["written"]["runs"]["machine_id"], point_id=w.point_id,
+                                 t_ns=w.t0_ns, speed_rpm=w.speed_rpm, ok=True, channel="x", mode=p.mode, f_hz=p.f_hz,
+                                 zeta=p.zeta, re=p.re, im=p.im, f_sd=p.f_sd, zeta_sd=p.zeta_sd, harmonic=p.harmonic,
+                                 cov_z_rr=p.cov_z[0][0], cov_z_ri=p.cov_z[0][1], cov_z_ii=p.cov_z[1][1],
+                                 cov_fz_ff=p.cov_fz[0][0], cov_fz_fz=p.cov_fz[0][1], cov_fz_zz=p.cov_fz[1][1]))
+        s.execute(m.Pole.__table__.insert(), rows)
+        s.commit()
+    return len(ws)
+
+
 def _h(token):
     return {"Authorization": f"Bearer {token}"}
 
@@ -86,7 +115,7 @@ def test_run_page_bode_measured_vs_model(page_for, server, store):
     shot(page, "run-page")
 
 
-def test_run_page_poles_vs_speed_measured_vs_model(page_for, server, store):
+def test_run_page_poles_vs_speed_measured_vs_model(page_for, server, store, more_poles):
     runs = store["written"]["runs"]
     curves = runs["body"]["curves"]
     page = page_for("viewer")
@@ -98,6 +127,8 @@ def test_run_page_poles_vs_speed_measured_vs_model(page_for, server, store):
         np.testing.assert_allclose(f["x"], [1000.0 + 800.0 * i for i in range(6)])
         z = _one(page, "run-poles", "measured", "zeta", channel=ch)
         np.testing.assert_allclose(z["y"], [p.zeta for p in seeded], rtol=1e-12)
+    other = _one(page, "run-poles", "other", "f")  # the second mode, apart; the 1X harmonic nowhere
+    assert other["y"] == [SECOND_MODE_HZ] * more_poles
     for side in ("model", "candidate"):
         for ch, sfx in (("x", ""), ("y", "_y")):
             f = _one(page, "run-poles", side, "f", channel=ch)
