@@ -56,7 +56,13 @@ export async function renderModel(machineId, me) {
     : `only an engineer may change the model (you are ${me ? me.role : "not logged in"})`;
   const rig = $("#model-rig");
   if (!rig.options.length) rig.replaceChildren(...RIGS.map((r) => el("option", { value: r }, r)), el("option", { value: "toml" }, "rig TOML…"));
-  if (model && RIGS.includes(model.rig)) rig.value = model.rig;
+  // the page refreshes every few seconds: start the form from the bound model only once per machine
+  // (and after a change), never under an engineer who is filling it in
+  if (form.dataset.machine !== String(machineId)) {
+    form.dataset.machine = String(machineId);
+    rig.value = model && RIGS.includes(model.rig) ? model.rig : RIGS[0];
+    $("#model-comment").value = "";
+  }
   $("#model-toml").hidden = rig.value !== "toml";
   rig.onchange = () => { $("#model-toml").hidden = rig.value !== "toml"; };
   form.onsubmit = async (ev) => {
@@ -67,6 +73,7 @@ export async function renderModel(machineId, me) {
       const out = await api(`/machines/${machineId}/model`, { method: "PUT", body });
       setStatus(`model of machine ${machineId}: rig ${out.rig} version ${out.version}`);
       $("#model-error").textContent = "";
+      delete form.dataset.machine;
     } catch (e) {
       $("#model-error").textContent = `model not changed: ${e.message}`;
       setStatus(`model change refused: ${e.message}`, "error");

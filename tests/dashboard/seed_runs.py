@@ -5,7 +5,10 @@ pump-1's second startup (run key ``pump-1-r2``) gets per window 1X vectors of a 
 ``atan2(2 zeta r, 1 - r^2)``, r = running speed / natural frequency), a done diagnosis job and a
 report whose body is a real ``diagnose_record`` output (tests/dashboard/diagnosis_body.json: a
 hidden preload on seed-a, seed 3) plus ``curves`` and ``job`` as the #16 contract says. The first
-startup (``pump-1-r1``) has a queued job and no report.
+startup (``pump-1-r1``) has a queued job and no report. fan-2's coastdown gets the complete body
+the diagnoser stores (tests/dashboard/diagnosis_body_real.json: ``service.jobs.body.report_body`` of
+the same case, with the real per-band curves, nulls included), so the page is also checked on what
+the diagnoser writes, not only on the hand-made curves.
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ from service.store.machine_models import bind_model
 from service.store.orders import insert_order_rows
 
 BODY = json.loads((Path(__file__).with_name("diagnosis_body.json")).read_text())
+REAL_BODY = json.loads((Path(__file__).with_name("diagnosis_body_real.json")).read_text())
 E_M = 5e-6  # unbalance response scale [m]
 MEAS = {"f0_hz": 40.0, "zeta": 0.05}  # what the 1X vectors of the run are built from
 MODEL = {"f0_hz": 44.0, "zeta": 0.04}  # the calibrated model's curve (a visible mismatch)
@@ -88,6 +92,14 @@ def seed_runs(session) -> dict:
     session.add(m.DiagnosisJob(run_id=r2.id, machine_id=r2.machine_id, state="done", attempts=1, model_version=1,
                                created_at=now, started_at=now, finished_at=now, report_id=report_id))
     session.add(m.DiagnosisJob(run_id=r1.id, machine_id=r1.machine_id, state="queued", model_version=1, created_at=now))
+    fan = _run(session, "fan-2-r1")
+    fan.closed = True
+    real = copy.deepcopy(REAL_BODY)
+    real["job"] = {"run_id": fan.id, "model_version": None, "reference_run_id": None}
+    fan_report = save_run_report(session, machine_id=fan.machine_id, run_id=fan.id, cause=real["cause"], gain=real["gain"],
+                                 summary=f"{real['cause']} (gain {real['gain']:.2f})", body=real, now=now)
+    session.add(m.DiagnosisJob(run_id=fan.id, machine_id=fan.machine_id, state="done", attempts=1, created_at=now,
+                               started_at=now, finished_at=now, report_id=fan_report))
     session.commit()
     return {"r1": r1.id, "r2": r2.id, "machine_id": r2.machine_id, "orders": orders, "body": body,
-            "windows": [w.id for w in windows], "report_id": report_id}
+            "windows": [w.id for w in windows], "report_id": report_id, "fan_run": fan.id, "fan_body": real}

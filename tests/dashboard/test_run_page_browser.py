@@ -202,7 +202,7 @@ def test_fleet_shows_each_machines_last_diagnosis(page_for, store):
     assert row.locator("td.last-diagnosis").get_attribute("data-run-id") == str(store["written"]["runs"]["r2"])
     assert "gain 0.62" in row.inner_text()
     fan = page.locator("#fleet tr.machine-row", has_text="fan-2")
-    assert fan.locator("td.last-diagnosis").inner_text() == "none yet"
+    assert fan.locator("td.last-diagnosis").get_attribute("data-run-id") == str(store["written"]["runs"]["fan_run"])
     shot(page, "fleet-diagnoses")
 
 
@@ -229,6 +229,12 @@ def test_engineer_changes_the_model_with_the_control(page_for, server, tokens, s
     page.goto(f"{server}/#/machine/{mid}")
     page.wait_for_function("() => document.getElementById('model-current').dataset.rig === 'seed-a'", timeout=10_000)
     assert not page.is_disabled("#model-save")
+    # a rig TOML the API refuses: the page says why and nothing changes
+    page.select_option("#model-rig", "toml")
+    page.fill("#model-toml", "this is not a rig")
+    page.click("#model-save")
+    page.wait_for_function("() => document.getElementById('model-error').textContent.includes('model not changed')", timeout=10_000)
+    assert httpx.get(f"{server}/api/v1/machines/{mid}/model", headers=_h(tokens["viewer"]), timeout=10).json()["version"] == 1
     page.select_option("#model-rig", "seed-b")
     page.fill("#model-comment", "rebuilt bearing housing")
     page.click("#model-save")
@@ -253,4 +259,26 @@ def test_run_page_of_an_undiagnosed_run_says_why_and_still_shows_its_poles(page_
     assert not _traces(page, "run-poles", "model", "f", channel="x")
     assert not _traces(page, "run-bode", "measured", "amp", channel="x")  # r1 has no 1X vectors
     assert "no measured 1X vectors" in page.inner_text("#run-bode-note")
+    assert not page.errors, page.errors
+
+
+def test_run_page_draws_the_body_the_diagnoser_writes(page_for, server, store):
+    """fan-2's report body is service.jobs.body.report_body of a real diagnosis (27 bands, nulls)."""
+    runs = store["written"]["runs"]
+    body = runs["fan_body"]
+    curves = body["curves"]
+    page = page_for("viewer")
+    _open_run(page, server, runs["fan_run"])
+    assert page.get_attribute("#run-cause", "data-cause") == body["cause"]
+    for side in ("measured", "model", "candidate"):
+        kind = "bands" if side == "measured" else side
+        for ch, sfx in (("x", ""), ("y", "_y")):
+            f = _one(page, "run-poles", kind, "f", channel=ch)
+            assert f["y"] == curves[side][f"f1{sfx}_hz"]  # nulls stay gaps
+            if side != "measured":
+                amp = _one(page, "run-bode", side, "amp", channel=ch)
+                np.testing.assert_allclose(amp["y"], _um(curves[side][f"amp_1x{sfx}_m"]), rtol=1e-12)
+    assert None in curves["measured"]["f1_hz"]
+    assert page.locator("#run-candidates tbody tr").count() == len(body["candidates"])
+    shot(page, "run-page-real-body")
     assert not page.errors, page.errors
