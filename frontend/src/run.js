@@ -146,7 +146,7 @@ function drawBode(bodes, curves, body, missing) {
     const rpm = pts.map((p) => p.speed_rpm);
     amp.push({ ...common, name: `measured ${b.point || ""} ${ch}`, meta: meta("amp"), x: rpm, y: pts.map((p) => um(p.amp_m)),
       error_y: { array: pts.map((p) => (num(p.amp_sd_m) === null ? 0 : 3e6 * p.amp_sd_m)), thickness: 0.6, width: 0 } });
-    amp.push({ ...common, showlegend: false, meta: meta("phase"), x: rpm, y: pts.map((p) => num(p.phase_deg)), yaxis: "y2" });
+    amp.push({ ...common, showlegend: false, meta: meta("phase"), x: rpm, y: unwrapDeg(pts.map((p) => p.phase_deg)), yaxis: "y2" });
     polar.push({ ...common, name: `measured ${ch}`, meta: meta("polar"), ...polarXY(pts.map((p) => p.amp_m), pts.map((p) => p.phase_deg)),
       text: rpm.map((r) => `${fmtNum(r, 0)} rpm`), hovertemplate: "%{text}<extra></extra>" });
   }
@@ -158,14 +158,14 @@ function drawBode(bodes, curves, body, missing) {
       const line = ch === "x" ? line0 : yLine(line0), name = `${label} ${ch}`, group = `${side}-${ch}`;
       amp.push({ x: rpm, y: a.map(um), mode: "lines", name, legendgroup: group, line, meta: { kind: side, quantity: "amp", channel: ch } });
       if (!ph) continue;
-      amp.push({ x: rpm, y: ph.map(num), mode: "lines", showlegend: false, legendgroup: group, line, yaxis: "y2", meta: { kind: side, quantity: "phase", channel: ch } });
+      amp.push({ x: rpm, y: unwrapDeg(ph), mode: "lines", showlegend: false, legendgroup: group, line, yaxis: "y2", meta: { kind: side, quantity: "phase", channel: ch } });
       polar.push({ ...polarXY(a, ph), mode: "lines", name, legendgroup: group, line, meta: { kind: side, quantity: "polar", channel: ch },
         text: rpm.map((r) => `${fmtNum(r, 0)} rpm`), hovertemplate: "%{text}<extra></extra>" });
     }
   }
   $("#run-bode-note").textContent = (bodes.length ? "measured 1X per window (±3σ)" : `no measured 1X vectors for this run (${missing})`) +
     (curves ? "; model per speed band from the diagnosis" : "; no model curves (no diagnosis yet)") +
-    ". Phase: lag of the 1X peak after the keyphasor.";
+    ". Phase: lag of the 1X peak after the keyphasor, unwrapped along speed.";
   Plotly.react("run-bode", amp, {
     title: { text: "Bode 1X: measured vs model" }, margin: { t: 40, r: 10 }, grid: { rows: 2, columns: 1, pattern: "coupled" },
     xaxis: { title: { text: "running speed [rpm]" } }, yaxis: { title: { text: "1X amplitude [µm]" }, domain: [0.55, 1], rangemode: "tozero" },
@@ -175,6 +175,20 @@ function drawBode(bodes, curves, body, missing) {
     title: { text: "polar 1X" }, margin: { t: 40, r: 10 }, legend: { orientation: "h", y: -0.2 },
     xaxis: { title: { text: "A cos φ [µm]" }, zeroline: true }, yaxis: { title: { text: "A sin φ [µm]" }, scaleanchor: "x", scaleratio: 1, zeroline: true },
   }, PLOT_CFG);
+}
+
+// Phase lag [deg] made continuous along speed (the API and the body give it in [0, 360): a lag
+// growing through 360 would otherwise jump back to 0 mid-curve); gaps stay null.
+export function unwrapDeg(values) {
+  const out = [];
+  let prev = null, offset = 0;
+  for (const v of values.map(num)) {
+    if (v === null) { out.push(null); continue; }
+    if (prev !== null) offset -= 360 * Math.round((v + offset - prev) / 360);
+    prev = v + offset;
+    out.push(prev);
+  }
+  return out;
 }
 
 // A polar plot of amplitude A and phase φ drawn on cartesian axes: (A cos φ, A sin φ) in µm, the

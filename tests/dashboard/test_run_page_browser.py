@@ -63,6 +63,13 @@ def _one(page, div, kind, quantity, **meta):
     return ts[0]
 
 
+def _same_angle(got, want):
+    """Equal as phases [deg] (the page unwraps them along speed), and continuous: no 360 jumps."""
+    got = np.array(got, float)
+    np.testing.assert_allclose((got - np.array(want, float) + 180) % 360 - 180, 0, atol=1e-6)
+    assert np.all(np.abs(np.diff(got)) <= 180)
+
+
 def _um(values):
     return [None if v is None else v * 1e6 for v in values]
 
@@ -83,8 +90,7 @@ def test_run_page_bode_measured_vs_model(page_for, server, store):
         np.testing.assert_allclose(amp["x"], [o["speed_rpm"] for o in seeded])
         np.testing.assert_allclose(amp["y"], [o["amp_m"] * 1e6 for o in seeded], rtol=1e-9)  # [um]
         phase = _one(page, "run-bode", "measured", "phase", channel=ch)
-        d = (np.array(phase["y"]) - [o["phase_deg"] for o in seeded] + 180) % 360 - 180  # [deg], any wrap
-        np.testing.assert_allclose(d, 0, atol=1e-6)
+        _same_angle(phase["y"], [o["phase_deg"] for o in seeded])
         polar = _one(page, "run-polar", "measured", "polar", channel=ch)
         a = np.array([o["amp_m"] for o in seeded]) * 1e6
         ph = np.radians(phase["y"])
@@ -95,7 +101,7 @@ def test_run_page_bode_measured_vs_model(page_for, server, store):
             np.testing.assert_allclose(amp["x"], curves["speed_rpm"])
             np.testing.assert_allclose(amp["y"], _um(curves[side][f"amp_1x{sfx}_m"]), rtol=1e-12)
             phase = _one(page, "run-bode", side, "phase", channel=ch)
-            np.testing.assert_allclose(phase["y"], curves[side][f"phase_1x{sfx}_deg"], rtol=1e-12)
+            _same_angle(phase["y"], curves[side][f"phase_1x{sfx}_deg"])
             assert phase["yaxis"] == "y2"
             _one(page, "run-polar", side, "polar", channel=ch)
     # what the page shows is what the seed means: the named cause's curve follows the measurement
@@ -278,6 +284,8 @@ def test_run_page_draws_the_body_the_diagnoser_writes(page_for, server, store):
             if side != "measured":
                 amp = _one(page, "run-bode", side, "amp", channel=ch)
                 np.testing.assert_allclose(amp["y"], _um(curves[side][f"amp_1x{sfx}_m"]), rtol=1e-12)
+                phase = _one(page, "run-bode", side, "phase", channel=ch)
+                _same_angle(phase["y"], curves[side][f"phase_1x{sfx}_deg"])  # real lags do wrap through 360
     assert None in curves["measured"]["f1_hz"]
     assert page.locator("#run-candidates tbody tr").count() == len(body["candidates"])
     shot(page, "run-page-real-body")
