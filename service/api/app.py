@@ -27,9 +27,12 @@ from service.api.errors import DB_UNAVAILABLE, DatabaseUnavailable, install_erro
 from service.api.hardening import RequestGuard, SecurityHeaders, install_log_redaction
 from service.api.metrics import BodyLimitMiddleware, Metrics, MetricsMiddleware
 from service.api.presence import Notifier, Presence
-from service.api.routers import agents, alarms, classes, diagnosis_stream, fleet, machines, poles, rules, runs, stream, tokens
+from service.api.routers import agents, alarms, classes, fleet, machines, poles, rules, stream, tokens
+from service.api.routers import diagnosis_stream as diagnosis_stream_router  # issue #16, publish
 from service.api.routers import models as machine_models_router  # issue #16 (jobs)
 from service.api.routers import orders as orders_router
+from service.api.routers import runs as runs_router  # issue #16, publish
+from service.api.routers import samples as samples_router  # issue #16, archive
 from service.api.settings import Settings
 
 log = logging.getLogger("polewatch.api")
@@ -193,8 +196,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (machines, poles, fleet, alarms, rules, classes, stream, agents, tokens):
         app.include_router(r.router, responses=COMMON_RESPONSES)
-    app.include_router(runs.router, responses=COMMON_RESPONSES)  # issue #16, publish
-    app.include_router(diagnosis_stream.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(runs_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(diagnosis_stream_router.router, responses=COMMON_RESPONSES)  # issue #16, publish
+    app.include_router(samples_router.router, responses=COMMON_RESPONSES)  # issue #16, archive
     app.include_router(orders_router.router, responses=COMMON_RESPONSES)  # issue #16 (H2 orders)
     app.openapi_tags = [*(app.openapi_tags or []), orders_router.TAG]
     app.include_router(machine_models_router.router, responses=COMMON_RESPONSES)  # issue #16 (jobs)
