@@ -239,7 +239,8 @@ def test_engineer_changes_the_model_with_the_control(page_for, server, tokens, s
     page.select_option("#model-rig", "toml")
     page.fill("#model-toml", "this is not a rig")
     page.click("#model-save")
-    page.wait_for_function("() => document.getElementById('model-error').textContent.includes('model not changed')", timeout=10_000)
+    page.wait_for_function("() => document.getElementById('model-error').textContent.includes('model not changed')",
+                           timeout=10_000)
     assert httpx.get(f"{server}/api/v1/machines/{mid}/model", headers=_h(tokens["viewer"]), timeout=10).json()["version"] == 1
     page.select_option("#model-rig", "seed-b")
     page.fill("#model-comment", "rebuilt bearing housing")
