@@ -104,7 +104,8 @@ function drawPolesVsSpeed(all, curves, body) {
   const { first: poles, other } = splitFirstMode(all);
   const tr = [];
   if (other.length) {
-    const common = { mode: "markers", name: `other poles (n=${other.length})`, legendgroup: "other", marker: { color: "#bbb", size: 4 } };
+    // hidden until asked for (click the legend): higher modes and spurious poles would set the axes
+    const common = { mode: "markers", name: `other poles (n=${other.length})`, legendgroup: "other", visible: "legendonly", marker: { color: "#bbb", size: 4 } };
     tr.push({ ...common, x: other.map((p) => p.speed_rpm), y: other.map((p) => p.f_hz), meta: { kind: "other", quantity: "f" } });
     tr.push({ ...common, showlegend: false, x: other.map((p) => p.speed_rpm), y: other.map((p) => p.zeta), yaxis: "y2", meta: { kind: "other", quantity: "zeta" } });
   }
@@ -178,7 +179,9 @@ function drawBode(bodes, curves, body, missing) {
 }
 
 // Phase lag [deg] made continuous along speed (the API and the body give it in [0, 360): a lag
-// growing through 360 would otherwise jump back to 0 mid-curve); gaps stay null.
+// growing through 360 would otherwise jump back to 0 mid-curve); gaps stay null. Each series is
+// then shifted by whole turns so that its top-speed value lies in [0, 360): the noisy low-speed
+// end must not decide the branch, or measured and model curves would sit turns apart.
 export function unwrapDeg(values) {
   const out = [];
   let prev = null, offset = 0;
@@ -188,7 +191,9 @@ export function unwrapDeg(values) {
     prev = v + offset;
     out.push(prev);
   }
-  return out;
+  const last = [...out].reverse().find((v) => v !== null);
+  const shift = last === undefined ? 0 : 360 * Math.floor(last / 360);
+  return out.map((v) => (v === null ? null : v - shift));
 }
 
 // A polar plot of amplitude A and phase φ drawn on cartesian axes: (A cos φ, A sin φ) in µm, the
