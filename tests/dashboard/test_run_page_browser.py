@@ -68,6 +68,7 @@ def _same_angle(got, want):
     got = np.array(got, float)
     np.testing.assert_allclose((got - np.array(want, float) + 180) % 360 - 180, 0, atol=1e-6)
     assert np.all(np.abs(np.diff(got)) <= 180)
+    assert 0 <= got[~np.isnan(got)][-1] < 360  # the branch is set at top speed, for every series alike
 
 
 def _um(values):
