@@ -46,3 +46,40 @@ def test_me_says_who_may_change_a_model(server, tokens):
     for role, can in want.items():
         me = httpx.get(f"{server}/api/v1/dashboard/me", headers=_h(tokens[role])).json()
         assert me["role"] == role and me["can_engineer"] is can
+
+
+def test_run_page_data_path_on_postgresql(migrated_pg_database):
+    """What the run page reads, on PostgreSQL: the run context, the pole history over exactly the
+    run's range (this run's poles, none of the run before or after), its 1X series and its report."""
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+    from service.api.auth import create_token
+    from service.api.settings import Settings
+    from service.store.db import make_engine, session_factory
+    from tests.dashboard.seed import seed_fleet
+    from tests.dashboard.seed_runs import seed_runs
+
+    engine = make_engine(migrated_pg_database)
+    try:
+        with session_factory(engine)() as s:
+            written = seed_fleet(s)
+            runs = seed_runs(s)
+            tok = create_token(s, "viewer", "pg-viewer")
+            s.commit()
+        with TestClient(create_app(Settings(db_url=migrated_pg_database, presence=False))) as c:
+            h = _h(tok)
+            run = c.get(f"/api/v1/dashboard/runs/{runs['r2']}", headers=h).json()
+            assert [w["id"] for w in run["windows"]] == runs["windows"]
+            poles = c.get(f"/api/v1/machines/{run['machine_id']}/poles", headers=h,
+                          params={"start": run["t_start"], "end": run["t_end_query"], "limit": 1000}).json()["items"]
+            want = sorted((ch, p.f_hz) for ch, p in written["pump-1"]["r2"])
+            assert sorted((p["channel"], p["f_hz"]) for p in poles) == want
+            bode = c.get(f"/api/v1/runs/{runs['r2']}/bode", headers=h, params={"channel": "x", "order": 1}).json()
+            assert [p["window_id"] for p in bode["points"]] == runs["windows"]
+            body = c.get(f"/api/v1/runs/{runs['r2']}/diagnosis", headers=h).json()
+            assert body["curves"] == runs["body"]["curves"] and body["cause"] == "preload"
+            ws = c.get(f"/api/v1/dashboard/machines/{run['machine_id']}/windows?limit=2", headers=h).json()["windows"]
+            assert ws[0]["t_ns"] > ws[1]["t_ns"]
+    finally:
+        engine.dispose()
