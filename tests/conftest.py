@@ -7,12 +7,13 @@
   the session (and the processes the tests start), so ``make test`` on such a machine runs the
   PostgreSQL tests instead of skipping them. ``POLEWATCH_TEST_PG_URL`` still overrides;
   ``POLEWATCH_TEST_PG_URL=`` (empty) turns the detection off.
+- ``bus`` (:mod:`tests.helpers.bus`): a real loopback Zenoh hub and edge session pair.
 """
 from __future__ import annotations
 
 import os
 
-pytest_plugins = ["tests.pgfixture"]
+pytest_plugins = ["tests.pgfixture", "tests.helpers.bus"]
 ENV = "POLEWATCH_TEST_PG_URL"
 
 

@@ -7,7 +7,6 @@ import zenoh
 from sqlalchemy import func, select
 
 from schemas import keys
-from schemas.bus import free_tcp_port, open_session
 from schemas.wire import TransientState, WindowHeader, encode_window
 from service.ident import IdentConfig
 from service.physics.jeffcott import Jeffcott, JeffcottStream
@@ -34,16 +33,6 @@ def _windows(f_n: float, rpm: float, count: int, seed: int = 3):
             state=TransientState.steady,
         )
         yield encode_window(header, np.vstack([c["x"], c["y"], c["angle"]]))
-
-
-@pytest.fixture
-def bus():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    hub = open_session("peer", listen=[endpoint])
-    edge = open_session("peer", connect=[endpoint])
-    yield hub, edge
-    edge.close()
-    hub.close()
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ import zenoh
 from sqlalchemy import select
 
 from schemas import keys
-from schemas.bus import free_tcp_port, open_session
 from schemas.wire import TransientState, WindowHeader, encode_window
 from service.ident import IdentConfig
 from service.store import models as m
@@ -21,16 +20,6 @@ from tests.store.archive_helpers import edge_windows
 
 IDENT = IdentConfig(order=2, harmonics=2, forgetting=0.99)
 STEADY_EVERY = 3
-
-
-@pytest.fixture
-def bus():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    hub = open_session("peer", listen=[endpoint])
-    edge = open_session("peer", connect=[endpoint])
-    yield hub, edge
-    edge.close()
-    hub.close()
 
 
 def _traffic() -> list[tuple[WindowHeader, np.ndarray]]:

@@ -18,7 +18,6 @@ from sqlalchemy import func, select
 from edge.pipeline import Frontend
 from edge.sources.base import Chunk
 from schemas import keys
-from schemas.bus import free_tcp_port, open_session
 from schemas.wire import Quality, WindowHeader, encode_window
 from service import physics
 from service.ident import IdentConfig
@@ -58,16 +57,6 @@ def startup_frames() -> list[bytes]:
 def sessions(Session):  # noqa: F811 (the imported fixture)
     """The store's session factory on SQLite, then on PostgreSQL (tests/helpers/store.py)."""
     return Session
-
-
-@pytest.fixture
-def bus():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    hub = open_session("peer", listen=[endpoint])
-    edge = open_session("peer", connect=[endpoint])
-    yield hub, edge
-    edge.close()
-    hub.close()
 
 
 def test_stored_1x_of_a_simulated_startup_peaks_at_the_first_critical(bus, sessions, startup_frames):
