@@ -109,7 +109,9 @@ def test_compose_commands_are_real_cli_commands(compose):
     for role in IMAGE_EXTRAS:
         text = (ROOT / "docker" / f"Dockerfile.{role}").read_text()
         entry = json.loads(re.search(r"^ENTRYPOINT (.+)$", text, flags=re.M).group(1))
-        result = runner.invoke(app, entry[1:2] + ["--help"], terminal_width=200)
+        # rich wraps and truncates help at the console width (80 in a runner): a wide one, so an
+        # option's env var is never cut off by a long option name beside it
+        result = runner.invoke(app, entry[1:2] + ["--help"], terminal_width=200, env={"COLUMNS": "200"})
         assert result.exit_code == 0, f"`polewatch {entry[1]}` missing: {result.output}"
         for svc in compose["services"].values():
             if svc.get("build", {}).get("dockerfile") == f"docker/Dockerfile.{role}":
