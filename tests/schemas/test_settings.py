@@ -59,13 +59,13 @@ def test_every_command_with_a_store_takes_the_url_from_the_same_variable(clean_e
     r = CliRunner().invoke(app, ["db", "upgrade", "--db", f"sqlite:///{tmp_path / 'opt.db'}"])
     assert r.exit_code == 0 and (tmp_path / "opt.db").is_file()
     for cmd in (["serve"], ["worker"], ["opcua"], ["token", "create"], ["db", "classes-export"]):
-        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200).output
+        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200, env={"COLUMNS": "200"}).output
         assert "POLEWATCH_DB_URL" in help_text, cmd
     for cmd in (["serve"], ["worker"], ["edge"], ["cluster"]):
-        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200).output
+        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200, env={"COLUMNS": "200"}).output
         assert "POLEWATCH_ROUTER" in help_text, cmd
     for cmd in (["serve"], ["worker"], ["edge"], ["demo"], ["opcua"], ["router"]):
-        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200).output
+        help_text = CliRunner().invoke(app, [*cmd, "--help"], terminal_width=200, env={"COLUMNS": "200"}).output
         assert "POLEWATCH_LOG_LEVEL" in help_text, cmd
 
 
