@@ -8,6 +8,12 @@ point, run, time and speed; a quality-flagged window's rows say ``ok=False`` (ke
 left out of Bode series by default and never learned as runout). A window with fewer than 2 known
 turns (stopped, no keyphasor) gets no rows: there is no order component to store.
 
+Which windows: every window of a startup or coastdown (state, or a run_id: what Bode, polar and
+runout are made from), and a steady window when ``seq % steady_every == 0`` (default 10: a 1X/2X
+trend point every 10 s at 1 s windows). Four rows for every steady window of 1000 machines were the
+largest new store cost of #16 in the cluster bench (docs/worker-throughput.md), for a trend nobody
+reads at 1 s resolution.
+
 The rows name their window by (point, epoch, seq); the INSERT takes the window id and run id from
 the window row (the writers do not return them). The fit is batched over the windows of a
 transaction (:func:`batch_rows`): per-call numpy overhead, not arithmetic, is what a per-window fit
@@ -23,7 +29,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from schemas.orders import SLOW_ROLL_RPM
-from schemas.wire import WindowHeader
+from schemas.wire import TransientState, WindowHeader
 from service.ident.synchronous import ORDERS, synchronous, synchronous_batch
 from service.store.orders import RUNOUT_CAP, insert_window_order_rows, learn_from_rows
 
@@ -41,8 +47,20 @@ class OrdersConfig:
     slow_roll_rpm: tuple[float, float] = SLOW_ROLL_RPM   # runout is learned from OK windows in this band
     runout_cap: int = RUNOUT_CAP
     learn: bool = True
+    steady_every: int = 10  # vectors of a non-transient window when seq % N == 0 (1: every window; 0: none)
+
+    def __post_init__(self) -> None:
+        if self.steady_every < 0:
+            raise ValueError(f"steady_every must be >= 0 (0 = no steady windows), not {self.steady_every}")
+
+    def wants(self, header: WindowHeader) -> bool:
+        """True for a window whose order vectors are kept (see the module docstring)."""
+        if header.run_id or header.state in _TRANSIENT_STATES:
+            return True
+        return bool(self.steady_every) and header.seq % self.steady_every == 0
 
 
+_TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 DEFAULT = OrdersConfig()
 CHUNK = 16  # windows per synchronous_batch call: fixed costs amortised, arrays still in cache (measured)
 
@@ -123,7 +141,7 @@ def write_orders(session: Session, new: Sequence[NewWindow], config: OrdersConfi
     """Order rows of the new windows that carry an angle channel and their samples, in the
     caller's transaction, and the learned runout updated from them. Returns the rows written."""
     windows = [(h, samples, (mid, pid)) for h, samples, mid, pid in new
-               if samples is not None and "angle" in h.channels]
+               if samples is not None and "angle" in h.channels and config.wants(h)]
     rows = batch_rows(windows, config.orders)
     insert_window_order_rows(session, rows)
     if config.learn:

@@ -18,7 +18,7 @@ from sqlalchemy import func, select
 from edge.pipeline import Frontend
 from edge.sources.base import Chunk
 from schemas import keys
-from schemas.wire import Quality, WindowHeader, encode_window
+from schemas.wire import Quality, TransientState, WindowHeader, encode_window
 from service import physics
 from service.ident import IdentConfig
 from service.store import models as m
@@ -108,7 +108,8 @@ def test_stored_1x_of_a_simulated_startup_peaks_at_the_first_critical(bus, sessi
     assert np.median(np.abs(np.angle(h[away] / X[away], deg=True))) < 10.0
 
 
-def frame(seq: int, rpm: float, *, angle: bool = True, quality=(), rng=None) -> bytes:
+def frame(seq: int, rpm: float, *, angle: bool = True, quality=(), rng=None,
+          state: TransientState = TransientState.startup) -> bytes:
     rng = rng or np.random.default_rng(seq)
     t = np.arange(SIZE) / FS
     theta = 2 * np.pi * rpm / 60 * t
@@ -117,7 +118,8 @@ def frame(seq: int, rpm: float, *, angle: bool = True, quality=(), rng=None) -> 
     chans = ["x", "y", "angle"] if angle else ["x", "y"]
     data = np.vstack([x, y, np.mod(theta, 2 * np.pi)] if angle else [x, y])
     h = WindowHeader(site="s1", machine="m1", point="p1", seq=seq, t0_ns=T0 + seq * 1_000_000_000, fs=FS, n=SIZE,
-                     channels=chans, units=["m", "m", "rad"][:len(chans)], speed_rpm=rpm, quality=list(quality))
+                     channels=chans, units=["m", "m", "rad"][:len(chans)], speed_rpm=rpm, quality=list(quality),
+                     state=state)
     return encode_window(h, data)
 
 
@@ -185,3 +187,20 @@ def test_batched_and_reference_sinks_write_the_same_order_rows(db_pair):
         assert a[4:] == pytest.approx(b[4:], rel=1e-9, abs=1e-18)
     assert fast_ro == ref_ro and len(fast_ro) == 4
     assert [r.ok for r in fast if r.seq == 40] == [False] * 4
+
+
+def test_steady_windows_keep_vectors_every_nth_transients_always(sessions):
+    """Order vectors of every startup/coastdown window, of a steady window only when seq % 10 == 0
+    (service.worker.orders.OrdersConfig.steady_every)."""
+    class NoBus:
+        def declare_publisher(self, key, **_):
+            return type("P", (), {"put": lambda self, payload: None})()
+
+    worker = Worker(NoBus(), ident=IDENT, **worker_path("fast", sessions))
+    steady = TransientState.steady
+    frames = [frame(seq, 3000.0, state=steady) for seq in (9, 10, 11, 20)]
+    frames += [frame(21, 3000.0, state=TransientState.coastdown)]
+    assert worker.process_batch(frames) == [True] * 5
+    with sessions() as s:
+        seqs = set(s.scalars(select(m.Window.seq).join(m.WindowOrder, m.WindowOrder.window_id == m.Window.id)))
+    assert seqs == {10, 20, 21}
