@@ -7,6 +7,8 @@
     .venv/bin/python bench/cluster.py --path legacy --machines 10,25,50   # the per-window reference worker path
     .venv/bin/python bench/cluster.py --machines 200 --seconds 30 --tls both   # plain and TLS + mTLS + ACL, alternately
     .venv/bin/python bench/cluster.py --quick                           # smoke run: 2 machines, 5 s, SQLite
+    .venv/bin/python bench/cluster.py --machines 1000 --seconds 60 --transients 20 --diagnoser   # issue #16
+    .venv/bin/python bench/cluster.py --quick --transients 1 --diagnoser --ramp-s 30 --diagnosis-drain 240
 
 ``--tls on`` runs the bus secured as `polewatch certs` makes it (TLS with client certificates,
 user/password, the router's deny-by-default ACL with this load generator allowed to publish every
@@ -28,6 +30,29 @@ second. A plant's edge agents are not phase-locked: each one's window clock star
 starts and drifts with its own crystal, so window completions are spread evenly over the second.
 ``--burst`` publishes all M windows at the start of each second instead (the worst case: a burst of
 M windows, whose last alarms wait for the whole burst to be processed).
+
+``--transients K`` (issue #16) makes K of the M machines (alternately of each site, spread over
+the machine numbers) simulated rotors: each publishes, at 1 window/s like the others, the windows of
+a real simulated run-up (``service.physics.simulate_run``, rig seed-a, 0 -> 7000 rpm in ``--ramp-s``
+s, through ``edge.pipeline.Frontend`` as ``tests/jobs/simruns.py`` does: keyphasor angle channel,
+states stopped -> startup (with a run_id) -> steady), precomputed once per process and replayed
+with the machine's own seq, wall-clock t0 and run id. Before its run a transient machine repeats
+the drafts' first window as stopped (no run id), after it its last (steady, top speed) window. The K runs end in
+turn, evenly over the step (machine j's first steady window after its run at second
+(j + 1/2) S / K of the S-second step), so runs close all through the step; since a run is longer
+than a 60 s step, the whole load runs ``--preroll`` s before the measured step (default with
+transients: the run's length; CPU, latency and lag count from the end of the pre-roll only). The
+workers archive the run windows (kind transient, plus every 60th steady window of every machine)
+and write 1X/2X order vectors of every window with an angle channel (all machines: the AR(2)
+windows carry a 25 Hz angle too). The transient machines publish no fault windows, so the latency
+is still that of the steady machines' damping-floor alarms. ``--diagnoser`` starts one
+`polewatch diagnoser` (``--default-rig seed-a``: every closed run is diagnosed against seed-a, no
+model rows needed; pool 1, poll 2 s) beside the workers; its CPU is in ``cpu_cores.diagnoser``.
+Per step: ``archive`` (rows by kind, order-vector rows, runs and closed runs, at the end of the
+measured step and after the drain), ``diagnoses`` (jobs by state at the end of the step and
+after the drain, the seconds of each diagnosis from the diagnoser's log). ``--diagnosis-drain S``
+waits up to S s after the window drain for the queued diagnoses (default 0: the backlog is a
+figure, not waited for).
 
 Per step it prints the published and stored counts (stored after a drain of up to ``--drain`` s),
 the worker lag (published - stored, sampled each second from the window id sequence high-water
@@ -88,6 +113,72 @@ def ar2_windows(count: int, zeta: float, f: float = 44.0, seed: int = 0) -> np.n
         out[i, :2] = y[:, 200:]
         out[i, 2] = np.mod(np.arange(N) * 2 * np.pi * 25.0 / FS, 2 * np.pi)
     return out
+
+
+_RUNS: dict[float, tuple] = {}
+
+
+def startup_drafts(ramp_s: float, seed: int = 1) -> tuple:
+    """The edge drafts of one simulated run-up of rig seed-a (0 -> 7000 rpm in ``ramp_s`` s, then 8 s at
+    the top), as tests/jobs/simruns.py makes them; computed once per process (~11 s for 60 s)."""
+    if ramp_s not in _RUNS:
+        from edge.pipeline import Frontend
+        from edge.sources.base import Chunk
+        from service.physics import SpeedProfile, simulate_run
+
+        prof = SpeedProfile((0.0, ramp_s), (0.0, 7000.0))
+        rec = simulate_run(profile=prof, duration=ramp_s + 8.0, fs=FS, seed=seed)
+        fe = Frontend(FS, machine="m", start_ns=0, size=N)
+        out = []
+        for i in range(0, rec.x.size, N):
+            sl = slice(i, i + N)
+            out += fe.feed(Chunk(np.asarray(rec.x[sl], float), np.asarray(rec.y[sl], float),
+                                 np.asarray(rec.key[sl], float)))
+        drafts = [d for d in out + fe.flush() if d.keep and d.samples.shape[1] == N]
+        _RUNS[ramp_s] = tuple(drafts)
+    return _RUNS[ramp_s]
+
+
+def run_span(drafts) -> tuple[int, int]:
+    """(index of the run's first window, index of the first window after it) in the drafts."""
+    inside = [i for i, d in enumerate(drafts) if d.run_id]
+    if not inside:
+        raise ValueError("the simulated run-up has no run")
+    return inside[0], inside[-1] + 1
+
+
+def _iso(ns: int) -> str:
+    from datetime import UTC, datetime
+
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+
+
+def transient_machines(machines: int, k: int) -> list[int]:
+    """K machine indices, alternately of site-a (even) and site-b (odd), spread over the numbers."""
+    k = min(k, machines)
+    sides = [list(range(0, machines, 2)), list(range(1, machines, 2))]
+    want = [(k + 1) // 2, k // 2]
+    if want[1] > len(sides[1]):
+        want = [k - len(sides[1]), len(sides[1])]
+    picks = [[side[j * len(side) // n] for j in range(n)] if n else [] for side, n in zip(sides, want)]
+    out = []
+    for j in range(max(want)):
+        out += [p[j] for p in picks if j < len(p)]
+    return out
+
+
+def archive_figures(engine) -> dict:
+    with engine.connect() as c:
+        kinds = {k: int(n) for k, n in c.execute(text("SELECT kind, COUNT(*) FROM window_samples GROUP BY kind"))}
+        orders = int(c.scalar(text("SELECT COUNT(*) FROM window_orders")))
+        runs = c.execute(text("SELECT COUNT(*), COALESCE(SUM(CASE WHEN closed THEN 1 ELSE 0 END), 0) FROM runs")).one()
+    return {"archived_windows": sum(kinds.values()), "archived_by_kind": kinds, "order_rows": orders,
+            "runs": int(runs[0]), "runs_closed": int(runs[1])}
+
+
+def job_states(engine) -> dict:
+    with engine.connect() as c:
+        return {s: int(n) for s, n in c.execute(text("SELECT state, COUNT(*) FROM diagnosis_jobs GROUP BY state"))}
 
 
 def fresh_database(server_url: str) -> str:
@@ -194,7 +285,8 @@ def secure_bus(tmp: Path, names: list[tuple[str, str]]) -> dict[str, Path]:
 
 
 def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst: bool = False, tls: bool = False,
-             drain_s: float = 10.0) -> dict:
+             drain_s: float = 10.0, transients: int = 0, diagnoser: bool = False, ramp_s: float = 60.0,
+             preroll: float | None = None, diagnosis_drain_s: float = 0.0) -> dict:
     from service.alarms import create_rule
     from service.store.db import init_db, make_engine, session_factory
     from service.store.repository import ensure_point
@@ -228,8 +320,23 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         procs[f"worker_{site}"] = spawn(["worker", "--mode", "client", "--connect", ep, "--db", db_url, "--keys",
                                          f"pw/{site}/**", "--register", "auto", "--register-rate", "1000",
                                          "--register-burst", "5000", *zopt(f"w-{site}"), *WORKER_ARGS], log)
+    if diagnoser:
+        procs["diagnoser"] = spawn(["diagnoser", "--mode", "client", "--connect", ep, "--db", db_url,
+                                    "--default-rig", "seed-a", *zopt("bench")], tmp / "diagnoser.log")
     for site in SITES:
         assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
+    if diagnoser:
+        assert wait_log(tmp / "diagnoser.log", ", pool ", 120), (tmp / "diagnoser.log").read_text()
+
+    # --transients: K machines replay a simulated run-up (module docstring); machine -> (first global
+    # second of its drafts, run id); the K runs end in turn over the measured step
+    drafts = startup_drafts(ramp_s) if transients else ()
+    first_run, after_run = run_span(drafts) if transients else (0, 0)
+    pre = int(round(after_run if preroll is None else preroll)) if transients else int(round(preroll or 0))
+    sim: dict[int, tuple[int, str]] = {}
+    for j, i in enumerate(transient_machines(machines, transients) if transients else []):
+        g0 = pre + int((j + 0.5) * seconds / transients) - after_run  # global second of its draft 0
+        sim[i] = (g0, f"{names[i][1]}:startup:{_iso(0)}")  # run id set below (needs t_base)
 
     normal = ar2_windows(8, 0.05, seed=1)
     fault = ar2_windows(2, 0.005, seed=2)
@@ -241,11 +348,14 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     def on_alarm(sample) -> None:
         ev = json.loads(sample.payload.to_bytes())
         # only fault windows activate the damping floor, and each is followed by a clearing one
-        if ev.get("event") == "activate" and ev["machine"] in last_fault_sent:
+        if measuring[0] and ev.get("event") == "activate" and ev["machine"] in last_fault_sent:
             latencies.append(time.time() - last_fault_sent[ev["machine"]])
             seen_at.append(time.monotonic())
 
     t_base = time.time_ns()
+    sim = {i: (g0, f"{names[i][1]}:startup:{_iso(t_base + (g0 + first_run) * 1_000_000_000)}")
+           for i, (g0, _) in sim.items()}
+    measuring = [not pre]
     sub = zs.declare_subscriber(keys.ALL_ALARMS, on_alarm)
     pubs = {(site, m): zs.declare_publisher(keys.window_key(site, m, "p1"), congestion_control=zenoh.CongestionControl.BLOCK)
             for site, m in names}
@@ -263,16 +373,23 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     # are at seconds where (sec + i) % 5 == 4 (plants do not alarm in lockstep either), burst:
     # all machines' at the same seconds (the worst case: 2M alarm transitions in one second)
     phase5 = [0 if burst else i % 5 for i in range(machines)]
-    published = 0
+    published = published_before = 0
     lag_samples = []
     behind = []  # how late each slot's publication started against its schedule [s]
-    backends = [] if sqlite else backend_pids(engine)
-    pg_all = postgres_pids()
-    cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
-    pg0 = {p: cpu_seconds(p) for p in pg_all}
+    backends: list[int] = []
+    pg0: dict[int, float] = {}
+    cpu0: dict[str, float] = {}
     self0 = os.times()
-    start = time.monotonic()
-    for sec in range(int(seconds)):
+    start = time.monotonic() + pre  # the measured step starts after the pre-roll
+    for sec in range(-pre, int(seconds)):
+        if sec == 0:  # end of the pre-roll (or no pre-roll): measure from here
+            backends = [] if sqlite else backend_pids(engine)
+            cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+            pg0 = {p: cpu_seconds(p) for p in postgres_pids()}
+            self0 = os.times()
+            measuring[0] = True
+            published_before = published
+        g = sec + pre  # global second: the windows' seq and time
         tick = start + sec
         for k, members in enumerate(by_slot):
             due = tick + k / slots
@@ -282,9 +399,20 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
             behind.append(max(0.0, time.monotonic() - due))
             for i in members:
                 site, m = names[i]
-                is_fault = (sec + phase5[i]) % 5 == 4
-                data = fault[sec % 2] if is_fault else normal[(sec + i) % 8]
-                h = WindowHeader(site=site, machine=m, point="p1", seq=sec, t0_ns=t_base + sec * 1_000_000_000, fs=FS,
+                t0 = t_base + g * 1_000_000_000
+                if i in sim:  # a simulated rotor: its run-up's draft of this second
+                    g0, run_id = sim[i]
+                    d = drafts[min(max(g - g0, 0), len(drafts) - 1)]
+                    f = d.header_fields(site, m, "p1", g)
+                    f.update(t0_ns=t0, run_id=run_id if d.run_id else None)
+                    if g < g0 + first_run:  # before its run: the machine stands still
+                        f.update(state=TransientState.stopped, run_id=None)
+                    pubs[(site, m)].put(encode_window(WindowHeader(**f), d.samples))
+                    published += 1
+                    continue
+                is_fault = (g + phase5[i]) % 5 == 4
+                data = fault[g % 2] if is_fault else normal[(g + i) % 8]
+                h = WindowHeader(site=site, machine=m, point="p1", seq=g, t0_ns=t0, fs=FS,
                                  n=N, channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1500.0,
                                  state=TransientState.steady)
                 frame = encode_window(h, data)
@@ -292,7 +420,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
                     last_fault_sent[m] = time.time()
                 pubs[(site, m)].put(frame)
                 published += 1
-        lag_samples.append(published - stored_high_water(engine))
+        if sec >= 0:
+            lag_samples.append(published - stored_high_water(engine))
     pause = start + int(seconds) - time.monotonic()
     if pause > 0:
         time.sleep(pause)
@@ -303,10 +432,17 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
     cpu["postgres_all"] = round(sum(cpu_seconds(p) - pg0.get(p, 0.0) for p in postgres_pids()) / offered_s, 3)
     cpu["bench_load_and_subscriber"] = round((self1.user + self1.system - self0.user - self0.system) / offered_s, 3)
     load = os.getloadavg()
+    step_archive = archive_figures(engine)
+    step_jobs = job_states(engine) if diagnoser else {}
     deadline = time.monotonic() + drain_s
     while stored_count(engine) < published and time.monotonic() < deadline:
         time.sleep(0.5)
     stored = stored_count(engine)
+    deadline = time.monotonic() + (diagnosis_drain_s if diagnoser else 0.0)
+    while time.monotonic() < deadline and {"queued", "running"} & set(job_states(engine)):
+        time.sleep(1.0)
+    drained_archive = archive_figures(engine)
+    drained_jobs = job_states(engine) if diagnoser else {}
     sub.undeclare()
     for p in pubs.values():
         p.undeclare()
@@ -328,6 +464,14 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
             st = ast.literal_eval(lines[-1].split(" stats ", 1)[1])
             worker_stats[site] = {"received": st["received"], "batches": st.get("batches"), "failed": st["failed"],
                                   "mean_batch": round(st["received"] / st["batches"], 1) if st.get("batches") else None}
+    diag_seconds = []
+    if diagnoser:  # "run N diagnosed: cause (gain g) in X s"
+        for ln in (tmp / "diagnoser.log").read_text(errors="replace").splitlines():
+            if " diagnosed: " in ln and ln.rstrip().endswith(" s"):
+                try:
+                    diag_seconds.append(round(float(ln.rstrip()[:-2].rsplit(" in ", 1)[1]), 1))
+                except (IndexError, ValueError):
+                    pass
     half = max(1, len(lag_samples) // 2)
     lag_growth = float(np.mean(lag_samples[half:]) - np.mean(lag_samples[:half])) if len(lag_samples) > 1 else 0.0
     lat = np.array(latencies) * 1e3
@@ -339,7 +483,7 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         "machines": machines, "channels": 2 * machines, "publication": "burst" if burst else "spread",
         "seconds": round(offered_s, 1),
         "windows_published": published, "windows_stored": stored, "not_stored_after_drain": published - stored,
-        "offered_windows_per_s": round(published / offered_s, 1),
+        "offered_windows_per_s": round((published - published_before) / offered_s, 1),
         "lag_windows_first_half": float(np.mean(lag_samples[:half])),
         "lag_windows_second_half": float(np.mean(lag_samples[half:])),
         "lag_windows_max": int(max(lag_samples)) if lag_samples else 0,
@@ -355,6 +499,13 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
         "generator_behind_ms_p99": round(float(np.percentile(behind, 99)) * 1e3, 1) if behind else 0.0,
         "cpu_cores": cpu, "cpu_count": os.cpu_count(), "workers": worker_stats,
         "load_average_1_5_15": [round(v, 2) for v in load],
+        "transients": len(sim), "ramp_s": ramp_s if sim else None, "preroll_s": pre,
+        "windows_published_in_step": published - published_before,
+        "archive": {"step": step_archive, "after_drain": drained_archive},
+        "diagnoser": diagnoser,
+        "diagnoses": ({"step": step_jobs, "after_drain": drained_jobs, "done_in_step": step_jobs.get("done", 0),
+                       "done_after_drain": drained_jobs.get("done", 0), "seconds_each": diag_seconds}
+                      if diagnoser else None),
     }
 
 
@@ -405,6 +556,15 @@ def main() -> None:
     ap.add_argument("--batch-ms", type=float, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--stages", type=int, default=None, help="passed to `polewatch worker`")
     ap.add_argument("--linger-ms", type=float, default=None, help="passed to `polewatch worker`")
+    ap.add_argument("--transients", type=int, default=0,
+                    help="K machines publish a simulated run-up each, ending in turn over the step (issue #16)")
+    ap.add_argument("--ramp-s", type=float, default=60.0, help="length of the simulated run-ups [s]")
+    ap.add_argument("--preroll", type=float, default=None,
+                    help="seconds of load before the measured step (default: the run's length with --transients, else 0)")
+    ap.add_argument("--diagnoser", action="store_true",
+                    help="run one `polewatch diagnoser --default-rig seed-a` beside the workers (issue #16)")
+    ap.add_argument("--diagnosis-drain", type=float, default=0.0,
+                    help="after the window drain, wait up to this long for the queued diagnoses [s]")
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: 2 machines for 5 s on SQLite (overrides --machines, --seconds, --db)")
     args = ap.parse_args()
@@ -415,13 +575,17 @@ def main() -> None:
     for opt in ("batch_size", "min_batch", "batch_ms", "stages", "linger_ms"):
         if getattr(args, opt) is not None:
             WORKER_ARGS.extend([f"--{opt.replace('_', '-')}", str(getattr(args, opt))])
+    if args.transients:
+        startup_drafts(args.ramp_s)  # the simulation once, before any step's processes start
     steps = []
     for m in (int(v) for v in args.machines.split(",")):
         runs = {"off": [False], "on": [True], "both": [False, True, False]}[args.tls]
         variants = []
         for tls in runs:
             with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
-                variant = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain, tls=tls)
+                variant = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain, tls=tls,
+                                   transients=args.transients, diagnoser=args.diagnoser, ramp_s=args.ramp_s,
+                                   preroll=args.preroll, diagnosis_drain_s=args.diagnosis_drain)
             variant["tls"] = tls
             print(json.dumps(variant), file=sys.stderr)
             variants.append(variant)
@@ -432,6 +596,7 @@ def main() -> None:
     ok = [s["machines"] for s in steps if not s["not_stored_after_drain"] and not s["lag_growing"]]
     bad = [s["machines"] for s in steps if s["not_stored_after_drain"] or s["lag_growing"]]
     print(json.dumps({"path": args.path, "publication": "burst" if args.burst else "spread", "worker_args": WORKER_ARGS,
+                      "transients": args.transients, "diagnoser": args.diagnoser,
                       "steps": steps, "sustained_machines": max(ok) if ok else 0,
                       "lag_grows_at": min(bad) if bad else None,
                       "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],

@@ -91,3 +91,23 @@ def test_quick_run_prints_one_json_line_with_its_keys(script, tmp_path):
     assert keys <= set(doc), sorted(keys - set(doc))
     if check is not None:
         check(doc)
+
+
+@pytest.mark.timeout(600)
+def test_cluster_quick_with_a_transient_and_the_diagnoser(tmp_path):
+    """Issue #16: a simulated run-up is archived, gets order vectors, closes and is diagnosed."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), POLEWATCH_SHARED=str(SHARED))
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "cluster.py"), "--quick", "--transients", "1",
+                           "--diagnoser", "--ramp-s", "30", "--diagnosis-drain", "300"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=540)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stdout[-2000:]
+    doc = json.loads(lines[0])
+    _cluster(doc)
+    [step] = doc["steps"]
+    assert step["transients"] == 1 and step["preroll_s"] > 0 and "diagnoser" in step["cpu_cores"]
+    arch = step["archive"]["after_drain"]
+    assert arch["archived_by_kind"].get("transient", 0) >= 30 and arch["order_rows"] > 0
+    assert arch["runs"] == arch["runs_closed"] == 1
+    assert step["diagnoses"]["after_drain"] == {"done": 1} and len(step["diagnoses"]["seconds_each"]) == 1
