@@ -8,7 +8,8 @@
 Read-only like every other node. The gateway asks the store for the newest report id on every
 poll (one primary-key probe) and re-reads the fleet's last diagnoses only when it changed, so a
 thousand machines cost nothing between diagnoses; a machine's nodes are written only when its last
-report changes (or its nodes were re-created).
+report changes (or its nodes were re-created). RunId is written last: a client that reads the four
+in one Read request and sees a new RunId sees that report's Cause, Gain and Time with it.
 """
 from __future__ import annotations
 

@@ -67,7 +67,11 @@ async def child(c: Client, path: list[str], timeout: float = 30.0):
 
 
 async def read_last_diagnosis(c: Client, site: str, machine: str) -> dict:
-    """{Cause, Gain, Time, RunId} of one machine's LastDiagnosis object."""
+    """{Cause, Gain, Time, RunId} of one machine's LastDiagnosis object, in one Read request: four
+    reads one after another can straddle a gateway update (an old Cause beside a new RunId); the
+    gateway writes RunId last, so one request that sees the new RunId sees the rest of it too."""
     idx = await c.get_namespace_index("urn:polewatch")
     obj = await child(c, [f"{idx}:PoleWatch", f"{idx}:{site}.{machine}", f"{idx}:LastDiagnosis"])
-    return {name: await (await obj.get_child(f"{idx}:{name}")).read_value() for name in ("Cause", "Gain", "Time", "RunId")}
+    names = ("Cause", "Gain", "Time", "RunId")
+    nodes = [await obj.get_child(f"{idx}:{name}") for name in names]
+    return dict(zip(names, await c.read_values(nodes), strict=True))
