@@ -55,6 +55,7 @@ class Quality(str, Enum):
 
 
 INFORMATIONAL_FLAGS = frozenset({Quality.replayed})
+TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
 
 def quality_ok(flags: Iterable[Quality]) -> bool:
@@ -98,6 +99,12 @@ class WindowHeader(BaseModel):
     @property
     def ok(self) -> bool:
         return quality_ok(self.quality)
+
+    @property
+    def transient(self) -> bool:
+        """Part of a startup or coastdown (its state, or the edge named its run): what the archive
+        keeps whole and order vectors are kept for (issue #16)."""
+        return bool(self.run_id) or self.state in TRANSIENT_STATES
 
     @property
     def t1_ns(self) -> int:

@@ -12,11 +12,9 @@ from dataclasses import dataclass, field, replace
 from schemas.alarms import Ellipse, Polygon, RuleKind, RuleSpec
 from schemas.classes import ReferenceClass
 from schemas.poles import Pole, PoleFrame
-from schemas.wire import TransientState, quality_ok
+from schemas.wire import TRANSIENT_STATES, TransientState, quality_ok
 from service.alarms.classes import mahalanobis2, nearest_class, observation
 from service.alarms.openset import open_set_name
-
-TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
 
 @dataclass(frozen=True)

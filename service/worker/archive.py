@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from schemas.wire import TransientState, WindowHeader
+from schemas.wire import WindowHeader
 from service.store.archive import STEADY, TRANSIENT, ArchiveItem, save_samples
 from service.store.retention import PruneResult, prune
 
@@ -28,7 +28,6 @@ __all__ = ["ArchivePolicy", "Archiver", "archiver_of", "Pruner", "DEFAULT_STEADY
 log = logging.getLogger("polewatch.worker")
 
 DEFAULT_STEADY_EVERY = 60  # one steady window a minute at the edge's 1 s windows
-_TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 
 
 @dataclass(frozen=True)
@@ -41,7 +40,7 @@ class ArchivePolicy:
 
     def kind(self, header: WindowHeader) -> str | None:
         """``transient``, ``steady`` or None (not archived) for a window."""
-        if header.run_id or header.state in _TRANSIENT_STATES:
+        if header.transient:
             return TRANSIENT
         if self.steady_every and header.seq % self.steady_every == 0:
             return STEADY

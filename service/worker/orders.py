@@ -29,7 +29,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from schemas.orders import SLOW_ROLL_RPM
-from schemas.wire import TransientState, WindowHeader
+from schemas.wire import WindowHeader
 from service.ident.synchronous import ORDERS, synchronous, synchronous_batch
 from service.store.orders import RUNOUT_CAP, insert_window_order_rows, learn_from_rows
 
@@ -55,12 +55,11 @@ class OrdersConfig:
 
     def wants(self, header: WindowHeader) -> bool:
         """True for a window whose order vectors are kept (see the module docstring)."""
-        if header.run_id or header.state in _TRANSIENT_STATES:
+        if header.transient:
             return True
         return bool(self.steady_every) and header.seq % self.steady_every == 0
 
 
-_TRANSIENT_STATES = frozenset({TransientState.startup, TransientState.coastdown})
 DEFAULT = OrdersConfig()
 CHUNK = 16  # windows per synchronous_batch call: fixed costs amortised, arrays still in cache (measured)
 
