@@ -76,11 +76,12 @@ class ReferenceSink:
             now = datetime.now(UTC)
             for it in items:
                 new = save_window(session, it.header, it.frames)
-                if new and self.archive is not None:
-                    self.archive.store(session, [it])
-                if new:  # issue #16: the window's order vectors, same transaction
+                if new:  # issue #16: archive and order vectors, same transaction, one id lookup for both
                     h = it.header
-                    write_orders(session, [(h, it.samples, *ensure_point(session, h.site, h.machine, h.point)[1:])])
+                    _, mid, pid = ensure_point(session, h.site, h.machine, h.point)
+                    if self.archive is not None:
+                        self.archive.store(session, [it], [(mid, pid)])
+                    write_orders(session, [(h, it.samples, mid, pid)])
                 out.append(Stored(new, evaluate_alarms(session, it.frames, now=now) if new else []))
             session.commit()
         return out
