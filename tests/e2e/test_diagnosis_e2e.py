@@ -7,6 +7,9 @@ archives them, the diagnoser closes, queues and diagnoses each run, and the caus
 The startups come from the hidden-effect generator (tests/e2e/hiddenruns.py): 60 s run-ups, the
 length the fast hidden-effect tests of tests/diagnosis use (a shorter one does not name the cause
 reliably); the two diagnoses run in parallel (pool 2), ~30 s each on an idle machine.
+That generator is the reduced model the diagnosis' candidates fit: this test checks the service's
+path (archive, queue, report, publication), not that the diagnosis holds on real machines; on the
+demo's FE rotor a support anisotropy is not named (docs/diagnosis-service.md).
 """
 from __future__ import annotations
 
