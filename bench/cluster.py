@@ -42,7 +42,7 @@ turn, evenly over the step (machine j's first steady window after its run at sec
 (j + 1/2) S / K of the S-second step), so runs close all through the step; since a run is longer
 than a 60 s step, the whole load runs ``--preroll`` s before the measured step (default with
 transients: the run's length; CPU, latency and lag count from the end of the pre-roll only). The
-workers archive the run windows (kind transient, plus every 60th steady window of every machine)
+workers archive the run windows (kind transient, plus one steady window in 60 of every machine, out of phase)
 and write 1X/2X order vectors of every window with an angle channel (all machines: the AR(2)
 windows carry a 25 Hz angle too). The transient machines publish no fault windows, so the latency
 is still that of the steady machines' damping-floor alarms. ``--diagnoser`` starts one

@@ -4,9 +4,10 @@
 stored window of a transient always has its samples, and a failed transaction leaves neither):
 
 * every window of a startup or coastdown, or carrying a run_id, is archived (kind ``transient``);
-* any other window when its seq is a multiple of ``steady_every`` (kind ``steady``; 0 = none).
-  By seq, not by a counter: stateless, the same windows after a restart or a replay, and one in N
-  per point whatever the batching.
+* any other window one in ``steady_every`` per point (kind ``steady``; 0 = none), by its seq and
+  a fixed phase per point (:mod:`service.worker.decimate`): stateless, the same windows after a
+  restart or a replay, one in N per point whatever the batching, and not all machines' in the same
+  second.
 
 The cost on the hot path is the selection (a few attribute reads per window), and for the archived
 windows one SELECT of their ids per batch, the codec (~0.1 ms per 3 x 512 samples) and one INSERT.
@@ -22,6 +23,7 @@ from typing import Any
 from schemas.wire import WindowHeader
 from service.store.archive import STEADY, TRANSIENT, ArchiveItem, save_samples
 from service.store.retention import PruneResult, prune
+from service.worker.decimate import kept
 
 __all__ = ["ArchivePolicy", "Archiver", "archiver_of", "Pruner", "DEFAULT_STEADY_EVERY"]
 
@@ -32,7 +34,7 @@ DEFAULT_STEADY_EVERY = 60  # one steady window a minute at the edge's 1 s window
 
 @dataclass(frozen=True)
 class ArchivePolicy:
-    steady_every: int = DEFAULT_STEADY_EVERY  # archive a non-transient window when seq % N == 0; 0: never
+    steady_every: int = DEFAULT_STEADY_EVERY  # archive one non-transient window in N per point; 0: never
 
     def __post_init__(self) -> None:
         if self.steady_every < 0:
@@ -42,7 +44,7 @@ class ArchivePolicy:
         """``transient``, ``steady`` or None (not archived) for a window."""
         if header.transient:
             return TRANSIENT
-        if self.steady_every and header.seq % self.steady_every == 0:
+        if kept(header, self.steady_every):
             return STEADY
         return None
 

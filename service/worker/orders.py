@@ -9,8 +9,9 @@ left out of Bode series by default and never learned as runout). A window with f
 turns (stopped, no keyphasor) gets no rows: there is no order component to store.
 
 Which windows: every window of a startup or coastdown (state, or a run_id: what Bode, polar and
-runout are made from), and a steady window when ``seq % steady_every == 0`` (default 10: a 1X/2X
-trend point every 10 s at 1 s windows). Four rows for every steady window of 1000 machines were the
+runout are made from), and one steady window in ``steady_every`` per point (default 10: a 1X/2X
+trend point every 10 s at 1 s windows; the points out of phase, see
+:mod:`service.worker.decimate`). Four rows for every steady window of 1000 machines were the
 largest new store cost of #16 in the cluster bench (docs/worker-throughput.md), for a trend nobody
 reads at 1 s resolution.
 
@@ -32,6 +33,7 @@ from schemas.orders import SLOW_ROLL_RPM
 from schemas.wire import WindowHeader
 from service.ident.synchronous import ORDERS, synchronous, synchronous_batch
 from service.store.orders import RUNOUT_CAP, insert_window_order_rows, learn_from_rows
+from service.worker.decimate import kept
 
 __all__ = ["OrdersConfig", "NewWindow", "batch_rows", "write_orders"]
 
@@ -47,7 +49,7 @@ class OrdersConfig:
     slow_roll_rpm: tuple[float, float] = SLOW_ROLL_RPM   # runout is learned from OK windows in this band
     runout_cap: int = RUNOUT_CAP
     learn: bool = True
-    steady_every: int = 10  # vectors of a non-transient window when seq % N == 0 (1: every window; 0: none)
+    steady_every: int = 10  # vectors of one non-transient window in N per point (1: every window; 0: none)
 
     def __post_init__(self) -> None:
         if self.steady_every < 0:
@@ -57,7 +59,7 @@ class OrdersConfig:
         """True for a window whose order vectors are kept (see the module docstring)."""
         if header.transient:
             return True
-        return bool(self.steady_every) and header.seq % self.steady_every == 0
+        return kept(header, self.steady_every)
 
 
 DEFAULT = OrdersConfig()

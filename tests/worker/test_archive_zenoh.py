@@ -1,6 +1,6 @@
 """The worker archives over real Zenoh (loopback), on SQLite and PostgreSQL, through both sinks:
 every stored window of a transient has its samples, bit-identical to what the edge sent; steady
-windows every N-th by seq; a resend archives nothing twice; ``--no-archive`` stores none."""
+windows one in N per point (by seq and the point's phase); a resend archives nothing twice; ``--no-archive`` stores none."""
 from __future__ import annotations
 
 import numpy as np
@@ -15,6 +15,7 @@ from service.store import models as m
 from service.store.archive import run_record, window_samples
 from service.worker import Worker, worker_path
 from service.worker.archive import ArchivePolicy, Archiver
+from service.worker.decimate import phase
 from tests.helpers.wait import wait_until
 from tests.store.archive_helpers import edge_windows
 
@@ -68,7 +69,7 @@ def test_every_stored_transient_window_has_its_samples_bit_identical(bus, db, pa
         for w in windows:
             h, x = sent[w.seq]
             transient = h.run_id is not None or h.state in (TransientState.startup, TransientState.coastdown)
-            if transient or w.seq % STEADY_EVERY == 0:
+            if transient or (w.seq + phase("s1", "m1", "p1", STEADY_EVERY)) % STEADY_EVERY == 0:
                 block = window_samples(s, w.id)
                 assert block.samples.tobytes() == x.tobytes(), f"seq {w.seq}: samples differ from what was sent"
                 assert block.kind == ("transient" if transient else "steady")

@@ -24,6 +24,7 @@ from service.ident import IdentConfig
 from service.store import models as m
 from service.store.orders import bode_series, get_runouts
 from service.worker import BatchedSink, Worker, worker_path
+from service.worker.decimate import phase
 from tests.helpers.store import Session, db_url, engine  # noqa: F401 (fixtures: both databases)
 from tests.helpers.wait import wait_until
 
@@ -163,7 +164,8 @@ def test_batched_and_reference_sinks_write_the_same_order_rows(db_pair):
     rng = np.random.default_rng(7)
     frames = [frame(i, rpm, rng=rng) for i, rpm in enumerate(np.linspace(250.0, 4000.0, 40))]
     gap = WindowHeader(site="s1", machine="m1", point="p1", seq=40, t0_ns=T0 + 40 * 10**9, fs=FS, n=SIZE,
-                       channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1200.0, quality=[Quality.nan])
+                       channels=["x", "y", "angle"], units=["m", "m", "rad"], speed_rpm=1200.0, quality=[Quality.nan],
+                       state=TransientState.startup)
     data = np.vstack([np.cos(np.arange(SIZE) * 0.1) * 1e-6, np.sin(np.arange(SIZE) * 0.1) * 1e-6,
                       np.mod(np.arange(SIZE) * 0.1, 2 * np.pi)])
     data[0, 100:120] = np.nan  # a window with a gap goes through the one-window fit on both paths
@@ -190,17 +192,19 @@ def test_batched_and_reference_sinks_write_the_same_order_rows(db_pair):
 
 
 def test_steady_windows_keep_vectors_every_nth_transients_always(sessions):
-    """Order vectors of every startup/coastdown window, of a steady window only when seq % 10 == 0
-    (service.worker.orders.OrdersConfig.steady_every)."""
+    """Order vectors of every startup/coastdown window, of a steady window one in 10 per point: the
+    seqs with (seq + the point's phase) % 10 == 0 (service.worker.orders.OrdersConfig.steady_every)."""
     class NoBus:
         def declare_publisher(self, key, **_):
             return type("P", (), {"put": lambda self, payload: None})()
 
     worker = Worker(NoBus(), ident=IDENT, **worker_path("fast", sessions))
     steady = TransientState.steady
-    frames = [frame(seq, 3000.0, state=steady) for seq in (9, 10, 11, 20)]
-    frames += [frame(21, 3000.0, state=TransientState.coastdown)]
+    first = 10 - phase("s1", "m1", "p1", 10)  # the point's first kept steady seq >= 1
+    picked = (first - 1, first, first + 1, first + 10)
+    frames = [frame(seq, 3000.0, state=steady) for seq in picked]
+    frames += [frame(first + 11, 3000.0, state=TransientState.coastdown)]
     assert worker.process_batch(frames) == [True] * 5
     with sessions() as s:
         seqs = set(s.scalars(select(m.Window.seq).join(m.WindowOrder, m.WindowOrder.window_id == m.Window.id)))
-    assert seqs == {10, 20, 21}
+    assert seqs == {first, first + 10, first + 11}
