@@ -2,6 +2,7 @@
 completes once and the run has exactly one report (both databases)."""
 from __future__ import annotations
 
+import os
 from datetime import UTC, datetime
 
 from sqlalchemy import func, select
@@ -33,6 +34,8 @@ def test_kill_9_during_a_job_then_restart_completes_it_once(tmp_path, db_url, Se
     try:
         p.start()
         assert wait_until(lambda: (j := _job(Session, run_id)) is not None and j.state == "running", 120), p.logs()
+        # a diagnosis is batch work below the workers' priority: `--nice` defaults to 10 (capped at 19)
+        assert os.getpriority(os.PRIO_PROCESS, p.p.pid) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
         p.kill()  # SIGKILL in the middle of the diagnosis: the job stays "running" under a dead lease
         dead = _job(Session, run_id)
         assert (dead.state, dead.attempts, dead.report_id) == ("running", 1, None)
