@@ -47,7 +47,9 @@ and write 1X/2X order vectors of every window with an angle channel (all machine
 windows carry a 25 Hz angle too). The transient machines publish no fault windows, so the latency
 is still that of the steady machines' damping-floor alarms. ``--diagnoser`` starts one
 `polewatch diagnoser` (``--default-rig seed-a``: every closed run is diagnosed against seed-a, no
-model rows needed; pool 1, poll 2 s) beside the workers; its CPU is in ``cpu_cores.diagnoser``.
+model rows needed; pool 1, poll 2 s) beside the workers, in a session of its own (as a supervisor
+starts a service) at ``--diagnoser-nice`` (default 19: SCHED_IDLE, autogroup nice 19; see
+``polewatch.priority``); its CPU is in ``cpu_cores.diagnoser``.
 Per step: ``archive`` (rows by kind, order-vector rows, runs and closed runs, at the end of the
 measured step and after the drain), ``diagnoses`` (jobs by state at the end of the step and
 after the drain, the seconds of each diagnosis from the diagnoser's log). ``--diagnosis-drain S``
@@ -203,9 +205,10 @@ WORKER_PATH = "fast"  # --path: the workers' processing path (POLEWATCH_WORKER_P
 WORKER_ARGS: list[str] = []  # --batch-size etc., passed on to `polewatch worker`
 
 
-def spawn(args: list[str], log: Path) -> subprocess.Popen:
+def spawn(args: list[str], log: Path, *, own_session: bool = False) -> subprocess.Popen:
+    # own_session: the process leads a session (its own autogroup), as a service supervisor starts it
     return subprocess.Popen([sys.executable, "-m", "polewatch.cli", *args], cwd=ROOT, stdout=open(log, "wb"),
-                            stderr=subprocess.STDOUT,
+                            stderr=subprocess.STDOUT, start_new_session=own_session,
                             env=dict(os.environ, PYTHONUNBUFFERED="1", POLEWATCH_WORKER_PATH=WORKER_PATH))
 
 
@@ -286,7 +289,8 @@ def secure_bus(tmp: Path, names: list[tuple[str, str]]) -> dict[str, Path]:
 
 def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst: bool = False, tls: bool = False,
              drain_s: float = 10.0, transients: int = 0, diagnoser: bool = False, ramp_s: float = 60.0,
-             preroll: float | None = None, diagnosis_drain_s: float = 0.0) -> dict:
+             preroll: float | None = None, diagnosis_drain_s: float = 0.0,
+             diagnoser_nice: int = 19) -> dict:
     from service.alarms import create_rule
     from service.store.db import init_db, make_engine, session_factory
     from service.store.repository import ensure_point
@@ -322,7 +326,8 @@ def run_step(machines: int, seconds: float, server_url: str, tmp: Path, *, burst
                                          "--register-burst", "5000", *zopt(f"w-{site}"), *WORKER_ARGS], log)
     if diagnoser:
         procs["diagnoser"] = spawn(["diagnoser", "--mode", "client", "--connect", ep, "--db", db_url,
-                                    "--default-rig", "seed-a", *zopt("bench")], tmp / "diagnoser.log")
+                                    "--default-rig", "seed-a", "--nice", str(diagnoser_nice), *zopt("bench")],
+                                   tmp / "diagnoser.log", own_session=True)
     for site in SITES:
         assert wait_log(tmp / f"worker-{site}.log", "worker serving", 120), (tmp / f"worker-{site}.log").read_text()
     if diagnoser:
@@ -561,6 +566,8 @@ def main() -> None:
     ap.add_argument("--ramp-s", type=float, default=60.0, help="length of the simulated run-ups [s]")
     ap.add_argument("--preroll", type=float, default=None,
                     help="seconds of load before the measured step (default: the run's length with --transients, else 0)")
+    ap.add_argument("--diagnoser-nice", type=int, default=19, choices=range(20), metavar="0-19",
+                    help="the diagnoser's --nice (default 19: SCHED_IDLE in an autogroup of its own; 0: as the workers)")
     ap.add_argument("--diagnoser", action="store_true",
                     help="run one `polewatch diagnoser --default-rig seed-a` beside the workers (issue #16)")
     ap.add_argument("--diagnosis-drain", type=float, default=0.0,
@@ -585,7 +592,8 @@ def main() -> None:
             with tempfile.TemporaryDirectory(prefix="pw-bench-cluster-") as tmp:
                 variant = run_step(m, args.seconds, args.db, Path(tmp), burst=args.burst, drain_s=args.drain, tls=tls,
                                    transients=args.transients, diagnoser=args.diagnoser, ramp_s=args.ramp_s,
-                                   preroll=args.preroll, diagnosis_drain_s=args.diagnosis_drain)
+                                   preroll=args.preroll, diagnosis_drain_s=args.diagnosis_drain,
+                                   diagnoser_nice=args.diagnoser_nice)
             variant["tls"] = tls
             print(json.dumps(variant), file=sys.stderr)
             variants.append(variant)
@@ -597,6 +605,7 @@ def main() -> None:
     bad = [s["machines"] for s in steps if s["not_stored_after_drain"] or s["lag_growing"]]
     print(json.dumps({"path": args.path, "publication": "burst" if args.burst else "spread", "worker_args": WORKER_ARGS,
                       "transients": args.transients, "diagnoser": args.diagnoser,
+                      "diagnoser_nice": args.diagnoser_nice if args.diagnoser else None,
                       "steps": steps, "sustained_machines": max(ok) if ok else 0,
                       "lag_grows_at": min(bad) if bad else None,
                       "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import logging
-import os
 import signal
 import threading
 from pathlib import Path
@@ -11,6 +10,7 @@ import typer
 
 from polewatch import options
 from polewatch.logs import setup_logging
+from polewatch.priority import lower_priority
 
 
 def register(app: typer.Typer) -> None:
@@ -30,8 +30,9 @@ def register(app: typer.Typer) -> None:
         default_rig: str = typer.Option(None, help="diagnose machines with no bound model against this rig "
                                         "(default: only machines with a model, PUT /api/v1/machines/{id}/model)"),
         nice: int = typer.Option(10, min=0, max=19, help="lower this process' CPU priority by this much (Unix "
-                                 "nice; 0: unchanged): a diagnosis is advisory batch work that takes a core "
-                                 "for seconds and must not delay the workers' window-to-alarm path"),
+                                 "nice; 0: unchanged; 19: also SCHED_IDLE; in a session of its own also its "
+                                 "autogroup): a diagnosis is advisory batch work that takes a core for seconds "
+                                 "and must not delay the workers' window-to-alarm path (polewatch.priority)"),
         log_level: str = options.log_level(),
     ) -> None:
         """Close finished runs, queue one diagnosis per run, diagnose them against each machine's model
@@ -41,8 +42,8 @@ def register(app: typer.Typer) -> None:
         from service.store.db import init_db, make_engine, session_factory
 
         setup_logging(log_level)
-        if nice and hasattr(os, "nice"):
-            os.nice(nice)  # before the pool starts: its threads and any child process inherit it
+        # before any thread starts (Zenoh's, the pool's): they inherit the policy
+        lowered = lower_priority(nice)
         try:
             cfg = DiagnoserConfig(pool=pool, lease_s=lease_s, poll_s=poll_s, close_after_s=close_after_s,
                                   max_attempts=max_attempts, default_rig=default_rig)
@@ -59,7 +60,8 @@ def register(app: typer.Typer) -> None:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         d = Diagnoser(session_factory(engine), cfg, bus=zs).start()
-        typer.echo(f"diagnoser {cfg.owner}: {db}, pool {pool}, lease {lease_s:g} s, poll {poll_s:g} s, nice {nice}",
+        typer.echo(f"diagnoser {cfg.owner}: {db}, pool {pool}, lease {lease_s:g} s, poll {poll_s:g} s, "
+                   f"priority: {', '.join(lowered) or 'unchanged'}",
                    err=True)
         try:
             while not stop.wait(10.0):
