@@ -84,7 +84,10 @@ services:
       context: .
       dockerfile: docker/Dockerfile.diagnoser
     environment: *polewatch_env
-    command: ["--mode", "client", "--pool", "1", "--lease-s", "120"]
+    command: ["--mode", "client", "--pool", "1", "--lease-s", "120", "--nice", "19"]
+    # batch work beside the real-time path: a low CPU weight against the workers' default 1024
+    # (docs/worker-throughput.md: on shared cores even an idle-priority diagnoser slows them)
+    cpu_shares: 128
     depends_on:
       postgres:
         condition: service_healthy
