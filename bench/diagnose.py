@@ -45,7 +45,8 @@ def one(args):
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
             "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
             "before": d.candidates[0].heldout_error_before if d.candidates else None,
-            "harmonic_error": harm}
+            "harmonic_error": harm, "gain_min": d.info["gain_min"], "delta_min": d.info["delta_min"],
+            "basis": d.info["verdict_basis"], "worse_than_nominal": d.calibration["worse_than_nominal"]}
 
 
 def timing(duration: float, warm: bool = True) -> dict:

@@ -105,3 +105,40 @@ def test_fast_sweep_is_named_transient_passage():
     assert c["applicable"] and c["gain"] >= 0.10, d["explanation"]
     assert d["cause"] == "transient_passage"
     assert abs(c["parameters"]["stiffness_scale"] / 1.25 - 1) < 0.03
+
+
+def test_support_tensor_is_the_rotated_principal_stiffnesses():
+    from service.diagnosis.bode.model_bode import support_tensor
+
+    kxx, kyy, kxy = support_tensor(2.0, 4.0, 0.0)
+    assert (kxx, kyy, kxy) == pytest.approx((4.0, 1.0, 0.0))
+    kxx, kyy, kxy = support_tensor(2.0, 4.0, np.pi / 4)  # k1 4, k2 1 at 45 deg
+    assert (kxx, kyy, kxy) == pytest.approx((2.5, 2.5, 1.5))
+    # invariants: trace and determinant of the tensor do not depend on the angle
+    for a in np.linspace(0, np.pi, 7):
+        xx, yy, xy = support_tensor(2.0, 4.0, a)
+        assert xx + yy == pytest.approx(5.0) and xx * yy - xy**2 == pytest.approx(4.0)
+
+
+def test_anisotropic_supports_at_an_angle_to_the_probe_are_named_with_their_angle():
+    """Supports stiffer along 0.5 rad from the probe's x (ratio 3 at a tenth of the nominal
+    bushing stiffness: the first mode split into two): named support_anisotropy, poles and angle
+    recovered; the same split with the axes on x/y (angle 0) is a worse fit held out."""
+    rng = np.random.default_rng(5)
+    true = ModelParams(1.25, 0.02).with_ext("support_anisotropy", ratio=3.0, k_scale=0.1, angle=0.5)
+    rpm = np.sort(rng.uniform(1040, 3500, 700))
+    h = influence(model_for("rk4", true), rpm, [7], [9, 21])[:, 0, :]
+    H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
+    H = H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    d = diagnose_bode(rpm, H, "rk4")
+    assert d["cause"] == "support_anisotropy", d["explanation"]
+    c = next(x for x in d["candidates"] if x["cause"] == d["cause"])
+    assert c["gain"] >= 0.10
+    got = c["parameters"]["parameters"]
+    # the axis is defined modulo pi, and (ratio, angle) ~ (1 / ratio, angle + pi / 2)
+    ang = got["angle"] if got["ratio"] >= 1 else got["angle"] + np.pi / 2
+    assert abs(np.angle(np.exp(2j * (ang - 0.5)))) / 2 < 0.05, got
+    assert max(got["ratio"], 1 / got["ratio"]) == pytest.approx(3.0, rel=0.1), got
+    ext = sorted(q["rpm"] for q in d["model_poles"]["extended"][:2])
+    want = sorted(q["rpm"] for q in poles(model_for("rk4", true), ext[0], 2))
+    assert np.allclose(ext, want, rtol=5e-3), (ext, want)

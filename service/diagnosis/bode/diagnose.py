@@ -12,8 +12,9 @@ node) and the rig. Steps:
    residuals in numbers and words;
 4. speed bins split into alternating 40 rpm bands, even ones fitted, odd ones held out;
    calibration (shaft stiffness scale, modal damping) on the fit bands;
-5. each linear catalog candidate (support_anisotropy with the support stiffness level, preload as
-   a directional spring at mid-span) fitted on the fit bands; its held-out gain
+5. each linear catalog candidate (support_anisotropy with the support stiffness level and its
+   principal axes at any angle to the probe, preload as a directional spring at mid-span) fitted
+   on the fit bands; its held-out gain
    ``gain = 1 - E_after / E_before``, E the RMS complex residual [m] on the held-out bands,
    before = the calibrated nominal model. ``transient_passage`` (not a fault: the run-up's speed of
    passage) refits the calibrated model simulated along the measured profile, one row per
@@ -242,10 +243,13 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     node = mid_node(r)
     z_c = cal.params.zeta
     specs = {
+        # principal axes at any angle to the probe (#14/#15): with the axes on the probe's x and y
+        # one forward unbalance drives the two split modes 90 deg apart at an x probe; at another
+        # angle the probe sees both modes mixed, with another phase between their residues
         "support_anisotropy": (lambda x: ModelParams(math.exp(x[0]), math.exp(x[1])).with_ext(
-            "support_anisotropy", ratio=math.exp(x[2]), k_scale=math.exp(x[3])),
-            [(q, 0.1) for q in (0.25, 0.5, 2.0, 4.0)],
-            lambda g: [math.log(g[0]), math.log(g[1])]),
+            "support_anisotropy", ratio=math.exp(x[2]), k_scale=math.exp(x[3]), angle=float(x[4])),
+            [(q, 0.1, a) for q in (0.25, 0.5, 2.0, 4.0) for a in np.linspace(0, math.pi / 2, 4, endpoint=False)],
+            lambda g: [math.log(g[0]), math.log(g[1]), g[2]]),
         "preload": (lambda x: ModelParams(math.exp(x[0]), math.exp(x[1])).with_ext(
             "preload", k=math.exp(x[2]), angle=float(x[3]), node=node),
             [(3e3, a) for a in np.linspace(0, math.pi, 6, endpoint=False)],

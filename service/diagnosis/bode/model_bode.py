@@ -16,8 +16,10 @@ Parameters of the model (:class:`ModelParams`), nothing else is changed from the
   zeta             modal damping ratio added to every retained mode, C_r += diag(2 zeta w_i)
                    (None: the rig's own damping only);
   extension        one catalog candidate that changes the linear model:
-                   "support_anisotropy": ratio = kxx / kyy of every support and k_scale, the
-                   supports' stiffness level (the rig's bearing stiffness is a nominal guess);
+                   "support_anisotropy": ratio = k1 / k2 of every support along its principal
+                   axes, the first at ``angle`` [rad] from the probe's x (default 0: kxx / kyy),
+                   and k_scale, the supports' stiffness level (the rig's bearing stiffness is a
+                   nominal guess);
                    "preload": a directional spring k [N/m] at ``node`` along ``angle`` [rad] (the
                    preload frame's stiffness; its static force does not change a linear 1X).
 """
@@ -76,7 +78,9 @@ class LinearModel:
 class Basis:
     """Everything of a rig's model that the parameters change linearly, projected once.
 
-    K(p) = s K_shaft + k_scale (sqrt(ratio) K_sx + K_sy / sqrt(ratio)) + k e e^T (spring at a node):
+    K(p) = s K_shaft + k_scale (a K_sx + b K_sy + c K_sxy) + k e e^T (spring at a node), with
+    (a, b, c) the supports' stiffness tensor R(angle) diag(sqrt(ratio), 1 / sqrt(ratio)) R^T
+    (xx, yy, xy) and K_sxy the x-y coupling at the supports' DOFs, scaled like the nominal supports:
     the shaft stiffness is linear in E when G scales with it (the shear parameter is unchanged),
     the supports' in their coefficients. The Ritz basis: the lowest N_MODES undamped modes of the
     nominal model plus the static deflections under unit forces at the support nodes and at
@@ -90,6 +94,7 @@ class Basis:
     K_shaft: np.ndarray
     K_sx: np.ndarray
     K_sy: np.ndarray
+    K_sxy: np.ndarray  # unit x-y coupling at the supports (sqrt(kxx kyy) at ix-iy and iy-ix): rotated axes
     K_rest: np.ndarray
     w1: float  # nominal first undamped frequency [rad/s]
 
@@ -109,7 +114,7 @@ def basis_for(rig) -> Basis:
     m2 = build_model(r.with_(E=2 * r.E, G=2 * r.G))
     K_shaft = m2.K - m1.K
     n = m1.n
-    K_sx, K_sy = np.zeros((n, n)), np.zeros((n, n))
+    K_sx, K_sy, K_sxy = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
     for sp in r.supports:
         if sp.kind != "linear":
             continue
@@ -118,6 +123,9 @@ def basis_for(rig) -> Basis:
         K_sy[iy, iy] += sp.kyy
         K_sx[ix, iy] += sp.kxy
         K_sy[iy, ix] += sp.kyx
+        k0 = math.sqrt(max(sp.kxx, 0.0) * max(sp.kyy, 0.0))
+        K_sxy[ix, iy] += k0
+        K_sxy[iy, ix] += k0
     K_rest = m1.K - K_shaft - K_sx - K_sy
     red = reduce_model(m1, n_modes=N_MODES)
     z = r.node_z()
@@ -142,11 +150,20 @@ def basis_for(rig) -> Basis:
         return T.T @ A @ T
 
     b = Basis(rig=r, T=T, M=pr(m1.M), C=pr(m1.C), G=pr(m1.G), K_shaft=pr(K_shaft), K_sx=pr(K_sx),
-              K_sy=pr(K_sy), K_rest=pr(K_rest), w1=w1)
+              K_sy=pr(K_sy), K_sxy=pr(K_sxy), K_rest=pr(K_rest), w1=w1)
     _BASES[key] = b
     if isinstance(rig, str) and not Path(rig).suffix:
         _BASES[("name", rig)] = b
     return b
+
+
+def support_tensor(k_scale: float, ratio: float, angle: float) -> tuple[float, float, float]:
+    """(xx, yy, xy) of R diag(k1, k2) R^T, k1 = k_scale sqrt(ratio) along ``angle`` [rad] from x
+    and k2 = k_scale / sqrt(ratio) across it: a support whose principal axes are not the probes'
+    (probes mounted at +-45 deg, API 670, see the two modes of a split mixed in one probe)."""
+    k1, k2 = k_scale * math.sqrt(ratio), k_scale / math.sqrt(ratio)
+    c, s = math.cos(angle), math.sin(angle)
+    return k1 * c * c + k2 * s * s, k1 * s * s + k2 * c * c, (k1 - k2) * s * c
 
 
 def model_for(rig, p: ModelParams = ModelParams()) -> LinearModel:
@@ -157,12 +174,13 @@ def model_for(rig, p: ModelParams = ModelParams()) -> LinearModel:
         raise ValueError("stiffness_scale must be positive")
     e = p.ext_params
     kx = ky = 1.0
+    kxy = 0.0
     K = s * b.K_shaft + b.K_rest
     if p.extension == "support_anisotropy":
-        ks, q = float(e.get("k_scale", 1.0)), float(e["ratio"])
-        if not (ks > 0 and q > 0):
-            raise ValueError("support_anisotropy: ratio and k_scale must be positive")
-        kx, ky = ks * math.sqrt(q), ks / math.sqrt(q)
+        ks, q, ang = float(e.get("k_scale", 1.0)), float(e["ratio"]), float(e.get("angle", 0.0))
+        if not (ks > 0 and q > 0 and math.isfinite(ang)):
+            raise ValueError("support_anisotropy: ratio and k_scale must be positive, angle finite")
+        kx, ky, kxy = support_tensor(ks, q, ang)
     elif p.extension == "preload":
         k, ang, nd = float(e["k"]), float(e["angle"]), int(e["node"])
         if not k >= 0:
@@ -171,7 +189,7 @@ def model_for(rig, p: ModelParams = ModelParams()) -> LinearModel:
         K = K + k * np.outer(v, v)
     elif p.extension != "none":
         raise ValueError(f"extension {p.extension!r} is not a linear 1X extension ({', '.join(LINEAR_EXTENSIONS)})")
-    K = K + kx * b.K_sx + ky * b.K_sy
+    K = K + kx * b.K_sx + ky * b.K_sy + kxy * b.K_sxy
     C = b.C.copy()
     if p.zeta is not None:
         # modal damping zeta on the undamped modes of the reduced (M, K): C += M Phi diag(2 zeta w) Phi^T M
