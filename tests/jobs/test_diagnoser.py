@@ -189,7 +189,8 @@ def test_explicit_baseline_runs_are_calibrated_first_then_bound_the_diagnosis(Se
     # the FE rotor's supports at kx/ky 1.2 split the probe's first mode by ~0.4 Hz (1 %): the
     # diagnosis (service.diagnosis, #14) calls this realisation unexplained, gain 0.10 (seed 11)
     pytest.param("anisotropy", "support_anisotropy", marks=pytest.mark.xfail(
-        reason="support anisotropy 1.2 of the FE demo rotor: 1 % mode split, not named (#14 accuracy)")),
+        reason="support anisotropy 1.2 of the FE demo rotor: unexplained here, looseness without the "
+               "service's baseline (the one-mode anisotropy candidate, docs/diagnosis.md, #14)")),
     ("healthy", "none")])
 def test_the_demo_machines_hidden_faults_are_named(Session, kind, cause):
     # the demo's rotors (rig seed-a FE model; mill-3 40 N preload +y, pump-2 supports kx/ky 1.2), 140 s run-up
