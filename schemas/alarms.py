@@ -242,7 +242,8 @@ class AlarmEventOut(BaseModel):
     channel: str
     t: datetime = Field(description="UTC time of the transition")
     event: str = Field(description="activate, escalate, deescalate, clear, ack, shelve, unshelve, "
-                       "suppress, unsuppress, remove, restore")
+                       "suppress, unsuppress, remove, restore; reclassify (a diagnosis alarm whose "
+                       "named cause changed at the same level)")
     from_state: AlarmState
     to_state: AlarmState
     level: AlarmLevel | None

@@ -4,7 +4,9 @@ A run's diagnosis is one observation of the whole run (no debounce, no speed ban
 whose gain exceeds the rule's alert setpoint is condition level 1 (alert: an advisory), ``none``
 is level 0 (it clears), ``unexplained`` holds the condition (the model could not tell). The alarm
 row is the rule's on the run's point, channel ``"run"``; ``class_name`` carries the cause and
-``value`` its gain, so the alarm list names the cause. Acknowledge, shelve and out-of-service are
+``value`` its gain, so the alarm list names the cause; a later run that names another cause while
+the alarm stays at its level is a ``reclassify`` event (state unchanged, the old and new cause in
+its comment), so the change reaches the event log, SSE and OPC UA. Acknowledge, shelve and out-of-service are
 the ordinary operator actions on that row (:mod:`service.alarms.store`).
 
 Called by the diagnoser (:mod:`service.jobs.alarm`) in the transaction that stores the report;
@@ -20,7 +22,7 @@ from sqlalchemy.orm import Session
 
 from schemas.alarms import AlarmEventOut, AlarmRuleIn, RuleKind, RuleSpec
 from service.alarms import store as st
-from service.alarms.lifecycle import Event, transition
+from service.alarms.lifecycle import Audit, Event, transition
 from service.alarms.rules import Condition
 from service.store import models as m
 
@@ -100,6 +102,11 @@ def evaluate_run(session: Session, v: RunVerdict, *, now: datetime) -> list[Alar
         level = condition_level(spec, v.cause, v.gain, status.condition)
         status, a = transition(status, Event("condition", level=level), now)
         audits += a
+        # the same level with another named cause (preload, then looseness): the operator's alarm
+        # now says something else, so it is an event of its own, not a silent edit of class_name
+        if level and not audits and row.class_name not in (None, v.cause) and v.cause not in NOT_NAMED:
+            audits.append(Audit("reclassify", status.state, status.state, status.level, now,
+                                comment=f"cause {row.class_name} -> {v.cause}"))
         st.apply_status(row, status, now)
         row.condition = {"cond": Condition(level=level).to_json(),
                          "memory": {"run_id": v.run_id, "cause": v.cause, "gain": v.gain}}

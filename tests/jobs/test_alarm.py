@@ -59,6 +59,22 @@ def test_named_cause_raises_an_advisory_naming_it_and_none_clears_it(Session):
         assert list_alarms(s, active_only=True) == []
 
 
+def test_another_named_cause_at_the_same_level_is_an_event(Session):
+    mid, pid = _setup(Session)
+    _verdict(Session, mid, pid, "preload", 0.74)
+    ev = _verdict(Session, mid, pid, "looseness", 0.40, run_id=2)
+    assert [(e.event, e.from_state.value, e.to_state.value, e.level.value, e.class_name) for e in ev] == \
+        [("reclassify", "unack", "unack", "alert", "looseness")]
+    assert ev[0].comment == "cause preload -> looseness" and "names looseness" in ev[0].message
+    assert _verdict(Session, mid, pid, "unexplained", 0.3, run_id=3) == []  # holds, and keeps the cause
+    assert _verdict(Session, mid, pid, "looseness", 0.45, run_id=4) == []  # the same cause again: nothing new
+    with Session() as s:
+        (a,) = list_alarms(s, active_only=True)
+        assert (a.state.value, a.class_name) == ("unack", "looseness")
+        kinds = [e.event for e in s.scalars(select(m.AlarmEvent).order_by(m.AlarmEvent.id))]
+    assert kinds == ["activate", "reclassify"]
+
+
 def test_shelved_diagnosis_alarm_does_not_annunciate(Session):
     mid, pid = _setup(Session)
     _verdict(Session, mid, pid, "support_anisotropy", 0.2)
