@@ -101,7 +101,8 @@ def acl_rules(role: str, *, site: str = "", machine: str = "", keys: str = "") -
       subscribe to and receive its own acks only, hold its own liveliness token;
     * worker serving ``keys`` (e.g. ``pw/site-a/**``): subscribe to and receive the windows under it,
       publish acks, poles and alarms under it;
-    * api: receive windows (live view) and alarms, publish alarm events, see liveliness tokens.
+    * api: receive windows (live view), alarms and diagnoses, publish alarm events, see liveliness tokens;
+    * diagnoser (issue #16): publish run diagnoses and the diagnosis advisories' alarm events.
 
     Everyone is told which key expressions are subscribed (egress ``declare_subscriber`` on
     ``pw/**``): a declared publisher sends only where it knows of a subscriber, so without it an
@@ -133,13 +134,15 @@ def _role_rules(role: str, site: str, machine: str, keys: str) -> list[dict]:
         ]
     if role == "api":
         return [
-            _rule("subscribe", "ingress", ["declare_subscriber"], ["pw/**/win", "pw/**/alarms"]),
-            _rule("receive", "egress", ["put"], ["pw/**/win", "pw/**/alarms"]),
+            _rule("subscribe", "ingress", ["declare_subscriber"], ["pw/**/win", "pw/**/alarms", "pw/**/diagnosis"]),
+            _rule("receive", "egress", ["put"], ["pw/**/win", "pw/**/alarms", "pw/**/diagnosis"]),
             _rule("publish", "ingress", ["put"], ["pw/**/alarms"]),
             _rule("presence", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], ["pw/*/*/@alive"]),
             _rule("presence-receive", "egress", ["liveliness_token", "reply"], ["pw/*/*/@alive"]),
         ]
-    raise ValueError(f"bus role must be edge, worker or api, not {role!r}")
+    if role == "diagnoser":
+        return [_rule("publish", "ingress", ["put"], ["pw/*/*/diagnosis", "pw/*/*/alarms"])]
+    raise ValueError(f"bus role must be edge, worker, api or diagnoser, not {role!r}")
 
 
 def router_acl(identities: Iterable[tuple[str, str, str | None, str, str, str]]) -> dict:

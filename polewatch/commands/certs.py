@@ -39,7 +39,7 @@ class Identity:
 
     file: str
     cn: str
-    role: str  # edge | worker | api
+    role: str  # edge | worker | api | diagnoser
     site: str = ""
     machine: str = ""
     keys: str = ""  # worker: key expression served
@@ -233,9 +233,9 @@ def register(app: typer.Typer) -> None:
         users: bool = typer.Option(True, "--users/--no-users", help="also user/password authentication on the bus"),
         new_ca: bool = typer.Option(False, "--new-ca", help="replace an existing CA in DIR (rotates every trust)"),
     ) -> None:
-        """Generate a bus CA, router/worker/edge/API certificates, Zenoh configs with access control."""
+        """Generate a bus CA, router/worker/edge/API/diagnoser certificates, Zenoh configs with access control."""
         identities = [parse_edge(e) for e in edge] + [parse_worker(w) for w in worker]
-        identities.append(Identity("api", "api", "api"))
+        identities += [Identity("api", "api", "api"), Identity("diagnoser", "diagnoser", "diagnoser")]
         stems = [i.file for i in identities]
         if len(set(stems)) != len(stems):
             raise typer.BadParameter("an identity is given twice")

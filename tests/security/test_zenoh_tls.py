@@ -33,7 +33,8 @@ def _wait(cond, timeout: float = WAIT) -> bool:
 def pki(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("pki")
     idents = [parse_edge("site-a/m1"), parse_edge("site-a/m2"), parse_worker("wa=pw/site-a/**"),
-              parse_worker("wb=pw/site-b/**"), Identity("api", "api", "api")]
+              parse_worker("wb=pw/site-b/**"), Identity("api", "api", "api"),
+              Identity("diagnoser", "diagnoser", "diagnoser")]
     write_bus_files(out, idents, ["localhost", "127.0.0.1"])
     return out
 
@@ -122,6 +123,25 @@ def test_worker_serves_only_its_slice(client):
     assert ("pw/site-b/x/alarms", b"forged") not in alarms
 
 
+def test_the_diagnoser_publishes_diagnoses_and_advisories_only(client):
+    """Issue #16: on a secured bus the diagnoser's run diagnoses and alarm events reach the API; it
+    cannot forge windows or acks, and an edge cannot forge a diagnosis."""
+    api, worker = client("api"), client("worker-wa")
+    diags, alarms = _collect(api, "pw/**/diagnosis"), _collect(api, "pw/**/alarms")
+    wins, acks = _collect(worker, "pw/site-a/**/win"), _collect(client("edge-site-a-m1"), "pw/site-a/m1/*/ack")
+    diagnoser, edge = client("diagnoser"), client("edge-site-a-m1")
+    _settle(diagnoser, "pw/site-a/m1/diagnosis", diags)
+    _settle(diagnoser, "pw/site-a/m1/alarms", alarms)
+    _settle(edge, "pw/site-a/m1/p1/win", wins)
+    diagnoser.put("pw/site-a/m1/p1/win", b"forged")
+    diagnoser.put("pw/site-a/m1/p1/ack", b"forged")
+    edge.put("pw/site-a/m1/diagnosis", b"forged")
+    diagnoser.put("pw/site-a/m1/diagnosis", b"after")
+    edge.put("pw/site-a/m1/p1/win", b"after")
+    assert _wait(lambda: ("pw/site-a/m1/diagnosis", b"after") in diags and ("pw/site-a/m1/p1/win", b"after") in wins)
+    assert b"forged" not in [p for _, p in diags + wins + acks], (diags, wins, acks)
+
+
 def _refused(endpoint: str, config: Path | None) -> bool:
     try:
         zs = open_session("client", connect=[endpoint], config_file=config)
@@ -183,12 +203,14 @@ def test_the_certs_command_writes_every_file(tmp_path):
     out = tmp_path / "bus"
     res = CliRunner().invoke(app, ["certs", "--out", str(out), "--edge", "site-a/fan-1", "--worker", "wa=pw/site-a/**"])
     assert res.exit_code == 0, res.output
-    for name in ("ca.pem", "router.pem", "edge-site-a-fan-1.pem", "worker-wa.pem", "api.pem", "opcua.der",
-                 "zenoh/router.json5", "zenoh/edge-site-a-fan-1.json5", "zenoh/users.txt"):
+    for name in ("ca.pem", "router.pem", "edge-site-a-fan-1.pem", "worker-wa.pem", "api.pem", "diagnoser.pem",
+                 "opcua.der", "zenoh/router.json5", "zenoh/edge-site-a-fan-1.json5", "zenoh/diagnoser.json5",
+                 "zenoh/users.txt"):
         assert (out / name).is_file(), name
     assert (out / "edge-site-a-fan-1.key").stat().st_mode & 0o077 == 0  # keys readable by the owner only
     acl = json.loads((out / "zenoh" / "router.json5").read_text())["access_control"]
     assert acl["default_permission"] == "deny"
-    assert {s["id"] for s in acl["subjects"]} == {"subject:edge:site-a:fan-1", "subject:worker:wa", "subject:api"}
+    assert {s["id"] for s in acl["subjects"]} == {"subject:edge:site-a:fan-1", "subject:worker:wa", "subject:api",
+                                                  "subject:diagnoser"}
     bad = CliRunner().invoke(app, ["certs", "--out", str(out), "--edge", "site-a/*"])
     assert bad.exit_code != 0 and "machine name" in bad.output
