@@ -57,7 +57,10 @@ services:
       dockerfile: docker/Dockerfile.worker
     environment: *polewatch_env
     command: ["--mode", "client", "--keys", "pw/site-a/**",
-              "--register", "auto"]  # simulated edges register themselves; a plant: known + polewatch register
+              "--register", "auto",  # simulated edges register themselves; a plant: known + polewatch register
+              # retention of the transient archive (one database: one worker prunes it for all; a run being
+              # diagnosed is never pruned): 90 days, at most 20 GB compressed, oldest first
+              "--keep-days", "90", "--archive-max-mb", "20000"]
     depends_on:
       postgres:
         condition: service_healthy

@@ -54,8 +54,8 @@ def register(app: typer.Typer) -> None:
         queue_mb: int = typer.Option(64, min=1, help="frames queued or in process at most [MiB]; then back-pressure"),
         archive: bool = typer.Option(True, "--archive/--no-archive", help="keep the samples of every transient window "
                                      "(and of every N-th steady one) in the store, with the window (issue #16)"),
-        archive_steady_every: int = typer.Option(60, min=0, help="archive a steady window when its seq is a multiple "
-                                                 "of N (0: no steady windows)"),
+        archive_steady_every: int = typer.Option(60, min=0, help="archive one steady window in N per point "
+                                                 "(by seq, points out of phase; 0: no steady windows)"),
         keep_days: float = typer.Option(None, min=0.0, help="prune archived samples older than this many days "
                                         "(periodically, in a thread beside the worker; default: keep)"),
         archive_max_mb: float = typer.Option(None, min=0.0, help="prune the oldest archived samples beyond this many "
