@@ -45,8 +45,10 @@ _PG = (
     "v.codec, v.raw_bytes, v.data "
     f"FROM unnest({', '.join(f'%b::{t}[]' for _, t in _PG_COLS)}, %b::bytea[]) "
     f"AS v({', '.join(c for c, _ in _PG_COLS)}, data) "
-    "JOIN windows w ON w.point_id = v.point_id AND w.epoch = v.epoch AND w.seq = v.seq "
-    "ORDER BY w.point_id, w.epoch, w.seq ON CONFLICT (window_id) DO NOTHING RETURNING window_id")
+    # LATERAL: one unique-index lookup per row (see service.store.orders._INSERT_KEYED_PG)
+    "CROSS JOIN LATERAL (SELECT id, run_id FROM windows WHERE point_id = v.point_id AND epoch = v.epoch "
+    "AND seq = v.seq) w "
+    "ORDER BY v.point_id, v.epoch, v.seq ON CONFLICT (window_id) DO NOTHING RETURNING window_id")
 
 
 class Bytea(pgarrays.Text):

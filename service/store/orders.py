@@ -93,7 +93,11 @@ _INSERT_KEYED_PG = (
     f"SELECT w.id, w.run_id, v.point_id, {', '.join(f'v.{c}' for c in _VALUE_NAMES)} "
     f"FROM unnest({', '.join(f'%b::{t}[]' for _, t in _KEYED_COLS)}) "
     f"AS v({', '.join(c for c, _ in _KEYED_COLS)}) "
-    "JOIN windows w ON w.point_id = v.point_id AND w.epoch = v.epoch AND w.seq = v.seq")
+    # LATERAL: one unique-index lookup per row whatever the planner thinks of the table's size (on a
+    # fresh store EXPLAIN of the plain join shows a hash join over a scan of all of `windows`, and a
+    # plan cached then would keep it as the table grows)
+    "CROSS JOIN LATERAL (SELECT id, run_id FROM windows WHERE point_id = v.point_id AND epoch = v.epoch "
+    "AND seq = v.seq) w")
 _INSERT_KEYED = text(
     f"INSERT INTO window_orders (window_id, run_id, point_id, {', '.join(_VALUE_NAMES)}) "
     f"SELECT w.id, w.run_id, w.point_id, {', '.join(f':{c}' for c in _VALUE_NAMES)} FROM windows w "
