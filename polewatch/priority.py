@@ -33,15 +33,23 @@ def lower_priority(nice: int) -> list[str]:
     done: list[str] = []
     if nice == 0 or not hasattr(os, "nice"):
         return done
-    os.nice(nice)
-    done.append(f"nice +{nice}")
+    # each step may be refused (a container's seccomp profile, a read-only /proc): the process then
+    # runs at the priority it has, and says so, rather than not starting
+    try:
+        os.nice(nice)
+        done.append(f"nice +{nice}")
+    except OSError as exc:
+        done.append(f"nice refused ({exc.strerror})")
     if nice == 19 and hasattr(os, "SCHED_IDLE"):
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        done.append("SCHED_IDLE")
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            done.append("SCHED_IDLE")
+        except OSError as exc:
+            done.append(f"SCHED_IDLE refused ({exc.strerror})")
     if os.getsid(0) == os.getpid() and AUTOGROUP.exists():
         try:
             AUTOGROUP.write_text(str(nice))
             done.append(f"autogroup nice {nice}")
-        except OSError:  # an unprivileged process may not raise its autogroup's priority back; lowering is allowed
-            pass
+        except OSError as exc:
+            done.append(f"autogroup refused ({exc.strerror})")
     return done

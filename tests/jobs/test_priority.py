@@ -56,3 +56,17 @@ def test_out_of_range_is_refused():
 
     with pytest.raises(ValueError, match="0-19"):
         lower_priority(20)
+
+
+def test_a_refused_step_is_reported_not_raised(monkeypatch):
+    # e.g. a container whose seccomp profile refuses sched_setscheduler: the diagnoser still starts
+    import polewatch.priority as pr
+
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(pr.os, "nice", refuse)
+    monkeypatch.setattr(pr.os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(pr, "AUTOGROUP", Path("/nonexistent/autogroup"))  # never lower this test run's own group
+    assert pr.lower_priority(19) == ["nice refused (Operation not permitted)",
+                                         "SCHED_IDLE refused (Operation not permitted)"]
