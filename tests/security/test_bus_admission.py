@@ -111,6 +111,22 @@ def _flood(rig, count: int, session) -> float:
     return time.monotonic() - t
 
 
+def _arrived(seen, count: int, timeout: float = 30.0) -> tuple[int, float]:
+    """(how many of ``count`` flood frames the worker counted, monotonic time of the last one). The
+    router may drop the first sample of a just-declared publisher before its declaration is routed
+    (zenoh logs "Route data with unknown scope"; seen in CI): the flood is 2000 fresh publishers, so
+    the count is waited for, then nearly all of it required, not every frame."""
+    deadline = time.monotonic() + timeout
+    got, t_last = seen(), time.monotonic()
+    while got != count and time.monotonic() < deadline:
+        time.sleep(0.05)
+        now = seen()
+        if now != got:
+            got, t_last = now, time.monotonic()
+    assert got >= 0.95 * count, f"only {got} of {count} flood frames reached the worker"
+    return got, t_last
+
+
 @pytest.mark.parametrize("rig", [dict(register="known")], indirect=True)
 def test_name_flood_creates_nothing_under_known(rig):
     with rig.sf() as s:
@@ -122,7 +138,7 @@ def test_name_flood_creates_nothing_under_known(rig):
     time.sleep(0.5)
     count = 2000
     _flood(rig, count, attacker)
-    assert wait_until(lambda: w.admission.stats.unknown_machine == count), w.admission.stats
+    seen, _ = _arrived(lambda: w.admission.stats.unknown_machine, count)
     for seq in range(10):
         edge.publish("p1", fields(seq), samples(seed=seq))
     assert drain(edge), edge.stats
@@ -131,7 +147,7 @@ def test_name_flood_creates_nothing_under_known(rig):
     late = rig.edge("s", "late")
     time.sleep(0.3)
     late.publish("p1", fields(0), samples(seed=0))
-    assert wait_until(lambda: w.admission.stats.unknown_machine > count)
+    assert wait_until(lambda: w.admission.stats.unknown_machine > seen)
     r = _cli(["register", "--db", str(rig.engine.url), "s/late/p1"])
     assert r.exit_code == 0 and "registered s/late/p1" in r.output, r.output
     assert drain(late), late.stats
@@ -151,14 +167,14 @@ def test_name_flood_creates_at_most_the_rate_limit_under_auto(rig):
     t0 = time.monotonic()
     count = 2000
     _flood(rig, count, attacker)
-    assert wait_until(lambda: w.admission.stats.registered + w.admission.stats.rate_limited == count), w.admission.stats
-    elapsed = time.monotonic() - t0
+    seen, t_last = _arrived(lambda: w.admission.stats.registered + w.admission.stats.rate_limited, count)
+    elapsed = t_last - t0  # to the last flood frame counted (not to the end of the wait for lost ones)
     assert w.wait_idle(30)
     created = rig.count(models.Machine)
     assert created == w.admission.stats.registered
     print(f"auto: {created} of {count} invented machines created in {elapsed:.1f} s (limit 20 + 5/s)")
     assert created <= 20 + 5.0 * elapsed + 1, (created, elapsed)
-    assert w.admission.stats.rate_limited >= count - created
+    assert w.admission.stats.rate_limited == seen - created
 
 
 def test_unsafe_names_are_refused_at_the_worker_and_never_acknowledged(rig):
