@@ -167,14 +167,15 @@ def test_name_flood_creates_at_most_the_rate_limit_under_auto(rig):
     t0 = time.monotonic()
     count = 2000
     _flood(rig, count, attacker)
-    seen, t_last = _arrived(lambda: w.admission.stats.registered + w.admission.stats.rate_limited, count)
+    _, t_last = _arrived(lambda: w.admission.stats.registered + w.admission.stats.rate_limited, count)
     elapsed = t_last - t0  # to the last flood frame counted (not to the end of the wait for lost ones)
     assert w.wait_idle(30)
     created = rig.count(models.Machine)
     assert created == w.admission.stats.registered
     print(f"auto: {created} of {count} invented machines created in {elapsed:.1f} s (limit 20 + 5/s)")
     assert created <= 20 + 5.0 * elapsed + 1, (created, elapsed)
-    assert w.admission.stats.rate_limited == seen - created
+    # every invented machine that got in was registered, and every refusal was the rate limit
+    assert w.admission.stats.admitted == created and w.admission.stats.refused == w.admission.stats.rate_limited
 
 
 def test_unsafe_names_are_refused_at_the_worker_and_never_acknowledged(rig):

@@ -243,9 +243,9 @@ def diagnose_bode(rpm, H, rig="rk4", *, max_rpm: float = MAX_RPM, band_rpm: floa
     node = mid_node(r)
     z_c = cal.params.zeta
     specs = {
-        # principal axes at any angle to the probe (#14/#15): with the axes on the probe's x and y
-        # one forward unbalance drives the two split modes 90 deg apart at an x probe; at another
-        # angle the probe sees both modes mixed, with another phase between their residues
+        # principal axes at any angle to the probe (#14/#15): the angle sets how much of each split
+        # mode one probe sees (and the sign of its residue), not the 90 deg between the residues of
+        # the two modes one forward unbalance drives (docs/rk4.md)
         "support_anisotropy": (lambda x: ModelParams(math.exp(x[0]), math.exp(x[1])).with_ext(
             "support_anisotropy", ratio=math.exp(x[2]), k_scale=math.exp(x[3]), angle=float(x[4])),
             [(q, 0.1, a) for q in (0.25, 0.5, 2.0, 4.0) for a in np.linspace(0, math.pi / 2, 4, endpoint=False)],
