@@ -13,17 +13,22 @@ from service.diagnosis.bode.model_bode import ModelParams, influence, model_for,
 RECORD_KEYS = {"residuals_nominal", "calibration", "candidates", "cause", "gain", "explanation", "info"}
 
 
+def synthetic_bode(p: ModelParams, seed: int):
+    """700 x-probe 1X points of the rk4 model ``p`` from 1040 to 3500 rpm: unbalance on both disks,
+    runout, 0.15 um complex noise."""
+    rng = np.random.default_rng(seed)
+    rpm = np.sort(rng.uniform(1040, 3500, 700))
+    h = influence(model_for("rk4", p), rpm, [7], [9, 21])[:, 0, :]
+    H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
+    return rpm, H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+
+
 @pytest.fixture(scope="module")
 def hidden_preload():
     """The rk4 model, stiffer and damped, with a mid-span directional spring splitting the first
     mode (1629 / 1732 rpm), seen by the x probe; unbalance on both disks, runout, noise."""
-    rng = np.random.default_rng(3)
     p = ModelParams(1.25, 0.02).with_ext("preload", k=4.5e3, angle=0.7, node=15)
-    rpm = np.sort(rng.uniform(1040, 3500, 700))
-    h = influence(model_for("rk4", p), rpm, [7], [9, 21])[:, 0, :]
-    H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
-    H = H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
-    return rpm, H, p
+    return (*synthetic_bode(p, 3), p)
 
 
 def test_hidden_split_is_named_with_heldout_gain(hidden_preload):
@@ -123,13 +128,9 @@ def test_support_tensor_is_the_rotated_principal_stiffnesses():
 def test_anisotropic_supports_at_an_angle_to_the_probe_are_named_with_their_angle():
     """Supports stiffer along 0.5 rad from the probe's x (ratio 3 at a tenth of the nominal
     bushing stiffness: the first mode split into two): named support_anisotropy, poles and angle
-    recovered; the same split with the axes on x/y (angle 0) is a worse fit held out."""
-    rng = np.random.default_rng(5)
+    recovered."""
     true = ModelParams(1.25, 0.02).with_ext("support_anisotropy", ratio=3.0, k_scale=0.1, angle=0.5)
-    rpm = np.sort(rng.uniform(1040, 3500, 700))
-    h = influence(model_for("rk4", true), rpm, [7], [9, 21])[:, 0, :]
-    H = h @ np.array([12e-6 * np.exp(0.5j), 5e-6 * np.exp(2.0j)]) + (1.2e-6 - 0.4e-6j)
-    H = H + 0.15e-6 * (rng.standard_normal(rpm.size) + 1j * rng.standard_normal(rpm.size))
+    rpm, H = synthetic_bode(true, 5)
     d = diagnose_bode(rpm, H, "rk4")
     assert d["cause"] == "support_anisotropy", d["explanation"]
     c = next(x for x in d["candidates"] if x["cause"] == d["cause"])
