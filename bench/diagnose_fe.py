@@ -1,0 +1,101 @@
+"""The FE rotor's support anisotropy against the looseness candidate (docs/diagnosis.md, "Tuning-set
+look at the anisotropy / looseness tie"): the figures of that table, and the tie rule's harmonic
+edge replayed on a saved tuning set.
+
+    .venv/bin/python bench/diagnose_fe.py --fe OUT.json          # 8 FE records (140 s), ~3 min on 2 cores
+    .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out TUNE.json
+    .venv/bin/python bench/diagnose_fe.py --edges TUNE.json      # verdicts at each harmonic edge
+
+``--edges`` replays ``service.diagnosis.diagnose._choose`` and the verdict rules on the gains and
+harmonic errors ``bench/diagnose.py --out`` saves; it first checks that at the present
+``HARMONIC_EDGE`` it reproduces every saved verdict (a replay that drifted from the code is refused).
+Not part of the test suite.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from service.diagnosis.diagnose import GAIN_MIN, HARMONIC_EDGE, TIE
+
+FE_CASES = [("aniso", 1.2, s) for s in (11, 12, 13)] + [("aniso", 1.5, 11), ("aniso", 2.0, 12),
+                                                       ("healthy", 1.0, 11), ("healthy", 1.0, 12), ("preload", 1.0, 11)]
+
+
+def fe_case(args) -> dict:
+    kind, ratio, seed = args
+    from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
+    from service.diagnosis.score import error, residuals, split
+    from service.physics import SpeedProfile, simulate_run
+    from service.physics.faults import Preload, SupportAnisotropy
+
+    faults = {"aniso": (SupportAnisotropy(ratio=ratio),), "healthy": (),
+              "preload": (Preload(force=40.0, direction=math.pi / 2),)}[kind]
+    rec = simulate_run(profile=SpeedProfile((0.0, 140.0), (0.0, 7000.0)), duration=140.0, fs=512.0, seed=seed,
+                       faults=faults)
+    d = diagnose_record(rec.t, rec.x, rec.y, rec.key, "seed-a")
+    held = split(len(d.meas.omega))[1]
+    return {"case": f"{kind} {ratio:g} seed {seed}", "diagnosed": d.cause, "basis": d.info["verdict_basis"],
+            "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
+            "harmonic_error": {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4)
+                               for c in d.candidates},
+            "looseness": next(c.parameters for c in d.candidates if c.cause == "looseness"),
+            "orbit_scale_um": d.calibration.get("orbit_scale_um")}
+
+
+def choose(r: dict, edge: float) -> str | None:
+    """diagnose._choose on saved numbers."""
+    g, h = r["gains"], r["harmonic_error"]
+    if not g:
+        return None
+    best = max(g, key=g.get)
+    if best != "support_anisotropy":
+        return best
+    rivals = [c for c in g if c in ("looseness", "preload") and g[c] >= g[best] - TIE and g[c] >= GAIN_MIN
+              and h[c] < (1 - edge) * h[best]]
+    return max(rivals, key=g.get) if rivals else best
+
+
+def verdict(r: dict, edge: float) -> str:
+    """The verdict rules of diagnose.diagnose_record on saved numbers."""
+    if r["worse_than_nominal"]:
+        return "unexplained"
+    b = choose(r, edge)
+    if b is None:
+        return r["diagnosed"]
+    after, gain = r["after"][b], r["gains"][b]
+    before = after / (1 - gain) if gain < 1 else math.inf
+    if gain >= r["gain_min"] and before - after >= r["delta_min"]:
+        return b if after <= r["fit"]["candidate_explained_below"] else "unexplained"
+    return "none" if r["fit"]["calibrated_explains"] else "unexplained"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fe", type=Path, help="diagnose the FE records, write them here")
+    ap.add_argument("--edges", type=Path, help="a bench/diagnose.py --out file to replay the tie rule on")
+    a = ap.parse_args()
+    if a.fe:
+        with ProcessPoolExecutor(2) as ex:
+            res = list(ex.map(fe_case, FE_CASES))
+        a.fe.write_text(json.dumps(res, indent=1, default=float))
+        for r in res:
+            print(r["case"], "->", r["diagnosed"], r["gains"], r["harmonic_error"])
+    if a.edges:
+        res = json.loads(a.edges.read_text())
+        same = sum(verdict(r, HARMONIC_EDGE) == r["diagnosed"] for r in res)
+        if same != len(res):
+            raise SystemExit(f"the replay reproduces {same} of {len(res)} saved verdicts: it no longer matches the code")
+        for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0):
+            ok = sum(verdict(r, e) == r["hidden"] for r in res)
+            print(f"harmonic edge {e:.2f}: {ok} of {len(res)} right")
+
+
+if __name__ == "__main__":
+    main()
