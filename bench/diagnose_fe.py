@@ -5,6 +5,10 @@ edge replayed on a saved tuning set.
     .venv/bin/python bench/diagnose_fe.py --fe OUT.json          # 8 FE records (140 s), ~3 min on 2 cores
     .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out TUNE.json
     .venv/bin/python bench/diagnose_fe.py --edges TUNE.json      # verdicts at each harmonic edge
+    .venv/bin/python bench/diagnose_fe.py --quick                # smoke run: one 30 s FE record, replayed
+
+Prints one JSON line (``fe``: case -> verdict, gains, harmonic errors; ``edges``: right verdicts per
+edge); the per-case detail goes to the ``--fe`` file.
 
 ``--edges`` replays ``service.diagnosis.diagnose._choose`` and the verdict rules on the gains and
 harmonic errors ``bench/diagnose.py --out`` saves; it first checks that at the present
@@ -24,12 +28,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from service.diagnosis.diagnose import GAIN_MIN, HARMONIC_EDGE, TIE
 
+HIDDEN = {"aniso": "support_anisotropy", "healthy": "none", "preload": "preload"}
 FE_CASES = [("aniso", 1.2, s) for s in (11, 12, 13)] + [("aniso", 1.5, 11), ("aniso", 2.0, 12),
                                                        ("healthy", 1.0, 11), ("healthy", 1.0, 12), ("preload", 1.0, 11)]
 
 
 def fe_case(args) -> dict:
-    kind, ratio, seed = args
+    kind, ratio, seed, *rest = args
+    duration = rest[0] if rest else 140.0
     from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
     from service.diagnosis.score import error, residuals, split
     from service.physics import SpeedProfile, simulate_run
@@ -37,15 +43,20 @@ def fe_case(args) -> dict:
 
     faults = {"aniso": (SupportAnisotropy(ratio=ratio),), "healthy": (),
               "preload": (Preload(force=40.0, direction=math.pi / 2),)}[kind]
-    rec = simulate_run(profile=SpeedProfile((0.0, 140.0), (0.0, 7000.0)), duration=140.0, fs=512.0, seed=seed,
+    rec = simulate_run(profile=SpeedProfile((0.0, duration), (0.0, 7000.0)), duration=duration, fs=512.0, seed=seed,
                        faults=faults)
     d = diagnose_record(rec.t, rec.x, rec.y, rec.key, "seed-a")
     held = split(len(d.meas.omega))[1]
-    return {"case": f"{kind} {ratio:g} seed {seed}", "diagnosed": d.cause, "basis": d.info["verdict_basis"],
-            "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
+    # the same fields bench/diagnose.py --out saves, so --edges can replay FE results as well
+    return {"case": f"{kind} {ratio:g} seed {seed}", "hidden": HIDDEN[kind], "diagnosed": d.cause,
+            "basis": d.info["verdict_basis"], "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
             "harmonic_error": {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4)
                                for c in d.candidates},
-            "looseness": next(c.parameters for c in d.candidates if c.cause == "looseness"),
+            "after": {c.cause: c.heldout_error_after for c in d.candidates},
+            "fit": {k: v for k, v in d.info["fit"].items() if k != "residuals"},
+            "gain_min": d.info["gain_min"], "delta_min": d.info["delta_min"],
+            "worse_than_nominal": d.calibration["worse_than_nominal"],
+            "looseness": next((c.parameters for c in d.candidates if c.cause == "looseness"), None),
             "orbit_scale_um": d.calibration.get("orbit_scale_um")}
 
 
@@ -76,25 +87,41 @@ def verdict(r: dict, edge: float) -> str:
     return "none" if r["fit"]["calibrated_explains"] else "unexplained"
 
 
+def replay(res: list[dict]) -> dict:
+    """Right verdicts at each harmonic edge; refused if the present edge does not reproduce the saved ones."""
+    same = sum(verdict(r, HARMONIC_EDGE) == r["diagnosed"] for r in res)
+    if same != len(res):
+        raise SystemExit(f"the replay reproduces {same} of {len(res)} saved verdicts: it no longer matches the code")
+    return {"cases": len(res), "present_edge": HARMONIC_EDGE,
+            "right_at_edge": {f"{e:.2f}": sum(verdict(r, e) == r["hidden"] for r in res)
+                              for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0)}}
+
+
+def summary(res: list[dict]) -> dict:
+    return {r["case"]: {"diagnosed": r["diagnosed"], "gains": r["gains"], "harmonic_error": r["harmonic_error"]}
+            for r in res}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fe", type=Path, help="diagnose the FE records, write them here")
     ap.add_argument("--edges", type=Path, help="a bench/diagnose.py --out file to replay the tie rule on")
+    ap.add_argument("--quick", action="store_true", help="one 30 s FE record (seed 11, ratio 1.2), replayed (smoke run)")
     a = ap.parse_args()
+    out: dict = {}
+    if a.quick:
+        res = [fe_case(("aniso", 1.2, 11, 30.0))]
+        out = {"quick": True, "fe": summary(res), "edges": replay(res)}
     if a.fe:
         with ProcessPoolExecutor(2) as ex:
             res = list(ex.map(fe_case, FE_CASES))
         a.fe.write_text(json.dumps(res, indent=1, default=float))
-        for r in res:
-            print(r["case"], "->", r["diagnosed"], r["gains"], r["harmonic_error"])
+        out["fe"] = summary(res)
     if a.edges:
-        res = json.loads(a.edges.read_text())
-        same = sum(verdict(r, HARMONIC_EDGE) == r["diagnosed"] for r in res)
-        if same != len(res):
-            raise SystemExit(f"the replay reproduces {same} of {len(res)} saved verdicts: it no longer matches the code")
-        for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0):
-            ok = sum(verdict(r, e) == r["hidden"] for r in res)
-            print(f"harmonic edge {e:.2f}: {ok} of {len(res)} right")
+        out["edges"] = replay(json.loads(a.edges.read_text()))
+    if not out:
+        ap.error("give --fe, --edges or --quick")
+    print(json.dumps(out, default=float))
 
 
 if __name__ == "__main__":

@@ -51,12 +51,19 @@ def _rk4(d):
     assert set(d["heldout"]) >= {"nominal", "extended", "empirical"}
 
 
+def _diagnose_fe(d):
+    [(case, r)] = d["fe"].items()
+    assert case == "aniso 1.2 seed 11" and r["diagnosed"] in {"support_anisotropy", "looseness", "preload", "unexplained", "none"}
+    assert d["edges"]["cases"] == 1 and set(d["edges"]["right_at_edge"].values()) <= {0, 1}
+
+
 # script -> (extra arguments, top-level keys, further checks)
 BENCHES = {
     "api.py": ((), {"repeats", "presence", "alarm"}, None),
     "archive.py": ((), {"machines", "windows", "codec", "sqlite"}, _archive),
     "cluster.py": ((), {"path", "steps", "sustained_machines", "lag_grows_at", "target"}, _cluster),
     "diagnose.py": ((), {"record_s", "samples", "diagnose_s", "model_evaluation_s", "ratio_to_one_evaluation", "cause"}, None),
+    "diagnose_fe.py": ((), {"fe", "edges"}, _diagnose_fe),
     "edge.py": ((), {"publish", "pipeline", "latency_at_50_per_s"}, _edge),
     "ident.py": ((), {"core_ar2_50ch_cpu", "core_arx2_k2_50ch_cpu", "padasip_rls_cpu", "statsmodels_recursivels_cpu",
                       "ratio_core_ar2_50ch_vs_padasip_rls"}, None),
