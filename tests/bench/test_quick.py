@@ -52,9 +52,12 @@ def _rk4(d):
 
 
 def _diagnose_fe(d):
-    [(case, r)] = d["fe"].items()
-    assert case == "aniso 1.2 seed 11" and r["diagnosed"] in {"support_anisotropy", "looseness", "preload", "unexplained", "none"}
-    assert d["edges"]["cases"] == 1 and set(d["edges"]["right_at_edge"].values()) <= {0, 1}
+    assert set(d["fe"]) == {"aniso 1.2 seed 11", "aniso 1.2 seed 11 second mode"}
+    for r in d["fe"].values():
+        assert r["diagnosed"] in {"support_anisotropy", "looseness", "preload", "unexplained", "none"}
+    # the second mode changes the model's features, so the candidates' gains differ
+    assert d["fe"]["aniso 1.2 seed 11"]["gains"] != d["fe"]["aniso 1.2 seed 11 second mode"]["gains"]
+    assert d["edges"]["cases"] == 2 and set(d["edges"]["right_at_edge"].values()) <= {0, 1, 2}
 
 
 # script -> (extra arguments, top-level keys, further checks)
