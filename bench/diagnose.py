@@ -3,6 +3,8 @@
     .venv/bin/python bench/diagnose.py                 # time diagnose_record on 140 s (target < 60 s)
     .venv/bin/python bench/diagnose.py --hidden 3      # 3 random cases per cause: confusion table
     .venv/bin/python bench/diagnose.py --hidden 30 --duration 60 --workers 2
+    .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --second-mode --out T2.json
+                                                       # the tuning set, generator and model with a second mode (#14)
     .venv/bin/python bench/diagnose.py --quick         # smoke run: a 26 s record (just above the 10-band minimum), no warm-up
 
 The timing is also given as a ratio against a peer measured in the same run: one model
@@ -27,11 +29,12 @@ from service.diagnosis.reduced import FAULTS
 
 
 def one(args):
-    seed, cause, duration = args
-    case = draw_case(seed, cause, duration=duration)
+    seed, cause, duration, *rest = args
+    second = bool(rest[0]) if rest else False
+    case = draw_case(seed, cause, duration=duration, second_mode=second)
     rec = measure(case)
     t0 = time.perf_counter()
-    d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a")
+    d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a", second_mode=second)
     sec = time.perf_counter() - t0
     from service.diagnosis.score import error, residuals, split
 
@@ -80,6 +83,8 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=10_000)
     ap.add_argument("--causes", default=",".join(FAULTS))
     ap.add_argument("--out", type=Path, default=None, help="write the per-case results as JSON")
+    ap.add_argument("--second-mode", action="store_true",
+                    help="generator and diagnosis both with the rig's second mode (#14; not the default)")
     ap.add_argument("--quick", action="store_true", help="timing on a 26 s record without warm-up (smoke run)")
     a = ap.parse_args()
     if a.quick:
@@ -89,7 +94,7 @@ def main() -> None:
         print(json.dumps(timing(a.duration)))
         return
     causes = a.causes.split(",")
-    jobs = [(a.seed0 + 100 * i + FAULTS.index(c), c, a.duration) for c in causes for i in range(a.hidden)]
+    jobs = [(a.seed0 + 100 * i + FAULTS.index(c), c, a.duration, a.second_mode) for c in causes for i in range(a.hidden)]
     with ProcessPoolExecutor(max_workers=a.workers) as ex:
         res = list(ex.map(one, jobs, chunksize=1))
     table = {c: {} for c in causes}

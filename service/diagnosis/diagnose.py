@@ -219,11 +219,13 @@ def _residual_text(items: list[dict]) -> str:
 
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True,
-                    refine: bool = REFINE, bounds: Bounds | None = None) -> Diagnosis:
+                    refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = False) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.
     bounds: calibration ranges relative to the nominal model (:class:`service.diagnosis.calibrate.Bounds`).
+    second_mode: the model also carries the rig's second bending pair's 1X
+    (:func:`service.diagnosis.model.nominal_reduced`; a measurement option until it is tuned, #14).
     """
     bounds = Bounds() if bounds is None else bounds
     t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s)
@@ -235,7 +237,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                           "se_hz": {c: float(v) for c, v in zip("xy", mode["se_hz"])},
                           "bands": {c: int(v) for c, v in zip("xy", mode["bands"])},
                           "method": "AR poles stable across orders 4-12 (service.diagnosis.modes)"}
-    nominal = nominal_reduced(rig)
+    nominal = nominal_reduced(rig, second_mode)
     nom_feat = run.features(nominal)
     fit, held = split(len(bands))
     if reference is not None:
@@ -305,7 +307,9 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                   info={"bands": len(bands), "fs_hz": fs, "model_evaluations": run.evaluations,
                         "split": "alternate 2 s speed bands: even fit, odd held out",
                         "gain_min": g_min, "delta_min": d_min, "fit": fitinfo, "verdict_basis": why,
-                        "input": prep})
+                        "input": prep,
+                        "second_mode": ({"f2_hz": nominal.f2, "zeta2": nominal.zeta2, "split2": nominal.split2,
+                                         "e2_over_e": abs(nominal.mode2)} if np.isfinite(nominal.f2) else None)})
     if keep_features:
         d.meas, d.nominal, d.calibrated = meas, nom_feat, cal.features
         d.extended = best.features if significant else None

@@ -50,10 +50,11 @@ def speed_profile(t: np.ndarray, rpm_max: float, duration: float, curvature: flo
 
 
 def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float = 140.0,
-              fs: float = 512.0, exact_duration: bool = False) -> Case:
+              fs: float = 512.0, exact_duration: bool = False, second_mode: bool = False) -> Case:
     """A random case (see module docstring); ``cause`` fixes the cause, else it is drawn too.
 
     The run lasts ``duration`` x U(0.93, 1.07) s, or exactly ``duration`` with ``exact_duration``.
+    ``second_mode``: the rotor also has the rig's second bending pair (``nominal_reduced``).
     """
     from service.diagnosis.model import nominal_reduced
 
@@ -62,7 +63,7 @@ def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float
         cause = str(rng.choice(FAULTS))
     if cause not in FAULTS:
         raise ValueError(f"unknown cause {cause!r}; one of {FAULTS}")
-    nom = nominal_reduced(rig)
+    nom = nominal_reduced(rig, second_mode)
     ecc = nom.ecc * rng.uniform(0.6, 1.6) * np.exp(1j * rng.uniform(0, 2 * np.pi))
     zeta = nom.zeta * rng.uniform(0.7, 1.4)
     f0 = nom.f0 * np.sqrt(rng.uniform(0.9, 1.1))

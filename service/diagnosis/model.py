@@ -1,6 +1,7 @@
 """The model side: nominal reduced model from the FE rig, simulate-and-extract along a measured run.
 
-``nominal_reduced(rig)`` takes the first bending mode of the FE rotor (``service.physics.modal``):
+``nominal_reduced(rig)`` takes the first bending mode of the FE rotor (``service.physics.modal``)
+(and, with ``second_mode``, the forced 1X of the next pair):
 f0 and zeta from the Campbell diagram at zero speed, and the unbalance response scale e from a
 least-squares fit of the single-mode response to the FE Bode at the probe,
     X(W) ~ e W^2 / (w0^2 - W^2 + 2 j zeta w0 W)      (W below 1.5 w0, where the first mode rules).
@@ -26,11 +27,43 @@ __all__ = ["nominal_reduced", "Run", "fit_linear", "apply_linear"]
 
 
 @lru_cache(maxsize=8)
-def _nominal_cached(rig_key: str) -> Reduced:
-    from service.physics.modal import campbell, unbalance_response
+def _nominal_cached(rig_key: str, second_mode: bool = False) -> Reduced:
     from service.physics.rig import load_rig
 
     rig = load_rig(rig_key)
+    m = _one_mode(rig)
+    return _with_second_mode(rig, m) if second_mode else m
+
+
+def _with_second_mode(rig, m: Reduced) -> Reduced:
+    """``m`` with the FE rig's second bending pair (``Reduced.f2`` ...): f2, zeta2 from the Campbell
+    diagram at standstill; e2 / e from the FE Bode between 1.5 f0 and 0.8 f2, where the first mode's
+    mass line no longer explains it (least squares of the residual X - e g1 on g2); r from the two
+    pairs' frequency^2 splits under a support ratio of 1.2 (ln split / ln 1.2 of each)."""
+    from service.physics.faults import SupportAnisotropy
+    from service.physics.modal import campbell, unbalance_response
+
+    c0 = campbell(rig, [0.0], n_modes=4)
+    f2, z2 = float(np.nanmean(c0.freq_hz[0, 2:4])), float(np.nanmean(c0.zeta[0, 2:4]))
+    if not (np.isfinite(f2) and f2 > 1.6 * m.f0):
+        return m
+    try:
+        ca = campbell(rig, [0.0], n_modes=4, faults=(SupportAnisotropy(ratio=1.2),))
+        s1, s2 = (np.log((ca.freq_hz[0, k + 1] / ca.freq_hz[0, k]) ** 2) / np.log(1.2) for k in (0, 2))
+        r = float(s2 / s1) if s1 > 1e-6 else 1.0
+    except ValueError:  # no linear support to make anisotropic: the ratio is unknown, take 1
+        r = 1.0
+    sp, X, _ = unbalance_response(rig, np.linspace(1.5 * m.f0, 0.8 * f2, 40) * 60)
+    W, w0, w2 = sp * 2 * np.pi / 60, m.w0, 2 * np.pi * f2
+    g1 = W**2 / (w0**2 - W**2 + 2j * m.zeta * w0 * W)
+    g2 = W**2 / (w2**2 - W**2 + 2j * z2 * w2 * W)
+    e2 = complex(np.vdot(g2, X - m.ecc * g1) / np.vdot(g2, g2))
+    return m.with_(f2=f2, zeta2=max(z2, 1e-3), mode2=e2 / complex(m.ecc), split2=r)
+
+
+def _one_mode(rig) -> Reduced:
+    from service.physics.modal import campbell, unbalance_response
+
     c = campbell(rig, [0.0], n_modes=2)
     f0 = float(np.nanmean(c.freq_hz[0, :2]))
     zeta = float(np.nanmean(c.zeta[0, :2]))
@@ -48,13 +81,16 @@ def _nominal_cached(rig_key: str) -> Reduced:
     return Reduced(f0=f0, zeta=max(zeta, 1e-3), ecc=ecc, force_noise=rig.force_noise / m_eff * scale)
 
 
-def nominal_reduced(rig) -> Reduced:
-    """Probe-equivalent nominal model of a rig (name, path or :class:`service.physics.rig.Rig`)."""
+def nominal_reduced(rig, second_mode: bool = False) -> Reduced:
+    """Probe-equivalent nominal model of a rig (name, path or :class:`service.physics.rig.Rig`).
+
+    ``second_mode``: also the next bending pair's forced 1X (:func:`_with_second_mode`; #14, not
+    yet the default: the thresholds were tuned on the one-mode model)."""
     from service.physics.rig import Rig
 
     if isinstance(rig, Rig):
-        return _nominal_cached.__wrapped__(rig.source or rig.name)
-    return _nominal_cached(str(rig))
+        return _nominal_cached.__wrapped__(rig.source or rig.name, second_mode)
+    return _nominal_cached(str(rig), second_mode)
 
 
 @dataclass

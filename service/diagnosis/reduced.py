@@ -26,6 +26,17 @@ catalog terms (each zero in the nominal model):
   (Muszynska's lambda W D cross-coupling; forward-whirl damping C w0 (1 - W/W_th) vanishes at the
   onset speed W_th, the saturation caps the whirl orbit near r_lim).
 
+Second mode (off unless ``f2`` is finite; #14): the next bending pair, above the run's top speed,
+adds its forced 1X at the probe analytically, quasi-static in speed (its resonance is never crossed
+and its noise response lies above the bands), driven by the same unbalance:
+
+    x2 = Re(e2 g2x e^{j phi}),  y2 = Re(-j e2 g2y e^{j phi}),  g2d = W^2 / (K2d - W^2 + 2 j zeta2 sqrt(K2d) W)
+
+with e2 = ``mode2`` x e (so calibrating the unbalance scales both modes), K2x = w2^2 (1 + r a),
+K2y = w2^2 (1 - r a) (1 + r p): a support stiffness change reaches the second pair r times as
+strongly as the first (r = ``split2``, from the FE rig), for the linear catalog terms (anisotropy a,
+preload stiffening p); the one-sided ones (looseness, rub) leave it alone.
+
 Integrated by classic RK4 with ``substeps`` steps per output sample; the shaft angle within a
 sample advances at the sample's speed. Force noise w is white, held per output sample.
 """
@@ -36,7 +47,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
-__all__ = ["Reduced", "simulate", "FAULTS"]
+__all__ = ["Reduced", "simulate", "second_mode_1x", "FAULTS"]
 
 FAULTS = ("none", "support_anisotropy", "looseness", "preload", "rub", "oil_whirl", "misalignment")
 
@@ -64,6 +75,10 @@ class Reduced:
     whirl_rlim: float = 300e-6   # whirl orbit saturation radius [m]
     runout1: tuple = (0j, 0j)   # probe runout at 1X, (x, y) complex [m] (nuisance, generator only)
     runout2: tuple = (0j, 0j)   # probe runout at 2X
+    f2: float = np.inf          # second mode's natural frequency [Hz] (inf: one-mode model)
+    zeta2: float = 0.05         # its damping ratio [-]
+    mode2: complex = 0j         # its unbalance response scale relative to the first mode's, e2 / e [-]
+    split2: float = 1.0         # r: its sensitivity to a support stiffness change over the first mode's [-]
 
     def with_(self, **kw) -> Reduced:
         return replace(self, **kw)
@@ -180,9 +195,28 @@ def simulate(model: Reduced, phi: np.ndarray, omega: np.ndarray, fs: float, seed
     xy = _integrate(phi, omega, dW, _param_vector(model), noise, float(fs), int(substeps))
     x = xy[:, 0] + model.sensor_noise * rng.standard_normal(phi.size)
     y = xy[:, 1] + model.sensor_noise * rng.standard_normal(phi.size)
+    if np.isfinite(model.f2) and model.mode2:
+        x2, y2 = second_mode_1x(model, phi, omega)
+        x, y = x + x2, y + y2
     for k, ro in ((1, model.runout1), (2, model.runout2)):
         if ro[0] or ro[1]:
             e = np.exp(1j * k * phi)
             x = x + np.real(ro[0] * e)
             y = y + np.real(ro[1] * e)
     return x, y
+
+
+def second_mode_1x(model: Reduced, phi: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The second mode's forced 1X at the probe, x2 and y2 [m] (module docstring); zero when off."""
+    if not (np.isfinite(model.f2) and model.mode2):
+        zero = np.zeros(np.shape(phi))
+        return zero, zero.copy()
+    w2 = 2 * np.pi * model.f2
+    u = model.mode2 * complex(model.ecc) * np.exp(1j * np.asarray(phi, float))
+    W = np.asarray(omega, float)
+    r = model.split2
+    out = []
+    for K, turn in ((w2**2 * (1 + r * model.aniso), 1.0),
+                    (w2**2 * (1 - r * model.aniso) * (1 + r * model.preload_p), -1j)):
+        out.append(np.real(turn * u * W**2 / (K - W**2 + 2j * model.zeta2 * np.sqrt(K) * W)))
+    return out[0], out[1]
