@@ -32,10 +32,11 @@ and its noise response lies above the bands), driven by the same unbalance:
 
     x2 = Re(e2 g2x e^{j phi}),  y2 = Re(-j e2 g2y e^{j phi}),  g2d = W^2 / (K2d - W^2 + 2 j zeta2 sqrt(K2d) W)
 
-with e2 = ``mode2`` x e (so calibrating the unbalance scales both modes), K2x = w2^2 (1 + r a),
-K2y = w2^2 (1 - r a) (1 + r p): a support stiffness change reaches the second pair r times as
-strongly as the first (r = ``split2``, from the FE rig), for the linear catalog terms (anisotropy a,
-preload stiffening p); the one-sided ones (looseness, rub) leave it alone.
+with e2 = ``mode2`` x e (so calibrating the unbalance scales both modes), K2x = w2^2 (1 + a)^r,
+K2y = w2^2 ((1 - a) (1 + p))^r: a support stiffness change reaches the second pair r times as
+strongly as the first in ln(stiffness) (r = ``split2``, from the FE rig; ~1 + r a for small a), for
+the linear catalog terms (anisotropy a, preload stiffening p); the one-sided ones (looseness, rub)
+leave it alone.
 
 Integrated by classic RK4 with ``substeps`` steps per output sample; the shaft angle within a
 sample advances at the sample's speed. Force noise w is white, held per output sample.
@@ -216,7 +217,9 @@ def second_mode_1x(model: Reduced, phi: np.ndarray, omega: np.ndarray) -> tuple[
     W = np.asarray(omega, float)
     r = model.split2
     out = []
-    for K, turn in ((w2**2 * (1 + r * model.aniso), 1.0),
-                    (w2**2 * (1 - r * model.aniso) * (1 + r * model.preload_p), -1j)):
+    # the first pair's stiffness factors raised to r: r is a ratio of logarithmic sensitivities
+    # (ln split2 / ln split1), and the power stays positive for any factor the catalog can reach
+    for K, turn in ((w2**2 * (1 + model.aniso) ** r, 1.0),
+                    (w2**2 * ((1 - model.aniso) * (1 + max(model.preload_p, 0.0))) ** r, -1j)):
         out.append(np.real(turn * u * W**2 / (K - W**2 + 2j * model.zeta2 * np.sqrt(K) * W)))
     return out[0], out[1]

@@ -90,3 +90,12 @@ def test_simulate_carries_the_second_mode_with_the_fe_sign_convention():
     x1, _ = simulate(m.with_(mode2=0j), phi, np.full_like(t, W), fs, seed=0, substeps=8)
     H1 = complex(*np.linalg.lstsq(A, x1[last], rcond=None)[0])
     assert abs(H1 - Ex) / abs(Ex) > 0.3
+
+
+@pytest.mark.parametrize("aniso,preload_p", [(0.6, 0.0), (-0.6, 0.0), (-0.4, 0.3)])
+def test_a_large_split_candidate_keeps_the_second_mode_finite(aniso, preload_p):
+    """Candidates reach |a| ~0.5 on a strongly split record; 1 - r a would turn negative there."""
+    m = nominal_reduced("seed-a", second_mode=True).with_(aniso=aniso, preload_p=preload_p)
+    W = np.linspace(10.0, 750.0, 200)
+    x2, y2 = second_mode_1x(m, W * 0.1, W)
+    assert np.all(np.isfinite(x2)) and np.all(np.isfinite(y2)) and np.abs(x2).max() > 0
