@@ -68,24 +68,34 @@ def fe_case(args) -> dict:
             "orbit_scale_um": d.calibration.get("orbit_scale_um")}
 
 
-def choose(r: dict, edge: float) -> str | None:
-    """diagnose._choose on saved numbers."""
+def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str | None:
+    """diagnose._choose on saved numbers. Variants (not the code's rule): ``evidence``: the nonlinear
+    rival must also beat the calibrated model's harmonic error by that fraction; ``both_ways``: a
+    nonlinear best with a support_anisotropy within the tie and without that evidence goes to the
+    linear candidate (the one that needs no harmonics it does not show)."""
     g, h = r["gains"], r["harmonic_error"]
     if not g:
         return None
     best = max(g, key=g.get)
+    if both_ways and evidence is not None and best in ("looseness", "preload"):
+        a = "support_anisotropy"
+        if (a in g and g[a] >= g[best] - TIE and g[a] >= GAIN_MIN
+                and not h[best] < (1 - evidence) * h["calibrated"]):
+            return a
+        return best
     if best != "support_anisotropy":
         return best
     rivals = [c for c in g if c in ("looseness", "preload") and g[c] >= g[best] - TIE and g[c] >= GAIN_MIN
-              and h[c] < (1 - edge) * h[best]]
+              and h[c] < (1 - edge) * h[best]
+              and (evidence is None or h[c] < (1 - evidence) * h["calibrated"])]
     return max(rivals, key=g.get) if rivals else best
 
 
-def verdict(r: dict, edge: float) -> str:
+def verdict(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str:
     """The verdict rules of diagnose.diagnose_record on saved numbers."""
     if r["worse_than_nominal"]:
         return "unexplained"
-    b = choose(r, edge)
+    b = choose(r, edge, evidence, both_ways)
     if b is None:
         return r["diagnosed"]
     after, gain = r["after"][b], r["gains"][b]
@@ -102,7 +112,24 @@ def replay(res: list[dict]) -> dict:
         raise SystemExit(f"the replay reproduces {same} of {len(res)} saved verdicts: it no longer matches the code")
     return {"cases": len(res), "present_edge": HARMONIC_EDGE,
             "right_at_edge": {f"{e:.2f}": sum(verdict(r, e) == r["hidden"] for r in res)
-                              for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0)}}
+                              for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0)},
+            # the tie rule asking the nonlinear rival for harmonic evidence against the calibrated model
+            "right_with_evidence": {f"{m:.2f}": _by_hidden(res, lambda r: verdict(r, HARMONIC_EDGE, m))
+                                    for m in EVIDENCE},
+            "right_with_evidence_both_ways": {f"{m:.2f}": _by_hidden(res, lambda r: verdict(r, HARMONIC_EDGE, m, True))
+                                              for m in EVIDENCE}}
+
+
+EVIDENCE = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
+
+
+def _by_hidden(res: list[dict], rule) -> dict:
+    out: dict = {"all": 0}
+    for r in res:
+        ok = rule(r) == r["hidden"]
+        out["all"] += ok
+        out[r["hidden"]] = out.get(r["hidden"], 0) + ok
+    return out
 
 
 def summary(res: list[dict]) -> dict:
