@@ -114,19 +114,17 @@ def replay(res: list[dict]) -> dict:
             "right_at_edge": {f"{e:.2f}": sum(verdict(r, e) == r["hidden"] for r in res)
                               for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0)},
             # the tie rule asking the nonlinear rival for harmonic evidence against the calibrated model
-            "right_with_evidence": {f"{m:.2f}": _by_hidden(res, lambda r: verdict(r, HARMONIC_EDGE, m))
-                                    for m in EVIDENCE},
-            "right_with_evidence_both_ways": {f"{m:.2f}": _by_hidden(res, lambda r: verdict(r, HARMONIC_EDGE, m, True))
-                                              for m in EVIDENCE}}
+            "right_with_evidence": {f"{m:.2f}": _by_hidden(res, m, False) for m in EVIDENCE},
+            "right_with_evidence_both_ways": {f"{m:.2f}": _by_hidden(res, m, True) for m in EVIDENCE}}
 
 
 EVIDENCE = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
 
 
-def _by_hidden(res: list[dict], rule) -> dict:
+def _by_hidden(res: list[dict], evidence: float, both_ways: bool) -> dict:
     out: dict = {"all": 0}
     for r in res:
-        ok = rule(r) == r["hidden"]
+        ok = verdict(r, HARMONIC_EDGE, evidence, both_ways) == r["hidden"]
         out["all"] += ok
         out[r["hidden"]] = out.get(r["hidden"], 0) + ok
     return out
