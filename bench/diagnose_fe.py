@@ -6,6 +6,7 @@ edge replayed on a saved tuning set.
     .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out TUNE.json
     .venv/bin/python bench/diagnose_fe.py --edges TUNE.json      # verdicts at each harmonic edge
     .venv/bin/python bench/diagnose_fe.py --fe OUT.json --second-mode   # the same with a second mode (below)
+    .venv/bin/python bench/diagnose_fe.py --frozen OUT.json [--second-mode]   # the frozen check set (14 records)
     .venv/bin/python bench/diagnose_fe.py --quick                # smoke run: one 30 s FE record, replayed
 
 ``--second-mode`` diagnoses with ``diagnose_record(..., second_mode=True)``: the model also carries
@@ -32,9 +33,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from service.diagnosis.diagnose import GAIN_MIN, HARMONIC_EDGE, TIE
 
-HIDDEN = {"aniso": "support_anisotropy", "healthy": "none", "preload": "preload"}
+HIDDEN = {"aniso": "support_anisotropy", "healthy": "none", "preload": "preload", "loose": "looseness"}
 FE_CASES = [("aniso", 1.2, s) for s in (11, 12, 13)] + [("aniso", 1.5, 11), ("aniso", 2.0, 12),
                                                        ("healthy", 1.0, 11), ("healthy", 1.0, 12), ("preload", 1.0, 11)]
+# Frozen check set, written down on 18 Dec 2026 before any of it was run: seeds never used for the
+# table above nor for tuning; a rule or model change is judged here once, and every run is logged
+# in docs/diagnosis.md. Do not tune on it.
+FE_FROZEN = ([("aniso", r, s) for r in (1.2, 1.5, 2.0) for s in (21, 22)]
+             + [("healthy", 1.0, s) for s in (21, 22)] + [("preload", 1.0, s) for s in (21, 22)]
+             + [("loose", 1.0, s) for s in (21, 22)])
 
 
 def fe_case(args) -> dict:
@@ -44,10 +51,11 @@ def fe_case(args) -> dict:
     from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
     from service.diagnosis.score import error, residuals, split
     from service.physics import SpeedProfile, simulate_run
-    from service.physics.faults import Preload, SupportAnisotropy
+    from service.physics.faults import Looseness, Preload, SupportAnisotropy
 
     faults = {"aniso": (SupportAnisotropy(ratio=ratio),), "healthy": (),
-              "preload": (Preload(force=40.0, direction=math.pi / 2),)}[kind]
+              "preload": (Preload(force=40.0, direction=math.pi / 2),),
+              "loose": (Looseness(axes=2),)}[kind]  # one-sided, vertical, at the default bearing node
     rec = simulate_run(profile=SpeedProfile((0.0, duration), (0.0, 7000.0)), duration=duration, fs=512.0, seed=seed,
                        faults=faults)
     d = diagnose_record(rec.t, rec.x, rec.y, rec.key, "seed-a", second_mode=second)
@@ -138,6 +146,7 @@ def summary(res: list[dict]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fe", type=Path, help="diagnose the FE records, write them here")
+    ap.add_argument("--frozen", type=Path, help="diagnose the frozen check set (FE_FROZEN), write it here")
     ap.add_argument("--edges", type=Path, help="a bench/diagnose.py --out file to replay the tie rule on")
     ap.add_argument("--second-mode", action="store_true", help="--fe with the model's second mode "
                                                                 "(diagnose_record second_mode=True)")
@@ -153,10 +162,15 @@ def main() -> None:
             res = list(ex.map(fe_case, [c + (140.0, a.second_mode) for c in FE_CASES]))
         a.fe.write_text(json.dumps(res, indent=1, default=float))
         out["fe"] = summary(res)
+    if a.frozen:
+        with ProcessPoolExecutor(2) as ex:
+            res = list(ex.map(fe_case, [c + (140.0, a.second_mode) for c in FE_FROZEN]))
+        a.frozen.write_text(json.dumps(res, indent=1, default=float))
+        out["frozen"] = summary(res) | {"right": sum(r["diagnosed"] == r["hidden"] for r in res), "cases": len(res)}
     if a.edges:
         out["edges"] = replay(json.loads(a.edges.read_text()))
     if not out:
-        ap.error("give --fe, --edges or --quick")
+        ap.error("give --fe, --frozen, --edges or --quick")
     print(json.dumps(out, default=float))
 
 
