@@ -46,6 +46,9 @@ def register(app: typer.Typer) -> None:
         reference_condition: str = typer.Option(None, "--reference-condition",
                                                 help="poles mode: healthy condition to calibrate on (e.g. reference)"),
         f_sd: float = typer.Option(0.1, "--f-sd", help="poles mode: standard deviation of a measured frequency [Hz]"),
+        second_mode: bool = typer.Option(False, "--second-mode",
+                                         help="record mode: the model also carries the rig's second bending pair's 1X "
+                                              "(#14; not yet the default, docs/diagnosis.md)"),
         json_out: Path = typer.Option(..., "--json", help="write the result JSON here"),
         report: Path = typer.Option(None, "--report", help="write a report (.md or .html, PNG plots beside it)"),
     ) -> None:
@@ -77,7 +80,8 @@ def register(app: typer.Typer) -> None:
                 rec = load_record(measured, units)
                 ref = load_record(reference, units) if reference is not None else None
                 with working(f"diagnosing {measured.name} against {rig}"):
-                    diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref)
+                    diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref,
+                                           second_mode=second_mode)
                 result = diag.to_dict()
         except ValueError as e:
             typer.echo(f"error: {e}", err=True)
