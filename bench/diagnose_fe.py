@@ -6,7 +6,7 @@ edge replayed on a saved tuning set.
     .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out TUNE.json
     .venv/bin/python bench/diagnose_fe.py --edges TUNE.json      # verdicts at each harmonic edge
     .venv/bin/python bench/diagnose_fe.py --fe OUT.json --second-mode   # the same with a second mode (below)
-    .venv/bin/python bench/diagnose_fe.py --frozen OUT.json [--second-mode]   # the frozen check set (14 records)
+    .venv/bin/python bench/diagnose_fe.py --frozen OUT.json [--second-mode]   # the frozen check set (12 records)
     .venv/bin/python bench/diagnose_fe.py --quick                # smoke run: one 30 s FE record, replayed
 
 ``--second-mode`` diagnoses with ``diagnose_record(..., second_mode=True)``: the model also carries
