@@ -104,7 +104,8 @@ def evaluate_run(session: Session, v: RunVerdict, *, now: datetime) -> list[Alar
         audits += a
         # the same level with another named cause (preload, then looseness): the operator's alarm
         # now says something else, so it is an event of its own, not a silent edit of class_name
-        if level and not audits and row.class_name not in (None, v.cause) and v.cause not in NOT_NAMED:
+        # (asked of the condition's step only: a shelving that ended on the tick is no such event)
+        if level and not a and row.class_name not in (None, v.cause) and v.cause not in NOT_NAMED:
             audits.append(Audit("reclassify", status.state, status.state, status.level, now,
                                 comment=f"cause {row.class_name} -> {v.cause}"))
         st.apply_status(row, status, now)

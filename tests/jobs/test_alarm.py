@@ -75,6 +75,18 @@ def test_another_named_cause_at_the_same_level_is_an_event(Session):
     assert kinds == ["activate", "reclassify"]
 
 
+def test_a_cause_change_when_a_shelving_ends_is_still_an_event(Session):
+    mid, pid = _setup(Session)
+    _verdict(Session, mid, pid, "support_anisotropy", 0.2)
+    with Session() as s:
+        (a,) = list_alarms(s, active_only=True)
+        shelve(s, a.id, user="op", now=NOW, duration_s=3600)
+        s.commit()
+    ev = _verdict(Session, mid, pid, "looseness", 0.3, t=NOW + timedelta(hours=2))
+    assert [e.event for e in ev] == ["shelve_expired", "reclassify"]
+    assert ev[1].comment == "cause support_anisotropy -> looseness"
+
+
 def test_shelved_diagnosis_alarm_does_not_annunciate(Session):
     mid, pid = _setup(Session)
     _verdict(Session, mid, pid, "support_anisotropy", 0.2)
