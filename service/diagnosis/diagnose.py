@@ -309,7 +309,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                         "gain_min": g_min, "delta_min": d_min, "fit": fitinfo, "verdict_basis": why,
                         "input": prep,
                         "second_mode": ({"f2_hz": nominal.f2, "zeta2": nominal.zeta2, "split2": nominal.split2,
-                                         "e2_over_e": abs(nominal.mode2)} if np.isfinite(nominal.f2) else None)})
+                                         "e2_over_e": abs(nominal.mode2)} if nominal.has_second_mode else None)})
     if keep_features:
         d.meas, d.nominal, d.calibrated = meas, nom_feat, cal.features
         d.extended = best.features if significant else None

@@ -85,6 +85,10 @@ class Reduced:
         return replace(self, **kw)
 
     @property
+    def has_second_mode(self) -> bool:
+        return bool(np.isfinite(self.f2) and self.mode2)
+
+    @property
     def w0(self) -> float:
         return 2 * np.pi * self.f0
 
@@ -196,7 +200,7 @@ def simulate(model: Reduced, phi: np.ndarray, omega: np.ndarray, fs: float, seed
     xy = _integrate(phi, omega, dW, _param_vector(model), noise, float(fs), int(substeps))
     x = xy[:, 0] + model.sensor_noise * rng.standard_normal(phi.size)
     y = xy[:, 1] + model.sensor_noise * rng.standard_normal(phi.size)
-    if np.isfinite(model.f2) and model.mode2:
+    if model.has_second_mode:
         x2, y2 = second_mode_1x(model, phi, omega)
         x, y = x + x2, y + y2
     for k, ro in ((1, model.runout1), (2, model.runout2)):
@@ -209,7 +213,7 @@ def simulate(model: Reduced, phi: np.ndarray, omega: np.ndarray, fs: float, seed
 
 def second_mode_1x(model: Reduced, phi: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The second mode's forced 1X at the probe, x2 and y2 [m] (module docstring); zero when off."""
-    if not (np.isfinite(model.f2) and model.mode2):
+    if not model.has_second_mode:
         zero = np.zeros(np.shape(phi))
         return zero, zero.copy()
     w2 = 2 * np.pi * model.f2

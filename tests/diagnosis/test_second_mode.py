@@ -38,7 +38,7 @@ def _aniso_of_first_pair(faults) -> float:
 
 def test_nominal_second_mode_comes_from_the_fe_rig():
     one, two = nominal_reduced("seed-a"), nominal_reduced("seed-a", second_mode=True)
-    assert not np.isfinite(one.f2) and one.mode2 == 0
+    assert not one.has_second_mode and two.has_second_mode
     c = campbell("seed-a", [0.0], n_modes=4)
     assert two.f2 == pytest.approx(float(np.mean(c.freq_hz[0, 2:4])))
     assert two.f0 == one.f0 and two.ecc == one.ecc  # the first mode is untouched
@@ -73,8 +73,9 @@ def test_second_mode_carries_a_support_anisotropy_to_the_high_speed_1x():
     assert errs[True] < 0.6 * errs[False], errs
 
 
-def test_simulate_carries_the_second_mode_with_the_fe_sign_convention():
-    """At a constant 6000 rpm the simulated probe signals' 1X equals the analytic two-mode response."""
+def test_simulate_adds_the_second_mode_to_the_integrated_first():
+    """At a constant 6000 rpm the simulated probe signals' 1X equals the analytic two-mode response:
+    the integrated first mode plus ``second_mode_1x`` (whose sign convention the FE tests above check)."""
     m = nominal_reduced("seed-a", second_mode=True).with_(aniso=0.03, force_noise=0.0, sensor_noise=0.0)
     fs, rpm = 2048.0, 6000.0
     t = np.arange(int(10 * fs)) / fs
