@@ -16,7 +16,7 @@ service's default, docs/diagnosis.md "A second mode at the probe").
 Prints one JSON line (``fe``: case -> verdict, gains, harmonic errors; ``edges``: right verdicts per
 edge); the per-case detail goes to the ``--fe`` file.
 
-``--edges`` replays ``service.diagnosis.diagnose._choose`` and the verdict rules on the gains and
+``--edges`` replays ``service.diagnosis.diagnose.pick`` and ``verdict`` (the code's own functions) on the gains and
 harmonic errors ``bench/diagnose.py --out`` saves; it first checks that at the present
 ``HARMONIC_EDGE`` it reproduces every saved verdict (a replay that drifted from the code is refused).
 """
@@ -31,7 +31,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service.diagnosis.diagnose import GAIN_MIN, HARMONIC_EDGE, TIE
+from service.diagnosis.diagnose import GAIN_MIN, HARMONIC_EDGE, NONLINEAR_RIVALS, TIE, pick, significant
+from service.diagnosis.diagnose import verdict as rule
 
 HIDDEN = {"aniso": "support_anisotropy", "healthy": "none", "preload": "preload", "loose": "looseness"}
 FE_CASES = [("aniso", 1.2, s) for s in (11, 12, 13)] + [("aniso", 1.5, 11), ("aniso", 2.0, 12),
@@ -77,40 +78,33 @@ def fe_case(args) -> dict:
 
 
 def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str | None:
-    """diagnose._choose on saved numbers. Variants (not the code's rule): ``evidence``: the nonlinear
-    rival must also beat the calibrated model's harmonic error by that fraction; ``both_ways``: a
-    nonlinear best with a support_anisotropy within the tie and without that evidence goes to the
-    linear candidate (the one that needs no harmonics it does not show)."""
-    g, h = r["gains"], r["harmonic_error"]
-    if not g:
-        return None
-    best = max(g, key=g.get)
-    if both_ways and evidence is not None and best in ("looseness", "preload"):
-        a = "support_anisotropy"
-        if (a in g and g[a] >= g[best] - TIE and g[a] >= GAIN_MIN
-                and not h[best] < (1 - evidence) * h["calibrated"]):
-            return a
-        return best
-    if best != "support_anisotropy":
-        return best
-    rivals = [c for c in g if c in ("looseness", "preload") and g[c] >= g[best] - TIE and g[c] >= GAIN_MIN
-              and h[c] < (1 - edge) * h[best]
-              and (evidence is None or h[c] < (1 - evidence) * h["calibrated"])]
-    return max(rivals, key=g.get) if rivals else best
+    """``diagnose.pick`` on saved numbers. Variants (not the code's rule): ``evidence``: the nonlinear
+    rival must also beat the calibrated model's harmonic error by that fraction (a rival without it
+    is given no harmonic error, so it cannot take the tie); ``both_ways``: also a nonlinear best
+    without that evidence goes to a support_anisotropy within the tie (the candidate that needs no
+    harmonics the record does not show)."""
+    g, h = r["gains"], dict(r["harmonic_error"])
+    if evidence is not None:
+        h = {c: v for c, v in h.items() if c not in NONLINEAR_RIVALS or v < (1 - evidence) * h["calibrated"]}
+    best = max(g, key=g.get) if g else None
+    a = "support_anisotropy"
+    if both_ways and evidence is not None and best in NONLINEAR_RIVALS and best not in h and a in g \
+            and g[a] >= g[best] - TIE and g[a] >= GAIN_MIN:
+        return a
+    return pick(g, h, edge)
 
 
 def verdict(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str:
-    """The verdict rules of diagnose.diagnose_record on saved numbers."""
-    if r["worse_than_nominal"]:
-        return "unexplained"
+    """``diagnose.significant`` and ``diagnose.verdict`` on saved numbers (the held-out error before a
+    candidate is not saved per candidate: it follows from its gain and its error after)."""
     b = choose(r, edge, evidence, both_ways)
-    if b is None:
-        return r["diagnosed"]
-    after, gain = r["after"][b], r["gains"][b]
+    after = r["after"][b] if b is not None else math.inf
+    gain = r["gains"][b] if b is not None else 0.0
     before = after / (1 - gain) if gain < 1 else math.inf
-    if gain >= r["gain_min"] and before - after >= r["delta_min"]:
-        return b if after <= r["fit"]["candidate_explained_below"] else "unexplained"
-    return "none" if r["fit"]["calibrated_explains"] else "unexplained"
+    named = b if b is not None and significant(gain, before, after, r["gain_min"], r["delta_min"]) else None
+    return rule(named, after, worse_than_nominal=r["worse_than_nominal"],
+                candidate_below=r["fit"]["candidate_explained_below"],
+                calibrated_explains=r["fit"]["calibrated_explains"])[0]
 
 
 def replay(res: list[dict]) -> dict:

@@ -183,25 +183,50 @@ HARMONIC_FAMILIES = ("H2", "H3", "nl", "dc")  # what only a nonlinear support pr
 HARMONIC_EDGE = 0.0  # relative advantage on the harmonic features that breaks such a tie
 
 
-def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
-    """The candidate with the largest held-out gain; a near tie between support_anisotropy (linear:
-    it makes no harmonics) and looseness or preload (one-sided nonlinear supports that also soften
-    or stiffen one direction) goes to the nonlinear one when it explains the held-out harmonic
-    features (2X, 3X, free-mode harmonics) clearly better, since that is the signature the linear model cannot produce."""
-    if not cands:
+NONLINEAR_RIVALS = ("looseness", "preload")
+
+
+def pick(gains: dict[str, float], harmonic: dict[str, float], edge: float = HARMONIC_EDGE) -> str | None:
+    """The cause with the largest held-out gain; a near tie (within ``TIE``) between support_anisotropy
+    (linear: it makes no harmonics) and looseness or preload (one-sided nonlinear supports that also
+    soften or stiffen one direction) goes to the nonlinear one when its held-out harmonic error
+    (2X, 3X, free-mode harmonics, centreline) is below the anisotropy's by more than ``edge``, since
+    that is the signature the linear model cannot produce. ``harmonic`` holds the causes whose
+    harmonic error is known; plain numbers, so a saved diagnosis can be replayed (bench/diagnose_fe.py)."""
+    if not gains:
         return None
-    best = max(cands, key=lambda c: c.gain)
-    if best.cause != "support_anisotropy" or best.features is None:
+    best = max(gains, key=gains.get)
+    if best != "support_anisotropy" or best not in harmonic:
         return best
+    rivals = [c for c in gains if c in NONLINEAR_RIVALS and c in harmonic and gains[c] >= gains[best] - TIE
+              and gains[c] >= GAIN_MIN and harmonic[c] < (1 - edge) * harmonic[best]]
+    return max(rivals, key=gains.get) if rivals else best
 
-    def harm(c):
-        return error(residuals(meas, c.features), held, HARMONIC_FAMILIES)
 
-    h_best = harm(best)
-    rivals = [c for c in cands if c.cause in ("looseness", "preload") and c.features is not None
-              and c.gain >= best.gain - TIE and c.gain >= GAIN_MIN]
-    rivals = [c for c in rivals if harm(c) < (1 - HARMONIC_EDGE) * h_best]
-    return max(rivals, key=lambda c: c.gain) if rivals else best
+def _choose(cands: list[Candidate], meas: Features, held: np.ndarray) -> Candidate | None:
+    """:func:`pick` on the candidates (their harmonic errors on the held-out bands)."""
+    harmonic = {c.cause: error(residuals(meas, c.features), held, HARMONIC_FAMILIES) for c in cands
+                if c.features is not None and c.cause in ("support_anisotropy", *NONLINEAR_RIVALS)}
+    name = pick({c.cause: c.gain for c in cands}, harmonic)
+    return next((c for c in cands if c.cause == name), None)
+
+
+def significant(gain: float, before: float, after: float, gain_min: float, delta_min: float) -> bool:
+    """A candidate's held-out gain counts when it reaches ``gain_min`` and the error drops by ``delta_min``."""
+    return gain >= gain_min and before - after >= delta_min
+
+
+def verdict(named: str | None, after: float, *, worse_than_nominal: bool, candidate_below: float,
+            calibrated_explains: bool) -> tuple[str, str]:
+    """(cause, basis) from the significant candidate ``named`` (None: none is) and its held-out error
+    ``after``: the calibration failed -> unexplained; a significant candidate that fits (``after`` within
+    ``candidate_below``) is the cause, one that does not is unexplained; with none significant, ``none``
+    when the calibrated model explains the record, else unexplained."""
+    if worse_than_nominal:
+        return "unexplained", "calibration"
+    if named is not None:
+        return (named, "candidate") if after <= candidate_below else ("unexplained", "candidate_misfit")
+    return ("none", "calibrated") if calibrated_explains else ("unexplained", "no_model")
 
 
 def _worst(res: dict, meas: Features, mod: Features, held: np.ndarray, n: int = 3) -> list[dict]:
@@ -280,27 +305,20 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     cands = fit_candidates(run, meas, cal, fit, held, causes, A=A, refine=refine)
     best = _choose(cands, meas, held)
     g_min, d_min = thresholds(int(held.sum()))
-    significant = best is not None and best.gain >= g_min and \
-        (best.heldout_error_before - best.heldout_error_after) >= d_min
-    gain = best.gain if significant else (max(0.0, best.gain) if best else 0.0)
+    is_sig = best is not None and significant(best.gain, best.heldout_error_before, best.heldout_error_after,
+                                              g_min, d_min)
+    gain = best.gain if is_sig else (max(0.0, best.gain) if best else 0.0)
     fitinfo = {"noise_yardstick_error": e_noise, "yardstick_floor": YARD_FLOOR, "fit_ratio": FIT_RATIO,
                "explained_below": yard, "candidate_ratio": CAND_RATIO, "candidate_explained_below": cand_yard,
                "calibrated_explains": bool(e_cal <= yard)}
-    if cal_dict["worse_than_nominal"]:
-        cause, why = "unexplained", "calibration"
-    elif significant and best.heldout_error_after <= cand_yard:
-        cause, why = best.cause, "candidate"
-    elif significant:
-        cause, why = "unexplained", "candidate_misfit"
-    elif e_cal <= yard:
-        cause, why = "none", "calibrated"
-    else:
-        cause, why = "unexplained", "no_model"
-    misfit_of = best if (significant and best.features is not None) else None
+    cause, why = verdict(best.cause if is_sig else None, best.heldout_error_after if is_sig else np.inf,
+                         worse_than_nominal=cal_dict["worse_than_nominal"], candidate_below=cand_yard,
+                         calibrated_explains=fitinfo["calibrated_explains"])
+    misfit_of = best if (is_sig and best.features is not None) else None
     ref_feat = misfit_of.features if misfit_of is not None else cal.features
     fitinfo["residuals"] = _worst(residuals(meas, ref_feat), meas, ref_feat, held)
     fitinfo["residuals_of"] = misfit_of.cause if misfit_of is not None else "calibrated"
-    expl = _explain(cause, best if significant else None, cal_dict, res_nom, cands, g_min)
+    expl = _explain(cause, best if is_sig else None, cal_dict, res_nom, cands, g_min)
     expl = _explain_fit(expl, cause, why, cal_dict, fitinfo, best, prep)
     d = Diagnosis(cause=cause, gain=float(gain), explanation=expl, residuals_nominal=res_nom,
                   calibration=cal_dict, candidates=cands,
@@ -312,7 +330,7 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
                                          "e2_over_e": abs(nominal.mode2)} if nominal.has_second_mode else None)})
     if keep_features:
         d.meas, d.nominal, d.calibrated = meas, nom_feat, cal.features
-        d.extended = best.features if significant else None
+        d.extended = best.features if is_sig else None
     if not keep_features:
         for c in cands:
             c.features = None
