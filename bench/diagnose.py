@@ -22,34 +22,24 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
+from diagnose_fe import replay_fields  # bench/, the script's own directory
 
-from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
+from service.diagnosis.diagnose import diagnose_record
 from service.diagnosis.hidden import draw_case, measure
 from service.diagnosis.reduced import FAULTS
 
 
 def one(args):
-    seed, cause, duration, *rest = args
-    second = bool(rest[0]) if rest else False
+    seed, cause, duration, second = args
     case = draw_case(seed, cause, duration=duration, second_mode=second)
     rec = measure(case)
     t0 = time.perf_counter()
     d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], "seed-a", second_mode=second)
     sec = time.perf_counter() - t0
-    from service.diagnosis.score import error, residuals, split
-
-    held = split(len(d.meas.omega))[1]
-    harm = {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4) for c in d.candidates}
-    harm["calibrated"] = round(error(residuals(d.meas, d.calibrated), held, HARMONIC_FAMILIES), 4)
-    return {"seed": seed, "hidden": cause, "diagnosed": d.cause, "gain": d.gain, "seconds": sec,
-            "fit": {k: v for k, v in d.info["fit"].items() if k != "residuals"},
-            "heldout_calibrated": d.calibration["heldout_error"], "heldout_nominal": d.calibration["nominal_heldout_error"],
-            "after": {c.cause: c.heldout_error_after for c in d.candidates},
+    return {"seed": seed, "hidden": cause, "gain": d.gain, "seconds": sec,
+            "heldout_nominal": d.calibration["nominal_heldout_error"],
             "magnitude": {k: float(v) for k, v in case.magnitude.items()},
-            "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
-            "before": d.candidates[0].heldout_error_before if d.candidates else None,
-            "harmonic_error": harm, "gain_min": d.info["gain_min"], "delta_min": d.info["delta_min"],
-            "basis": d.info["verdict_basis"], "worse_than_nominal": d.calibration["worse_than_nominal"]}
+            "before": d.candidates[0].heldout_error_before if d.candidates else None} | replay_fields(d)
 
 
 def timing(duration: float, warm: bool = True) -> dict:
@@ -57,7 +47,7 @@ def timing(duration: float, warm: bool = True) -> dict:
     from service.diagnosis.model import Run, nominal_reduced
 
     if warm:
-        one((1, "none", 26.0))  # compile and warm caches (>= 10 bands: the minimum length)
+        one((1, "none", 26.0, False))  # compile and warm caches (>= 10 bands: the minimum length)
     case = draw_case(2024, "support_anisotropy", duration=duration, exact_duration=True)
     rec = measure(case)
     t, x, y, phi, om, fs, bands, _ = prepare_record(rec["t"], rec["x"], rec["y"], rec["key"], 2.0)

@@ -45,36 +45,43 @@ FE_FROZEN = ([("aniso", r, s) for r in (1.2, 1.5, 2.0) for s in (21, 22)]
              + [("loose", 1.0, s) for s in (21, 22)])
 
 
-def fe_case(args) -> dict:
-    kind, ratio, seed, *rest = args
-    duration = rest[0] if rest else 140.0
-    second = bool(rest[1]) if len(rest) > 1 else False
-    from service.diagnosis.diagnose import HARMONIC_FAMILIES, diagnose_record
+def replay_fields(d) -> dict:
+    """What ``--edges`` replays from a saved case of a Diagnosis ``d`` (kept with its features): the
+    verdict, every candidate's gain, held-out error and harmonic error (and the calibrated model's),
+    the thresholds. ``bench/diagnose.py --out`` saves the same fields."""
+    from service.diagnosis.diagnose import HARMONIC_FAMILIES
     from service.diagnosis.score import error, residuals, split
+
+    held = split(len(d.meas.omega))[1]
+
+    def harmonic(features) -> float:
+        return round(error(residuals(d.meas, features), held, HARMONIC_FAMILIES), 4)
+
+    return {"diagnosed": d.cause, "basis": d.info["verdict_basis"],
+            "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
+            "harmonic_error": {c.cause: harmonic(c.features) for c in d.candidates} | {"calibrated": harmonic(d.calibrated)},
+            "heldout_calibrated": d.calibration["heldout_error"],
+            "after": {c.cause: c.heldout_error_after for c in d.candidates},
+            "fit": {k: v for k, v in d.info["fit"].items() if k != "residuals"},
+            "gain_min": d.info["gain_min"], "delta_min": d.info["delta_min"],
+            "worse_than_nominal": d.calibration["worse_than_nominal"]}
+
+
+def fe_case(args) -> dict:
+    kind, ratio, seed, duration, second = args
+    from service.diagnosis.diagnose import diagnose_record
     from service.physics import SpeedProfile, simulate_run
     from service.physics.faults import Looseness, Preload, SupportAnisotropy
 
     faults = {"aniso": (SupportAnisotropy(ratio=ratio),), "healthy": (),
               "preload": (Preload(force=40.0, direction=math.pi / 2),),
-              "loose": (Looseness(axes=2),)}[kind]  # one-sided, vertical, at the default bearing node
+              "loose": (Looseness(axes=2),)}[kind]  # vertical only, at the default bearing node (a dead zone)
     rec = simulate_run(profile=SpeedProfile((0.0, duration), (0.0, 7000.0)), duration=duration, fs=512.0, seed=seed,
                        faults=faults)
     d = diagnose_record(rec.t, rec.x, rec.y, rec.key, "seed-a", second_mode=second)
-    held = split(len(d.meas.omega))[1]
-    # the same fields bench/diagnose.py --out saves, so --edges can replay FE results as well
     return {"case": f"{kind} {ratio:g} seed {seed}" + (" second mode" if second else ""), "hidden": HIDDEN[kind],
-            "diagnosed": d.cause,
-            "basis": d.info["verdict_basis"], "gains": {c.cause: round(c.gain, 4) for c in d.candidates},
-            "harmonic_error": {c.cause: round(error(residuals(d.meas, c.features), held, HARMONIC_FAMILIES), 4)
-                               for c in d.candidates}
-            | {"calibrated": round(error(residuals(d.meas, d.calibrated), held, HARMONIC_FAMILIES), 4)},
-            "heldout_calibrated": d.calibration["heldout_error"],
-            "after": {c.cause: c.heldout_error_after for c in d.candidates},
-            "fit": {k: v for k, v in d.info["fit"].items() if k != "residuals"},
-            "gain_min": d.info["gain_min"], "delta_min": d.info["delta_min"],
-            "worse_than_nominal": d.calibration["worse_than_nominal"],
             "looseness": next((c.parameters for c in d.candidates if c.cause == "looseness"), None),
-            "orbit_scale_um": d.calibration.get("orbit_scale_um")}
+            "orbit_scale_um": d.calibration.get("orbit_scale_um")} | replay_fields(d)
 
 
 def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str | None:
