@@ -40,10 +40,20 @@ def fuzz_app(db_url, sessions):
     return create_app(Settings(db_url=db_url, presence=False))
 
 
+def endless_streams(doc: dict) -> list[str]:
+    """Paths of the operations whose 200 response is an event stream."""
+    return sorted(path for path, ops in doc["paths"].items() for op in ops.values()
+                  if "text/event-stream" in op.get("responses", {}).get("200", {}).get("content", {}))
+
+
 def test_openapi_contract(fuzz_app):
     schema = schemathesis.openapi.from_asgi("/openapi.json", fuzz_app)
-    # An endless event stream cannot be fuzzed by request/response; test_stream.py covers it.
-    schema = schema.exclude(path="/api/v1/stream/alarms")
+    # An endless event stream cannot be fuzzed by request/response (a valid request never returns):
+    # every operation documented as text/event-stream is left out; test_stream.py and
+    # test_diagnosis_stream.py cover them
+    streams = endless_streams(fuzz_app.openapi())
+    assert {"/api/v1/stream/alarms", "/api/v1/stream/diagnoses"} <= set(streams)
+    schema = schema.exclude(path=streams)
     # The dashboard's own data routes are fuzzed by their owner, not here.
     schema = schema.exclude(tag="dashboard")
     # admin can reach every operation, so the fuzzing gets past auth into the handlers
