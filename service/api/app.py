@@ -105,6 +105,14 @@ async def _expire_shelves_forever(app: FastAPI) -> None:
         except (*DB_UNAVAILABLE, DatabaseUnavailable) as exc:
             log.warning("shelving expiry skipped, database unavailable: %s", exc)
             continue
+        except RuntimeError as exc:
+            # the interpreter (or the loop running this app) is ending and its thread pool is gone:
+            # nothing is left to unshelve for, and a traceback per period would bury the real logs
+            if "after shutdown" in str(exc) or app.state.closing.is_set():
+                log.info("shelving expiry stopped: %s", exc)
+                return
+            log.exception("shelving expiry failed")
+            continue
         except Exception:  # never let the loop die: shelved alarms would stay shelved
             log.exception("shelving expiry failed")
             continue

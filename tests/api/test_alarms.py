@@ -129,3 +129,28 @@ def test_timed_shelving_ends_by_itself(db_url, sessions):
         assert api.get(f"/api/v1/alarms/{alarm_id}").json()["state"] == "unack"  # condition still holds
         events = [e["event"] for e in api.get("/api/v1/alarms/events").json()["items"]]
         assert events[-2:] == ["shelve", "shelve_expired"]
+
+
+def test_shelving_expiry_ends_quietly_when_the_thread_pool_is_gone(db_url, caplog):
+    """A server whose loop outlives its interpreter's thread pool (a server thread left running at
+    exit): the expiry loop stops with one info line instead of a traceback every period."""
+    import asyncio
+    import logging
+    from concurrent.futures import ThreadPoolExecutor
+
+    from service.api.app import _expire_shelves_forever, create_app
+    from service.api.settings import Settings
+
+    app = create_app(Settings(db_url=db_url, presence=False, shelve_check_s=0.01))
+
+    async def main():
+        pool = ThreadPoolExecutor(1)
+        asyncio.get_running_loop().set_default_executor(pool)
+        pool.shutdown()  # as the interpreter does at exit
+        await asyncio.wait_for(_expire_shelves_forever(app), timeout=5)  # returns, or TimeoutError fails the test
+
+    with caplog.at_level(logging.INFO, logger="polewatch.api"):
+        asyncio.run(main())
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert any("shelving expiry stopped" in r.getMessage() for r in caplog.records)
+    app.state.db.dispose()
