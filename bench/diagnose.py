@@ -3,8 +3,8 @@
     .venv/bin/python bench/diagnose.py                 # time diagnose_record on 140 s (target < 60 s)
     .venv/bin/python bench/diagnose.py --hidden 3      # 3 random cases per cause: confusion table
     .venv/bin/python bench/diagnose.py --hidden 30 --duration 60 --workers 2
-    .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --second-mode --out T2.json
-                                                       # the tuning set, generator and model with a second mode (#14)
+    .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out T2.json
+                                                       # the tuning set (generator and model with the second mode, the default)
     .venv/bin/python bench/diagnose.py --quick         # smoke run: a 26 s record (just above the 10-band minimum), no warm-up
 
 The timing is also given as a ratio against a peer measured in the same run: one model
@@ -73,8 +73,10 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=10_000)
     ap.add_argument("--causes", default=",".join(FAULTS))
     ap.add_argument("--out", type=Path, default=None, help="write the per-case results as JSON")
-    ap.add_argument("--second-mode", action="store_true",
-                    help="generator and diagnosis both with the rig's second mode (#14; not the default)")
+    ap.add_argument("--second-mode", dest="second_mode", action="store_true", default=True,
+                    help="generator and diagnosis with the rig's second mode (the default; kept for old command lines)")
+    ap.add_argument("--one-mode", dest="second_mode", action="store_false",
+                    help="generator and diagnosis with the first mode only (the runs logged before 24 Dec 2026)")
     ap.add_argument("--quick", action="store_true", help="timing on a 26 s record without warm-up (smoke run)")
     a = ap.parse_args()
     if a.quick:

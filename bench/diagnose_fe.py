@@ -5,13 +5,14 @@ edge replayed on a saved tuning set.
     .venv/bin/python bench/diagnose_fe.py --fe OUT.json          # 8 FE records (140 s), ~3 min on 2 cores
     .venv/bin/python bench/diagnose.py --hidden 20 --duration 60 --seed0 50000 --out TUNE.json
     .venv/bin/python bench/diagnose_fe.py --edges TUNE.json      # verdicts at each harmonic edge
-    .venv/bin/python bench/diagnose_fe.py --fe OUT.json --second-mode   # the same with a second mode (below)
-    .venv/bin/python bench/diagnose_fe.py --frozen OUT.json [--second-mode]   # the frozen check set (12 records)
+    .venv/bin/python bench/diagnose_fe.py --fe OUT.json --one-mode      # the same with the first mode only
+    .venv/bin/python bench/diagnose_fe.py --frozen OUT.json [--one-mode]      # the frozen check set (12 records)
     .venv/bin/python bench/diagnose_fe.py --quick                # smoke run: one 30 s FE record, replayed
 
-``--second-mode`` diagnoses with ``diagnose_record(..., second_mode=True)``: the model also carries
-the FE rotor's second bending pair's forced 1X (``service.diagnosis.reduced``, #14; not yet the
-service's default, docs/diagnosis.md "A second mode at the probe").
+The model carries the FE rotor's second bending pair's forced 1X (``service.diagnosis.reduced``,
+#14; the default since 24 Dec 2026, docs/diagnosis.md "A second mode at the probe"); ``--one-mode``
+diagnoses with ``diagnose_record(..., second_mode=False)``, as the runs logged before that date
+(``--second-mode``, which those runs name, is now the default and changes nothing).
 
 Prints one JSON line (``fe``: case -> verdict, gains, harmonic errors; ``edges``: right verdicts per
 edge); the per-case detail goes to the ``--fe`` file.
@@ -84,13 +85,22 @@ def fe_case(args) -> dict:
             "orbit_scale_um": d.calibration.get("orbit_scale_um")} | replay_fields(d)
 
 
-def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str | None:
+def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False,
+           reverse: tuple[float, float] | None = None) -> str | None:
     """``diagnose.pick`` on saved numbers. Variants (not the code's rule): ``evidence``: the nonlinear
     rival must also beat the calibrated model's harmonic error by that fraction (a rival without it
     is given no harmonic error, so it cannot take the tie); ``both_ways``: also a nonlinear best
     without that evidence goes to a support_anisotropy within the tie (the candidate that needs no
-    harmonics the record does not show)."""
+    harmonics the record does not show); ``reverse = (tie, edge)``: a nonlinear best whose gain is
+    within ``tie`` of a significant support_anisotropy keeps the verdict only if its harmonic error is
+    below the anisotropy's by more than ``edge`` (the present rule's test, run the other way)."""
     g, h = r["gains"], dict(r["harmonic_error"])
+    if reverse is not None:
+        b, a = (max(g, key=g.get) if g else None), "support_anisotropy"
+        rt, re = reverse
+        if b in NONLINEAR_RIVALS and a in g and a in h and b in h and g[a] >= GAIN_MIN and g[a] >= g[b] - rt \
+                and not h[b] < (1 - re) * h[a]:
+            return a
     if evidence is not None:
         h = {c: v for c, v in h.items() if c not in NONLINEAR_RIVALS or v < (1 - evidence) * h["calibrated"]}
     best = max(g, key=g.get) if g else None
@@ -101,10 +111,11 @@ def choose(r: dict, edge: float, evidence: float | None = None, both_ways: bool 
     return pick(g, h, edge)
 
 
-def verdict(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False) -> str:
+def verdict(r: dict, edge: float, evidence: float | None = None, both_ways: bool = False,
+            reverse: tuple[float, float] | None = None) -> str:
     """``diagnose.significant`` and ``diagnose.verdict`` on saved numbers (the held-out error before a
     candidate is not saved per candidate: it follows from its gain and its error after)."""
-    b = choose(r, edge, evidence, both_ways)
+    b = choose(r, edge, evidence, both_ways, reverse)
     after = r["after"][b] if b is not None else math.inf
     gain = r["gains"][b] if b is not None else 0.0
     before = after / (1 - gain) if gain < 1 else math.inf
@@ -124,16 +135,21 @@ def replay(res: list[dict]) -> dict:
                               for e in (0.0, 0.02, 0.05, 0.1, 0.2, 1.0)},
             # the tie rule asking the nonlinear rival for harmonic evidence against the calibrated model
             "right_with_evidence": {f"{m:.2f}": _by_hidden(res, m, False) for m in EVIDENCE},
-            "right_with_evidence_both_ways": {f"{m:.2f}": _by_hidden(res, m, True) for m in EVIDENCE}}
+            "right_with_evidence_both_ways": {f"{m:.2f}": _by_hidden(res, m, True) for m in EVIDENCE},
+            # a nonlinear best within a tie of the anisotropy needs the harmonic edge over it, too
+            "right_with_reverse_tie": {f"{t:.2f}/{e:.2f}": _by_hidden(res, None, False, (t, e)) for t in REVERSE_TIE
+                                       for e in REVERSE_EDGE}}
 
 
 EVIDENCE = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
+REVERSE_TIE = (0.01, 0.02, 0.05, TIE)
+REVERSE_EDGE = (0.0, 0.05, 0.1)
 
 
-def _by_hidden(res: list[dict], evidence: float, both_ways: bool) -> dict:
+def _by_hidden(res: list[dict], evidence: float | None, both_ways: bool, reverse=None) -> dict:
     out: dict = {"all": 0}
     for r in res:
-        ok = verdict(r, HARMONIC_EDGE, evidence, both_ways) == r["hidden"]
+        ok = verdict(r, HARMONIC_EDGE, evidence, both_ways, reverse) == r["hidden"]
         out["all"] += ok
         out[r["hidden"]] = out.get(r["hidden"], 0) + ok
     return out
@@ -149,8 +165,10 @@ def main() -> None:
     ap.add_argument("--fe", type=Path, help="diagnose the FE records, write them here")
     ap.add_argument("--frozen", type=Path, help="diagnose the frozen check set (FE_FROZEN), write it here")
     ap.add_argument("--edges", type=Path, help="a bench/diagnose.py --out file to replay the tie rule on")
-    ap.add_argument("--second-mode", action="store_true", help="--fe with the model's second mode "
-                                                                "(diagnose_record second_mode=True)")
+    ap.add_argument("--second-mode", dest="second_mode", action="store_true", default=True,
+                    help="diagnose with the model's second mode (the default; kept for old command lines)")
+    ap.add_argument("--one-mode", dest="second_mode", action="store_false",
+                    help="diagnose with the first mode only (the runs logged before 24 Dec 2026)")
     ap.add_argument("--quick", action="store_true", help="one 30 s FE record (seed 11, ratio 1.2) without and with "
                                                          "the second mode, replayed (smoke run)")
     a = ap.parse_args()

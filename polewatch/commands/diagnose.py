@@ -46,9 +46,9 @@ def register(app: typer.Typer) -> None:
         reference_condition: str = typer.Option(None, "--reference-condition",
                                                 help="poles mode: healthy condition to calibrate on (e.g. reference)"),
         f_sd: float = typer.Option(0.1, "--f-sd", help="poles mode: standard deviation of a measured frequency [Hz]"),
-        second_mode: bool = typer.Option(False, "--second-mode",
+        second_mode: bool = typer.Option(True, "--second-mode/--one-mode",
                                          help="record mode: the model also carries the rig's second bending pair's 1X "
-                                              "(#14; not yet the default, docs/diagnosis.md)"),
+                                              "(the default; --one-mode: the first mode only, docs/diagnosis.md)"),
         json_out: Path = typer.Option(..., "--json", help="write the result JSON here"),
         report: Path = typer.Option(None, "--report", help="write a report (.md or .html, PNG plots beside it)"),
     ) -> None:

@@ -180,7 +180,10 @@ CAND_RATIO = 6.0  # a named cause only when its candidate's held-out error is <=
 YARD_FLOOR = 0.4  # the yardstick is at least this (a perfect model scores ~0.4-0.7 on 2 s bands)
 TIE = 0.12        # gains closer than this are a tie between a linear and a nonlinear explanation
 HARMONIC_FAMILIES = ("H2", "H3", "nl", "dc")  # what only a nonlinear support produces
-HARMONIC_EDGE = 0.0  # relative advantage on the harmonic features that breaks such a tie
+# relative advantage on the harmonic features that breaks such a tie: 0 until 24 Dec 2026; 0.05 on the
+# two tuning sets with the second mode (reduced, seeds 50000+: 131 of 140 at 0 and at 0.05; FE seeds
+# 11-13: 3 -> 5 of 8, two anisotropies whose looseness rival was 0.7-4 % lower in harmonics only)
+HARMONIC_EDGE = 0.05
 
 
 NONLINEAR_RIVALS = ("looseness", "preload")
@@ -244,13 +247,13 @@ def _residual_text(items: list[dict]) -> str:
 
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True,
-                    refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = False) -> Diagnosis:
+                    refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = True) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.
     bounds: calibration ranges relative to the nominal model (:class:`service.diagnosis.calibrate.Bounds`).
     second_mode: the model also carries the rig's second bending pair's 1X
-    (:func:`service.diagnosis.model.nominal_reduced`; a measurement option until it is tuned, #14).
+    (:func:`service.diagnosis.model.nominal_reduced`; the default since 24 Dec 2026, #14; False: one mode).
     """
     bounds = Bounds() if bounds is None else bounds
     t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s)

@@ -207,7 +207,7 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
         amp = np.sqrt(2.0 * np.abs(full) ** 2 / (fs * np.sum(w**2)))
         for b in range(0, B, spectra_every):
             spectra[b] = (fq, amp[0, b], amp[1, b])
-    f, f_sd, zeta, zeta_sd = _poles(resid, fs, fr, order)
+    f, f_sd, zeta, zeta_sd = _poles(resid, fs, fr, order, K)
     nl = np.full((2, 2, B), np.nan)
     for d in range(2):
         fp = np.nanmedian(f[d]) if np.isfinite(f[d]).any() else np.nan
@@ -223,8 +223,9 @@ def extract(t: np.ndarray, x: np.ndarray, y: np.ndarray, angle: np.ndarray, omeg
                     resid=resid if keep_residual else None)
 
 
-def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
-    """Dominant pole per (direction, band): the least damped oscillatory root that is no harmonic."""
+def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int, K: int = 3):
+    """Dominant pole per (direction, band): the least damped oscillatory root that is no harmonic
+    (none within 2 % of a running-speed harmonic, no fitted order within its half-power band)."""
     from service.ident import batch
     from service.ident import poles as pm
 
@@ -235,7 +236,13 @@ def _poles(resid: np.ndarray, fs: float, fr: np.ndarray, order: int):
     fz, zz = pm.z_to_fzeta(z, fs)
     ok = (z.imag > 0) & (fz >= 2.0) & (fz <= 0.45 * fs) & (zz > 0) & (zz < 0.5)
     kk = np.round(fz / fr[None, :, None])
-    harm = (kk >= 1) & (np.abs(fz - kk * fr[None, :, None]) < 0.02 * fz)
+    dist = np.abs(fz - kk * fr[None, :, None])
+    # a root within 2 % of any running-speed harmonic is that harmonic; one whose half-power band
+    # (half-width zeta f) holds an order the fit removed (1X..KX) cannot be told from what the fit
+    # leaves of it (its amplitude changing within the band, e.g. the 1X rising towards a second mode).
+    # (A fixed 10 % guard instead was tried: it drops the low-speed bands where 1X-3X pass the mode
+    # and sent the calibration's damping search to x4-5 on healthy FE runs.)
+    harm = (kk >= 1) & ((dist < 0.02 * fz) | ((kk <= K) & (dist < zz * fz)))
     ok &= ~harm
     score = np.where(ok, zz, np.inf)
     j = np.argmin(score, axis=-1)                                # (2, B)

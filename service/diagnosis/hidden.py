@@ -50,11 +50,12 @@ def speed_profile(t: np.ndarray, rpm_max: float, duration: float, curvature: flo
 
 
 def draw_case(seed: int, cause: str | None = None, rig="seed-a", duration: float = 140.0,
-              fs: float = 512.0, exact_duration: bool = False, second_mode: bool = False) -> Case:
+              fs: float = 512.0, exact_duration: bool = False, second_mode: bool = True) -> Case:
     """A random case (see module docstring); ``cause`` fixes the cause, else it is drawn too.
 
     The run lasts ``duration`` x U(0.93, 1.07) s, or exactly ``duration`` with ``exact_duration``.
-    ``second_mode``: the rotor also has the rig's second bending pair (``nominal_reduced``).
+    ``second_mode``: the rotor also has the rig's second bending pair (``nominal_reduced``; the
+    default, as in the diagnosis; False: the one-mode rotor of the runs logged before 24 Dec 2026).
     """
     from service.diagnosis.model import nominal_reduced
 

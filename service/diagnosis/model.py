@@ -27,7 +27,7 @@ __all__ = ["nominal_reduced", "Run", "fit_linear", "apply_linear"]
 
 
 @lru_cache(maxsize=8)
-def _nominal_cached(rig_key: str, second_mode: bool = False) -> Reduced:
+def _nominal_cached(rig_key: str, second_mode: bool = True) -> Reduced:
     from service.physics.rig import load_rig
 
     rig = load_rig(rig_key)
@@ -81,11 +81,12 @@ def _one_mode(rig) -> Reduced:
     return Reduced(f0=f0, zeta=max(zeta, 1e-3), ecc=ecc, force_noise=rig.force_noise / m_eff * scale)
 
 
-def nominal_reduced(rig, second_mode: bool = False) -> Reduced:
+def nominal_reduced(rig, second_mode: bool = True) -> Reduced:
     """Probe-equivalent nominal model of a rig (name, path or :class:`service.physics.rig.Rig`).
 
-    ``second_mode``: also the next bending pair's forced 1X (:func:`_with_second_mode`; #14, not
-    yet the default: the thresholds were tuned on the one-mode model)."""
+    ``second_mode`` (default since 24 Dec 2026, #14): also the next bending pair's forced 1X
+    (:func:`_with_second_mode`); False gives the one-mode model the thresholds were first tuned on
+    (docs/diagnosis.md, "A second mode at the probe")."""
     from service.physics.rig import Rig
 
     if isinstance(rig, Rig):

@@ -84,18 +84,20 @@ def test_bad_input_is_a_clear_error(tmp_path):
     assert "error" in r.output
 
 
-def test_record_mode_second_mode_option(tmp_path):
-    """--second-mode: a run-up of a rotor with the rig's second pair (hidden kx/ky) is diagnosed
-    against the two-mode model, and the JSON says which second mode it carried."""
+def test_record_mode_second_mode_is_the_default_and_one_mode_an_option(tmp_path):
+    """A run-up of a rotor with the rig's second pair (hidden kx/ky) is diagnosed against the
+    two-mode model by default (the JSON says which second mode it carried); --one-mode drops it,
+    and --second-mode, which older command lines give, is the default."""
     case = draw_case(7, "support_anisotropy", duration=50.0, second_mode=True)
     f = tmp_path / "run.npz"
     np.savez(f, **measure(case))
     out = tmp_path / "out.json"
-    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--second-mode", "--json", str(out)])
+    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--json", str(out)])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
     assert d["info"]["second_mode"]["f2_hz"] == pytest.approx(case.model.f2)
     assert d["cause"] == "support_anisotropy"
-    # without the option the JSON says it carried none
-    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--json", str(out)])
+    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--second-mode", "--json", str(out)])
+    assert r.exit_code == 0 and json.loads(out.read_text())["info"]["second_mode"]["f2_hz"] == pytest.approx(case.model.f2)
+    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--one-mode", "--json", str(out)])
     assert r.exit_code == 0 and json.loads(out.read_text())["info"]["second_mode"] is None

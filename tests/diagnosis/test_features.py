@@ -143,3 +143,38 @@ def test_per_band_spread_is_local_and_widens_only_there():
     assert np.all(np.abs(wide[0, 4:7]) < np.abs(plain[0, 4:7]))
     np.testing.assert_allclose(wide[0, :4], plain[0, :4])
     np.testing.assert_allclose(wide[1], plain[1])
+
+
+
+def _ar4(poles, fs, n, rng):
+    """White noise through two resonances in series: an exact AR(4) process with roots at
+    ``poles`` = ((f [Hz], zeta), (f, zeta))."""
+    from scipy.signal import lfilter
+
+    den = np.array([1.0])
+    for f_hz, zeta in poles:
+        w = 2 * np.pi * f_hz / fs
+        r = np.exp(-zeta * w)
+        den = np.convolve(den, [1.0, -2 * r * np.cos(w * np.sqrt(1 - zeta**2)), r * r])
+    return lfilter([1.0], den, rng.standard_normal(n))
+
+
+def test_a_root_whose_band_holds_the_1x_is_not_taken_for_the_free_mode():
+    """What the order fit leaves of a 1X whose amplitude changes within the band looks like a broad
+    root near 1X (here 6 % above it, zeta 0.08). The free mode is the more damped 43 Hz root; the
+    old rule (a harmonic within 2 % of f) took the 1X root."""
+    from service.diagnosis.features import _poles
+
+    fs, n, fr = 512.0, 4096, np.full(6, 100.0)
+    rng = np.random.default_rng(5)
+    resid = np.array([[_ar4(((43.0, 0.15), (106.0, 0.08)), fs, n, rng) for _ in fr] for _ in range(2)])
+    f, _, zeta, _ = _poles(resid, fs, fr, order=4)
+    assert np.all(np.abs(f - 43.0) < 1.5) and np.all(np.abs(zeta - 0.15) < 0.05), (f, zeta)
+    # the same record at 70 Hz running speed: no order near either root, the lighter-damped one wins
+    f2, _, _, _ = _poles(resid, fs, np.full(6, 70.0), order=4)
+    assert np.all(np.abs(f2 - 106.0) < 3.0), f2
+    # and at 10.4 Hz the 4X (41.6 Hz, 3 % off; not an order the fit removes) does not hide the
+    # 43 Hz root: with the 106 Hz root gone, 43 Hz is found
+    only = np.array([[_ar4(((43.0, 0.15), (200.0, 0.4)), fs, n, rng) for _ in fr] for _ in range(2)])
+    f3, _, _, _ = _poles(only, fs, np.full(6, 10.4), order=4)
+    assert np.all(np.abs(f3 - 43.0) < 1.5), f3

@@ -37,7 +37,7 @@ def _aniso_of_first_pair(faults) -> float:
 
 
 def test_nominal_second_mode_comes_from_the_fe_rig():
-    one, two = nominal_reduced("seed-a"), nominal_reduced("seed-a", second_mode=True)
+    one, two = nominal_reduced("seed-a", second_mode=False), nominal_reduced("seed-a")
     assert not one.has_second_mode and two.has_second_mode
     c = campbell("seed-a", [0.0], n_modes=4)
     assert two.f2 == pytest.approx(float(np.mean(c.freq_hz[0, 2:4])))
