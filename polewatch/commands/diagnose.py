@@ -7,6 +7,16 @@ from pathlib import Path
 import typer
 
 
+def _probe_angles(text: str) -> tuple[float, float]:
+    """'A1,A2' [deg] -> (A1, A2); a clear error otherwise."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        a1, a2 = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--probe-angles: give two angles in degrees, e.g. 45,135 (got {text!r})") from None
+    return a1, a2
+
+
 def load_record(path: Path, units: str = "m") -> dict:
     """t [s], x, y [m], key of a record file whose x, y are in ``units`` (m|mm|um|mil).
 
@@ -49,6 +59,9 @@ def register(app: typer.Typer) -> None:
         second_mode: bool = typer.Option(True, "--second-mode/--one-mode",
                                          help="record mode: the model also carries the rig's second bending pair's 1X "
                                               "(the default; --one-mode: the first mode only, docs/diagnosis.md)"),
+        probe_angles: str = typer.Option("0,90", "--probe-angles",
+                                         help="record mode: measuring directions of the x and y probes [deg from the "
+                                              "machine's horizontal towards its vertical], e.g. 45,135 (API 670 +-45 deg)"),
         json_out: Path = typer.Option(..., "--json", help="write the result JSON here"),
         report: Path = typer.Option(None, "--report", help="write a report (.md or .html, PNG plots beside it)"),
     ) -> None:
@@ -77,11 +90,12 @@ def register(app: typer.Typer) -> None:
             else:
                 from service.diagnosis.diagnose import diagnose_record
 
+                angles = _probe_angles(probe_angles)
                 rec = load_record(measured, units)
                 ref = load_record(reference, units) if reference is not None else None
                 with working(f"diagnosing {measured.name} against {rig}"):
                     diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref,
-                                           second_mode=second_mode)
+                                           second_mode=second_mode, probe_angles_deg=angles)
                 result = diag.to_dict()
         except ValueError as e:
             typer.echo(f"error: {e}", err=True)

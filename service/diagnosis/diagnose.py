@@ -28,7 +28,7 @@ import numpy as np
 
 from service.diagnosis.calibrate import Bounds, Calibration, anisotropy_from_poles, calibrate, refit
 from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbit_scale
-from service.diagnosis.checks import check_amplitude, check_time, gap_mask
+from service.diagnosis.checks import check_amplitude, check_time, gap_mask, to_machine_axes
 from service.diagnosis.features import Features, angle_from_key, extract, make_bands
 from service.diagnosis.model import Run, apply_linear, nominal_reduced
 from service.diagnosis.modes import stable_mode
@@ -84,13 +84,15 @@ def thresholds(n_held: int) -> tuple[float, float]:
     return GAIN_MIN * s, DELTA_MIN * s
 
 
-def prepare_record(t, x, y, key, band_s, min_bands: int = MIN_BANDS):
-    """Checked, decimated record: (t, x, y, phi, omega, fs, bands, info). See :mod:`service.diagnosis.checks`."""
+def prepare_record(t, x, y, key, band_s, min_bands: int = MIN_BANDS, probe_angles_deg=(0.0, 90.0)):
+    """Checked, decimated record: (t, x, y, phi, omega, fs, bands, info). See :mod:`service.diagnosis.checks`.
+    ``x``, ``y``: the two probes, at ``probe_angles_deg`` from the machine's x towards y."""
     t = np.asarray(t, float)
-    x = np.asarray(x, float).copy()
-    y = np.asarray(y, float).copy()
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
     if not (t.shape == x.shape == y.shape == np.shape(key)) or t.ndim != 1:
         raise ValueError("t, x, y and key must be 1-D arrays of one length")
+    x, y = to_machine_axes(x, y, probe_angles_deg)
     if t.size < 1000:
         raise ValueError(f"record too short: {t.size} samples (need >= 1000)")
     fs_in = check_time(t)
@@ -126,7 +128,7 @@ def prepare_record(t, x, y, key, band_s, min_bands: int = MIN_BANDS):
     every = make_bands(t, omega, band_s)
     bands = make_bands(t, omega, band_s, valid=~gaps)
     info = {"fs_input_hz": fs_in, "fs_hz": fs, "decimation": q, "gap_samples_input": n_gap,
-            "windows_dropped_nan": len(every) - len(bands)}
+            "windows_dropped_nan": len(every) - len(bands), "probe_angles_deg": [float(v) for v in probe_angles_deg]}
     if len(bands) < min_bands:
         lost = f" ({info['windows_dropped_nan']} dropped for NaN gaps)" if info["windows_dropped_nan"] else ""
         raise ValueError(f"record too short: {len(bands)} usable {band_s:g} s speed bands above 8 Hz running speed{lost}; "
@@ -247,16 +249,21 @@ def _residual_text(items: list[dict]) -> str:
 
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True,
-                    refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = True) -> Diagnosis:
+                    refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = True,
+                    probe_angles_deg=(0.0, 90.0)) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.
     bounds: calibration ranges relative to the nominal model (:class:`service.diagnosis.calibrate.Bounds`).
     second_mode: the model also carries the rig's second bending pair's 1X
     (:func:`service.diagnosis.model.nominal_reduced`; the default since 24 Dec 2026, #14; False: one mode).
+    probe_angles_deg: the measuring directions of the probes giving ``x`` and ``y`` [deg from the
+    machine's horizontal x towards its vertical y], e.g. (45, 135) for API 670 probes at +-45 deg from
+    the vertical; the reference run is taken to have the same probes
+    (:func:`service.diagnosis.checks.to_machine_axes`).
     """
     bounds = Bounds() if bounds is None else bounds
-    t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s)
+    t, x, y, phi, omega, fs, bands, prep = prepare_record(t, x, y, key, band_s, probe_angles_deg=probe_angles_deg)
     run = Run(t, phi, omega, fs, bands, seed=seed)
     meas = extract(t, x, y, phi, omega, bands, spectra_every=max(1, len(bands) // 6), keep_residual=True)
     mode = stable_mode(meas.resid, fs, meas.f_rot)
@@ -270,7 +277,8 @@ def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None
     fit, held = split(len(bands))
     if reference is not None:
         rt, rx, ry, rphi, romega, rfs, rbands, _ = prepare_record(reference["t"], reference["x"], reference["y"],
-                                                                  reference["key"], band_s)
+                                                                  reference["key"], band_s,
+                                                                  probe_angles_deg=probe_angles_deg)
         rrun = Run(rt, rphi, romega, rfs, rbands, seed=seed)
         rmeas = extract(rt, rx, ry, rphi, romega, rbands)
         rcal = calibrate(rrun, rmeas, nominal, np.ones(len(rbands), bool), bounds)

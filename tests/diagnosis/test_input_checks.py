@@ -112,3 +112,41 @@ def test_short_healthy_record_is_not_a_false_alarm(seed):
     d = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], keep_features=False)
     assert d.info["gain_min"] > GAIN_MIN  # 30 s: ~7 held-out bands, widened thresholds
     assert d.cause == "none", d.explanation
+
+
+@pytest.mark.parametrize("angles", [(45.0, 135.0), (-45.0, 45.0), (10.0, 70.0), (90.0, 0.0)])
+def test_probes_at_any_angle_resolve_into_the_machine_axes(angles):
+    from service.diagnosis.checks import to_machine_axes
+
+    rng = np.random.default_rng(1)
+    x, y = rng.standard_normal(50), rng.standard_normal(50)
+    a1, a2 = np.radians(angles)
+    p1, p2 = x * np.cos(a1) + y * np.sin(a1), x * np.cos(a2) + y * np.sin(a2)
+    gx, gy = to_machine_axes(p1, p2, angles)
+    assert np.allclose(gx, x, atol=1e-12) and np.allclose(gy, y, atol=1e-12)
+
+
+def test_nearly_parallel_probes_are_refused():
+    from service.diagnosis.checks import to_machine_axes
+
+    with pytest.raises(ValueError, match="parallel"):
+        to_machine_axes(np.ones(3), np.ones(3), (45.0, 50.0))
+
+
+def test_a_record_from_probes_at_45_deg_is_diagnosed_as_from_x_y_probes(tmp_path):
+    """API 670 probes at +-45 deg from the vertical (45 and 135 deg from the horizontal): with the angles
+    given, the diagnosis sees the machine's x and y again: the same verdict and calibration."""
+    rec = measure(draw_case(102, "support_anisotropy", duration=60.0))  # as test_hidden_effect_fast
+    a1, a2 = np.radians([45.0, 135.0])
+    probes = dict(rec, x=rec["x"] * np.cos(a1) + rec["y"] * np.sin(a1), y=rec["x"] * np.cos(a2) + rec["y"] * np.sin(a2))
+    plain = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], keep_features=False)
+    f = _save(tmp_path, probes)
+    out = tmp_path / "o.json"
+    r = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--probe-angles", "45,135", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["info"]["input"]["probe_angles_deg"] == [45.0, 135.0]
+    assert d["cause"] == plain.cause == "support_anisotropy", d["explanation"]
+    assert d["calibration"]["stiffness_scale"] == pytest.approx(plain.calibration["stiffness_scale"], rel=1e-6)
+    bad = CliRunner().invoke(app, ["diagnose", "--measured", str(f), "--probe-angles", "45", "--json", str(out)])
+    assert bad.exit_code == 2 and "--probe-angles" in bad.output
