@@ -8,6 +8,7 @@ the diagnoser, when its baseline runs are in).
 """
 from __future__ import annotations
 
+import math
 from datetime import datetime
 from typing import Any, Literal
 
@@ -16,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 SHIPPED_RIGS = ("seed-a", "seed-b", "rk4")
 MAX_TOML_BYTES = 256 * 1024  # a rig file is a few KiB; this refuses an accidental upload of anything else
 DEFAULT_BASELINE_RUNS = 2
+DEFAULT_PROBE_ANGLES = (0.0, 90.0)  # [deg] x horizontal, y vertical
 
 
 class MachineModelIn(BaseModel):
@@ -32,9 +34,19 @@ class MachineModelIn(BaseModel):
     reference_run_id: int | None = Field(None, ge=1, le=2_147_483_647,
                                          description="a healthy run of this machine: every diagnosis calibrates on "
                                          "it (as `polewatch diagnose --reference`)")
+    probe_angles_deg: tuple[float, float] = Field(
+        DEFAULT_PROBE_ANGLES, description="measuring directions of the archived x and y probes [deg from the "
+        "machine's horizontal towards its vertical]: [0, 90] horizontal / vertical, [45, 135] API 670 probes at "
+        "+-45 deg from the vertical (as `polewatch diagnose --probe-angles`)")
 
     @model_validator(mode="after")
     def _check(self) -> MachineModelIn:
+        a1, a2 = self.probe_angles_deg
+        if not (math.isfinite(a1) and math.isfinite(a2) and -360.0 <= a1 <= 360.0 and -360.0 <= a2 <= 360.0):
+            raise ValueError(f"probe_angles_deg must be two finite angles within +-360 deg, got {self.probe_angles_deg}")
+        if abs(math.sin(math.radians(a2 - a1))) < math.sin(math.radians(10.0)):
+            raise ValueError(f"probe_angles_deg {self.probe_angles_deg}: the probes are within 10 deg of parallel, "
+                             "x and y cannot be resolved")
         if (self.rig is None) == (self.rig_toml is None):
             raise ValueError("give exactly one of rig (a shipped rig name) and rig_toml (a rig TOML text)")
         if self.rig is not None and self.rig not in SHIPPED_RIGS:
@@ -64,6 +76,7 @@ class MachineModelOut(BaseModel):
     calibration: dict[str, Any] | None = Field(None, description="the baseline (stiffness, damping scales, bounds)")
     calibration_runs: list[int] = Field(default_factory=list, description="runs the baseline was learned from")
     reference_run_id: int | None = None
+    probe_angles_deg: tuple[float, float] = Field(DEFAULT_PROBE_ANGLES, description="the probes' measuring directions [deg]")
     created_at: datetime
     created_by: str
     comment: str

@@ -55,14 +55,16 @@ def bounds(calibration: dict | None):
     return Bounds(f0=f0, zeta=z, aniso=default.aniso)
 
 
-def calibrate_record(rec: dict, rig) -> dict:
-    """The calibration step of ``diagnose_record`` alone, on every band of one record (its dict)."""
+def calibrate_record(rec: dict, rig, probe_angles_deg=(0.0, 90.0)) -> dict:
+    """The calibration step of ``diagnose_record`` alone, on every band of one record (its dict),
+    whose x, y probes point along ``probe_angles_deg``."""
     from service.diagnosis.calibrate import calibrate
     from service.diagnosis.diagnose import BAND_S, prepare_record
     from service.diagnosis.features import extract
     from service.diagnosis.model import Run, nominal_reduced
 
-    t, x, y, phi, omega, fs, bands, _ = prepare_record(rec["t"], rec["x"], rec["y"], rec["key"], BAND_S)
+    t, x, y, phi, omega, fs, bands, _ = prepare_record(rec["t"], rec["x"], rec["y"], rec["key"], BAND_S,
+                                                       probe_angles_deg=probe_angles_deg)
     run = Run(t, phi, omega, fs, bands)
     meas = extract(t, x, y, phi, omega, bands)
     return calibrate(run, meas, nominal_reduced(rig), np.ones(len(bands), bool)).to_dict()

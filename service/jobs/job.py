@@ -70,7 +70,7 @@ def learn_explicit_baseline(session_factory, version: m.MachineModel, rig: str, 
     cals = []
     with session_factory() as s:
         for rid in ids:
-            cals.append(baseline.calibrate_record(_record(loader, s, rid), rig))
+            cals.append(baseline.calibrate_record(_record(loader, s, rid), rig, mm.probe_angles(version)))
     with session_factory() as s:
         mm.set_baseline(s, version.id, baseline.aggregate(cals, ids, now=datetime.now(UTC)), ids)
         s.commit()
@@ -112,7 +112,7 @@ def run_job(session_factory, c: queue.Claim, *, loader: Callable | None = None, 
             except (LookupError, ValueError) as exc:  # e.g. its samples were pruned: diagnose without it, say so
                 ref_error = f"reference run {ref_id} not used: {exc}"
     diag = diagnose_record(rec["t"], rec["x"], rec["y"], rec["key"], rig, reference=ref, bounds=bounds,
-                           **(diagnose_kw or {}))
+                           probe_angles_deg=mm.probe_angles(version), **(diagnose_kw or {}))
     seconds = time.perf_counter() - t_start
     job = {"run_id": c.run_id, "model_version": version.version if version is not None else None,
            "reference_run_id": ref_id if ref is not None else None, "baseline": bounds is not None,

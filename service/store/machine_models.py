@@ -17,7 +17,7 @@ from datetime import datetime
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from schemas.models import MachineModelOut
+from schemas.models import DEFAULT_PROBE_ANGLES, MachineModelOut
 from service.store import models as m
 
 
@@ -41,7 +41,7 @@ def list_versions(session: Session, machine_id: int) -> list[m.MachineModel]:
 
 def bind_model(session: Session, machine_id: int, *, rig: str, rig_toml: str | None, created_by: str,
                comment: str = "", baseline_runs: int | list[int] = 0, reference_run_id: int | None = None,
-               now: datetime) -> m.MachineModel:
+               probe_angles_deg: tuple[float, float] | None = None, now: datetime) -> m.MachineModel:
     """A new active version of the machine's model; the previous active one is kept, inactive.
 
     LookupError when the machine, a baseline run or the reference run is not this machine's.
@@ -65,6 +65,7 @@ def bind_model(session: Session, machine_id: int, *, rig: str, rig_toml: str | N
     row = m.MachineModel(machine_id=machine_id, version=(last or 0) + 1, rig=rig, rig_toml=rig_toml,
                          calibration={"status": status, "baseline_runs": baseline_runs},
                          calibration_runs=[], reference_run_id=reference_run_id, active=True, created_at=now,
+                         probe_angles_deg=[float(a) for a in probe_angles_deg] if probe_angles_deg is not None else None,
                          created_by=created_by, comment=comment)
     session.add(row)
     session.flush()
@@ -84,6 +85,12 @@ def set_baseline(session: Session, model_id: int, values: dict, runs: list[int])
     return True
 
 
+def probe_angles(row: m.MachineModel | None) -> tuple[float, float]:
+    """The version's probe angles [deg]; (0, 90) when none were given (versions before migration 0011)."""
+    a = row.probe_angles_deg if row is not None else None
+    return (float(a[0]), float(a[1])) if a else DEFAULT_PROBE_ANGLES
+
+
 def model_out(row: m.MachineModel) -> MachineModelOut:
     cal = dict(row.calibration or {})
     status = cal.pop("status", "none")
@@ -91,5 +98,6 @@ def model_out(row: m.MachineModel) -> MachineModelOut:
     return MachineModelOut(id=row.id, machine_id=row.machine_id, version=row.version, active=row.active, rig=row.rig,
                            rig_toml=row.rig_toml, baseline_runs=baseline, calibration_status=status,
                            calibration=cal or None, calibration_runs=list(row.calibration_runs or []),
-                           reference_run_id=row.reference_run_id, created_at=row.created_at,
+                           reference_run_id=row.reference_run_id, probe_angles_deg=probe_angles(row),
+                           created_at=row.created_at,
                            created_by=row.created_by, comment=row.comment)

@@ -243,6 +243,8 @@ class MachineModel(Base):
     calibration: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     calibration_runs: Mapped[list[Any]] = mapped_column(JSON, default=list)
     reference_run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"), default=None)
+    # the two probes' measuring directions [deg from horizontal towards vertical] (migration 0011); NULL: [0, 90]
+    probe_angles_deg: Mapped[list[float] | None] = mapped_column(JSON, default=None)
     active: Mapped[bool] = mapped_column(Boolean, default=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     created_by: Mapped[str] = mapped_column(String(128))

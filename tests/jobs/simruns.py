@@ -22,7 +22,7 @@ def faults_of(kind: str) -> tuple:
 
 
 @lru_cache(maxsize=6)
-def _drafts(kind: str, ramp_s: float, seed: int, fs: float = 512.0, size: int = 512):
+def _drafts(kind: str, ramp_s: float, seed: int, fs: float = 512.0, size: int = 512, probe_angles_deg=(0.0, 90.0)):
     from edge.pipeline import Frontend
     from edge.sources.base import Chunk
     from service.physics import SpeedProfile, simulate_run
@@ -30,17 +30,23 @@ def _drafts(kind: str, ramp_s: float, seed: int, fs: float = 512.0, size: int = 
     # the run-up, then 8 s at the top: the steady windows after it close the run
     prof = SpeedProfile((0.0, ramp_s), (0.0, 7000.0))
     rec = simulate_run(profile=prof, duration=ramp_s + 8.0, fs=fs, seed=seed, faults=faults_of(kind))
+    # what two probes along probe_angles_deg (from the horizontal x towards the vertical y) read
+    a1, a2 = np.radians(probe_angles_deg)
+    p1 = rec.x * np.cos(a1) + rec.y * np.sin(a1)
+    p2 = rec.x * np.cos(a2) + rec.y * np.sin(a2)
     fe = Frontend(fs, machine="m", start_ns=T_START, size=size)
     out = []
     for i in range(0, rec.x.size, size):
         sl = slice(i, i + size)
-        out += fe.feed(Chunk(np.asarray(rec.x[sl], float), np.asarray(rec.y[sl], float), np.asarray(rec.key[sl], float)))
+        out += fe.feed(Chunk(np.asarray(p1[sl], float), np.asarray(p2[sl], float), np.asarray(rec.key[sl], float)))
     return tuple(out + fe.flush())
 
 
 def store_run(Session, kind: str = "healthy", *, machine: str = "m1", site: str = "s1", point: str = "p1",
-              ramp_s: float = RAMP_S, seed: int = 1, t_offset_ns: int = 0, seq0: int = 0) -> int:
-    """Store a simulated run-up as the worker would (windows, no poles, archived samples); the run id."""
+              ramp_s: float = RAMP_S, seed: int = 1, t_offset_ns: int = 0, seq0: int = 0,
+              probe_angles_deg=(0.0, 90.0)) -> int:
+    """Store a simulated run-up as the worker would (windows, no poles, archived samples); the run id.
+    ``probe_angles_deg``: the archived channels are probes along these directions, not x and y."""
     from sqlalchemy import select
 
     from service.store import models as m
@@ -48,7 +54,7 @@ def store_run(Session, kind: str = "healthy", *, machine: str = "m1", site: str 
     from service.store.writes import save_windows
 
     items, arch = [], []
-    for i, d in enumerate(_drafts(kind, ramp_s, seed)):
+    for i, d in enumerate(_drafts(kind, ramp_s, seed, probe_angles_deg=tuple(probe_angles_deg))):
         f = d.header_fields(site, machine, point, seq0 + i)
         f["t0_ns"] += t_offset_ns
         if f["run_id"]:

@@ -93,6 +93,25 @@ def test_a_healthy_run_is_diagnosed_once_reported_published_and_raises_no_alarm(
     assert [(g.run_id, g.cause, g.machine, g.report_id) for g in got] == [(run_id, "none", "m1", r.id)]
 
 
+def test_a_run_from_probes_at_45_deg_is_diagnosed_in_the_machine_axes(Session):
+    """The archived channels are API 670 probes at +-45 deg from the vertical; the machine's model says
+    so (probe_angles_deg [45, 135]): the diagnosis resolves x, y and gives what the x/y run gives."""
+    plain = store_run(Session, "healthy", ramp_s=60.0, machine="m1")
+    tilted = store_run(Session, "healthy", ramp_s=60.0, machine="m2", probe_angles_deg=(45.0, 135.0))
+    _bind(Session, plain)
+    _bind(Session, tilted, probe_angles_deg=(45.0, 135.0))
+    d = Diagnoser(Session, DiagnoserConfig(poll_s=0.1)).start()
+    try:
+        _drain(d, Session)
+    finally:
+        d.stop()
+    a, b = _report(Session, plain), _report(Session, tilted)
+    assert b.body["info"]["input"]["probe_angles_deg"] == [45.0, 135.0]
+    assert (a.cause, b.cause) == ("none", "none"), b.body["explanation"]
+    # float32 archive of other channels: the same calibration within rounding, not bit for bit
+    assert b.body["calibration"]["stiffness_scale"] == pytest.approx(a.body["calibration"]["stiffness_scale"], rel=1e-3)
+
+
 @HEAVY_DBS
 def test_a_bad_run_fails_with_its_reason_and_the_next_run_is_still_diagnosed(Session):
     short = store_run(Session, "healthy", ramp_s=12.0, machine="m1")  # too few bands above 8 Hz

@@ -77,6 +77,8 @@ def test_an_uploaded_toml_is_checked_by_the_rig_loader(api):
     ({"rig": "seed-a", "rig_toml": SEED_A}, "exactly one of rig"),
     ({"rig": "seed-a", "baseline_runs": -1}, "baseline_runs"),
     ({"rig": "seed-a", "baseline_runs": [1, 1]}, "distinct"),
+    ({"rig": "seed-a", "probe_angles_deg": [45, 50]}, "within 10 deg of parallel"),
+    ({"rig": "seed-a", "probe_angles_deg": [45]}, "probe_angles_deg"),
 ])
 def test_invalid_bodies_are_422(api, body, why):
     r = _put(api, body)
@@ -90,3 +92,13 @@ def test_runs_of_another_machine_and_unknown_machines(api):
     assert r.status_code == 422 and "[99]" in r.json()["detail"]
     assert _put(api, {"rig": "seed-a"}, machine_id=77).status_code == 404
     assert api.get("/api/v1/machines/77/model/versions").status_code == 404
+
+
+def test_probe_angles_are_kept_per_version(api):
+    """API 670 probes at +-45 deg from the vertical: the version keeps the angles, the next one (none
+    given) is back to horizontal / vertical; the diagnosis job reads them (tests/jobs/test_diagnoser.py)."""
+    r = _put(api, {"rig": "seed-a", "probe_angles_deg": [45, 135]})
+    assert r.status_code == 200 and r.json()["probe_angles_deg"] == [45.0, 135.0], r.text
+    assert _put(api, {"rig": "seed-a"}).json()["probe_angles_deg"] == [0.0, 90.0]
+    vs = api.get("/api/v1/machines/1/model/versions").json()["items"]
+    assert [v["probe_angles_deg"] for v in vs] == [[0.0, 90.0], [45.0, 135.0]]

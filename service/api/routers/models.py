@@ -57,7 +57,8 @@ def put_model(machine_id: IdPath, body: MachineModelIn, session: SessionDep, who
     try:
         row = mm.bind_model(session, machine_id, rig=str(rig), rig_toml=body.rig_toml, created_by=who.name,
                             comment=body.comment, baseline_runs=body.baseline_runs,
-                            reference_run_id=body.reference_run_id, now=datetime.now(UTC))
+                            reference_run_id=body.reference_run_id, probe_angles_deg=body.probe_angles_deg,
+                            now=datetime.now(UTC))
     except LookupError as exc:
         session.rollback()
         raise HTTPException(422, str(exc)) from None
