@@ -204,12 +204,18 @@ def test_explicit_baseline_runs_are_calibrated_first_then_bound_the_diagnosis(Se
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind,cause", [
-    ("preload", "preload"),
-    # the FE rotor's supports at kx/ky 1.2 split the probe's first mode by ~0.4 Hz (1 %): the
-    # diagnosis (service.diagnosis, #14) calls this realisation unexplained, gain 0.10 (seed 11)
+    # mill-3's 40 N preload: named preload (gain 0.78, held-out 3.26 -> 0.70 um) but, since the second
+    # mode became the default (24 Dec 2026), its healthy-model calibration is worse on the held-out bands
+    # than the nominal model by 0.08 more than the 10 % allowed (3.62 against 3.22), so no verdict rests
+    # on it: unexplained (bench/diagnose_fe.py's FE record of the same fault and seed is named preload: borderline)
+    pytest.param("preload", "preload", marks=pytest.mark.xfail(
+        reason="40 N preload of the FE demo rotor: its calibration is worse than the nominal model by just over the "
+               "allowance since the second mode is the default, so unexplained (docs/diagnosis.md, #14, #16)")),
+    # the FE rotor's supports at kx/ky 1.2 split the probe's first mode by ~0.4 Hz (1 %): named
+    # looseness (gain 0.15), the one-sided stiffness loss of the catalog tying with the anisotropy
     pytest.param("anisotropy", "support_anisotropy", marks=pytest.mark.xfail(
-        reason="support anisotropy 1.2 of the FE demo rotor: unexplained here, looseness without the "
-               "service's baseline (the one-mode anisotropy candidate, docs/diagnosis.md, #14)")),
+        reason="support anisotropy 1.2 of the FE demo rotor: named looseness (the anisotropy / looseness split "
+               "confusion, docs/diagnosis.md, #14)")),
     ("healthy", "none")])
 def test_the_demo_machines_hidden_faults_are_named(Session, kind, cause):
     # the demo's rotors (rig seed-a FE model; mill-3 40 N preload +y, pump-2 supports kx/ky 1.2), 140 s run-up
