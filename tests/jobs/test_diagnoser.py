@@ -204,7 +204,7 @@ def test_explicit_baseline_runs_are_calibrated_first_then_bound_the_diagnosis(Se
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind,cause", [
-    # mill-3's 40 N preload: named preload (gain 0.78, held-out 3.26 -> 0.70 um) but, since the second
+    # mill-3's 40 N preload: named preload (gain 0.78, held-out error 3.26 -> 0.70) but, since the second
     # mode became the default (24 Dec 2026), its healthy-model calibration is worse on the held-out bands
     # than the nominal model by 0.08 more than the 10 % allowed (3.62 against 3.22), so no verdict rests
     # on it: unexplained (bench/diagnose_fe.py's FE record of the same fault and seed is named preload: borderline)
