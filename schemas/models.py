@@ -18,6 +18,18 @@ SHIPPED_RIGS = ("seed-a", "seed-b", "rk4")
 MAX_TOML_BYTES = 256 * 1024  # a rig file is a few KiB; this refuses an accidental upload of anything else
 DEFAULT_BASELINE_RUNS = 2
 DEFAULT_PROBE_ANGLES = (0.0, 90.0)  # [deg] x horizontal, y vertical
+PARALLEL_MIN_DEG = 10.0  # probes closer to parallel cannot resolve x, y (noise x 1 / sin 10 deg ~ 6)
+
+
+def probe_angles_problem(a1: float, a2: float) -> str | None:
+    """Why two probe angles [deg] cannot resolve a machine's x, y, or None when they can (the one check
+    of the API body and of ``service.diagnosis.checks.to_machine_axes``)."""
+    if not (math.isfinite(a1) and math.isfinite(a2) and -360.0 <= a1 <= 360.0 and -360.0 <= a2 <= 360.0):
+        return f"probe angles must be two finite angles within +-360 deg, got ({a1:g}, {a2:g})"
+    if abs(math.sin(math.radians(a2 - a1))) < math.sin(math.radians(PARALLEL_MIN_DEG)):
+        return (f"probes at {a1:g} and {a2:g} deg are within {PARALLEL_MIN_DEG:g} deg of parallel: "
+                "x and y cannot be resolved")
+    return None
 
 
 class MachineModelIn(BaseModel):
@@ -41,12 +53,9 @@ class MachineModelIn(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> MachineModelIn:
-        a1, a2 = self.probe_angles_deg
-        if not (math.isfinite(a1) and math.isfinite(a2) and -360.0 <= a1 <= 360.0 and -360.0 <= a2 <= 360.0):
-            raise ValueError(f"probe_angles_deg must be two finite angles within +-360 deg, got {self.probe_angles_deg}")
-        if abs(math.sin(math.radians(a2 - a1))) < math.sin(math.radians(10.0)):
-            raise ValueError(f"probe_angles_deg {self.probe_angles_deg}: the probes are within 10 deg of parallel, "
-                             "x and y cannot be resolved")
+        problem = probe_angles_problem(*self.probe_angles_deg)
+        if problem is not None:
+            raise ValueError(f"probe_angles_deg: {problem}")
         if (self.rig is None) == (self.rig_toml is None):
             raise ValueError("give exactly one of rig (a shipped rig name) and rig_toml (a rig TOML text)")
         if self.rig is not None and self.rig not in SHIPPED_RIGS:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.models import DEFAULT_PROBE_ANGLES, probe_angles_problem
+
 __all__ = ["UNITS", "RMS_MIN", "RMS_MAX", "DT_TOL", "to_metres", "check_amplitude", "check_time", "gap_mask",
            "to_machine_axes"]
 
@@ -86,21 +88,20 @@ def gap_mask(x, y) -> np.ndarray:
     return ~(np.isfinite(np.asarray(x, float)) & np.isfinite(np.asarray(y, float)))
 
 
-def to_machine_axes(p1, p2, angles_deg=(0.0, 90.0)) -> tuple[np.ndarray, np.ndarray]:
+def to_machine_axes(p1, p2, angles_deg=DEFAULT_PROBE_ANGLES) -> tuple[np.ndarray, np.ndarray]:
     """x, y [as p1, p2] from two probe readings whose measuring directions are ``angles_deg`` [deg]
     from the machine's x towards its y (e.g. (45, 135) for API 670 probes at +-45 deg from the
     vertical; (0, 90): already x, y). Each probe reads the projection p_i = x cos a_i + y sin a_i;
-    the 2 x 2 system is solved per sample. Refuses probes less than 10 deg from parallel (the
-    solve would amplify their noise by more than 1 / sin 10 deg ~ 6)."""
+    the 2 x 2 system is solved per sample. Refuses probes too close to parallel
+    (:func:`schemas.models.probe_angles_problem`)."""
     a1, a2 = (float(v) for v in angles_deg)
-    if not (np.isfinite(a1) and np.isfinite(a2)):
-        raise ValueError(f"probe angles must be finite, got {angles_deg!r}")
+    problem = probe_angles_problem(a1, a2)
+    if problem is not None:
+        raise ValueError(problem)
     r1, r2 = np.radians(a1), np.radians(a2)
     det = np.sin(r2 - r1)  # cos a1 sin a2 - sin a1 cos a2
-    if abs(det) < np.sin(np.radians(10.0)):
-        raise ValueError(f"probes at {a1:g} and {a2:g} deg are within 10 deg of parallel: x and y cannot be resolved")
     p1, p2 = np.asarray(p1, float), np.asarray(p2, float)
-    if (a1, a2) == (0.0, 90.0):
+    if (a1, a2) == DEFAULT_PROBE_ANGLES:  # already x, y: bit for bit as before the angles existed
         return p1.copy(), p2.copy()
     x = (p1 * np.sin(r2) - p2 * np.sin(r1)) / det
     y = (p2 * np.cos(r1) - p1 * np.cos(r2)) / det

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from schemas.models import DEFAULT_PROBE_ANGLES
 from service.diagnosis.calibrate import Bounds, Calibration, anisotropy_from_poles, calibrate, refit
 from service.diagnosis.candidates import CAUSES, Candidate, fit_candidates, orbit_scale
 from service.diagnosis.checks import check_amplitude, check_time, gap_mask, to_machine_axes
@@ -84,7 +85,7 @@ def thresholds(n_held: int) -> tuple[float, float]:
     return GAIN_MIN * s, DELTA_MIN * s
 
 
-def prepare_record(t, x, y, key, band_s, min_bands: int = MIN_BANDS, probe_angles_deg=(0.0, 90.0)):
+def prepare_record(t, x, y, key, band_s, min_bands: int = MIN_BANDS, probe_angles_deg=DEFAULT_PROBE_ANGLES):
     """Checked, decimated record: (t, x, y, phi, omega, fs, bands, info). See :mod:`service.diagnosis.checks`.
     ``x``, ``y``: the two probes, at ``probe_angles_deg`` from the machine's x towards y."""
     t = np.asarray(t, float)
@@ -250,7 +251,7 @@ def _residual_text(items: list[dict]) -> str:
 def diagnose_record(t, x, y, key, rig="seed-a", *, reference: dict | None = None, band_s: float = BAND_S,
                     seed: int = 12345, causes=CAUSES, keep_features: bool = True,
                     refine: bool = REFINE, bounds: Bounds | None = None, second_mode: bool = True,
-                    probe_angles_deg=(0.0, 90.0)) -> Diagnosis:
+                    probe_angles_deg=DEFAULT_PROBE_ANGLES) -> Diagnosis:
     """Diagnose one run (t [s], x, y [m], key pulses) against the rig's model. See module docstring.
 
     reference: optional healthy record ``{"t", "x", "y", "key"}`` of the same machine.

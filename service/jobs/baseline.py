@@ -23,6 +23,8 @@ from datetime import datetime
 
 import numpy as np
 
+from schemas.models import DEFAULT_PROBE_ANGLES
+
 F0_TOL = 0.03   # relative half-width of the f0 bound around the baseline (3 %: ~6 % in stiffness)
 Z_TOL = 1.6     # damping bound: baseline x/÷ this (the damping search steps by x1.6)
 
@@ -55,7 +57,7 @@ def bounds(calibration: dict | None):
     return Bounds(f0=f0, zeta=z, aniso=default.aniso)
 
 
-def calibrate_record(rec: dict, rig, probe_angles_deg=(0.0, 90.0)) -> dict:
+def calibrate_record(rec: dict, rig, probe_angles_deg=DEFAULT_PROBE_ANGLES) -> dict:
     """The calibration step of ``diagnose_record`` alone, on every band of one record (its dict),
     whose x, y probes point along ``probe_angles_deg``."""
     from service.diagnosis.calibrate import calibrate
